@@ -1,0 +1,50 @@
+"""A tiny event core: a heap of (time, priority, key, sequence) with deterministic ties.
+
+Events at the same instant come out by ``priority`` (lower first), then ``key``
+(e.g. the AGV index), then the order in which they were scheduled. The domain
+(what an event means) lives in :mod:`mpcbench.sim`.
+"""
+
+from __future__ import annotations
+
+import heapq
+from typing import Any
+
+__all__ = ["EventQueue"]
+
+
+class EventQueue:
+    """Min-heap of events; ``pop`` returns ``(time, priority, key, payload)``."""
+
+    __slots__ = ("_heap", "_seq")
+
+    def __init__(self) -> None:
+        self._heap: list[tuple[int, int, int, int, Any]] = []
+        self._seq = 0
+
+    def push(self, time: int, priority: int, key: int, payload: Any) -> None:
+        self._seq += 1
+        heapq.heappush(self._heap, (time, priority, key, self._seq, payload))
+
+    def pop(self) -> tuple[int, int, int, Any]:
+        t, pr, k, _, payload = heapq.heappop(self._heap)
+        return t, pr, k, payload
+
+    def peek_time(self) -> int | None:
+        return self._heap[0][0] if self._heap else None
+
+    def __len__(self) -> int:
+        return len(self._heap)
+
+    def __bool__(self) -> bool:
+        return bool(self._heap)
+
+    def items(self) -> list[tuple[int, int, int, Any]]:
+        """The pending events in pop order (for state keys and views)."""
+        return [(t, p, k, x) for t, p, k, _, x in sorted(self._heap)]
+
+    def copy(self) -> EventQueue:
+        q = EventQueue.__new__(EventQueue)
+        q._heap = list(self._heap)
+        q._seq = self._seq
+        return q

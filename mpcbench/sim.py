@@ -1,0 +1,643 @@
+"""The one discrete-event simulator of a modular production cell (SPEC sections 1 and 2).
+
+:class:`Cell` holds the state of a cell and moves it from one *action request* to
+the next: ``reset()`` runs to the first request, ``step(action)`` applies the
+requesting AGV's destination and runs to the next request of any AGV. In between,
+machines process, block and hand products on, AGVs travel, wait at an OB's
+parking for their product, or wait without asking when no action is valid.
+
+Semantics, in brief (the SPEC is binding; this is the reading the code follows):
+
+* Locations, and actions, in order: ``source``, ``Mk.IB``, ``Mk.OB`` per machine,
+  ``sink``. An AGV asks after a drop (at an IB or the sink, empty) and after a
+  pickup (at the source or an OB, loaded).
+* A machine starts the head of its IB whenever its slot is free; a finished
+  product moves to OB if OB has room, else it blocks the slot until an AGV takes
+  a product from OB. All of that takes no time.
+* Claims: choosing ``source`` claims a WPC and the next release; ``Mk.OB`` claims
+  the first unclaimed product there (OB order, then the slot); ``Mk.IB`` claims an
+  IB place and one unit of ``n_dl`` until the drop. Claimed products leave an OB
+  in claim order (the OB is FIFO), so an AGV parked at an OB takes its own product
+  when it reaches the head of the OB.
+* Same-instant order: machine events, then AGV events by AGV index, then requests
+  by AGV index (waiting AGVs included), each answer applied before the next mask.
+* Handling times (``load_time``, ``unload_time``; zero unless the scenario sets
+  them): a drop happens ``unload_time`` after the arrival; a pickup takes the
+  product at once and the AGV asks ``load_time`` later.
+* When no AGV can be asked and no event is pending, the cell is deadlocked.
+
+Every time is a whole second. The simulator imports neither gymnasium nor torch;
+all randomness (stochastic dynamics only) comes from the generator it is given.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import NamedTuple
+
+import numpy as np
+
+from .events import EventQueue
+from .scenario import Scenario
+
+__all__ = ["AgvView", "Cell", "CellView", "InvalidActionError", "MachineView", "ProductView", "WpcView"]
+
+# AGV states
+IDLE, MOVING, PARKED, HANDLING, DOWN = 0, 1, 2, 3, 4
+# event priorities (same instant: machine events before AGV events)
+_MACHINE, _AGV = 0, 1
+# event payloads
+_FINISH, _FAIL, _REPAIR, _ARRIVE, _READY = 0, 1, 2, 3, 4
+
+
+class InvalidActionError(ValueError):
+    """The action is not valid for the requesting AGV (see :meth:`Cell.action_mask`)."""
+
+
+class Product:
+    """A product on its WPC. ``done`` counts operations started, so it is the index of
+    the next operation everywhere except in an IB, where it is the one waited for."""
+
+    __slots__ = ("uid", "type", "done", "ready")
+
+    def __init__(self, uid: int, ptype: int, ready: int) -> None:
+        self.uid = uid
+        self.type = ptype
+        self.done = 0
+        self.ready = ready
+
+    def copy(self) -> Product:
+        p = Product.__new__(Product)
+        p.uid, p.type, p.done, p.ready = self.uid, self.type, self.done, self.ready
+        return p
+
+
+class _Machine:
+    __slots__ = ("ib", "slot", "finish", "blocked", "ob", "ib_claims", "ob_claimants", "count", "n_buf", "n_dl", "up")
+
+    def __init__(self, n_buf: int, n_dl: int) -> None:
+        self.ib: deque[Product] = deque()
+        self.slot: Product | None = None
+        self.finish = -1  # finish time of the slot's operation; -1 when idle or finished
+        self.blocked = False
+        self.ob: deque[Product] = deque()
+        self.ib_claims = 0
+        self.ob_claimants: deque[int] = deque()  # AGVs that claimed a product here, in claim order
+        self.count = 0  # products at the machine: IB + slot + OB
+        self.n_buf = n_buf
+        self.n_dl = n_dl
+        self.up = True
+
+
+class _Agv:
+    __slots__ = ("loc", "prev", "load", "state", "claim_type", "since")
+
+    def __init__(self, loc: int) -> None:
+        self.loc = loc  # location, or destination while moving
+        self.prev = loc  # where the last move started
+        self.load: Product | None = None
+        self.state = IDLE
+        self.claim_type = -1  # product type claimed at the source
+        self.since = 0  # time of the last departure or arrival
+
+
+# ----------------------------------------------------------------------------------
+# Read-only views for controllers (SPEC section 7)
+# ----------------------------------------------------------------------------------
+
+
+class ProductView(NamedTuple):
+    uid: int
+    type: str
+    type_index: int
+    next_op: int | None  # index of the next operation, None when all are done
+    next_machines: tuple[int, ...]  # machines that can run it; () when it goes to the sink
+    ready: int  # when it became ready for pickup (entered OB or, at the source, the WPC came back)
+
+
+class MachineView(NamedTuple):
+    name: str
+    ib: tuple[ProductView, ...]
+    slot: ProductView | None
+    finish: int | None  # when the slot's operation ends; None when idle or already finished
+    blocked: bool
+    ob: tuple[ProductView, ...]
+    ib_claims: int
+    ob_claims: int
+    n_buf: int
+    n_dl: int
+    up: bool
+
+
+class AgvView(NamedTuple):
+    location: str  # where it is, or where it is going while moving
+    origin: str  # where its current or last move started
+    moving: bool
+    parked: bool  # waiting at an OB's parking for its product
+    load: ProductView | None
+    destination: str | None
+
+
+class WpcView(NamedTuple):
+    returned: int  # when the WPC came back to the source (0 for the initial ones)
+    next_type: str  # type of the product it would carry if picked now (in release order)
+
+
+class CellView:
+    """A read-only window on a :class:`Cell`: always shows the cell's present state."""
+
+    __slots__ = ("_c",)
+
+    def __init__(self, cell: Cell) -> None:
+        self._c = cell
+
+    @property
+    def scenario(self) -> Scenario:
+        return self._c.scenario
+
+    @property
+    def time(self) -> int:
+        return self._c.time
+
+    @property
+    def requesting_agv(self) -> int | None:
+        return self._c.requesting
+
+    @property
+    def locations(self) -> tuple[str, ...]:
+        return self._c.scenario.locations
+
+    def travel(self, a: int, b: int) -> int:
+        return self._c.travel[a][b]
+
+    def action_mask(self) -> list[int]:
+        return list(self._c.mask)
+
+    def _product(self, p: Product | None, in_ib: bool = False) -> ProductView | None:
+        if p is None:
+            return None
+        sc = self._c.scenario
+        prod = sc.products[p.type]
+        nxt = p.done
+        if nxt < len(prod.ops):
+            return ProductView(p.uid, prod.name, p.type, nxt, prod.ops[nxt].machines, p.ready)
+        return ProductView(p.uid, prod.name, p.type, None, (), p.ready)
+
+    @property
+    def machines(self) -> tuple[MachineView, ...]:
+        c = self._c
+        out = []
+        for spec, m in zip(c.scenario.machines, c.machines, strict=True):
+            out.append(
+                MachineView(
+                    spec.name,
+                    tuple(self._product(p, True) for p in m.ib),
+                    self._product(m.slot),
+                    m.finish if m.finish >= 0 else None,
+                    m.blocked,
+                    tuple(self._product(p) for p in m.ob),
+                    m.ib_claims,
+                    len(m.ob_claimants),
+                    m.n_buf,
+                    m.n_dl,
+                    m.up,
+                )
+            )
+        return tuple(out)
+
+    @property
+    def agvs(self) -> tuple[AgvView, ...]:
+        c = self._c
+        names = c.scenario.locations
+        out = []
+        for a in c.agvs:
+            moving = a.state == MOVING
+            out.append(
+                AgvView(
+                    names[a.loc],
+                    names[a.prev],
+                    moving,
+                    a.state == PARKED,
+                    self._product(a.load),
+                    names[a.loc] if a.state in (MOVING, PARKED, HANDLING) else None,
+                )
+            )
+        return tuple(out)
+
+    @property
+    def source(self) -> tuple[WpcView, ...]:
+        """The WPCs at the source, oldest return first (claimed ones included)."""
+        c = self._c
+        sc = c.scenario
+        seq = sc.release_sequence
+        return tuple(
+            WpcView(t, sc.products[seq[(c.release_idx + i) % len(seq)]].name) for i, t in enumerate(c.source_times)
+        )
+
+    @property
+    def source_claims(self) -> int:
+        return self._c.source_claims
+
+    @property
+    def finished(self) -> int:
+        return self._c.finished
+
+
+# ----------------------------------------------------------------------------------
+# The cell
+# ----------------------------------------------------------------------------------
+
+
+class Cell:
+    """The simulator. ``reset()``, then ``step(action)`` for the AGV in ``requesting``.
+
+    Attributes read by the environment (treat them as read-only): ``time``,
+    ``requesting`` (AGV index, ``None`` after a deadlock), ``mask`` (valid-action
+    list of 0/1 for the requesting AGV), ``finished`` (products dropped at the
+    sink), ``deadlock``.
+    """
+
+    def __init__(self, scenario: Scenario, rng: np.random.Generator | None = None) -> None:
+        self.scenario = scenario
+        self.n_machines = scenario.n_machines
+        self.n_agv = scenario.n_agv
+        self.n_loc = scenario.n_locations
+        self.sink = self.n_loc - 1
+        self.travel = scenario.travel
+        self.load_time = scenario.load_time
+        self.unload_time = scenario.unload_time
+        self.release_seq = scenario.release_sequence
+        self.rng = rng if rng is not None else np.random.default_rng(0)
+        # drop targets of (product type, next op): tuple of machine indices, or None for the sink
+        self._targets: list[list[tuple[int, ...] | None]] = []
+        self._op_time: list[list[int]] = []
+        for prod in scenario.products:
+            self._targets.append([op.machines for op in prod.ops] + [None])
+            self._op_time.append([op.time for op in prod.ops])
+        dyn = scenario.dynamics
+        self._noise_cv = dyn.processing_cv if dyn is not None else 0.0
+        self._breakdowns = dyn.breakdowns if dyn is not None else None
+        self.record_drops = False
+        self.drop_times: list[int] = []
+        self.view = CellView(self)
+        self.reset()
+
+    # -- set-up ----------------------------------------------------------------
+    def reset(self, rng: np.random.Generator | None = None) -> None:
+        """Back to the empty cell at t = 0 and on to the first request."""
+        if rng is not None:
+            self.rng = rng
+        sc = self.scenario
+        self.time = 0
+        self.finished = 0
+        self.deadlock = False
+        self.events = EventQueue()
+        self.machines = [_Machine(m.n_buf, m.n_dl) for m in sc.machines]
+        self.agvs = [_Agv(sc.agv_start) for _ in range(sc.n_agv)]
+        self.want = [True] * sc.n_agv  # AGVs that wait for a decision
+        self.source_free = sc.n_wpc
+        self.source_times: deque[int] = deque([0] * sc.n_wpc)
+        self.source_claims = 0
+        self.release_idx = 0  # index of the next release claim
+        self.next_uid = 0
+        self.requesting: int | None = None
+        self.mask: list[int] = [0] * self.n_loc
+        self._round = 0
+        self.drop_times = []
+        self._remaining: dict[int, int] = {}  # suspended operations' remaining time
+        if self._breakdowns is not None:
+            self._schedule_failures()
+        self._next_request()
+
+    # -- validity --------------------------------------------------------------
+    def _drop_ok(self, ptype: int, nxt: int) -> bool:
+        targets = self._targets[ptype][nxt]
+        if targets is None:
+            return True
+        for k in targets:
+            m = self.machines[k]
+            c = m.ib_claims
+            if len(m.ib) + c < m.n_buf and m.count + c < m.n_dl:
+                return True
+        return False
+
+    def mask_for(self, a: int) -> list[int]:
+        """Valid-action list (0/1 per location) for AGV ``a`` in the present state."""
+        mask = [0] * self.n_loc
+        p = self.agvs[a].load
+        machines = self.machines
+        if p is None:
+            if self.source_free - self.source_claims >= 1:
+                seq = self.release_seq
+                if self._drop_ok(seq[self.release_idx % len(seq)], 0):
+                    mask[0] = 1
+            for k, m in enumerate(machines):
+                c = len(m.ob_claimants)
+                n_ob = len(m.ob)
+                if c < n_ob:
+                    q = m.ob[c]
+                elif c == n_ob and m.slot is not None:
+                    q = m.slot
+                else:
+                    continue
+                if self._drop_ok(q.type, q.done):
+                    mask[2 + 2 * k] = 1
+        else:
+            targets = self._targets[p.type][p.done]
+            if targets is None:
+                mask[self.sink] = 1
+            else:
+                for k in targets:
+                    m = machines[k]
+                    c = m.ib_claims
+                    if len(m.ib) + c < m.n_buf and m.count + c < m.n_dl:
+                        mask[1 + 2 * k] = 1
+        return mask
+
+    # -- the decision ----------------------------------------------------------
+    def step(self, action: int) -> tuple[int, int]:
+        """Apply ``action`` for the requesting AGV and run to the next request.
+
+        Returns ``(elapsed, dropped)``: simulated seconds until the next request and
+        products dropped at the sink meanwhile. Raises :class:`InvalidActionError`
+        (and changes nothing) when the action is not valid.
+        """
+        a = self.requesting
+        if a is None:
+            raise InvalidActionError("the cell is deadlocked: no AGV is asking")
+        if not (0 <= action < self.n_loc) or not self.mask[action]:
+            raise InvalidActionError(f"action {action} is not valid for AGV {a} (mask {self.mask})")
+        t0, f0 = self.time, self.finished
+        self._depart(a, action)
+        self._next_request()
+        return self.time - t0, self.finished - f0
+
+    def _depart(self, a: int, dest: int) -> None:
+        agv = self.agvs[a]
+        t = self.time
+        if dest == 0:
+            self.source_claims += 1
+            seq = self.release_seq
+            agv.claim_type = seq[self.release_idx % len(seq)]
+            self.release_idx += 1
+            arrive = t + self.travel[agv.loc][0]
+        elif dest == self.sink:
+            arrive = t + self.travel[agv.loc][dest] + self.unload_time
+        elif dest & 1:  # Mk.IB
+            self.machines[(dest - 1) >> 1].ib_claims += 1
+            arrive = t + self.travel[agv.loc][dest] + self.unload_time
+        else:  # Mk.OB
+            self.machines[(dest - 2) >> 1].ob_claimants.append(a)
+            arrive = t + self.travel[agv.loc][dest]
+        self.want[a] = False
+        agv.prev = agv.loc
+        agv.loc = dest
+        agv.state = MOVING
+        agv.since = t
+        self.events.push(arrive, _AGV, a, _ARRIVE)
+
+    # -- the run between requests ----------------------------------------------
+    def _next_request(self) -> None:
+        want = self.want
+        n = self.n_agv
+        events = self.events
+        while True:
+            while self._round < n:
+                a = self._round
+                self._round += 1
+                if want[a]:
+                    mask = self.mask_for(a)
+                    if 1 in mask:
+                        self.requesting = a
+                        self.mask = mask
+                        return
+            if not events:
+                self.deadlock = True
+                self.requesting = None
+                self.mask = [0] * self.n_loc
+                return
+            t = events.peek_time()
+            self.time = t
+            while events and events.peek_time() == t:
+                _, pr, key, kind = events.pop()
+                if pr == _MACHINE:
+                    if kind == _FINISH:
+                        self._finish(key)
+                    elif kind == _FAIL:
+                        self._fail(key)
+                    else:
+                        self._repair(key)
+                else:
+                    self._agv_event(key, kind)
+            self._round = 0
+
+    def _start(self, k: int, m: _Machine) -> None:
+        """Start the head of IB if the slot is free (zero time)."""
+        if m.slot is None and m.ib and m.up:
+            p = m.ib.popleft()
+            m.slot = p
+            dur = self._op_time[p.type][p.done]
+            if self._noise_cv > 0:
+                dur = self._noisy(dur)
+            p.done += 1
+            m.finish = self.time + dur
+            self.events.push(m.finish, _MACHINE, k, _FINISH)
+
+    def _finish(self, k: int) -> None:
+        m = self.machines[k]
+        if m.finish != self.time:
+            return  # stale: the operation was suspended by a breakdown
+        m.finish = -1
+        if len(m.ob) < m.n_buf:
+            p = m.slot
+            p.ready = self.time
+            m.ob.append(p)
+            m.slot = None
+            self._start(k, m)
+            self._serve(k, m)
+        else:
+            m.blocked = True
+
+    def _serve(self, k: int, m: _Machine) -> None:
+        """Hand OB products to the AGVs parked there for them, in claim order."""
+        agvs = self.agvs
+        while m.ob and m.ob_claimants and agvs[m.ob_claimants[0]].state == PARKED:
+            a = m.ob_claimants.popleft()
+            agv = agvs[a]
+            agv.load = m.ob.popleft()
+            m.count -= 1
+            if m.blocked:
+                p = m.slot
+                p.ready = self.time
+                m.ob.append(p)
+                m.slot = None
+                m.blocked = False
+                self._start(k, m)
+            self._picked(a, agv)
+
+    def _picked(self, a: int, agv: _Agv) -> None:
+        agv.since = self.time
+        if self.load_time:
+            agv.state = HANDLING
+            self.events.push(self.time + self.load_time, _AGV, a, _READY)
+        else:
+            agv.state = IDLE
+            self.want[a] = True
+
+    def _agv_event(self, a: int, kind: int) -> None:
+        agv = self.agvs[a]
+        t = self.time
+        if kind == _READY:
+            agv.state = IDLE
+            self.want[a] = True
+            return
+        dest = agv.loc
+        agv.since = t
+        if dest == 0:
+            self.source_free -= 1
+            self.source_claims -= 1
+            self.source_times.popleft()
+            agv.load = Product(self.next_uid, agv.claim_type, t)
+            self.next_uid += 1
+            self._picked(a, agv)
+        elif dest == self.sink:
+            agv.load = None
+            self.finished += 1
+            if self.record_drops:
+                self.drop_times.append(t)
+            self.source_free += 1
+            self.source_times.append(t)
+            agv.state = IDLE
+            self.want[a] = True
+        elif dest & 1:
+            k = (dest - 1) >> 1
+            m = self.machines[k]
+            m.ib_claims -= 1
+            m.ib.append(agv.load)
+            m.count += 1
+            agv.load = None
+            self._start(k, m)
+            agv.state = IDLE
+            self.want[a] = True
+        else:
+            k = (dest - 2) >> 1
+            agv.state = PARKED
+            self._serve(k, self.machines[k])
+
+    # -- stochastic dynamics (scenario [dynamics]) ---------------------------------
+    def _noisy(self, dur: int) -> int:
+        cv = self._noise_cv
+        sigma2 = np.log1p(cv * cv)
+        x = self.rng.lognormal(-0.5 * sigma2, np.sqrt(sigma2))
+        return max(0, int(round(dur * x)))
+
+    def _draw(self, mean: float) -> int:
+        if self._breakdowns.distribution == "fixed":
+            return max(1, int(round(mean)))
+        return max(1, int(round(self.rng.exponential(mean))))
+
+    def _schedule_failures(self) -> None:
+        bd = self._breakdowns
+        for k in bd.machines or range(self.n_machines):
+            self.events.push(self.time + self._draw(bd.mtbf), _MACHINE, k, _FAIL)
+
+    def _fail(self, k: int) -> None:
+        """A breakdown: the running operation is suspended until the repair."""
+        m = self.machines[k]
+        m.up = False
+        if m.finish >= 0:
+            self._remaining[k] = m.finish - self.time
+            m.finish = -1  # the pending finish event is now stale
+        self.events.push(self.time + self._draw(self._breakdowns.mttr), _MACHINE, k, _REPAIR)
+
+    def _repair(self, k: int) -> None:
+        m = self.machines[k]
+        m.up = True
+        if k in self._remaining:
+            m.finish = self.time + self._remaining.pop(k)
+            self.events.push(m.finish, _MACHINE, k, _FINISH)
+        else:
+            self._start(k, m)
+        self.events.push(self.time + self._draw(self._breakdowns.mtbf), _MACHINE, k, _FAIL)
+
+    # -- copies and keys (exact methods, property tests) ---------------------------
+    def clone(self) -> Cell:
+        """An independent copy of the present state (the RNG is copied too)."""
+        c = Cell.__new__(Cell)
+        c.__dict__.update(self.__dict__)
+        pmap: dict[int, Product] = {}
+
+        def cp(p: Product | None) -> Product | None:
+            if p is None:
+                return None
+            q = pmap.get(p.uid)
+            if q is None:
+                q = pmap[p.uid] = p.copy()
+            return q
+
+        c.machines = []
+        for m in self.machines:
+            n = _Machine.__new__(_Machine)
+            for s in _Machine.__slots__:
+                setattr(n, s, getattr(m, s))
+            n.ib = deque(cp(p) for p in m.ib)
+            n.slot = cp(m.slot)
+            n.ob = deque(cp(p) for p in m.ob)
+            n.ob_claimants = deque(m.ob_claimants)
+            c.machines.append(n)
+        c.agvs = []
+        for a in self.agvs:
+            n = _Agv.__new__(_Agv)
+            for s in _Agv.__slots__:
+                setattr(n, s, getattr(a, s))
+            n.load = cp(a.load)
+            c.agvs.append(n)
+        c.want = list(self.want)
+        c.source_times = deque(self.source_times)
+        c.events = self.events.copy()
+        c.mask = list(self.mask)
+        c.drop_times = list(self.drop_times)
+        c.rng = np.random.Generator(type(self.rng.bit_generator)())
+        c.rng.bit_generator.state = self.rng.bit_generator.state
+        c.view = CellView(c)
+        c._remaining = dict(self._remaining)
+        return c
+
+    def state_key(self) -> tuple:
+        """A hashable key of the decision state, relative to the present time.
+
+        Two states with equal keys behave identically from now on (deterministic
+        scenarios): products are described by (type, operations started), times by
+        what remains. Used by the exact certificate and by cycle detection.
+        """
+        t = self.time
+
+        def pk(p: Product | None):
+            return None if p is None else (p.type, p.done)
+
+        ms = tuple(
+            (
+                tuple(pk(p) for p in m.ib),
+                pk(m.slot),
+                m.finish - t if m.finish >= 0 else -1,
+                m.blocked,
+                tuple(pk(p) for p in m.ob),
+                m.ib_claims,
+                tuple(m.ob_claimants),
+                m.up,
+            )
+            for m in self.machines
+        )
+        ags = tuple((a.loc, a.state, pk(a.load), a.claim_type) for a in self.agvs)
+        ev = tuple((et - t, pr, k, x) for et, pr, k, x in self.events.items() if not (pr == _MACHINE and x == _FINISH))
+        return (
+            ms,
+            ags,
+            ev,
+            tuple(self.want),
+            self._round,
+            self.requesting,
+            self.source_free,
+            self.source_claims,
+            self.release_idx % len(self.release_seq),
+        )
