@@ -1,0 +1,1 @@
+"""pytest plugin of mpcbench (entry point ``pytest11``): the ``mpcbench_check`` fixture."""
