@@ -1,0 +1,208 @@
+"""The scoring protocol of SPEC section 4: every controller is scored the same way.
+
+:func:`evaluate` starts from the empty cell, runs the controller through the
+environment for a warm-up of one simulated hour, then counts the products
+dropped at the sink at ``3600 <= t < 39600``: PPH = count / 10. Deterministic
+controllers on deterministic scenarios run once; stochastic ones over several
+evaluation seeds (at least 10 by default), reported as a mean with a 95%
+bootstrap confidence interval. A controller that deadlocks the cell scores what
+it finished in the window; one that keeps choosing invalid actions is stopped
+after ``max_invalid`` of them in a row and scored the same way.
+
+A controller is any object with ``reset(seed)`` and ``act(observation, info)``
+(SPEC section 7); ``stochastic = True`` on it asks for several seeds.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import asdict, dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from scipy import stats
+
+from .env import ModularProductionEnv
+from .scenario import Scenario, resolve_scenario
+
+__all__ = ["Controller", "EvalResult", "RunResult", "WARMUP_S", "HORIZON_S", "confidence_interval", "evaluate", "run_once"]
+
+WARMUP_S = 3600
+HORIZON_S = 39600
+WINDOW_H = (HORIZON_S - WARMUP_S) / 3600
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """The controller protocol (SPEC section 7)."""
+
+    def reset(self, seed: int | None) -> None: ...
+
+    def act(self, observation: np.ndarray, info: dict[str, Any]) -> int: ...
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """One evaluation run from the empty cell."""
+
+    seed: int | None
+    pph: float
+    products: int  # dropped at the sink inside the window
+    total_products: int  # dropped at the sink over the whole run
+    sim_time: int  # simulated seconds at the end of the run
+    actions: int
+    invalid_actions: int
+    deadlock: bool
+    deadlock_time: int | None
+    stopped_invalid: bool  # stopped after max_invalid invalid actions in a row
+    trace: tuple[tuple[int, int, int], ...] | None = None  # (time, agv, action), when asked for
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    """A controller's score on a scenario: PPH, its interval, and what happened."""
+
+    scenario: str
+    controller: str
+    pph: float
+    pph_ci95: tuple[float, float] | None  # None when one deterministic run
+    seeds: tuple[int | None, ...]
+    runs: tuple[RunResult, ...] = field(repr=False)
+    wall_s: float = 0.0
+
+    @property
+    def deadlock(self) -> bool:
+        return any(r.deadlock for r in self.runs)
+
+    @property
+    def deadlock_times(self) -> list[int]:
+        return [r.deadlock_time for r in self.runs if r.deadlock]
+
+    @property
+    def products(self) -> float:
+        return float(np.mean([r.products for r in self.runs]))
+
+    @property
+    def sim_time(self) -> float:
+        return float(np.mean([r.sim_time for r in self.runs]))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "scenario": self.scenario,
+            "controller": self.controller,
+            "pph": self.pph,
+            "pph_ci95": list(self.pph_ci95) if self.pph_ci95 is not None else None,
+            "seeds": list(self.seeds),
+            "per_seed_pph": [r.pph for r in self.runs],
+            "products": self.products,
+            "sim_time": self.sim_time,
+            "deadlock": self.deadlock,
+            "deadlock_times": self.deadlock_times,
+            "invalid_actions": sum(r.invalid_actions for r in self.runs),
+            "stopped_invalid": any(r.stopped_invalid for r in self.runs),
+            "wall_s": self.wall_s,
+            "runs": [{k: v for k, v in asdict(r).items() if k != "trace"} for r in self.runs],
+        }
+
+
+def confidence_interval(values: list[float] | np.ndarray, level: float = 0.95, seed: int = 0) -> tuple[float, float]:
+    """A bootstrap interval of the mean (``scipy.stats.bootstrap``, BCa); a point when all values agree."""
+    x = np.asarray(values, dtype=float)
+    if len(x) == 0:
+        raise ValueError("no values")
+    if np.all(x == x[0]):
+        return (float(x[0]), float(x[0]))
+    if len(x) < 3:
+        return (float(x.min()), float(x.max()))
+    res = stats.bootstrap((x,), np.mean, confidence_level=level, n_resamples=9999, method="BCa", random_state=seed)
+    lo, hi = res.confidence_interval
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        res = stats.bootstrap((x,), np.mean, confidence_level=level, n_resamples=9999, method="percentile", random_state=seed)
+        lo, hi = res.confidence_interval
+    return (float(lo), float(hi))
+
+
+def run_once(
+    controller: Controller,
+    env: ModularProductionEnv,
+    seed: int | None = None,
+    warmup_s: int = WARMUP_S,
+    horizon_s: int = HORIZON_S,
+    max_invalid: int = 1000,
+    trace: bool = False,
+) -> RunResult:
+    """One run of SPEC section 4 from the empty cell; drops counted in ``[warmup_s, horizon_s)``."""
+    controller.reset(seed)
+    obs, info = env.reset(seed=seed)
+    cell = env.cell
+    cell.record_drops = True
+    actions = invalid = in_a_row = 0
+    stopped = False
+    steps: list[tuple[int, int, int]] = []
+    while cell.time < horizon_s and not cell.deadlock:
+        a = int(controller.act(obs, info))
+        if trace:
+            steps.append((cell.time, cell.requesting, a))
+        obs, _, terminated, _, info = env.step(a)
+        actions += 1
+        if info["valid"]:
+            in_a_row = 0
+        else:
+            invalid += 1
+            in_a_row += 1
+            if in_a_row >= max_invalid:
+                stopped = True
+                break
+        if terminated:
+            break
+    drops = cell.drop_times
+    in_window = sum(1 for t in drops if warmup_s <= t < horizon_s)
+    cell.record_drops = False
+    return RunResult(
+        seed=seed,
+        pph=round(in_window / ((horizon_s - warmup_s) / 3600), 6),
+        products=in_window,
+        total_products=cell.finished,
+        sim_time=cell.time,
+        actions=actions,
+        invalid_actions=invalid,
+        deadlock=cell.deadlock,
+        deadlock_time=cell.time if cell.deadlock else None,
+        stopped_invalid=stopped,
+        trace=tuple(steps) if trace else None,
+    )
+
+
+def evaluate(
+    controller: Controller,
+    scenario: str | Scenario,
+    seeds: int | list[int] | None = None,
+    *,
+    name: str | None = None,
+    warmup_s: int = WARMUP_S,
+    horizon_s: int = HORIZON_S,
+    max_invalid: int = 1000,
+    env_kwargs: dict[str, Any] | None = None,
+    trace: bool = False,
+) -> EvalResult:
+    """Score ``controller`` on ``scenario`` (SPEC section 4).
+
+    ``seeds``: a list of evaluation seeds, a count (seeds 0..n-1), or None: one run
+    when both controller and scenario are deterministic, else 10 seeds.
+    """
+    sc = resolve_scenario(scenario)
+    stochastic = bool(getattr(controller, "stochastic", False)) or not sc.deterministic
+    if seeds is None:
+        seed_list: list[int | None] = list(range(10)) if stochastic else [0]
+    elif isinstance(seeds, int):
+        seed_list = list(range(seeds))
+    else:
+        seed_list = list(seeds)
+    env = ModularProductionEnv(sc, **(env_kwargs or {}))
+    t0 = _time.perf_counter()
+    runs = tuple(run_once(controller, env, s, warmup_s, horizon_s, max_invalid, trace) for s in seed_list)
+    wall = _time.perf_counter() - t0
+    values = [r.pph for r in runs]
+    ci = confidence_interval(values) if len(runs) > 1 else None
+    label = name or getattr(controller, "name", None) or type(controller).__name__
+    return EvalResult(sc.name, label, float(np.mean(values)), ci, tuple(seed_list), runs, wall)

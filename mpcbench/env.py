@@ -1,0 +1,223 @@
+"""The Gymnasium environment of a modular production cell (SPEC sections 2 and 3)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from .scenario import Scenario, resolve_scenario
+from .sim import Cell
+
+__all__ = ["ENV_ID", "ModularProductionEnv"]
+
+ENV_ID = "mpcbench/ModularProduction-v0"
+
+
+class ModularProductionEnv(gym.Env):
+    """Control the AGVs of a modular production cell (Mayer et al. 2021).
+
+    ## Description
+    A source releases products on workpiece carriers (WPC); AGVs carry them between
+    workstations (inbound buffer IB, processing slot, outbound buffer OB) and to a
+    sink. Whenever an AGV asks for an action, the agent chooses its next
+    destination. The cell is simulated by :class:`mpcbench.sim.Cell`, the one
+    simulator of the suite; this class only encodes what the agent sees and earns.
+
+    ## Action Space
+    ``Discrete(2 * n_machines + 2)``: the destination, in location order
+    ``source, M1.IB, M1.OB, ..., Mn.IB, Mn.OB, sink`` (paper Eq. 14). Going to the
+    source or an OB is a pickup (an empty AGV), going to an IB or the sink is a
+    drop (a loaded AGV). Which actions are valid is in the observation, in
+    ``info["action_mask"]`` and in :meth:`action_masks` (int8, 1 = valid).
+
+    ## Observation Space
+    ``Box(0, high, (n,), float32)``. For the paper cell (2 machines, 1 AGV), the
+    20 values of the paper's Fig. 4, in this order:
+
+    | index | value | meaning |
+    |-------|-------|---------|
+    | 0     | ss    | WPCs waiting at the source |
+    | 1-3   | ib_1, p_1, ob_1 | M1: products in IB, 1 if the slot holds a product, products in OB |
+    | 4-6   | ib_2, p_2, ob_2 | M2: the same |
+    | 7     | vo    | 1 if the AGV carries a product |
+    | 8-13  | vp_1..vp_6 | the AGV's location, one-hot over the 6 locations (a moving AGV: its destination) |
+    | 14-19 | va_1..va_6 | valid-action bits for the requesting AGV |
+
+    Larger cells grow the same blocks: ``ss``; ``(ib, p, ob)`` per machine;
+    ``(vo, vp one-hot)`` per AGV; the valid-action bits; with several AGVs a
+    one-hot of the requesting AGV. Counts are physical (claims are not shown).
+    Options append, after these: ``extra_features`` (per machine the remaining
+    processing seconds of its slot; per AGV the index + 1 of the carried
+    product's next operation, 0 when empty) and ``machine_up`` (1 per machine
+    when it is not broken down).
+
+    ## Rewards
+    Paper Eq. 24, per step: ``-elapsed + r_bonus`` per product dropped at the sink
+    during the step; ``r_punish`` for an invalid action; ``-elapsed`` otherwise.
+    ``elapsed`` is the simulated time from this request to the next request of any
+    AGV (waits included).
+
+    ## Starting State
+    The empty cell: all WPCs at the source, every AGV empty at ``agv_start``,
+    t = 0; the first observation is AGV 0's request. Deterministic scenarios
+    have no randomness; stochastic ones (``[dynamics]``) draw from
+    ``self.np_random``, seeded by ``reset(seed=...)``.
+
+    ## Episode End
+    A continuing task: it terminates only when the cell deadlocks (no AGV can
+    ever act again; ``info["deadlock"]`` is True and the mask is all zero) and is
+    truncated only after ``max_steps`` steps, when that is set. An invalid
+    action changes nothing, takes no time and the same request is asked again.
+
+    ## Arguments
+    * ``scenario``: a bundled scenario name (``"paper-set-1"``), a path to a
+      TOML file, or a :class:`~mpcbench.scenario.Scenario`.
+    * ``r_bonus`` (default 30), ``r_punish`` (default -100): paper Table 3.
+    * ``max_steps``: truncate after that many steps (None: never).
+    * ``extra_features``, ``machine_up``: the optional observation blocks above.
+    * ``render_mode``: ``"ansi"`` for a text picture of the cell.
+
+    ## Info
+    ``time`` (simulated s), ``elapsed`` (s of this step), ``finished`` (products
+    dropped at the sink so far), ``valid`` (was the action valid), ``action_mask``
+    (int8), ``deadlock``, ``requesting_agv``, ``view`` (a read-only
+    :class:`~mpcbench.sim.CellView` of the cell, for rule-based controllers).
+    """
+
+    metadata = {"render_modes": ["ansi"], "render_fps": 4}
+
+    def __init__(
+        self,
+        scenario: str | Scenario = "paper-set-1",
+        r_bonus: float = 30.0,
+        r_punish: float = -100.0,
+        max_steps: int | None = None,
+        extra_features: bool = False,
+        machine_up: bool = False,
+        render_mode: str | None = None,
+    ) -> None:
+        self.scenario = sc = resolve_scenario(scenario)
+        self.r_bonus = float(r_bonus)
+        self.r_punish = float(r_punish)
+        self.max_steps = max_steps
+        self.extra_features = extra_features
+        self.machine_up = machine_up
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
+        self.render_mode = render_mode
+        self.n_loc = n_loc = sc.n_locations
+        self.n_agv = sc.n_agv
+        high = [sc.n_wpc]
+        for m in sc.machines:
+            high += [m.n_buf, 1, m.n_buf]
+        high += ([1] * (1 + n_loc)) * sc.n_agv
+        self._mask_slice = slice(len(high), len(high) + n_loc)
+        high += [1] * n_loc
+        if sc.n_agv > 1:
+            high += [1] * sc.n_agv
+        if extra_features:
+            max_op = max(op.time for p in sc.products for op in p.ops)
+            max_ops = max(len(p.ops) for p in sc.products)
+            high += [max(1, max_op)] * sc.n_machines + [max_ops + 1] * sc.n_agv
+        if machine_up:
+            high += [1] * sc.n_machines
+        self.observation_space = spaces.Box(0.0, np.array(high, dtype=np.float32), dtype=np.float32)
+        self.action_space = spaces.Discrete(n_loc)
+        self.cell = Cell(sc)
+        self._zeros = [0] * n_loc
+        self._steps = 0
+        self._mask_arr = np.zeros(n_loc, dtype=np.int8)
+
+    # -- observation -----------------------------------------------------------
+    def _observe(self) -> np.ndarray:
+        cell = self.cell
+        vals = [cell.source_free]
+        for m in cell.machines:
+            vals += (len(m.ib), m.slot is not None, len(m.ob))
+        for agv in cell.agvs:
+            oh = self._zeros.copy()
+            oh[agv.loc] = 1
+            vals.append(agv.load is not None)
+            vals += oh
+        vals += cell.mask
+        if self.n_agv > 1:
+            req = [0] * self.n_agv
+            if cell.requesting is not None:
+                req[cell.requesting] = 1
+            vals += req
+        if self.extra_features:
+            t = cell.time
+            vals += [m.finish - t if m.finish >= 0 else 0 for m in cell.machines]
+            vals += [0 if a.load is None else a.load.done + 1 for a in cell.agvs]
+        if self.machine_up:
+            vals += [m.up for m in cell.machines]
+        return np.array(vals, dtype=np.float32)
+
+    def _info(self, elapsed: int, valid: bool) -> dict[str, Any]:
+        cell = self.cell
+        mask = np.array(cell.mask, dtype=np.int8)
+        self._mask_arr = mask
+        return {
+            "time": cell.time,
+            "elapsed": elapsed,
+            "finished": cell.finished,
+            "valid": valid,
+            "action_mask": mask,
+            "deadlock": cell.deadlock,
+            "requesting_agv": cell.requesting,
+            "view": cell.view,
+        }
+
+    # -- Gymnasium API ---------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self.cell.reset(rng=self.np_random)
+        self._steps = 0
+        return self._observe(), self._info(0, True)
+
+    def step(self, action):
+        cell = self.cell
+        if cell.requesting is None:
+            raise RuntimeError("the cell is deadlocked (the episode terminated): call reset()")
+        a = int(action)
+        if 0 <= a < self.n_loc and cell.mask[a]:
+            elapsed, dropped = cell.step(a)
+            reward = self.r_bonus * dropped - elapsed
+            valid = True
+        else:
+            elapsed, reward, valid = 0, self.r_punish, False
+        self._steps += 1
+        truncated = self.max_steps is not None and self._steps >= self.max_steps
+        return self._observe(), float(reward), cell.deadlock, truncated, self._info(elapsed, valid)
+
+    def action_masks(self) -> np.ndarray:
+        """The valid-action mask of the requesting AGV (int8), as sb3-contrib expects."""
+        return self._mask_arr.copy()
+
+    def render(self) -> str | None:
+        if self.render_mode != "ansi":
+            return None
+        return render_text(self.cell)
+
+
+def render_text(cell: Cell) -> str:
+    """A text picture of the cell: source, each machine's IB | slot | OB, the AGVs."""
+    sc = cell.scenario
+    names = sc.locations
+    lines = [f"t = {cell.time} s   finished = {cell.finished}   source: {cell.source_free} WPC"]
+    for spec, m in zip(sc.machines, cell.machines, strict=True):
+        slot = "X" if m.blocked else ("#" if m.slot is not None else ".")
+        ib = "o" * len(m.ib) + "." * (m.n_buf - len(m.ib))
+        ob = "o" * len(m.ob) + "." * (m.n_buf - len(m.ob))
+        down = "" if m.up else "  (down)"
+        lines.append(f"{spec.name:>6}: [{ib}] [{slot}] [{ob}]{down}")
+    for i, a in enumerate(cell.agvs):
+        state = ("asks" if cell.requesting == i else "waits") if cell.want[i] else "moves to"
+        load = "loaded" if a.load is not None else "empty"
+        lines.append(f"  AGV{i}: {load}, {state} {names[a.loc]}")
+    if cell.deadlock:
+        lines.append("  DEADLOCK")
+    return "\n".join(lines)
