@@ -1,0 +1,83 @@
+"""Controllers by name: the built-in rules, the optimum's replay, learned agents, user agents.
+
+:func:`make_controller` turns a controller spec into a controller of the suite's
+protocol (``reset(seed)``, ``act(observation, info) -> int``) for one scenario:
+
+* a built-in name: ``fifo``, ``bottleneck-first``, ``nearest``, ``longest-queue``,
+  ``random``, ``cyclic-optimum``;
+* ``ppo:PATH`` or ``ppo-paper:PATH``: a trained checkpoint;
+* ``package.module:callable``: a user's factory, called as ``callable(scenario)``
+  (or with no argument when it takes none).
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+from collections.abc import Callable
+from typing import Any
+
+from .scenario import Scenario
+
+__all__ = ["BUILTIN", "CLASSICAL", "LEARNED", "load_factory", "make_controller"]
+
+# name -> "module:attribute" of a factory taking the scenario (imported lazily)
+BUILTIN: dict[str, str] = {
+    "fifo": "baselines.rules:FifoController",
+    "bottleneck-first": "baselines.rules:BottleneckFirstController",
+    "nearest": "baselines.rules:NearestController",
+    "longest-queue": "baselines.rules:LongestQueueController",
+    "random": "baselines.rules:RandomController",
+    "cyclic-optimum": "baselines.optimum:CyclicOptimumController",
+}
+CLASSICAL = ("fifo", "bottleneck-first", "nearest", "longest-queue", "random")
+LEARNED = ("ppo", "ppo-paper")
+
+
+def load_factory(ref: str) -> Callable[..., Any]:
+    """Import ``package.module:callable``; a clear error when it is not there."""
+    if ":" not in ref:
+        raise ValueError(f"{ref!r}: expected a built-in controller ({', '.join(BUILTIN)}) or package.module:callable")
+    mod, _, attr = ref.partition(":")
+    try:
+        module = importlib.import_module(mod)
+    except ImportError as e:
+        raise ValueError(f"{ref!r}: cannot import module {mod!r} ({e})") from None
+    obj = module
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            raise ValueError(f"{ref!r}: module {mod!r} has no attribute {attr!r}")
+        obj = getattr(obj, part)
+    if not callable(obj):
+        raise ValueError(f"{ref!r}: {attr!r} is not callable")
+    return obj
+
+
+def _call_factory(factory: Callable[..., Any], scenario: Scenario) -> Any:
+    try:
+        params = inspect.signature(factory).parameters
+    except (TypeError, ValueError):
+        params = {"scenario": None}
+    required = [p for p in params.values() if p.default is inspect.Parameter.empty and p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    return factory(scenario) if params and (required or "scenario" in params) else factory()
+
+
+def make_controller(spec: str, scenario: Scenario, **kwargs: Any) -> Any:
+    """A controller for ``scenario`` from a spec (see the module docstring)."""
+    if spec in BUILTIN:
+        factory = load_factory(BUILTIN[spec])
+        return factory(scenario, **kwargs)
+    head, sep, tail = spec.partition(":")
+    if sep and head in LEARNED:
+        from .agents import load_agent
+
+        return load_agent(tail, scenario, kind=head, **kwargs)
+    if sep:
+        controller = _call_factory(load_factory(spec), scenario)
+        for method in ("reset", "act"):
+            if not callable(getattr(controller, method, None)):
+                raise ValueError(f"{spec!r} returned {type(controller).__name__}, which has no {method}() method")
+        return controller
+    raise ValueError(
+        f"unknown controller {spec!r}: expected one of {', '.join(BUILTIN)}, ppo:PATH, ppo-paper:PATH or package.module:callable"
+    )
