@@ -14,6 +14,7 @@ from .sim import Cell
 __all__ = ["ENV_ID", "ModularProductionEnv"]
 
 ENV_ID = "mpcbench/ModularProduction-v0"
+_CACHE_MAX = 200_000  # distinct observations kept before the memo is cleared
 
 
 class ModularProductionEnv(gym.Env):
@@ -130,6 +131,8 @@ class ModularProductionEnv(gym.Env):
         self._zeros = [0] * n_loc
         self._steps = 0
         self._mask_arr = np.zeros(n_loc, dtype=np.int8)
+        self._obs_cache: dict[tuple, np.ndarray] = {}
+        self._mask_cache: dict[tuple, np.ndarray] = {}
 
     # -- observation -----------------------------------------------------------
     def _observe(self) -> np.ndarray:
@@ -154,11 +157,22 @@ class ModularProductionEnv(gym.Env):
             vals += [0 if a.load is None else a.load.done + 1 for a in cell.agvs]
         if self.machine_up:
             vals += [m.up for m in cell.machines]
-        return np.array(vals, dtype=np.float32)
+        key = tuple(vals)
+        obs = self._obs_cache.get(key)
+        if obs is None:
+            # memoised: cells revisit few distinct observations; a copy of the cached array is cheaper than a new one
+            if len(self._obs_cache) >= _CACHE_MAX:
+                self._obs_cache.clear()
+            obs = self._obs_cache[key] = np.array(vals, dtype=np.float32)
+        return obs.copy()
 
     def _info(self, elapsed: int, valid: bool) -> dict[str, Any]:
         cell = self.cell
-        mask = np.array(cell.mask, dtype=np.int8)
+        key = tuple(cell.mask)
+        mask = self._mask_cache.get(key)
+        if mask is None:
+            mask = self._mask_cache[key] = np.array(key, dtype=np.int8)
+        mask = mask.copy()
         self._mask_arr = mask
         return {
             "time": cell.time,

@@ -14,37 +14,41 @@ __all__ = ["EventQueue"]
 
 
 class EventQueue:
-    """Min-heap of events; ``pop`` returns ``(time, priority, key, payload)``."""
+    """Min-heap of events; ``pop`` returns ``(time, priority, key, payload)``.
 
-    __slots__ = ("_heap", "_seq")
+    ``heap`` holds ``(time, priority, key, sequence, payload)`` tuples; a hot loop
+    may pop it with ``heapq.heappop`` directly (the order is the tuple order).
+    """
+
+    __slots__ = ("heap", "_seq")
 
     def __init__(self) -> None:
-        self._heap: list[tuple[int, int, int, int, Any]] = []
+        self.heap: list[tuple[int, int, int, int, Any]] = []
         self._seq = 0
 
     def push(self, time: int, priority: int, key: int, payload: Any) -> None:
         self._seq += 1
-        heapq.heappush(self._heap, (time, priority, key, self._seq, payload))
+        heapq.heappush(self.heap, (time, priority, key, self._seq, payload))
 
     def pop(self) -> tuple[int, int, int, Any]:
-        t, pr, k, _, payload = heapq.heappop(self._heap)
+        t, pr, k, _, payload = heapq.heappop(self.heap)
         return t, pr, k, payload
 
     def peek_time(self) -> int | None:
-        return self._heap[0][0] if self._heap else None
+        return self.heap[0][0] if self.heap else None
 
     def __len__(self) -> int:
-        return len(self._heap)
+        return len(self.heap)
 
     def __bool__(self) -> bool:
-        return bool(self._heap)
+        return bool(self.heap)
 
     def items(self) -> list[tuple[int, int, int, Any]]:
         """The pending events in pop order (for state keys and views)."""
-        return [(t, p, k, x) for t, p, k, _, x in sorted(self._heap)]
+        return [(t, p, k, x) for t, p, k, _, x in sorted(self.heap)]
 
     def copy(self) -> EventQueue:
         q = EventQueue.__new__(EventQueue)
-        q._heap = list(self._heap)
+        q.heap = list(self.heap)
         q._seq = self._seq
         return q

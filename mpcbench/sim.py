@@ -33,6 +33,7 @@ all randomness (stochastic dynamics only) comes from the generator it is given.
 from __future__ import annotations
 
 from collections import deque
+from heapq import heappop
 from typing import NamedTuple
 
 import numpy as np
@@ -400,35 +401,37 @@ class Cell:
     def _next_request(self) -> None:
         want = self.want
         n = self.n_agv
-        events = self.events
+        heap = self.events.heap  # popped inline: this loop is the simulator's hot path
         while True:
-            while self._round < n:
-                a = self._round
-                self._round += 1
+            r = self._round
+            while r < n:
+                a = r
+                r += 1
                 if want[a]:
                     mask = self.mask_for(a)
                     if 1 in mask:
+                        self._round = r
                         self.requesting = a
                         self.mask = mask
                         return
-            if not events:
+            if not heap:
+                self._round = r
                 self.deadlock = True
                 self.requesting = None
                 self.mask = [0] * self.n_loc
                 return
-            t = events.peek_time()
+            t = heap[0][0]
             self.time = t
-            while events and events.peek_time() == t:
-                _, pr, key, kind = events.pop()
-                if pr == _MACHINE:
-                    if kind == _FINISH:
-                        self._finish(key)
-                    elif kind == _FAIL:
-                        self._fail(key)
-                    else:
-                        self._repair(key)
-                else:
+            while heap and heap[0][0] == t:
+                _, pr, key, _, kind = heappop(heap)
+                if pr == _AGV:
                     self._agv_event(key, kind)
+                elif kind == _FINISH:
+                    self._finish(key)
+                elif kind == _FAIL:
+                    self._fail(key)
+                else:
+                    self._repair(key)
             self._round = 0
 
     def _start(self, k: int, m: _Machine) -> None:
