@@ -1,0 +1,144 @@
+"""The Gymnasium environment: observation of paper Fig. 4, masks, reward of Eq. 24, API."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import mpcbench
+from mpcbench.env import ModularProductionEnv
+from mpcbench.scenario import BUNDLED_DIR, bundled_names
+
+INFO_KEYS = {"time", "elapsed", "finished", "valid", "action_mask", "deadlock", "requesting_agv", "view"}
+SRC, M1IB, M1OB, M2IB, M2OB, SINK = range(6)
+
+
+@pytest.mark.parametrize("name", bundled_names())
+def test_check_env_on_every_bundled_scenario(name: str) -> None:
+    env = gym.make(mpcbench.ENV_ID, scenario=name)
+    check_env(env.unwrapped, skip_render_check=False)
+
+
+def test_reset_observation_is_fig4_layout() -> None:
+    env = ModularProductionEnv("paper-set-1")
+    obs, info = env.reset(seed=0)
+    assert obs.dtype == np.float32 and obs.shape == (20,)
+    # ss = 10 WPCs; machines empty; AGV empty at the source; only `source` is valid
+    expected = [10, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0]
+    assert obs.tolist() == expected
+    assert set(info) >= INFO_KEYS
+    assert info["time"] == 0 and info["elapsed"] == 0 and info["requesting_agv"] == 0
+
+
+def test_first_steps_observation_reward_and_info() -> None:
+    env = ModularProductionEnv("paper-set-1")
+    env.reset(seed=0)
+    # source -> source takes 0 s; the AGV is loaded at the source (9 WPCs left), only M1.IB valid
+    obs, r, term, trunc, info = env.step(SRC)
+    assert obs.tolist() == [9, 0, 0, 0, 0, 0, 0, 1, 1, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0]
+    assert r == 0.0 and info["elapsed"] == 0 and not term and not trunc
+    # to M1.IB (10 s): the product starts at once (p_1 = 1); the empty AGV may fetch more or wait at M1.OB
+    obs, r, term, trunc, info = env.step(M1IB)
+    assert obs.tolist() == [9, 0, 1, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 1, 0, 0, 0]
+    assert r == -10.0 and info["time"] == 10 and info["valid"]
+    # M1.OB: 1 s of travel, then the wait at the parking until t = 10 + 50 = 60 -> elapsed 50
+    obs, r, _, _, info = env.step(M1OB)
+    assert info["elapsed"] == 50 and r == -50.0 and info["time"] == 60
+    assert obs[7] == 1 and obs[10] == 1  # loaded, at M1.OB
+    np.testing.assert_array_equal(info["action_mask"], [0, 0, 0, 1, 0, 0])
+    np.testing.assert_array_equal(env.action_masks(), info["action_mask"])
+    np.testing.assert_array_equal(obs[14:], info["action_mask"])
+
+
+def test_sink_step_earns_bonus() -> None:
+    env = ModularProductionEnv("paper-set-1", r_bonus=30.0)
+    env.reset()
+    for a in (SRC, M1IB, M1OB, M2IB, M2OB):
+        env.step(a)
+    t = env.cell.time
+    _, r, _, _, info = env.step(SINK)
+    assert info["elapsed"] == 9  # M2.OB -> sink, Table 2
+    assert r == -9 + 30 and info["finished"] == 1 and info["time"] == t + 9
+
+
+def test_invalid_action_is_punished_and_changes_nothing() -> None:
+    env = ModularProductionEnv("paper-set-1", r_punish=-100.0)
+    obs0, info0 = env.reset()
+    obs, r, term, trunc, info = env.step(SINK)
+    assert r == -100.0 and not info["valid"] and info["elapsed"] == 0 and info["time"] == 0
+    np.testing.assert_array_equal(obs, obs0)
+    _, r, _, _, info = env.step(SRC)
+    assert info["valid"]
+
+
+def test_max_steps_truncates_and_nothing_else_ends_a_live_cell() -> None:
+    env = ModularProductionEnv("paper-set-1", max_steps=5)
+    env.reset()
+    flags = [env.step(int(np.flatnonzero(env.action_masks())[0]))[3] for _ in range(5)]
+    assert flags == [False, False, False, False, True]
+
+
+def test_deadlock_terminates_with_zero_mask() -> None:
+    # paper set 3 (M1, M2, M1, M2): random valid play deadlocks it (SPEC section 2)
+    env = ModularProductionEnv("paper-set-3")
+    env.reset(seed=1)
+    rng = np.random.default_rng(1)
+    for _ in range(5000):
+        a = int(rng.choice(np.flatnonzero(env.action_masks())))
+        obs, _, term, _, info = env.step(a)
+        if term:
+            break
+    assert term and info["deadlock"]
+    assert not info["action_mask"].any() and not obs[14:].any()
+    assert info["requesting_agv"] is None
+    with pytest.raises(RuntimeError):
+        env.step(0)
+
+
+def test_scenario_by_path_and_by_name_agree() -> None:
+    a = ModularProductionEnv(str(BUNDLED_DIR / "paper-set-4.toml"))
+    b = ModularProductionEnv("paper-set-4")
+    assert a.scenario == b.scenario
+    assert a.observation_space == b.observation_space
+
+
+def test_extra_features_are_opt_in() -> None:
+    plain = ModularProductionEnv("paper-set-1")
+    extra = ModularProductionEnv("paper-set-1", extra_features=True)
+    assert plain.observation_space.shape == (20,)
+    assert extra.observation_space.shape == (20 + 2 + 1,)  # remaining time per machine, next op per AGV
+    extra.reset()
+    extra.step(SRC)
+    obs, *_ = extra.step(M1IB)
+    assert obs[20] == 50 and obs[21] == 0  # M1 has 50 s left; M2 idle
+    assert obs[22] == 0  # the AGV is empty
+
+
+def test_several_agvs_add_requesting_one_hot() -> None:
+    name = "line-4m-2agv"
+    if name not in bundled_names():
+        pytest.skip("the 4-machine cell is not bundled")
+    env = ModularProductionEnv(name)
+    sc = env.scenario
+    n_loc = sc.n_locations
+    assert env.observation_space.shape == (1 + 3 * sc.n_machines + sc.n_agv * (1 + n_loc) + n_loc + sc.n_agv,)
+    obs, info = env.reset()
+    assert obs[-sc.n_agv + info["requesting_agv"]] == 1 and obs[-sc.n_agv :].sum() == 1
+
+
+def test_simulator_imports_neither_gymnasium_nor_torch() -> None:
+    root = Path(mpcbench.__file__).parent
+    for module in ("sim.py", "events.py", "scenario.py"):
+        tree = ast.parse((root / module).read_text())
+        names = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                names |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                names.add(node.module.split(".")[0])
+        assert not names & {"gymnasium", "gym", "torch"}, module
