@@ -157,6 +157,7 @@ def write_json_atomic(path: str | os.PathLike[str], obj: Any, *, indent: int | N
     fd, tmp = tempfile.mkstemp(prefix=p.name + _TMP_MARK, dir=p.parent)
     try:
         with os.fdopen(fd, "wb") as f:
+            os.fchmod(f.fileno(), 0o644)  # mkstemp makes 0600; records are for everyone to read
             f.write(data)
             f.flush()
             os.fsync(f.fileno())

@@ -189,7 +189,13 @@ def versions() -> dict[str, str]:
 
     from .. import __version__
 
-    return {"mpcbench": __version__, "torch": torch.__version__, "numpy": np.__version__, "python": sys.version.split()[0], "platform": platform.platform()}
+    return {
+        "mpcbench": __version__,
+        "torch": torch.__version__,
+        "numpy": np.__version__,
+        "python": sys.version.split()[0],
+        "platform": platform.platform(),
+    }
 
 
 def scenario_info(sc: Scenario, n_obs: int, n_actions: int) -> dict[str, Any]:
@@ -234,7 +240,9 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     return ck
 
 
-def policy_from_checkpoint(ck: dict[str, Any], scenario: Scenario | str | None = None, strict: bool = False) -> NumpyPolicy:
+def policy_from_checkpoint(
+    ck: dict[str, Any], scenario: Scenario | str | None = None, strict: bool = False
+) -> NumpyPolicy:
     """The numpy policy of a checkpoint; checks that it fits the scenario's observation and action sizes."""
     if scenario is not None:
         sc = resolve_scenario(scenario)
@@ -247,7 +255,9 @@ def policy_from_checkpoint(ck: dict[str, Any], scenario: Scenario | str | None =
                 f"does not fit {sc.name} ({n_obs}, {n_act})"
             )
         if strict and info["hash"] != sc.content_hash:
-            raise ValueError(f"checkpoint trained on {info['name']} ({info['hash']}), not {sc.name} ({sc.content_hash})")
+            raise ValueError(
+                f"checkpoint trained on {info['name']} ({info['hash']}), not {sc.name} ({sc.content_hash})"
+            )
     return NumpyPolicy(ck["policy"], ck.get("activation", "relu"), ck.get("obs_scale"))
 
 
@@ -265,9 +275,10 @@ class TrainResult:
     episodes: int  # updates (paper: episodes)
     wall_s: float  # training wall time including evaluations
     train_s: float  # training wall time without the periodic evaluations
+    cpu_s: float  # training CPU time of this process without the evaluations (robust on a loaded machine)
     converged: bool  # the paper's convergence criterion was met (ppo-paper only)
     invalid_rate: float  # invalid actions / actions over the last update
-    evals: list[tuple[int, float]] = field(default_factory=list)  # (actions, greedy PPH)
+    evals: list[tuple[int, float, float]] = field(default_factory=list)  # (actions, greedy PPH, training CPU s)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -280,12 +291,14 @@ class TrainLog:
 
     Per environment (``curve_env{i}.csv``), one row per update: episode, actions (all environments so far),
     the trajectory's reward, its invalid actions, products dropped and deadlocks. ``evals.csv``: actions,
-    episode, greedy PPH.
+    episode, greedy PPH, training CPU seconds so far.
     """
 
     CURVE_FIELDS = ("episode", "actions", "reward", "steps", "invalid", "products", "deadlocks")
 
-    def __init__(self, out: Path | None, n_envs: int, total: int, progress: bool, resume: bool = False, initial: int = 0):
+    def __init__(
+        self, out: Path | None, n_envs: int, total: int, progress: bool, resume: bool = False, initial: int = 0
+    ):
         self.out = out
         self.files: list[Any] = []
         self.writers: list[Any] = []
@@ -306,23 +319,39 @@ class TrainLog:
             self.eval_file = open(p, "w" if new else "a", newline="")  # noqa: SIM115
             self.eval_writer = csv.writer(self.eval_file)
             if new:
-                self.eval_writer.writerow(("actions", "episode", "pph"))
+                self.eval_writer.writerow(("actions", "episode", "pph", "train_cpu_s"))
+            p = out / "updates.csv"
+            self.stats_new = not (resume and p.exists())
+            self.stats_file = open(p, "w" if self.stats_new else "a", newline="")  # noqa: SIM115
+            self.stats_writer: Any = None
         self.bar = None
         if progress:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total, initial=initial, unit="ep", dynamic_ncols=True, disable=not sys.stderr.isatty())
+            self.bar = tqdm(
+                total=total, initial=initial, unit="ep", dynamic_ncols=True, disable=not sys.stderr.isatty()
+            )
         self.pph: float | None = None
 
     def curve(self, episode: int, actions: int, rows: Sequence[Sequence[float]]) -> None:
         for w, row in zip(self.writers, rows, strict=False):
             w.writerow((episode, actions, *row))
 
-    def evaluation(self, actions: int, episode: int, pph: float) -> None:
+    def evaluation(self, actions: int, episode: int, pph: float, cpu_s: float) -> None:
         self.pph = pph
         if self.out is not None:
-            self.eval_writer.writerow((actions, episode, pph))
+            self.eval_writer.writerow((actions, episode, pph, round(cpu_s, 3)))
             self.eval_file.flush()
+
+    def stats(self, row: dict[str, float]) -> None:
+        """One row of per-update diagnostics (losses, entropy, approx-KL, ...) in ``updates.csv``."""
+        if self.out is None:
+            return
+        if self.stats_writer is None:
+            self.stats_writer = csv.DictWriter(self.stats_file, fieldnames=list(row))
+            if self.stats_new:
+                self.stats_writer.writeheader()
+        self.stats_writer.writerow(row)
 
     def tick(self, n: int, mean_reward: float, invalid_rate: float) -> None:
         if self.bar is not None:
@@ -335,6 +364,7 @@ class TrainLog:
             f.close()
         if self.out is not None:
             self.eval_file.close()
+            self.stats_file.close()
         if self.bar is not None:
             self.bar.close()
 

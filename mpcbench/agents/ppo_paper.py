@@ -128,6 +128,7 @@ def train(
 ) -> TrainResult:
     """Train the paper's PPO on ``scenario``; write ``out/checkpoint.pt`` and the learning curves when ``out``."""
     t_start = time.perf_counter()
+    c_start = time.process_time()
     torch.set_num_threads(1)
     ck = load_checkpoint(resume) if resume is not None else None
     if ck is not None:
@@ -151,8 +152,8 @@ def train(
 
     episode = actions = 0
     scores: list[float] = []
-    evals: list[tuple[int, float]] = []
-    eval_s = 0.0
+    evals: list[tuple[int, float, float]] = []
+    eval_s = eval_cpu = 0.0
     is_converged = False
     if ck is not None:  # resume exactly where the checkpoint stopped
         net.load_state_dict(ck["state_dict"])
@@ -164,7 +165,9 @@ def train(
         episode, actions, scores, evals = p["episode"], p["actions"], list(p["scores"]), [tuple(e) for e in p["evals"]]
         is_converged = p["converged"]
         t_start -= p["wall_s"]
+        c_start -= p.get("cpu_s", 0.0)
         eval_s = p["wall_s"] - p["train_s"]
+        eval_cpu = 0.0
     policy = numpy_policy(net)
     log = TrainLog(out_dir, cfg.n_envs, cfg.episodes, progress, resume=ck is not None, initial=episode)
     if evals:
@@ -186,7 +189,8 @@ def train(
             "rng": {"numpy": rng.bit_generator.state, "torch": torch.get_rng_state()},
             "envs": envs.state(),
             "progress": {"seed": seed, "episode": episode, "actions": actions, "scores": scores, "evals": evals,
-                         "converged": is_converged, "wall_s": wall, "train_s": wall - eval_s},
+                         "converged": is_converged, "wall_s": wall, "train_s": wall - eval_s,
+                         "cpu_s": time.process_time() - c_start - eval_cpu},
         }  # fmt: skip
         return str(save_checkpoint(out_dir / "checkpoint.pt", payload))
 
@@ -229,13 +233,17 @@ def train(
         for _ in range(cfg.epochs):
             logp_all = torch.log_softmax(net(b_obs), dim=-1)
             logp = logp_all.gather(1, b_act[:, None]).squeeze(1)
-            ratio = torch.exp(logp - old_logp)
+            logratio = logp - old_logp
+            ratio = torch.exp(logratio)
             surrogate = torch.min(ratio * b_G, torch.clamp(ratio, 1 - cfg.clip, 1 + cfg.clip) * b_G)
             entropy = -(logp_all.exp() * logp_all).sum(-1)
             loss = -(surrogate + cfg.beta * entropy).mean()
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
+        with torch.no_grad():
+            approx_kl = ((ratio - 1) - logratio).mean().item()
+            clipfrac = ((ratio - 1.0).abs() > cfg.clip).float().mean().item()
         policy = numpy_policy(net)
 
         # 4. bookkeeping: learning curves, convergence, evaluation, checkpoint
@@ -243,24 +251,32 @@ def train(
         scores.append(float(traj.mean()))
         invalid_rate = float(invalid.sum() / (R * N))
         log.curve(episode, actions, [(traj[i], R, invalid[i], products[i], deadlocks[i]) for i in range(N)])
+        log.stats({"episode": episode, "actions": actions, "loss": loss.item(), "entropy": entropy.mean().item(),
+                   "approx_kl": approx_kl, "clipfrac": clipfrac, "invalid_rate": invalid_rate,
+                   "products": int(products.sum()), "deadlocks": int(deadlocks.sum())})  # fmt: skip
         if cfg.stop_on_convergence:
             is_converged = converged(scores, cfg)
         if cfg.eval_every and actions // cfg.eval_every > (actions - R * N) // cfg.eval_every:
-            t0 = time.perf_counter()
-            evals.append((actions, greedy_pph(policy, sc)))
-            log.evaluation(actions, episode, evals[-1][1])
+            t0, c0 = time.perf_counter(), time.process_time()
+            evals.append((actions, greedy_pph(policy, sc), c0 - c_start - eval_cpu))
+            log.evaluation(actions, episode, evals[-1][1], evals[-1][2])
             eval_s += time.perf_counter() - t0
+            eval_cpu += time.process_time() - c0
         log.tick(1, scores[-1], invalid_rate)
         if out_dir is not None and cfg.checkpoint_every and episode % cfg.checkpoint_every == 0:
             checkpoint()
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     final = evals[-1][1] if evals and evals[-1][0] == actions else greedy_pph(policy, sc)
     if not evals or evals[-1][0] != actions:
-        evals.append((actions, final))
-        log.evaluation(actions, episode, final)
+        evals.append((actions, final, c0 - c_start - eval_cpu))
+        log.evaluation(actions, episode, final, evals[-1][2])
     eval_s += time.perf_counter() - t0
+    eval_cpu += time.process_time() - c0
     path = checkpoint()
     log.close()
     wall = time.perf_counter() - t_start
-    return TrainResult(KIND, sc.name, seed, path, final, actions, episode, wall, wall - eval_s, is_converged, invalid_rate, evals)
+    cpu = time.process_time() - c_start - eval_cpu
+    return TrainResult(
+        KIND, sc.name, seed, path, final, actions, episode, wall, wall - eval_s, cpu, is_converged, invalid_rate, evals
+    )

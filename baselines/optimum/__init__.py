@@ -1,0 +1,36 @@
+"""The optimum of a scenario (issue 4): a CP-SAT K-cyclic schedule, certified by replay, and its controller.
+
+* :func:`solve` -> :class:`OptimumResult`: PPH, period, products per cycle, per-K
+  statuses and bounds, the simple bounds, the replayed cycle and whether it is proven.
+* :class:`CyclicOptimumController`: plays the optimum's ramp-up, then its cycle
+  (the ``cyclic-optimum`` controller of the suite).
+* :mod:`baselines.optimum.exact`: the exact maximum cycle ratio over the
+  simulator's decision-state graph (small cells), the independent certificate.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from mpcbench.replay import SequenceController, parse_actions
+from mpcbench.scenario import Scenario, resolve_scenario
+
+from .solve import KResult, OptimumResult, ReplayMismatch, solve
+
+__all__ = ["CyclicOptimumController", "KResult", "OptimumResult", "ReplayMismatch", "solve"]
+
+
+class CyclicOptimumController(SequenceController):
+    """Plays the ramp-up, then the cycle of :func:`solve` (SPEC section 7 protocol).
+
+    Keyword arguments go to :func:`solve` (``k_max``, ``time_limit``, ``cache`` ...).
+    Refuses a scenario without a replay-certified cycle (several AGVs, alternatives,
+    stochastic dynamics, or nothing found).
+    """
+
+    def __init__(self, scenario: Scenario | str, **solve_kwargs: Any) -> None:
+        sc = resolve_scenario(scenario)
+        self.result = solve(sc, **solve_kwargs)
+        if not self.result.cycle:
+            raise ValueError(f"no certified cyclic schedule for {sc.name}: {self.result.message or self.result.status}")
+        super().__init__(parse_actions(sc, self.result.ramp_up), parse_actions(sc, self.result.cycle), name="cyclic-optimum")

@@ -1,0 +1,420 @@
+"""The CP-SAT model of a K-cyclic one-AGV schedule (issue 4; written out in ``docs/optimum.md``).
+
+A *K-cyclic schedule* repeats every ``T`` seconds and finishes ``K`` products per
+period. Products are numbered in release order; product ``c*K + i`` is the copy of
+*slot* ``i`` released in period ``c``. Every slot has one loaded *move* per stage
+(``source -> IB``, ``OB -> IB``, ..., ``OB -> sink``) and one *operation* per op.
+
+Time is read in the *frame* of the period: the AGV makes every move exactly once
+per frame, so every move has one decision time ``d`` in ``[0, T)``, and the
+frame begins with the decision of slot 0's source pickup (``d = 0``). A product
+stays at a machine from its drop (in some frame) to its pickup ``delta`` frames
+later; ``delta`` is a variable, and its product with ``T`` is linearised by a
+one-hot encoding. Everything the simulator does between two decisions is a
+function of the AGV's order, which is an ``AddCircuit`` over the moves plus a
+depot (the frame boundary):
+
+* along the circuit the model carries the *state* the AGV sees when it decides:
+  products in the system (WPCs), products at each machine (``n_dl``), and per
+  machine the start, slot-leave and pickup times of the last ``n_buf`` drops
+  there (IB room, slot free, OB room and FIFO order), all in the frame's time;
+  the wrap arc subtracts ``T``;
+* backwards along the circuit it carries, per machine, where the product that
+  the next pickup there takes is going (so the head of each OB is known) and the
+  first machine of the next release (for the no-idle rule).
+
+The machine dynamics are equalities (``start = max(drop, previous slot-leave)``,
+``slot-leave = max(finish, pickup n_buf places earlier)``, ``pickup = max(arrival,
+slot-leave)``), so the model has no freedom the simulator does not have. The AGV
+decides the moment it is free unless nothing is valid; a decision later than that
+is allowed only when every action is invalid one second before it.
+
+Scope: one AGV, no alternative machines (every operation on one machine), any
+number of product types in a release sequence (``K`` a multiple of its length).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ortools.sat.python import cp_model
+
+from mpcbench.scenario import Scenario
+
+__all__ = ["CyclicModel", "Move", "Op", "Schedule", "model_scope", "serial_period"]
+
+
+@dataclass(frozen=True)
+class Op:
+    """An operation of a product slot: on ``machine`` for ``time`` seconds, fed by move ``drop_move``."""
+
+    slot: int
+    stage: int
+    machine: int
+    time: int
+    drop_move: int
+    pick_move: int
+
+
+@dataclass(frozen=True)
+class Move:
+    """A loaded move: pickup at ``pick`` (source or an OB), drop at ``drop`` (an IB or the sink)."""
+
+    slot: int
+    stage: int
+    pick: int
+    drop: int
+    pick_op: int | None  # the op whose product is picked (None at the source)
+    drop_op: int | None  # the op the drop feeds (None at the sink)
+    pick_machine: int | None
+    drop_machine: int | None
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """A solution: the AGV's order of moves in one frame, the heights and the period."""
+
+    k: int
+    period: int
+    order: tuple[int, ...]  # move indices in the AGV's order, starting with slot 0's source pickup
+    heights: tuple[int, ...]  # per move: frames after its product's release frame
+    moves: tuple[Move, ...]
+    decisions: tuple[int, ...]  # per move: decision time in the frame
+
+    def actions(self) -> list[int]:
+        """The cycle as actions: pickup location, drop location, per move in order."""
+        out: list[int] = []
+        for x in self.order:
+            out += [self.moves[x].pick, self.moves[x].drop]
+        return out
+
+    def ramp_up(self) -> list[int]:
+        """Actions from the empty cell: frame ``f`` plays the moves of height ``<= f``, until all are played."""
+        out: list[int] = []
+        for f in range(max(self.heights)):
+            for x in self.order:
+                if self.heights[x] <= f:
+                    out += [self.moves[x].pick, self.moves[x].drop]
+        return out
+
+
+def model_scope(sc: Scenario) -> str | None:
+    """Why the model does not apply to ``sc`` (``None`` when it does)."""
+    if sc.n_agv != 1:
+        return "several AGVs (the model has one AGV)"
+    if not sc.deterministic:
+        return "stochastic dynamics"
+    if any(len(op.machines) > 1 for p in sc.release_sequence for op in sc.products[p].ops):
+        return "alternative machines"
+    return None
+
+
+def serial_period(sc: Scenario) -> int:
+    """Seconds of a release cycle done one product at a time with worst-case travel: an upper bound on T."""
+    tmax = max(max(r) for r in sc.travel)
+    hand = sc.load_time + sc.unload_time
+    total = 0
+    for p in sc.release_sequence:
+        ops = sc.products[p].ops
+        total += sum(op.time for op in ops) + (len(ops) + 1) * (2 * tmax + hand)
+    return total
+
+
+def _ib(k: int) -> int:
+    return 1 + 2 * k
+
+
+def _ob(k: int) -> int:
+    return 2 + 2 * k
+
+
+def build_moves(sc: Scenario, k: int) -> tuple[list[Move], list[Op]]:
+    """Moves and ops of ``k`` product slots (slot ``i`` has type ``release_sequence[i mod len]``)."""
+    moves: list[Move] = []
+    ops: list[Op] = []
+    seq = sc.release_sequence
+    for i in range(k):
+        prod = sc.products[seq[i % len(seq)]]
+        n = len(prod.ops)
+        first_move = len(moves)
+        first_op = len(ops)
+        for j, op in enumerate(prod.ops):
+            ops.append(Op(i, j, op.machines[0], op.time, first_move + j, first_move + j + 1))
+        for j in range(n + 1):
+            pick_m = ops[first_op + j - 1].machine if j > 0 else None
+            drop_m = ops[first_op + j].machine if j < n else None
+            moves.append(
+                Move(
+                    slot=i,
+                    stage=j,
+                    pick=0 if pick_m is None else _ob(pick_m),
+                    drop=sc.sink if drop_m is None else _ib(drop_m),
+                    pick_op=first_op + j - 1 if j > 0 else None,
+                    drop_op=first_op + j if j < n else None,
+                    pick_machine=pick_m,
+                    drop_machine=drop_m,
+                )
+            )
+    return moves, ops
+
+
+class CyclicModel:
+    """The CP-SAT model for ``k`` products per period, ``t_lb <= T <= t_ub``; ``solve`` lives in ``solve.py``."""
+
+    def __init__(self, sc: Scenario, k: int, t_lb: int, t_ub: int) -> None:
+        if model_scope(sc) is not None:
+            raise ValueError(f"the cyclic model does not cover this scenario: {model_scope(sc)}")
+        self.sc, self.k = sc, k
+        self.moves, self.ops = build_moves(sc, k)
+        self.model = m = cp_model.CpModel()
+        moves, ops = self.moves, self.ops
+        nm = len(moves)
+        tr = sc.travel
+        W = sc.n_wpc
+        used = sorted({o.machine for o in ops})
+        self.used = used
+        buf = {q: sc.machines[q].n_buf for q in used}
+        ndl = {q: sc.machines[q].n_dl for q in used}
+        cap = {q: min(ndl[q], 2 * buf[q] + 1) for q in used}  # products a machine can hold
+        dmax = max(0, W - 1)  # sum of all stays across frame boundaries <= products in the cell at d = 0 <= W - 1
+        big = (dmax + 4) * t_ub
+        lo = -(max(buf.values()) + 3) * t_ub
+
+        T = self.T = m.NewIntVar(t_lb, t_ub, "T")
+        # -- per op: frames spent at the machine (delta) and delta * T ---------------------------------
+        self.delta_z: list[list[cp_model.IntVar]] = []
+        self.dT: list[cp_model.IntVar] = []
+        for oi, o in enumerate(ops):
+            hi = min(dmax, cap[o.machine])
+            zs = [m.NewBoolVar(f"z{oi}_{h}") for h in range(hi + 1)]
+            m.AddExactlyOne(zs)
+            dt = m.NewIntVar(0, hi * t_ub, f"dT{oi}")
+            for h, z in enumerate(zs):
+                m.Add(dt == h * T).OnlyEnforceIf(z)
+            self.delta_z.append(zs)
+            self.dT.append(dt)
+        delta = [sum(h * z for h, z in enumerate(zs)) for zs in self.delta_z]
+
+        # -- per move: AGV times in the frame ------------------------------------------------------------
+        d = self.d = [m.NewIntVar(0, t_ub, f"d{x}") for x in range(nm)]
+        a = [m.NewIntVar(0, 2 * t_ub, f"a{x}") for x in range(nm)]
+        u = self.u = [m.NewIntVar(0, 2 * t_ub, f"u{x}") for x in range(nm)]
+        r = [m.NewIntVar(0, 2 * t_ub, f"r{x}") for x in range(nm)]
+        idle = [m.NewIntVar(0, t_ub, f"idle{x}") for x in range(nm)]
+        # -- per op: machine times in the frame of the drop ------------------------------------------------
+        s = self.s = [m.NewIntVar(0, big, f"s{o}") for o in range(len(ops))]
+        e = [m.NewIntVar(0, big, f"e{o}") for o in range(len(ops))]
+        pu = [m.NewIntVar(0, big, f"pu{o}") for o in range(len(ops))]
+
+        # -- state seen at each decision (before the move) -----------------------------------------------
+        ins = [m.NewIntVar(0, W - 1 if mv.pick_machine is None else W, f"ins{x}") for x, mv in enumerate(moves)]
+        cnt = {q: [m.NewIntVar(0, cap[q], f"cnt{q}_{x}") for x in range(nm)] for q in used}
+        ws = {q: [[m.NewIntVar(lo, big, f"ws{q}_{x}_{j}") for j in range(buf[q])] for x in range(nm)] for q in used}
+        wpu = {q: [[m.NewIntVar(lo, big, f"wpu{q}_{x}_{j}") for j in range(buf[q])] for x in range(nm)] for q in used}
+        we = {q: [m.NewIntVar(lo, big, f"we{q}_{x}") for x in range(nm)] for q in used}
+        # backwards: where the next pickup at machine q goes (a machine or -1 for the sink), per decision
+        targets = {q: sorted({mv.drop_machine if mv.drop_machine is not None else -1 for mv in moves if mv.pick_machine == q}) for q in used}
+        npt = {q: [{t: m.NewBoolVar(f"npt{q}_{x}_{t}") for t in targets[q]} for x in range(nm)] for q in used}
+        first_ms = sorted({moves[x].drop_machine for x in range(nm) if moves[x].stage == 0})
+        nsm = [{q: m.NewBoolVar(f"nsm{x}_{q}") for q in first_ms} for x in range(nm)]
+        for x, mv in enumerate(moves):
+            for q in used:
+                m.AddExactlyOne(npt[q][x].values())
+                if mv.pick_machine == q:
+                    tgt = mv.drop_machine if mv.drop_machine is not None else -1
+                    m.Add(npt[q][x][tgt] == 1)
+            m.AddExactlyOne(nsm[x].values())
+            if mv.stage == 0:
+                m.Add(nsm[x][mv.drop_machine] == 1)
+
+        # -- the circuit -----------------------------------------------------------------------------
+        src_moves = [x for x, mv in enumerate(moves) if mv.stage == 0]  # in slot order
+        s0 = src_moves[0]
+        arcs: list[tuple[int, int, cp_model.IntVar]] = []
+        self.lit: dict[tuple[int, int], cp_model.IntVar] = {}  # (y, x): x is y's successor in the cyclic order
+        one = m.NewConstant(1)
+        arcs.append((0, s0 + 1, one))
+        for y in range(nm):
+            for x in range(nm):
+                if x == y:
+                    continue
+                lit = m.NewBoolVar(f"arc{y}_{x}")
+                self.lit[(y, x)] = lit
+                arcs.append((y + 1, 0 if x == s0 else x + 1, lit))
+        m.AddCircuit(arcs)
+        m.Add(d[s0] == 0)
+        for i in range(len(src_moves) - 1):
+            m.Add(d[src_moves[i + 1]] >= d[src_moves[i]] + 1)
+
+        # anchors: the state at the frame start
+        m.Add(ins[s0] == sum(delta))
+        for q in used:
+            m.Add(cnt[q][s0] == sum(delta[oi] for oi, o in enumerate(ops) if o.machine == q))
+
+        for (y, x), lit in self.lit.items():
+            my, mx = moves[y], moves[x]
+            wrap = x == s0
+            sh = T if wrap else 0
+            m.Add(d[x] + sh == r[y] + idle[x]).OnlyEnforceIf(lit)
+            m.Add(a[x] == d[x] + tr[my.drop][mx.pick]).OnlyEnforceIf(lit)
+            m.Add(ins[x] == ins[y] + (my.stage == 0) - (my.drop_machine is None)).OnlyEnforceIf(lit)
+            for q in used:
+                dc = (my.drop_machine == q) - (my.pick_machine == q)
+                m.Add(cnt[q][x] == cnt[q][y] + dc).OnlyEnforceIf(lit)
+                nb = buf[q]
+                if my.drop_machine == q:
+                    o = my.drop_op
+                    m.Add(ws[q][x][0] == s[o] - sh).OnlyEnforceIf(lit)
+                    m.Add(wpu[q][x][0] == pu[o] - sh).OnlyEnforceIf(lit)
+                    m.Add(we[q][x] == e[o] - sh).OnlyEnforceIf(lit)
+                    for j in range(1, nb):
+                        m.Add(ws[q][x][j] == ws[q][y][j - 1] - sh).OnlyEnforceIf(lit)
+                        m.Add(wpu[q][x][j] == wpu[q][y][j - 1] - sh).OnlyEnforceIf(lit)
+                else:
+                    for j in range(nb):
+                        m.Add(ws[q][x][j] == ws[q][y][j] - sh).OnlyEnforceIf(lit)
+                        m.Add(wpu[q][x][j] == wpu[q][y][j] - sh).OnlyEnforceIf(lit)
+                    m.Add(we[q][x] == we[q][y] - sh).OnlyEnforceIf(lit)
+                if my.pick_machine != q:
+                    for t in targets[q]:
+                        m.Add(npt[q][y][t] == npt[q][x][t]).OnlyEnforceIf(lit)
+            if my.stage != 0:
+                for q in first_ms:
+                    m.Add(nsm[y][q] == nsm[x][q]).OnlyEnforceIf(lit)
+
+        # -- each move: validity at its decision, pickup, drop, the machine -----------------------------
+        hand_l, hand_u = sc.load_time, sc.unload_time
+        loaded_total = 0
+        for x, mv in enumerate(moves):
+            loaded = hand_l + tr[mv.pick][mv.drop] + hand_u
+            loaded_total += loaded
+            m.Add(r[x] == u[x] + loaded)
+            if mv.pick_op is None:
+                m.Add(u[x] == a[x])
+            else:
+                o = mv.pick_op
+                ready = m.NewIntVar(-big, big, f"ready{x}")
+                m.Add(ready == e[o] - self.dT[o])
+                m.AddMaxEquality(u[x], [a[x], ready])
+                m.Add(pu[o] == u[x] + self.dT[o])
+                m.Add(s[o] <= d[x] + self.dT[o])  # the product is in the slot or the OB when the AGV decides
+            q = mv.drop_machine
+            if q is not None:
+                m.Add(ws[q][x][buf[q] - 1] <= d[x])  # an IB place is free at the decision
+                m.Add(cnt[q][x] <= ndl[q] - 1)
+                o = mv.drop_op
+                m.AddMaxEquality(s[o], [r[x], we[q][x]])
+                f = m.NewIntVar(0, big, f"f{o}")
+                m.Add(f == s[o] + ops[o].time)
+                m.AddMaxEquality(e[o], [f, wpu[q][x][buf[q] - 1]])
+                m.Add(pu[o] >= wpu[q][x][0] + 1)  # FIFO: the product before it leaves the OB first
+
+        # -- no idling the simulator cannot do ------------------------------------------------------
+        for x in range(nm):
+            waits = m.NewBoolVar(f"waits{x}")
+            m.Add(idle[x] == 0).OnlyEnforceIf(waits.Not())
+            m.Add(idle[x] >= 1).OnlyEnforceIf(waits)
+            blocked: dict[int, cp_model.IntVar] = {}  # a drop at machine q is invalid one second before d[x]
+            for q in used:
+                b = m.NewBoolVar(f"blk{x}_{q}")
+                full = m.NewBoolVar(f"full{x}_{q}")
+                m.Add(ws[q][x][buf[q] - 1] >= d[x]).OnlyEnforceIf(full)
+                capped = m.NewBoolVar(f"cap{x}_{q}")
+                m.Add(cnt[q][x] >= ndl[q]).OnlyEnforceIf(capped)
+                m.AddBoolOr([full, capped]).OnlyEnforceIf(b)
+                blocked[q] = b
+            # the source is invalid: no WPC, or the next release's first drop is invalid
+            no_wpc = m.NewBoolVar(f"nowpc{x}")
+            m.Add(ins[x] >= W).OnlyEnforceIf(no_wpc)
+            src_opts = [no_wpc]
+            for q in first_ms:
+                c = m.NewBoolVar(f"srcblk{x}_{q}")
+                m.AddImplication(c, nsm[x][q])
+                m.AddImplication(c, blocked[q])
+                src_opts.append(c)
+            m.AddBoolOr(src_opts).OnlyEnforceIf(waits)
+            # every machine: empty, or the head's next drop is invalid (the sink is always valid)
+            for q in used:
+                empty = m.NewBoolVar(f"empty{x}_{q}")
+                m.Add(cnt[q][x] == 0).OnlyEnforceIf(empty)
+                opts = [empty]
+                for t in targets[q]:
+                    if t < 0:
+                        continue
+                    c = m.NewBoolVar(f"hdblk{x}_{q}_{t}")
+                    m.AddImplication(c, npt[q][x][t])
+                    m.AddImplication(c, blocked[t])
+                    opts.append(c)
+                m.AddBoolOr(opts).OnlyEnforceIf(waits)
+
+        # -- redundant: the AGV's period holds its loaded and empty travel; each machine its work ----------
+        m.Add(T >= loaded_total + sum(tr[moves[y].drop][moves[x].pick] * lit for (y, x), lit in self.lit.items()))
+        for q in used:
+            m.Add(T >= sum(o.time for o in ops if o.machine == q))
+        m.Minimize(T)
+
+    # -- hints and solutions ------------------------------------------------------------------------
+    def add_hint(self, sched: Schedule) -> bool:
+        """Hint the schedule ``sched`` (``k`` a multiple of its ``k``) repeated; False when it does not fit."""
+        if self.k % sched.k:
+            return False
+        rep = self.k // sched.k
+        per_old = len(sched.moves) // sched.k if sched.k else 0
+        if per_old * self.k != len(self.moves):
+            return False
+        m = self.model
+        # new move index of (old move x, repetition rho0 of its slot)
+        old_moves = sched.moves
+        slot_first = {}
+        for x, mv in enumerate(self.moves):
+            slot_first.setdefault(mv.slot, x)
+        old_slot_first = {}
+        for x, mv in enumerate(old_moves):
+            old_slot_first.setdefault(mv.slot, x)
+        seq: list[tuple[int, int, int]] = []  # (new move, new height, decision time)
+        for rho in range(rep):
+            for x in sched.order:
+                mv = old_moves[x]
+                h = sched.heights[x]
+                # in old frame q = rep*F + rho, the move belongs to old product period c = q - h
+                rho0 = (rho - h) % rep
+                new_h = (rho0 + h) // rep
+                new_slot = rho0 * sched.k + mv.slot
+                nx = slot_first[new_slot] + mv.stage
+                seq.append((nx, new_h, sched.decisions[x] + rho * sched.period))
+        if not seq or seq[0][0] != 0:
+            return False
+        m.ClearHints()
+        m.AddHint(self.T, sched.period * rep)
+        nxt = {seq[i][0]: seq[(i + 1) % len(seq)][0] for i in range(len(seq))}
+        for (y, x), lit in self.lit.items():
+            m.AddHint(lit, int(nxt[y] == x))
+        heights = {nx: h for nx, h, _ in seq}
+        for nx, _, t in seq:
+            m.AddHint(self.d[nx], t)
+        for oi, o in enumerate(self.ops):
+            dl = heights[o.pick_move] - heights[o.drop_move]
+            for h, z in enumerate(self.delta_z[oi]):
+                m.AddHint(z, int(h == dl))
+        return True
+
+    def extract(self, solver: cp_model.CpSolver) -> Schedule:
+        """The schedule of the solver's best solution."""
+        nm = len(self.moves)
+        succ = {y: x for (y, x), lit in self.lit.items() if solver.BooleanValue(lit)}
+        order = [0]
+        while len(order) < nm:
+            order.append(succ[order[-1]])
+        heights = [0] * nm
+        for oi, o in enumerate(self.ops):
+            dl = next(h for h, z in enumerate(self.delta_z[oi]) if solver.BooleanValue(z))
+            heights[o.pick_move] = heights[o.drop_move] + dl
+        # ops are listed per slot in stage order, so heights accumulate correctly in that order
+        return Schedule(
+            k=self.k,
+            period=solver.Value(self.T),
+            order=tuple(order),
+            heights=tuple(heights),
+            moves=tuple(self.moves),
+            decisions=tuple(solver.Value(v) for v in self.d),
+        )

@@ -1,0 +1,454 @@
+"""The optimum of a scenario: the best K-cyclic CP-SAT schedule, certified by replay (issue 4, SPEC section 5).
+
+:func:`solve` searches ``K = 1 .. k_max`` release cycles per period with the model
+of :mod:`baselines.optimum.model`, minimising the period ``T`` for each ``K``
+(warm-started with the best smaller schedule repeated, fixed seed and workers,
+one time limit per ``K``). The best schedule becomes actions (a ramp-up from the
+empty cell, then the cycle) and is replayed with :func:`mpcbench.replay.cycle_rate`;
+only a replayed rate that equals the model's ``3600 K / T`` counts. The value is
+called *proven* (status ``optimal``) only when a valid upper bound meets it: one
+of the simple bounds of :mod:`mpcbench.bounds` or the exact maximum cycle ratio of
+:mod:`baselines.optimum.exact` (run on small cells). Otherwise it is "the best
+K-cyclic schedule for K <= k_max", reported with the gap to the best upper bound.
+
+Results are cached as JSON, keyed by the scenario's content hash and the solver
+settings, written atomically (a temporary file, then :func:`os.replace`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import tempfile
+import time
+import warnings
+from dataclasses import asdict, dataclass, field
+from fractions import Fraction
+from pathlib import Path
+from typing import Any
+
+from ortools.sat.python import cp_model
+
+from mpcbench.replay import SequenceError, cycle_rate
+from mpcbench.scenario import Scenario, resolve_scenario
+from mpcbench.sim import Cell
+
+from .model import CyclicModel, Schedule, model_scope, serial_period
+
+try:
+    from mpcbench.bounds import simple_bounds
+except ImportError:  # pragma: no cover - the bounds module lands with issue 4's other half
+    simple_bounds = None  # type: ignore[assignment]
+try:
+    from .exact import exact_optimum
+except ImportError:  # pragma: no cover
+    exact_optimum = None  # type: ignore[assignment]
+
+__all__ = ["DEFAULT_CACHE_DIR", "MODEL_VERSION", "KResult", "OptimumResult", "ReplayMismatch", "solve"]
+
+DEFAULT_CACHE_DIR = Path(os.environ.get("MPCBENCH_OPTIMUM_CACHE", "results/optimum-cache"))
+MODEL_VERSION = 1  # bump when the model or the result format changes (invalidates the cache)
+_REL = 1e-9  # tolerance when a float bound is compared with an exact rate
+
+
+class ReplayMismatch(UserWarning):
+    """The replayed rate of a CP-SAT schedule differs from the model's value (a model bug)."""
+
+
+@dataclass(frozen=True)
+class KResult:
+    """One ``K`` of the search: CP-SAT's status, its best schedule's PPH and its bound on K-cyclic PPH.
+
+    ``status``: ``optimal`` (T minimal for this K), ``feasible`` (time limit), ``dominated`` (proven not
+    to beat the schedule of a smaller K: infeasible with T capped there), ``infeasible`` (no K-cyclic
+    schedule at all), ``unknown`` (time limit, nothing found), ``skipped`` (a simple bound was met).
+    """
+
+    k: int
+    status: str
+    pph: float | None
+    period_s: int | None
+    bound_pph: float | None
+    solve_s: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class OptimumResult:
+    """The optimum of one scenario (PyJobShop style: ``objective``, ``bound``, ``status``, ``runtime``)."""
+
+    scenario: str
+    content_hash: str
+    pph: float  # best value found, certified by replay (0 when none)
+    cpsat_pph: float | None  # the CP-SAT model's own best value
+    exact_pph: float | None  # exact maximum cycle ratio (None where not run or too large)
+    period_s: int | None
+    products_per_cycle: int | None
+    status: str  # optimal / feasible / infeasible / not solved
+    proven: bool
+    upper_bound_pph: float | None  # the best valid upper bound on any controller's PPH
+    bounds: dict[str, float]  # simple bounds: machine, agv, wpc
+    cycle: tuple[str, ...]  # location names, one per action
+    ramp_up: tuple[str, ...]
+    replay_pph: float | None  # exact steady rate of the replayed best CP-SAT schedule
+    replay_ok: bool
+    per_k: tuple[KResult, ...]
+    solve_s: float
+    message: str = ""
+    exact_states: int | None = None
+    settings: dict[str, Any] = field(default_factory=dict)
+
+    # PyJobShop-style names
+    @property
+    def objective(self) -> float:
+        return self.pph
+
+    @property
+    def bound(self) -> float | None:
+        return self.upper_bound_pph
+
+    @property
+    def runtime(self) -> float:
+        return self.solve_s
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["cycle"] = list(self.cycle)
+        d["ramp_up"] = list(self.ramp_up)
+        d["per_k"] = [k.to_dict() for k in self.per_k]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> OptimumResult:
+        d = dict(d)
+        d["cycle"] = tuple(d["cycle"])
+        d["ramp_up"] = tuple(d["ramp_up"])
+        d["per_k"] = tuple(KResult(**k) for k in d["per_k"])
+        return cls(**d)
+
+
+# ---------------------------------------------------------------------------------------------------
+def _status_name(code: int) -> str:
+    return {
+        cp_model.OPTIMAL: "optimal",
+        cp_model.FEASIBLE: "feasible",
+        cp_model.INFEASIBLE: "infeasible",
+    }.get(code, "unknown")
+
+
+def _solve_k(
+    sc: Scenario, k: int, t_lb: int, t_ub: int, hint: Schedule | None, time_limit: float, workers: int, seed: int
+) -> tuple[str, Schedule | None, int | None, float]:
+    """Minimise T for ``k`` products per period: (status, schedule, lower bound on T, seconds)."""
+    t0 = time.perf_counter()
+    cm = CyclicModel(sc, k, t_lb, t_ub)
+    if hint is not None:
+        cm.add_hint(hint)
+    solver = cp_model.CpSolver()
+    p = solver.parameters
+    p.max_time_in_seconds = time_limit
+    p.num_workers = workers
+    p.random_seed = seed
+    code = solver.Solve(cm.model)
+    status = _status_name(code)
+    sched = cm.extract(solver) if code in (cp_model.OPTIMAL, cp_model.FEASIBLE) else None
+    lb = None
+    if code in (cp_model.OPTIMAL, cp_model.FEASIBLE):
+        lb = max(t_lb, math.ceil(solver.BestObjectiveBound() - 1e-6))
+    elif code == cp_model.INFEASIBLE:
+        lb = t_ub + 1
+    return status, sched, lb, time.perf_counter() - t0
+
+
+def _rate(s: Schedule) -> Fraction:
+    return Fraction(s.k, s.period)
+
+
+def _greedy_ramp_ups(sc: Scenario, s: Schedule, passes: int):
+    """Ramp-ups that play the cycle's moves in order from the empty cell, skipping a move whose pickup is not
+    valid yet (its product is not there, or its drop is not possible); one candidate after every pass."""
+    cell = Cell(sc)
+    acts: list[int] = []
+    moves = [(s.moves[x].pick, s.moves[x].drop) for x in s.order]
+    for _ in range(passes):
+        for pick, drop in moves:
+            if cell.deadlock:
+                return
+            if not cell.mask[pick]:
+                continue
+            cell.step(pick)
+            acts.append(pick)
+            if cell.deadlock:
+                return
+            a = drop if cell.mask[drop] else cell.mask.index(1)  # the product's own next drop (FIFO)
+            cell.step(a)
+            acts.append(a)
+        yield list(acts)
+
+
+def _replay(sc: Scenario, s: Schedule) -> tuple[Fraction | None, list[int], list[int], str]:
+    """Replay a ramp-up + the cycle; the steady rate, or None with the reason.
+
+    The first ramp-up tried plays, in frame ``f``, the moves of height ``<= f``. The simulator
+    decides as soon as an action is valid, so in the emptier cell of the ramp-up an action of
+    the steady state may not be valid yet; then ramp-ups that skip moves not yet possible
+    (:func:`_greedy_ramp_ups`) are tried. Only the cycle is certified; any valid ramp-up will do.
+    """
+    cyc = s.actions()
+    target = _rate(s)
+    first_why = ""
+    best: tuple[Fraction | None, list[int]] = (None, [])
+    candidates = [s.ramp_up()]
+    for i, ramp in enumerate([*candidates, *_greedy_ramp_ups(sc, s, max(s.heights) + 6)]):
+        try:
+            cr = cycle_rate(sc, ramp, cyc)
+        except (SequenceError, RuntimeError) as e:
+            first_why = first_why or str(e)
+            continue
+        if cr.deadlock:
+            first_why = first_why or "the replay deadlocks"
+            continue
+        if cr.rate == target:
+            return cr.rate, ramp, cyc, ""
+        if i == 0 or best[0] is None:
+            best = (cr.rate, ramp)
+    return best[0], best[1], cyc, first_why
+
+
+def _settings(k_max: int, time_limit: float, workers: int, seed: int, exact_states: int) -> dict[str, Any]:
+    return {
+        "k_max": k_max,
+        "time_limit": time_limit,
+        "workers": workers,
+        "seed": seed,
+        "exact_states": exact_states,
+        "model_version": MODEL_VERSION,
+    }
+
+
+def _cache_path(cache_dir: Path, content_hash: str, settings: dict[str, Any]) -> Path:
+    key = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
+    return cache_dir / f"{content_hash}-{key}.json"
+
+
+def _write_atomic(path: Path, data: dict[str, Any]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            json.dump(data, f, indent=1, default=str)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _bounds(sc: Scenario) -> dict[str, float]:
+    if simple_bounds is None:
+        return {}
+    b = simple_bounds(sc)
+    return {"machine": b.machine, "agv": b.agv, "wpc": b.wpc}
+
+
+def _meets(value: float, bound: float | None) -> bool:
+    return bound is not None and math.isfinite(bound) and value >= bound * (1 - _REL)
+
+
+# ---------------------------------------------------------------------------------------------------
+def solve(
+    scenario: Scenario | str,
+    k_max: int = 3,
+    time_limit: float = 15.0,
+    workers: int = 2,
+    seed: int = 0,
+    cache: bool = True,
+    cache_dir: str | os.PathLike[str] | None = None,
+    exact_states: int = 100_000,
+) -> OptimumResult:
+    """The best K-cyclic schedule for ``K <= k_max`` release cycles per period, replayed and, where possible, proven.
+
+    ``time_limit`` is per K (seconds), ``workers`` and ``seed`` are CP-SAT's. The exact
+    certificate runs when no simple bound meets the value and the cell has at most
+    ``exact_states`` decision states (0: never). ``cache`` reads and writes
+    ``cache_dir`` (default ``results/optimum-cache/``).
+    """
+    sc = resolve_scenario(scenario)
+    settings = _settings(k_max, time_limit, workers, seed, exact_states)
+    cdir = Path(cache_dir) if cache_dir is not None else DEFAULT_CACHE_DIR
+    path = _cache_path(cdir, sc.content_hash, settings)
+    if cache and path.is_file():
+        try:
+            res = OptimumResult.from_dict(json.loads(path.read_text(encoding="utf-8")))
+            if res.content_hash == sc.content_hash:
+                return _renamed(res, sc.name)
+        except (ValueError, TypeError, KeyError):
+            pass  # a corrupt or outdated file: solve again
+    res = _solve_uncached(sc, k_max, time_limit, workers, seed, exact_states, settings)
+    if cache:
+        _write_atomic(path, res.to_dict())
+    return res
+
+
+def _renamed(res: OptimumResult, name: str) -> OptimumResult:
+    if res.scenario == name:
+        return res
+    d = res.to_dict()
+    d["scenario"] = name
+    return OptimumResult.from_dict(d)
+
+
+def _solve_uncached(
+    sc: Scenario, k_max: int, time_limit: float, workers: int, seed: int, exact_states: int, settings: dict[str, Any]
+) -> OptimumResult:
+    t_start = time.perf_counter()
+    bounds = _bounds(sc)
+    best_bound = min(bounds.values()) if bounds else math.inf
+    names = sc.locations
+    scope = model_scope(sc)
+    if scope is not None:
+        return OptimumResult(
+            scenario=sc.name,
+            content_hash=sc.content_hash,
+            pph=0.0,
+            cpsat_pph=None,
+            exact_pph=None,
+            period_s=None,
+            products_per_cycle=None,
+            status="not solved",
+            proven=False,
+            upper_bound_pph=best_bound if math.isfinite(best_bound) else None,
+            bounds=bounds,
+            cycle=(),
+            ramp_up=(),
+            replay_pph=None,
+            replay_ok=False,
+            per_k=(),
+            solve_s=time.perf_counter() - t_start,
+            message=f"not solved: {scope}; only the simple bounds are reported",
+            settings=settings,
+        )
+
+    n_rel = len(sc.release_sequence)
+    serial = serial_period(sc)
+    per_k: list[KResult] = []
+    scheds: list[Schedule] = []
+    best: Schedule | None = None
+    for rep in range(1, k_max + 1):
+        k = rep * n_rel
+        if best is not None and _meets(3600 * float(_rate(best)), best_bound):
+            per_k.append(KResult(k, "skipped", None, None, None, 0.0))
+            continue
+        t_lb = 1 if not math.isfinite(best_bound) else max(1, math.floor(3600 * k / best_bound * (1 - _REL)))
+        t_ub = rep * serial
+        cut = False
+        if best is not None:  # only schedules strictly better than the incumbent are of interest
+            cap = math.ceil(k / _rate(best)) - 1
+            if cap < t_ub:
+                t_ub, cut = cap, True
+        if t_ub < t_lb:
+            per_k.append(KResult(k, "dominated" if cut else "infeasible", None, None, 3600 * k / t_lb, 0.0))
+            continue
+        hint = next((s for s in sorted(scheds, key=_rate, reverse=True) if k % s.k == 0), None)
+        status, sched, lb, secs = _solve_k(sc, k, t_lb, t_ub, hint, time_limit, workers, seed)
+        if status == "infeasible" and cut:
+            status = "dominated"
+        bound_pph = None if lb is None else 3600 * k / lb
+        if sched is not None:
+            scheds.append(sched)
+            if best is None or _rate(sched) > _rate(best):
+                best = sched
+        per_k.append(
+            KResult(
+                k,
+                status,
+                3600 * k / sched.period if sched else None,
+                sched.period if sched else None,
+                bound_pph,
+                round(secs, 3),
+            )
+        )
+
+    # replay, best first: the best CP-SAT schedule must replay at its model rate
+    cpsat_rate = _rate(best) if best is not None else None
+    replay_rate: Fraction | None = None
+    replay_ok = False
+    chosen: tuple[Schedule, list[int], list[int]] | None = None
+    msgs: list[str] = []
+    for i, s in enumerate(sorted(scheds, key=_rate, reverse=True)):
+        rate, ramp, cyc, why = _replay(sc, s)
+        if i == 0:
+            replay_rate = rate
+            replay_ok = rate == _rate(s)
+            if not replay_ok:
+                msg = (
+                    f"REPLAY MISMATCH on {sc.name}: CP-SAT K={s.k} T={s.period} ({3600 * float(_rate(s)):.4f} PPH) "
+                    f"replays at {'nothing' if rate is None else f'{3600 * float(rate):.4f} PPH'} {why}".rstrip()
+                )
+                warnings.warn(msg, ReplayMismatch, stacklevel=3)
+                msgs.append(msg)
+        if rate is not None and rate == _rate(s):
+            chosen = (s, ramp, cyc)
+            break
+
+    # the certificate
+    pph = 3600 * float(_rate(chosen[0])) if chosen else 0.0
+    exact_pph = None
+    n_states = None
+    if exact_optimum is not None and exact_states > 0 and not (chosen and _meets(pph, best_bound)):
+        ex = exact_optimum(sc, max_states=exact_states)
+        if ex is not None:
+            exact_pph, n_states = ex.pph, ex.states
+            if chosen is not None and ex.rate != _rate(chosen[0]):
+                msg = f"DISAGREEMENT on {sc.name}: exact {ex.pph:.4f} PPH, CP-SAT certified {pph:.4f} PPH"
+                warnings.warn(msg, stacklevel=3)
+                msgs.append(msg)
+            elif chosen is None and ex.rate > 0:
+                msgs.append(f"DISAGREEMENT on {sc.name}: exact {ex.pph:.4f} PPH, CP-SAT found no schedule")
+
+    upper = best_bound if math.isfinite(best_bound) else None
+    if exact_pph is not None:
+        upper = exact_pph if upper is None else min(upper, exact_pph)
+    proven = chosen is not None and replay_ok and (_meets(pph, best_bound) or (exact_pph is not None and _meets(pph, exact_pph)))
+    if chosen is None and exact_pph == 0.0:
+        proven = True  # every run deadlocks: 0 is the optimum
+    if proven:
+        status = "optimal"
+        upper = pph
+    elif chosen is not None:
+        status = "feasible"
+    elif per_k and all(k.status == "infeasible" for k in per_k):
+        status = "infeasible"
+    else:
+        status = "not solved"
+    if not proven and chosen is not None:
+        gap = f", gap {100 * (1 - pph / upper):.2f}% to the upper bound {upper:.4f}" if upper else ""
+        msgs.append(f"best K-cyclic schedule for K <= {k_max * n_rel}: {pph:.4f} PPH{gap}")
+    s = chosen[0] if chosen else None
+    return OptimumResult(
+        scenario=sc.name,
+        content_hash=sc.content_hash,
+        pph=pph,
+        cpsat_pph=3600 * float(cpsat_rate) if cpsat_rate is not None else None,
+        exact_pph=exact_pph,
+        period_s=s.period if s else None,
+        products_per_cycle=s.k if s else None,
+        status=status,
+        proven=proven,
+        upper_bound_pph=upper,
+        bounds=bounds,
+        cycle=tuple(names[a] for a in chosen[2]) if chosen else (),
+        ramp_up=tuple(names[a] for a in chosen[1]) if chosen else (),
+        replay_pph=3600 * float(replay_rate) if replay_rate is not None else None,
+        replay_ok=replay_ok,
+        per_k=tuple(per_k),
+        solve_s=round(time.perf_counter() - t_start, 3),
+        message="; ".join(msgs),
+        exact_states=n_states,
+        settings=settings,
+    )

@@ -1,0 +1,70 @@
+"""PPO agents of the suite: the paper's agent (``ppo-paper``) and an actor-critic PPO (``ppo``).
+
+* :func:`train` ``(kind, scenario, seed, ...)`` trains one (dispatching to :mod:`.ppo_paper` or :mod:`.ppo`)
+  and returns a :class:`~.common.TrainResult`.
+* :func:`load_agent` ``(path, scenario, kind=None, greedy=True)`` turns a checkpoint into a controller of
+  the suite (``reset(seed)``, ``act(observation, info) -> int``); ``mpcbench evaluate --controller
+  ppo:PATH`` goes through it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from ..scenario import Scenario
+from .common import NumpyPolicy, PolicyController, TrainResult, load_checkpoint, policy_from_checkpoint
+
+__all__ = ["KINDS", "NumpyPolicy", "PolicyController", "TrainResult", "config_class", "load_agent", "train"]
+
+KINDS = ("ppo", "ppo-paper")
+
+
+def _module(kind: str) -> Any:
+    if kind == "ppo":
+        from . import ppo
+
+        return ppo
+    if kind == "ppo-paper":
+        from . import ppo_paper
+
+        return ppo_paper
+    raise ValueError(f"unknown agent {kind!r}: expected one of {', '.join(KINDS)}")
+
+
+def config_class(kind: str) -> type:
+    """The ``Config`` dataclass of an agent kind."""
+    return _module(kind).Config
+
+
+def train(
+    kind: str,
+    scenario: str | Scenario,
+    seed: int = 0,
+    config: Any = None,
+    out: str | Path | None = None,
+    resume: str | Path | None = None,
+    progress: bool = True,
+    **overrides: Any,
+) -> TrainResult:
+    """Train agent ``kind`` (``"ppo"`` or ``"ppo-paper"``); ``overrides`` set fields of its ``Config``."""
+    return _module(kind).train(scenario, seed, config=config, out=out, resume=resume, progress=progress, **overrides)
+
+
+def load_agent(
+    path: str | Path,
+    scenario: str | Scenario | None = None,
+    kind: str | None = None,
+    greedy: bool = True,
+    **kwargs: Any,
+) -> PolicyController:
+    """A controller from a checkpoint (a file, or a training directory holding ``checkpoint.pt``).
+
+    ``kind``, when given, must match the checkpoint's. Greedy by default (the most probable valid action);
+    ``greedy=False`` samples from the policy over the valid actions.
+    """
+    ck = load_checkpoint(path)
+    if kind is not None and ck["kind"] != kind:
+        raise ValueError(f"{path}: a {ck['kind']!r} checkpoint, not {kind!r}")
+    policy = policy_from_checkpoint(ck, scenario)
+    return PolicyController(policy, greedy=greedy, name=f"{ck['kind']}:{path}", **kwargs)

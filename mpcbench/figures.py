@@ -1,0 +1,415 @@
+"""The report's figures, in the style of the paper, drawn from a results store (matplotlib, Agg).
+
+* ``learning-curves``: paper Fig. 5: reward per episode of the paper's PPO on
+  paper-set-1 for 2, 4 and 6 parallel environments; one colour per environment
+  (the mean over training seeds), the black curve the mean over environments;
+* ``strategy-<scenario>``: paper Figs. 6 and 7: the cell with its locations, the
+  state at the start of the repeating cycle, and the cycle as numbered arrows,
+  for the learned policy and for the optimum;
+* ``throughput``: every controller's PPH as % of the optimum per scenario, with
+  its 95% interval;
+* ``gantt-<scenario>``: one period of the optimal cycle: AGV moves and waits,
+  machine processing and blocking, buffer levels.
+
+Each figure is written as PNG and PDF. A figure that cannot be drawn (no data,
+no curves) is left out with a reason; it never stops the report.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from .report import StoreData, cell_stats, primary_learned, read_curves  # noqa: E402
+
+__all__ = ["draw_all", "draw_gantt", "draw_learning_curves", "draw_strategy", "draw_throughput"]
+
+plt.rcParams.update({"font.size": 9, "axes.titlesize": 10, "figure.dpi": 100, "svg.hashsalt": "mpcbench"})
+_PDF_META = {"CreationDate": None, "Producer": None}
+
+
+def _save(fig: Any, stem: Path) -> list[Path]:
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    png, pdf = stem.with_suffix(".png"), stem.with_suffix(".pdf")
+    fig.savefig(png, dpi=150, bbox_inches="tight", metadata={"Software": None})
+    fig.savefig(pdf, bbox_inches="tight", metadata=_PDF_META)
+    plt.close(fig)
+    return [png, pdf]
+
+
+# ----------------------------------------------------------------------------------
+# Fig. 5: learning curves
+# ----------------------------------------------------------------------------------
+
+
+def draw_learning_curves(groups: dict[int, list[list[pd.DataFrame]]], stem: Path, title: str) -> list[Path]:
+    """``groups``: number of environments -> per training seed the curve frames (episode, env, reward)."""
+    keys = sorted(groups)
+    fig, axes = plt.subplots(1, len(keys), figsize=(3.6 * len(keys), 3.0), sharey=True, squeeze=False)
+    colours = plt.get_cmap("tab10")
+    for ax, n, tag in zip(axes[0], keys, "abcdefgh", strict=False):
+        runs = groups[n]
+        frames = []
+        for seed, run in enumerate(runs):
+            for f in run:
+                g = f[["episode", "env", "reward"]].copy()
+                g["seed"] = seed
+                frames.append(g)
+        if not frames:
+            continue
+        df = pd.concat(frames, ignore_index=True)
+        per_env = df.groupby(["env", "episode"])["reward"].mean()
+        for e in sorted(df["env"].unique()):
+            s = per_env.loc[e]
+            ax.plot(s.index, s.values, lw=0.7, alpha=0.75, color=colours(int(e) % 10), label=f"env {int(e) + 1}")
+        mean = df.groupby("episode")["reward"].mean()
+        ax.plot(mean.index, mean.values, color="black", lw=1.6, label="mean")
+        ax.set_title(f"({tag}) $n_{{env}} = {n}$, {len(runs)} seed(s)")
+        ax.set_xlabel("episode")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("reward per episode")
+    axes[0][-1].legend(fontsize=7, loc="lower right", ncol=2)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, stem)
+
+
+# ----------------------------------------------------------------------------------
+# Figs. 6 and 7: the cell and the repeating cycle
+# ----------------------------------------------------------------------------------
+
+
+def _layout(locations: list[str]) -> dict[str, tuple[float, float]]:
+    machines = [loc[:-3] for loc in locations if loc.endswith(".IB")]
+    pos: dict[str, tuple[float, float]] = {}
+    width = 2.6 * max(1, len(machines))
+    pos["source"] = (0.0, 0.0)
+    pos["sink"] = (width + 0.6, 0.0)
+    for k, m in enumerate(machines):
+        x = 1.9 + 2.6 * k
+        pos[f"{m}.IB"] = (x - 0.55, 1.6)
+        pos[f"{m}.OB"] = (x + 0.55, 1.6)
+    return pos
+
+
+def _draw_cell(ax: Any, info: dict[str, Any], state: dict[str, Any] | None) -> dict[str, tuple[float, float]]:
+    from matplotlib.patches import FancyBboxPatch, Rectangle
+
+    locs = info["locations"]
+    pos = _layout(locs)
+    machines = [loc[:-3] for loc in locs if loc.endswith(".IB")]
+    for k, m in enumerate(machines):
+        x = 1.9 + 2.6 * k
+        ax.add_patch(FancyBboxPatch((x - 1.05, 1.15), 2.1, 0.9, boxstyle="round,pad=0.03", fc="#eef2f7", ec="#556"))
+        ax.text(x, 2.18, m, ha="center", va="bottom", fontsize=9, weight="bold")
+        ax.add_patch(Rectangle((x - 0.17, 1.43), 0.34, 0.34, fc="white", ec="#556"))
+        if state is not None and k < len(state["machines"]):
+            ib, p, ob = state["machines"][k]
+            if p:
+                ax.plot([x], [1.6], "o", color="#c33", ms=7)
+            for side, cnt in (("IB", ib), ("OB", ob)):
+                cx, cy = pos[f"{m}.{side}"]
+                for i in range(cnt):
+                    ax.plot([cx - 0.18 + 0.12 * (i % 4)], [cy - 0.28 - 0.11 * (i // 4)], "s", color="#c33", ms=4)
+    for name, (x, y) in pos.items():
+        is_end = name in ("source", "sink")
+        ax.add_patch(
+            FancyBboxPatch(
+                (x - 0.28, y - 0.16),
+                0.56,
+                0.32,
+                boxstyle="round,pad=0.02",
+                fc="#d9e7d4" if is_end else "white",
+                ec="#333",
+                zorder=3,
+            )
+        )
+        ax.text(x, y, name.split(".")[-1] if not is_end else name, ha="center", va="center", fontsize=7.5, zorder=4)
+    if state is not None:
+        ax.text(pos["source"][0], -0.35, f"ss = {state['ss']}", ha="center", va="top", fontsize=7.5)
+        for a, agv in enumerate(state.get("agvs", [])):
+            loc = agv["location"]
+            if loc in pos:
+                x, y = pos[loc]
+                ax.plot([x + 0.33], [y + 0.2 + 0.12 * a], marker="^", color="#15a", ms=8, zorder=5)
+    return pos
+
+
+def draw_strategy(info: dict[str, Any], panels: list[tuple[str, dict[str, Any]]], stem: Path, title: str) -> list[Path]:
+    """``panels``: (title, {"cycle": [location names], "state": cell state at the cycle start}) per panel."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 3.2), squeeze=False)
+    for ax, (ptitle, strat) in zip(axes[0], panels, strict=True):
+        pos = _draw_cell(ax, info, strat.get("state"))
+        cycle = [c for c in strat.get("cycle") or [] if c in pos]
+        n_draw = min(len(cycle), 24)
+        prev = cycle[-1] if cycle else None
+        for i, loc in enumerate(cycle[:n_draw]):
+            (x1, y1), (x2, y2) = pos[prev], pos[loc]
+            rad = 0.25 if i % 2 == 0 else -0.25
+            if (x1, y1) != (x2, y2):
+                ax.annotate(
+                    "",
+                    xy=(x2, y2),
+                    xytext=(x1, y1),
+                    arrowprops={
+                        "arrowstyle": "-|>",
+                        "color": "#c22",
+                        "lw": 1.3,
+                        "shrinkA": 11,
+                        "shrinkB": 11,
+                        "connectionstyle": f"arc3,rad={rad}",
+                    },
+                    zorder=2,
+                )
+                mx, my = (x1 + x2) / 2 + 0.5 * rad * (y2 - y1), (y1 + y2) / 2 - 0.5 * rad * (x2 - x1)
+            else:
+                mx, my = x1, y1 + 0.45
+            ax.text(
+                mx,
+                my,
+                str(i + 1),
+                ha="center",
+                va="center",
+                fontsize=7,
+                color="white",
+                zorder=6,
+                bbox={"boxstyle": "circle,pad=0.18", "fc": "#c22", "ec": "none"},
+            )
+            prev = loc
+        sub = (
+            " → ".join(cycle)
+            if len(cycle) <= 8
+            else f"{len(cycle)} actions" + (" (first 24 drawn)" if len(cycle) > 24 else "")
+        )
+        extra = ""
+        if strat.get("pph") is not None:
+            extra = f"\n{float(strat['pph']):g} PPH in steady state"
+        ax.set_title(f"{ptitle}{extra}\n{sub}", fontsize=8.5)
+        xs = [p[0] for p in pos.values()]
+        ax.set_xlim(min(xs) - 0.6, max(xs) + 0.6)
+        ax.set_ylim(-0.75, 2.6)
+        ax.set_aspect("equal")
+        ax.axis("off")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, stem)
+
+
+# ----------------------------------------------------------------------------------
+# Throughput as % of the optimum
+# ----------------------------------------------------------------------------------
+
+
+def draw_throughput(data: StoreData, stem: Path) -> list[Path]:
+    cols = [c for c in data.controllers if not data.is_curve_run(c)]
+    scen = data.scenarios
+    have_opt = all(data.optimum.get(s, {}).get("pph") for s in scen)
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.1 * len(scen) * max(1, len(cols)) * 0.35 + 2), 3.4))
+    w = 0.8 / max(1, len(cols))
+    colours = plt.get_cmap("tab10")
+    for j, c in enumerate(cols):
+        xs, ys, lo, hi, dls = [], [], [], [], []
+        for i, s in enumerate(scen):
+            recs = data.runs.get((s, c))
+            if not recs:
+                continue
+            opt = data.optimum.get(s, {}).get("pph")
+            st = cell_stats(recs, float(opt) if (opt and have_opt) else None)
+            y, yl, yh = (st["pct"], st["pct_lo"], st["pct_hi"]) if have_opt else (st["pph"], st["ci_lo"], st["ci_hi"])
+            xs.append(i - 0.4 + w * (j + 0.5))
+            ys.append(y)
+            lo.append(max(0.0, y - yl))
+            hi.append(max(0.0, yh - y))
+            dls.append(st["deadlocks"])
+        if not xs:
+            continue
+        ax.bar(xs, ys, w * 0.92, color=colours(j % 10), label=c, yerr=[lo, hi], capsize=2, error_kw={"lw": 0.8})
+        for x, y, d in zip(xs, ys, dls, strict=True):
+            if d:
+                ax.text(x, y + 2, "DL", ha="center", va="bottom", fontsize=6, color="#a00", rotation=90)
+    if have_opt:
+        ax.axhline(100, color="black", lw=0.8, ls="--")
+        ax.set_ylabel("throughput, % of the optimum")
+        ax.set_ylim(0, 118)
+    else:
+        ax.set_ylabel("throughput (PPH)")
+    ax.set_xticks(range(len(scen)))
+    ax.set_xticklabels(scen, rotation=0)
+    ax.legend(fontsize=7, ncol=min(4, max(1, len(cols))), loc="upper center", bbox_to_anchor=(0.5, -0.12))
+    ax.set_title("Every controller's throughput (mean over seeds, 95% interval; DL: deadlocks)")
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    return _save(fig, stem)
+
+
+# ----------------------------------------------------------------------------------
+# Gantt chart of one optimal cycle
+# ----------------------------------------------------------------------------------
+
+
+def draw_gantt(trace: dict[str, Any], stem: Path, title: str) -> list[Path]:
+    t0, t1 = trace["t0"], trace["t1"]
+    machines = trace["machines"]
+    n_agv = len(trace["state"].get("agvs", [])) or 1
+    lanes = [f"AGV {a + 1}" for a in range(n_agv)] + list(machines)
+    fig, (ax, bx) = plt.subplots(
+        2, 1, figsize=(9, 1.0 + 0.5 * len(lanes) + 2.0), sharex=True, gridspec_kw={"height_ratios": [len(lanes), 3]}
+    )
+
+    def clip(a: float, b: float) -> tuple[float, float] | None:
+        a, b = max(a, t0), min(b, t1)
+        return (a - t0, b - a) if b > a else None
+
+    for s, e, a, _src, dst, loaded in trace["moves"]:
+        seg = clip(s, e)
+        if seg:
+            ax.broken_barh([seg], (a - 0.35, 0.7), fc="#1f77b4" if loaded else "#9ecae1", ec="white", lw=0.5)
+            if seg[1] >= 4:
+                ax.text(seg[0] + seg[1] / 2, a, dst.replace(".", "\n"), ha="center", va="center", fontsize=6)
+    for s, e, a in trace["waits"]:
+        seg = clip(s, e)
+        if seg:
+            ax.broken_barh([seg], (a - 0.35, 0.7), fc="#eeeeee", ec="#999", hatch="///", lw=0.5)
+    for s, e, k in trace["ops"]:
+        seg = clip(s, e)
+        if seg:
+            ax.broken_barh([seg], (n_agv + k - 0.35, 0.7), fc="#2ca02c", ec="white", lw=0.5)
+    for s, e, k in trace["blocked"]:
+        seg = clip(s, e)
+        if seg:
+            ax.broken_barh([seg], (n_agv + k - 0.35, 0.7), fc="#d62728", ec="white", lw=0.5)
+    ax.set_yticks(range(len(lanes)))
+    ax.set_yticklabels(lanes)
+    ax.invert_yaxis()
+    ax.grid(axis="x", alpha=0.3)
+    from matplotlib.patches import Patch
+
+    ax.legend(
+        handles=[
+            Patch(fc="#1f77b4", label="AGV loaded"),
+            Patch(fc="#9ecae1", label="AGV empty"),
+            Patch(fc="#eeeeee", ec="#999", hatch="///", label="AGV waits at OB"),
+            Patch(fc="#2ca02c", label="processing"),
+            Patch(fc="#d62728", label="blocked"),
+        ],
+        fontsize=7,
+        ncol=5,
+        loc="upper center",
+        bbox_to_anchor=(0.5, 1.32),
+    )
+    # buffer levels: step functions over [t0, t1]
+    lv = trace["levels"]
+    times = [x[0] for x in lv]
+    idx0 = max(0, int(np.searchsorted(times, t0, side="right")) - 1)
+    pts = lv[idx0:]
+    colours = plt.get_cmap("tab10")
+    for k, m in enumerate(machines):
+        for side, j, ls in (("IB", 0, "-"), ("OB", 1, "--")):
+            xs = [max(p[0], t0) - t0 for p in pts if p[0] <= t1]
+            ys = [p[2][k][j] for p in pts if p[0] <= t1]
+            xs.append(t1 - t0)
+            ys.append(ys[-1] if ys else 0)
+            bx.step(xs, ys, where="post", color=colours(k), ls=ls, lw=1.2, label=f"{m}.{side}")
+    xs = [max(p[0], t0) - t0 for p in pts if p[0] <= t1] + [t1 - t0]
+    ys = [p[1] for p in pts if p[0] <= t1]
+    ys.append(ys[-1] if ys else 0)
+    bx.step(xs, ys, where="post", color="#555", lw=1.0, ls=":", label="WPCs at source")
+    bx.set_ylabel("products")
+    bx.set_xlabel(f"time in the cycle (s), from t = {t0} s")
+    bx.legend(fontsize=7, ncol=2 * len(machines) + 1, loc="upper center", bbox_to_anchor=(0.5, -0.35))
+    bx.grid(alpha=0.3)
+    bx.set_xlim(0, t1 - t0)
+    rep = trace.get("repetitions", 1)
+    fig.suptitle(
+        f"{title}: one period of {t1 - t0} s, {trace['products']} product(s)"
+        + (f", {rep} cycle repetitions" if rep and rep > 1 else ""),
+        y=1.02,
+    )
+    fig.tight_layout()
+    return _save(fig, stem)
+
+
+# ----------------------------------------------------------------------------------
+# All of them
+# ----------------------------------------------------------------------------------
+
+
+def _curve_groups(data: StoreData, out: Path) -> tuple[dict[int, list[list[pd.DataFrame]]], str, str]:
+    cfg = (data.manifest or {}).get("config") or {}
+    scen, agent = cfg.get("curve_scenario", "paper-set-1"), cfg.get("curve_agent", "ppo-paper")
+    groups: dict[int, list[list[pd.DataFrame]]] = {}
+    for (s, label), recs in data.runs.items():
+        if s != scen or not (label == agent or label.startswith(agent + "-envs")):
+            continue
+        for r in recs:
+            n = int(r["config"].get("envs", 0))
+            frames = read_curves(out, r)
+            if frames:
+                groups.setdefault(n, []).append(frames)
+    return groups, scen, agent
+
+
+def _best_strategy(recs: list[dict[str, Any]]) -> dict[str, Any] | None:
+    found = [r for r in recs if (r["result"].get("strategy") or {}).get("found")]
+    if not found:
+        return None
+    best = max(found, key=lambda r: (float(r["result"]["pph"]), -int(r["seed"])))
+    st = dict(best["result"]["strategy"])
+    st["seed"] = best["seed"]
+    return st
+
+
+def draw_all(data: StoreData, figdir: Path, out: Path) -> tuple[list[Path], list[str]]:
+    """Every figure the store has data for; returns (files written, reasons for those left out)."""
+    written: list[Path] = []
+    errors: list[str] = []
+
+    def attempt(name: str, fn: Any, *args: Any) -> None:
+        try:
+            written.extend(fn(*args))
+        except Exception as e:  # a figure never stops the report
+            plt.close("all")
+            errors.append(f"{name}: {type(e).__name__}: {e}")
+
+    groups, cscen, cagent = _curve_groups(data, out)
+    if groups:
+        attempt(
+            "learning-curves",
+            draw_learning_curves,
+            groups,
+            figdir / "learning-curves",
+            f"Learning curves of {cagent} on {cscen} (Fig. 5)",
+        )
+    else:
+        errors.append("learning-curves: no training run with curves in the store")
+    if data.controllers:
+        attempt("throughput", draw_throughput, data, figdir / "throughput")
+    agent = primary_learned(data)
+    for s in data.scenarios:
+        info = data.info.get(s, {})
+        if "locations" not in info:
+            continue
+        panels: list[tuple[str, dict[str, Any]]] = []
+        if agent and data.runs.get((s, agent)):
+            st = _best_strategy(data.runs[(s, agent)])
+            if st:
+                panels.append((f"learned ({agent}, seed {st['seed']})", st))
+        o = data.optimum.get(s)
+        if o and o.get("cycle"):
+            tr = o.get("trace") or {}
+            tag = "optimum" if o.get("proven") else "best known"
+            cyc = o.get("display_cycle") or o["cycle"]
+            panels.append((tag, {"cycle": list(map(str, cyc)), "state": tr.get("state"), "pph": o.get("pph")}))
+            if tr:
+                attempt(f"gantt-{s}", draw_gantt, tr, figdir / f"gantt-{s}", f"{s}: {tag} cycle")
+        if panels:
+            attempt(f"strategy-{s}", draw_strategy, info, panels, figdir / f"strategy-{s}", f"{s}: the repeating cycle")
+    return written, errors

@@ -1,0 +1,816 @@
+"""``mpcbench run`` and ``mpcbench report``: the whole comparison, resumable, in parallel.
+
+A sweep is a list of independent *jobs*, one per (scenario, controller, seed):
+
+* ``solve``: the optimum of a scenario (:func:`baselines.optimum.solve`, cached by
+  content hash); one per scenario, queued first since the %-of-optimum columns
+  need it;
+* ``train``: train a learned agent (:func:`mpcbench.agents.train`), then score it
+  greedily with :func:`mpcbench.bench.evaluate` and find the action cycle its
+  policy repeats (paper Figs. 6 and 7); the record keeps the paths of the
+  checkpoint and of the learning-curve CSVs (paper Fig. 5);
+* ``evaluate``: score a controller (classical rules, a checkpoint, a user's
+  ``pkg.mod:callable``) for one evaluation seed.
+
+Each job is a plain function call, :func:`execute`, that writes one record to the
+store (:mod:`mpcbench.store`) and returns it; the parent runs jobs in a process
+pool (``--jobs``, 'forkserver' start, one torch thread per worker) or inline
+with ``--jobs 1``, skipping every job whose record is already complete and made
+for the same scenario and config. A killed sweep therefore resumes where it
+stopped. At the end, :mod:`mpcbench.report` writes the tables and figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import fcntl
+import importlib.metadata
+import inspect
+import json
+import multiprocessing
+import os
+import platform
+import re
+import shutil
+import subprocess
+import sys
+import threading
+import time
+import traceback
+from collections import defaultdict
+from collections.abc import Callable, Iterable
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from .bench import HORIZON_S, WARMUP_S
+from .scenario import Scenario, bundled_names, resolve_scenario
+from .store import (
+    RecordKey,
+    RecordStatus,
+    check_record,
+    clean_temporary,
+    config_hash,
+    make_record,
+    run_dir,
+    write_json_atomic,
+    write_record,
+)
+
+__all__ = [
+    "DEFAULT_OUT",
+    "Job",
+    "SweepConfig",
+    "Unavailable",
+    "execute",
+    "plan_jobs",
+    "register",
+    "run_sweep",
+    "versions",
+]
+
+DEFAULT_OUT = Path("results")
+QUICK_OUT = Path("results") / "quick"
+MANIFEST = "manifest.json"
+
+
+class Unavailable(RuntimeError):
+    """A part of the suite that a job needs is not installed (the job is skipped, not recorded)."""
+
+
+# ----------------------------------------------------------------------------------
+# Configuration and jobs
+# ----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """Everything that decides what a sweep computes (not where, nor how fast)."""
+
+    seeds: int = 10  # evaluation seeds per controller, training seeds per learned agent
+    episodes: int = 1000  # training episodes of a learned agent (paper Table 3)
+    envs: int = 4  # parallel environments of a learned agent (paper Table 3)
+    curves: bool = True  # Fig. 5: the curve agent with each of curve_envs on curve_scenario
+    curve_scenario: str = "paper-set-1"
+    curve_agent: str = "ppo-paper"
+    curve_envs: tuple[int, ...] = (2, 4, 6)
+    curve_seeds: int = 10
+    optimum: str = "solve"  # solve (cached by content hash) | cache (only a cached value) | none
+    solve_time_limit: float = 60.0  # seconds per scenario for CP-SAT
+    solve_k_max: int | None = None  # products per cycle the model may use; None: the solver's default
+    warmup_s: int = WARMUP_S
+    horizon_s: int = HORIZON_S
+    quick: bool = False
+
+    @classmethod
+    def quick_config(cls, **overrides: Any) -> SweepConfig:
+        """``--quick``: fewer seeds and episodes, same scenarios and controllers (about 3 min on 2 cores)."""
+        base = cls(seeds=3, episodes=60, curve_seeds=2, quick=True)
+        return replace(base, **overrides)
+
+
+@dataclass(frozen=True)
+class Job:
+    """One unit of work: makes exactly one record of the store."""
+
+    kind: str  # "solve" | "train" | "evaluate"
+    scenario: str  # as given by the user: a bundled name or a path
+    scenario_name: str  # the scenario's own name (the store's folder)
+    scenario_hash: str
+    label: str  # the controller's name in the store and the tables
+    spec: str  # what to run: a controller spec, an agent kind, or "optimum"
+    seed: int | None
+    config_json: str  # canonical JSON of the config: part of the record's identity
+    cost: float = 1.0  # rough seconds, to start long jobs first
+    mode: str = "solve"  # solve jobs: "solve" or "cache" (how, not what: not part of the identity)
+
+    @property
+    def key(self) -> RecordKey:
+        return RecordKey(self.scenario_name, self.label, self.seed)
+
+    @property
+    def config(self) -> dict[str, Any]:
+        return json.loads(self.config_json)
+
+    @property
+    def config_hash(self) -> str:
+        return config_hash(self.config)
+
+    @property
+    def cell(self) -> tuple[str, str]:
+        return (self.scenario_name, self.label)
+
+
+def _cfg_json(d: dict[str, Any]) -> str:
+    return json.dumps(d, sort_keys=True, separators=(",", ":"))
+
+
+def is_learned(spec: str) -> bool:
+    """A learned agent to train (``ppo``, ``ppo-paper``, an agent kind of :mod:`mpcbench.agents`)."""
+    from .controllers import BUILTIN
+
+    return spec not in BUILTIN and ":" not in spec
+
+
+def learned_label(kind: str, envs: int, cfg: SweepConfig) -> str:
+    return kind if envs == cfg.envs else f"{kind}-envs{envs}"
+
+
+def plan_jobs(scenarios: Iterable[str], controllers: Iterable[str], cfg: SweepConfig) -> list[Job]:
+    """Every job of a sweep, in the order they should start: solves, then trainings (longest first), then rules."""
+    controllers = list(dict.fromkeys(controllers))
+    jobs: list[Job] = []
+    for ref in dict.fromkeys(scenarios):
+        sc = resolve_scenario(ref)
+        h = sc.content_hash
+        base = {"warmup_s": cfg.warmup_s, "horizon_s": cfg.horizon_s}
+
+        def job(kind: str, label: str, spec: str, seed: int | None, conf: dict[str, Any], cost: float) -> Job:
+            return Job(kind, ref, sc.name, h, label, spec, seed, _cfg_json(conf), cost, cfg.optimum)  # noqa: B023
+
+        if cfg.optimum != "none":
+            conf = {"kind": "solve", "time_limit": cfg.solve_time_limit, "k_max": cfg.solve_k_max}
+            jobs.append(job("solve", "optimum", "optimum", None, conf, 1e9))
+        for spec in controllers:
+            if is_learned(spec):
+                env_counts = [cfg.envs]
+                if cfg.curves and spec == cfg.curve_agent and sc.name == cfg.curve_scenario:
+                    env_counts += [n for n in cfg.curve_envs if n != cfg.envs]
+                for n in env_counts:
+                    n_seeds = cfg.seeds if n == cfg.envs else cfg.curve_seeds
+                    for seed in range(n_seeds):
+                        conf = {
+                            "kind": "train",
+                            "agent": spec,
+                            "seed": seed,
+                            "episodes": cfg.episodes,
+                            "envs": n,
+                            **base,
+                        }
+                        label = learned_label(spec, n, cfg)
+                        jobs.append(job("train", label, spec, seed, conf, cfg.episodes * n))
+            else:
+                for seed in range(cfg.seeds):
+                    conf = {"kind": "evaluate", "controller": spec, "seed": seed, **base}
+                    jobs.append(job("evaluate", spec, spec, seed, conf, 1.0))
+    order = {"solve": 0, "train": 1, "evaluate": 2}
+    return sorted(jobs, key=lambda j: (order[j.kind], -j.cost))  # stable: scenario order kept within a kind
+
+
+# ----------------------------------------------------------------------------------
+# Versions
+# ----------------------------------------------------------------------------------
+
+
+def versions() -> dict[str, Any]:
+    """Versions of the suite, Python and the libraries that change results; the git commit when known."""
+    from . import __version__
+
+    out: dict[str, Any] = {"mpcbench": __version__, "python": platform.python_version()}
+    for dist in ("numpy", "scipy", "gymnasium", "torch", "ortools", "pandas", "matplotlib", "sb3-contrib"):
+        with contextlib.suppress(importlib.metadata.PackageNotFoundError):
+            out[dist] = importlib.metadata.version(dist)
+    try:
+        root = Path(__file__).resolve().parent.parent
+        commit = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True, timeout=5
+        ).stdout.strip()
+        if commit:
+            dirty = subprocess.run(
+                ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                capture_output=True,
+                text=True,
+                timeout=5,
+            ).stdout.strip()
+            out["git"] = commit + ("-dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return out
+
+
+# ----------------------------------------------------------------------------------
+# Running one job (in a worker or inline)
+# ----------------------------------------------------------------------------------
+
+
+def scenario_info(sc: Scenario) -> dict[str, Any]:
+    """What the report prints about a scenario (so that tables are made from the store alone)."""
+    products = []
+    for p in sc.products:
+        ops = " → ".join(f"{'|'.join(sc.machines[k].name for k in op.machines)} {op.time} s" for op in p.ops)
+        products.append(f"{p.name}: {ops}" if len(sc.products) > 1 else ops)
+    return {
+        "name": sc.name,
+        "description": sc.description,
+        "content_hash": sc.content_hash,
+        "locations": list(sc.locations),
+        "machines": [m.name for m in sc.machines],
+        "n_machines": sc.n_machines,
+        "n_agv": sc.n_agv,
+        "n_wpc": sc.n_wpc,
+        "n_buf": [m.n_buf for m in sc.machines],
+        "n_dl": [m.n_dl for m in sc.machines],
+        "products": products,
+        "release_sequence": [sc.products[i].name for i in sc.release_sequence],
+        "deterministic": sc.deterministic,
+    }
+
+
+def _optimum_dict(res: Any) -> dict[str, Any]:
+    d: dict[str, Any] = {}
+    if hasattr(res, "to_dict"):
+        d.update(res.to_dict())
+    for name in ("pph", "proven", "upper_bound_pph", "cycle", "ramp_up", "period_s", "products_per_cycle", "status"):
+        if name not in d and hasattr(res, name):
+            d[name] = getattr(res, name)
+    return json.loads(json.dumps(d, default=str))
+
+
+def _run_solve(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> dict[str, Any]:
+    try:
+        from baselines.optimum import cached_optimum, solve
+    except ImportError as e:
+        raise Unavailable(f"the optimum solver (baselines.optimum) is not installed ({e}); no optimum column") from None
+    if job.mode == "cache":
+        res = cached_optimum(sc)
+        if res is None:
+            raise Unavailable(f"{sc.name}: no cached optimum for content hash {sc.content_hash} (--optimum cache)")
+    else:
+        kw: dict[str, Any] = {"time_limit": cfg["time_limit"], "cache": True}
+        if cfg.get("k_max") is not None:
+            kw["k_max"] = cfg["k_max"]
+        res = solve(sc, **kw)
+    result = _optimum_dict(res)
+    cycle, ramp = result.get("cycle"), result.get("ramp_up") or []
+    if cycle:
+        from .cycles import rotate_to_sink, trace_cycle
+
+        try:
+            ramp_d, cycle_d = rotate_to_sink([str(a) for a in ramp], [str(a) for a in cycle])
+            result["display_cycle"] = cycle_d  # the same cycle, read from a drop at the sink (as in the paper)
+            result["trace"] = trace_cycle(sc, ramp_d, cycle_d)
+        except Exception as e:  # the figure is lost, not the optimum
+            result["trace_error"] = f"{type(e).__name__}: {e}"
+    return result
+
+
+def _run_evaluate(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> dict[str, Any]:
+    from .bench import evaluate
+    from .controllers import make_controller
+
+    ctrl = make_controller(job.spec, sc)
+    res = evaluate(ctrl, sc, seeds=[job.seed], name=job.label, warmup_s=cfg["warmup_s"], horizon_s=cfg["horizon_s"])
+    return _eval_summary(res)
+
+
+def _eval_summary(res: Any) -> dict[str, Any]:
+    run = res.runs[0]
+    return {
+        "pph": float(run.pph),
+        "products": run.products,
+        "total_products": run.total_products,
+        "sim_time": run.sim_time,
+        "actions": run.actions,
+        "invalid_actions": run.invalid_actions,
+        "deadlock": bool(run.deadlock),
+        "deadlock_time": run.deadlock_time,
+        "stopped_invalid": bool(run.stopped_invalid),
+        "eval_wall_s": round(res.wall_s, 4),
+    }
+
+
+def _first_attr(obj: Any, names: Iterable[str]) -> Any:
+    d = obj if isinstance(obj, dict) else {}
+    for n in names:
+        if n in d:
+            return d[n]
+        if hasattr(obj, n):
+            return getattr(obj, n)
+    return None
+
+
+def _natural(p: Path) -> tuple:
+    """Sort ``curve_env10.csv`` after ``curve_env9.csv``."""
+    return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", p.name))
+
+
+def _rel(path: Any, out: Path) -> str:
+    p = Path(path).resolve()
+    try:
+        return p.relative_to(out.resolve()).as_posix()
+    except ValueError:
+        return str(p)
+
+
+def _run_train(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> dict[str, Any]:
+    try:
+        from .agents import load_agent, train
+    except ImportError as e:
+        raise Unavailable(f"learned agents (mpcbench.agents: train, load_agent) are not installed ({e})") from None
+    _one_torch_thread()
+    from .bench import evaluate
+
+    rdir = run_dir(out, job.key)
+    shutil.rmtree(rdir, ignore_errors=True)  # what a killed earlier try left behind
+    rdir.mkdir(parents=True)
+    t0 = time.perf_counter()
+    kw: dict[str, Any] = {"episodes": cfg["episodes"], "envs": cfg["envs"], "out": rdir}
+    with contextlib.suppress(TypeError, ValueError):
+        if "progress" in inspect.signature(train).parameters:
+            kw["progress"] = False  # the sweep has its own progress bar
+    res = train(job.spec, sc, job.seed, **kw)
+    train_wall = time.perf_counter() - t0
+    ckpt = _first_attr(res, ("checkpoint", "checkpoint_path", "path", "model_path"))
+    if ckpt is None:
+        found = sorted(p for p in rdir.rglob("*") if p.suffix in (".pt", ".pth", ".zip", ".ckpt"))
+        if not found:
+            raise RuntimeError(f"train({job.spec!r}) returned no checkpoint path and none is under {rdir}")
+        ckpt = found[0]
+    curves = _first_attr(res, ("curves", "curve_csvs", "curve_paths", "learning_curves", "csvs"))
+    if isinstance(curves, dict):
+        curves = list(curves.values())
+    if not curves or not all(isinstance(c, (str, os.PathLike)) for c in curves):
+        csvs = sorted(rdir.rglob("*.csv"), key=_natural)
+        curves = [c for c in csvs if "curve" in c.name] or csvs
+    agent = load_agent(str(ckpt), sc, kind=job.spec)
+    ev = evaluate(agent, sc, seeds=[job.seed], name=job.label, warmup_s=cfg["warmup_s"], horizon_s=cfg["horizon_s"])
+    result = _eval_summary(ev)
+    from .cycles import policy_cycle
+
+    try:
+        result["strategy"] = policy_cycle(agent, sc, seed=job.seed)
+    except Exception as e:  # the figure is lost, not the score
+        result["strategy"] = {"found": False, "error": f"{type(e).__name__}: {e}"}
+    greedy = _first_attr(res, ("greedy_pph", "pph"))
+    result.update(
+        {
+            "checkpoint": _rel(ckpt, out),
+            "curves": [_rel(c, out) for c in curves],
+            "train_wall_s": round(float(_first_attr(res, ("wall_s",)) or train_wall), 3),
+            "train_actions": _first_attr(res, ("actions", "steps", "total_steps")),
+            "train_greedy_pph": None if greedy is None else float(greedy),
+            "episodes": cfg["episodes"],
+            "envs": cfg["envs"],
+        }
+    )
+    return json.loads(json.dumps(result, default=str))
+
+
+RUNNERS: dict[str, Callable[[Job, Scenario, Path, dict[str, Any]], dict[str, Any]]] = {
+    "solve": _run_solve,
+    "evaluate": _run_evaluate,
+    "train": _run_train,
+}
+
+
+def _one_torch_thread() -> None:
+    if "torch" in sys.modules or os.environ.get("MPCBENCH_TORCH_THREADS"):
+        with contextlib.suppress(ImportError):
+            import torch
+
+            torch.set_num_threads(int(os.environ.get("MPCBENCH_TORCH_THREADS", "1")))
+
+
+def execute(job: Job, out: str, vers: dict[str, Any]) -> tuple[str, Any]:
+    """Run one job and store its record: ``("ok", record)``, ``("unavailable", message)`` or ``("error", text)``.
+
+    The scenario is loaded again here and must still have the content hash the
+    job was planned with (a file edited during a sweep is not silently mixed in).
+    """
+    outp = Path(out)
+    t0 = time.perf_counter()
+    try:
+        sc = resolve_scenario(job.scenario)
+        if sc.content_hash != job.scenario_hash:
+            return "error", f"{job.scenario}: the scenario file changed during the sweep; run again"
+        cfg = job.config
+        result = RUNNERS[job.kind](job, sc, outp, cfg)
+    except Unavailable as e:
+        return "unavailable", str(e)
+    except Exception:
+        return "error", traceback.format_exc(limit=8)
+    wall = time.perf_counter() - t0
+    rec = make_record(
+        job.kind,
+        job.key,
+        job.scenario_hash,
+        cfg,
+        vers,
+        wall,
+        result,
+        scenario_ref=job.scenario,
+        scenario_info=scenario_info(sc),
+    )
+    write_record(outp, rec)
+    return "ok", rec
+
+
+def _worker_init() -> None:
+    """A pool worker: one thread for torch and BLAS; exit at once if the parent is killed."""
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = "1"
+    os.environ.setdefault("MPCBENCH_TORCH_THREADS", "1")
+    ppid = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != ppid:
+                os._exit(1)  # orphaned by a SIGKILL: do not keep writing into the store
+
+    threading.Thread(target=watch, name="mpcbench-parent-watch", daemon=True).start()
+
+
+# ----------------------------------------------------------------------------------
+# The sweep
+# ----------------------------------------------------------------------------------
+
+
+@dataclass
+class SweepOutcome:
+    """What a sweep did: records skipped (already there), made, unavailable, failed."""
+
+    planned: int = 0
+    skipped: int = 0
+    done: int = 0
+    unavailable: list[str] = field(default_factory=list)
+    failed: list[str] = field(default_factory=list)
+    wall_s: float = 0.0
+
+
+def _cell_line(cell: tuple[str, str], recs: list[dict[str, Any]], optimum: float | None, total: int) -> str:
+    from .bench import confidence_interval
+
+    sname, label = cell
+    if recs and recs[0]["kind"] == "solve":
+        r = recs[0]["result"]
+        tag = "optimal" if r.get("proven") else f"best known (bound {r.get('upper_bound_pph')})"
+        return f"{sname} · optimum: {r.get('pph')} PPH, {tag}, {recs[0]['wall_s']:.1f} s"
+    vals = [float(r["result"]["pph"]) for r in recs]
+    if not vals:
+        return f"{sname} · {label}: no record"
+    mean = sum(vals) / len(vals)
+    lo, hi = confidence_interval(vals)
+    s = f"{sname} · {label}: {mean:.1f} PPH [{lo:.1f}, {hi:.1f}]"
+    if optimum:
+        within = sum(v >= 0.99 * optimum for v in vals)
+        s += f", {100 * mean / optimum:.1f}% of {optimum:g} ({within}/{len(vals)} within 1%)"
+    dl = sum(bool(r["result"].get("deadlock")) for r in recs)
+    if dl:
+        s += f", DEADLOCK in {dl}/{len(vals)}"
+    s += f", {len(vals)}/{total} seeds, {sum(r['wall_s'] for r in recs):.1f} s"
+    return s
+
+
+def _lock(out: Path) -> Any:
+    out.mkdir(parents=True, exist_ok=True)
+    f = open(out / ".lock", "w")  # noqa: SIM115 (held for the whole sweep)
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.close()
+        raise RuntimeError(f"another mpcbench run is writing to {out}") from None
+    return f
+
+
+def run_sweep(
+    jobs: list[Job],
+    out: str | os.PathLike[str],
+    n_jobs: int = 1,
+    *,
+    progress: bool = True,
+    echo: Callable[[str], None] | None = None,
+    manifest: dict[str, Any] | None = None,
+) -> SweepOutcome:
+    """Run every job whose record is not already in the store; returns what happened.
+
+    ``n_jobs == 1`` runs inline (no subprocess); more uses a process pool. One
+    progress bar counts every job of the sweep; a line is printed whenever all
+    seeds of a (scenario, controller) cell are done.
+    """
+    from tqdm import tqdm
+
+    outp = Path(out)
+    t_start = time.perf_counter()
+    lock = _lock(outp)
+    try:
+        clean_temporary(outp)
+        vers = versions()
+        if manifest is not None:
+            write_json_atomic(outp / MANIFEST, {**manifest, "versions": vers, "status": "running"})
+        outcome = SweepOutcome(planned=len(jobs))
+        cells: dict[tuple[str, str], list[Job]] = defaultdict(list)
+        for j in jobs:
+            cells[j.cell].append(j)
+        have: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+        optimum: dict[str, float] = {}
+        todo: list[Job] = []
+        for j in jobs:
+            status, rec = check_record(outp, j.key, j.scenario_hash, j.config_hash)
+            if status is RecordStatus.OK:
+                have[j.cell].append(rec)
+                outcome.skipped += 1
+                if j.kind == "solve" and rec["result"].get("pph"):
+                    optimum[j.scenario_name] = float(rec["result"]["pph"])
+            else:
+                todo.append(j)
+        pending = defaultdict(int)
+        for j in todo:
+            pending[j.cell] += 1
+        bar = tqdm(
+            total=len(jobs),
+            initial=outcome.skipped,
+            desc="mpcbench run",
+            unit="job",
+            file=sys.stderr,
+            disable=not progress or not sys.stderr.isatty(),
+            dynamic_ncols=True,
+        )
+        say = echo or (lambda s: tqdm.write(s, file=sys.stdout))
+        if outcome.skipped:
+            say(f"resuming: {outcome.skipped} of {len(jobs)} records already in {outp}, skipped")
+        warned: set[str] = set()
+
+        def finished(job: Job, status: str, payload: Any) -> None:
+            bar.update(1)
+            pending[job.cell] -= 1
+            if status == "ok":
+                outcome.done += 1
+                have[job.cell].append(payload)
+                if job.kind == "solve" and payload["result"].get("pph"):
+                    optimum[job.scenario_name] = float(payload["result"]["pph"])
+            elif status == "unavailable":
+                outcome.unavailable.append(f"{job.key}: {payload}")
+                if payload not in warned:
+                    warned.add(payload)
+                    say(f"skipped: {payload}")
+            else:
+                outcome.failed.append(f"{job.key}: {payload}")
+                say(f"FAILED {job.scenario_name} · {job.label} · seed {job.seed}:\n{payload}")
+            if pending[job.cell] == 0 and have[job.cell]:
+                recs = sorted(have[job.cell], key=lambda r: -1 if r["seed"] is None else r["seed"])
+                line = _cell_line(job.cell, recs, optimum.get(job.scenario_name), len(cells[job.cell]))
+                say(f"[{bar.n}/{len(jobs)}] {line}")
+
+        try:
+            if n_jobs <= 1 or len(todo) <= 1:
+                for j in todo:
+                    finished(j, *execute(j, str(outp), vers))
+            else:
+                _run_pool(todo, outp, vers, min(n_jobs, len(todo)), finished)
+        finally:
+            bar.close()
+        outcome.wall_s = time.perf_counter() - t_start
+        if manifest is not None:
+            status = "complete" if not outcome.failed and not outcome.unavailable else "incomplete"
+            write_json_atomic(
+                outp / MANIFEST,
+                {**manifest, "versions": vers, "status": status, "outcome": asdict(outcome)},
+            )
+        return outcome
+    finally:
+        lock.close()
+
+
+def _run_pool(todo: list[Job], out: Path, vers: dict[str, Any], n: int, finished: Callable[..., None]) -> None:
+    methods = multiprocessing.get_all_start_methods()
+    ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+    if ctx.get_start_method() == "forkserver":
+        ctx.set_forkserver_preload(["mpcbench.sweep"])
+    with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init) as ex:
+        futures: dict[Future, Job] = {ex.submit(execute, j, str(out), vers): j for j in todo}
+        remaining = set(futures)
+        try:
+            while remaining:
+                done, remaining = wait(remaining, return_when=FIRST_COMPLETED)
+                for f in sorted(done, key=lambda f: todo.index(futures[f])):
+                    try:
+                        status, payload = f.result()
+                    except BrokenProcessPool as e:
+                        status, payload = "error", f"a worker died ({e})"
+                    finished(futures[f], status, payload)
+        except BaseException:
+            for f in remaining:
+                f.cancel()
+            raise
+
+
+# ----------------------------------------------------------------------------------
+# Command line
+# ----------------------------------------------------------------------------------
+
+
+def default_controllers() -> list[str]:
+    """Our controllers and agents: every classical rule and every learned agent of the suite."""
+    from .controllers import CLASSICAL, LEARNED
+
+    return [*CLASSICAL, *sorted(LEARNED, key=lambda k: k != "ppo-paper")]
+
+
+def _available(spec: str, sc: Scenario) -> str | None:
+    """None when ``spec`` can run here, else why not."""
+    if is_learned(spec):
+        try:
+            from . import agents
+        except ImportError as e:
+            return f"learned agents (mpcbench.agents) are not installed ({e})"
+        kinds = getattr(agents, "KINDS", None) or getattr(agents, "AGENTS", None)
+        if kinds and spec not in kinds:
+            return f"unknown agent {spec!r}: expected one of {', '.join(map(str, kinds))}"
+        if not hasattr(agents, "train"):
+            return "mpcbench.agents has no train()"
+        return None
+    from .controllers import make_controller
+
+    try:
+        make_controller(spec, sc)
+    except (ValueError, ImportError, FileNotFoundError) as e:
+        return str(e)
+    return None
+
+
+def _command_line(args: argparse.Namespace) -> str:
+    """The ``mpcbench run`` command line that reproduces this sweep (for the report)."""
+    parts = ["mpcbench", "run"]
+    parts += ["--all"] if args.all else list(args.scenarios)
+    for flag in ("quick", "no_curves"):
+        if getattr(args, flag):
+            parts.append("--" + flag.replace("_", "-"))
+    if args.controllers:
+        parts += ["--controllers", *args.controllers]
+    for flag in ("seeds", "episodes", "time_limit", "jobs", "out"):
+        v = getattr(args, flag)
+        if v is not None:
+            parts += ["--" + flag.replace("_", "-"), str(v)]
+    if args.optimum != "solve":
+        parts += ["--optimum", args.optimum]
+    return " ".join(parts)
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from .cli import UserError
+
+    if args.all and args.scenarios:
+        raise UserError("run: give scenario names or --all, not both")
+    scenarios = bundled_names() if args.all else list(args.scenarios)
+    if not scenarios:
+        raise UserError("run: name at least one scenario, or --all for every bundled one")
+    for s in scenarios:
+        resolve_scenario(s)  # a bad file stops here, with its one-line message
+    over: dict[str, Any] = {}
+    if args.seeds is not None:
+        if args.seeds < 1:
+            raise UserError("--seeds: expected at least 1")
+        over["seeds"] = over["curve_seeds"] = args.seeds
+    if args.episodes is not None:
+        over["episodes"] = args.episodes
+    if args.no_curves:
+        over["curves"] = False
+    over["optimum"] = args.optimum
+    if args.time_limit is not None:
+        over["solve_time_limit"] = args.time_limit
+    cfg = SweepConfig.quick_config(**over) if args.quick else replace(SweepConfig(), **over)
+    out = Path(args.out) if args.out else (QUICK_OUT if args.quick else DEFAULT_OUT)
+
+    first = resolve_scenario(scenarios[0])
+    if args.controllers:
+        controllers = list(dict.fromkeys(args.controllers))
+        for c in controllers:
+            why = _available(c, first)
+            if why:
+                raise UserError(f"--controllers {c}: {why}")
+    else:
+        controllers = []
+        for c in default_controllers():
+            why = _available(c, first)
+            if why:
+                print(f"mpcbench run: leaving out {c}: {why}", file=sys.stderr)
+            else:
+                controllers.append(c)
+    jobs = plan_jobs(scenarios, controllers, cfg)
+    n_jobs = args.jobs or os.cpu_count() or 1
+    manifest = {
+        "command": _command_line(args),
+        "scenarios": scenarios,
+        "controllers": controllers,
+        "config": asdict(cfg),
+        "jobs": n_jobs,
+        "cpus": os.cpu_count(),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "plan": [[j.scenario_name, j.label, j.seed, j.kind, j.scenario_hash, j.config_hash] for j in jobs],
+    }
+    print(
+        f"mpcbench run: {len(scenarios)} scenario(s), {len(controllers)} controller(s), {len(jobs)} jobs "
+        f"on {n_jobs} worker(s) into {out}/" + (" (--quick)" if cfg.quick else ""),
+        flush=True,
+    )
+    try:
+        outcome = run_sweep(jobs, out, n_jobs, progress=not args.no_progress, manifest=manifest)
+    except RuntimeError as e:
+        raise UserError(str(e)) from None
+    print(
+        f"mpcbench run: {outcome.done} record(s) made, {outcome.skipped} already there, "
+        f"{len(outcome.unavailable)} skipped (not installed), {len(outcome.failed)} failed, "
+        f"{outcome.wall_s:.1f} s",
+        flush=True,
+    )
+    if not args.no_report:
+        from .report import write_report
+
+        written = write_report(out, figures=not args.no_figures)
+        print(f"mpcbench report: {', '.join(str(p) for p in written[:4])}{' ...' if len(written) > 4 else ''}")
+    return 1 if outcome.failed else 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from .cli import UserError
+    from .report import write_report
+
+    out = Path(args.out)
+    if not (out / "records").is_dir():
+        raise UserError(f"report: no records under {out}/records (run `mpcbench run` first)")
+    written = write_report(out, figures=not args.no_figures)
+    for p in written:
+        print(p)
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "run",
+        help="the whole comparison: optimum, classical controllers, learned agents; then the report",
+        description="Run every controller on every scenario over N seeds (resumable), then write the report.",
+    )
+    p.add_argument("scenarios", nargs="*", help="bundled names or .toml paths")
+    p.add_argument("--all", action="store_true", help="every bundled scenario")
+    p.add_argument(
+        "--controllers",
+        nargs="+",
+        metavar="C",
+        help="controllers and agents (default: every classical rule, ppo-paper and ppo); "
+        "e.g. fifo random ppo-paper ppo:PATH pkg.mod:callable or an external agent kind",
+    )
+    p.add_argument("--seeds", type=int, default=None, help="seeds per controller (default 10, --quick 3)")
+    p.add_argument("--episodes", type=int, default=None, help="training episodes of learned agents (default 1000)")
+    p.add_argument("--jobs", "-j", type=int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--out", default=None, help=f"results store (default {DEFAULT_OUT}/, --quick {QUICK_OUT}/)")
+    p.add_argument("--quick", action="store_true", help="fewer seeds and episodes (a few minutes)")
+    p.add_argument(
+        "--optimum",
+        choices=("solve", "cache", "none"),
+        default="solve",
+        help="solve the optimum (cached by content hash; default), use only a cached one, or none",
+    )
+    p.add_argument("--time-limit", type=float, default=None, help="CP-SAT seconds per scenario (default 60)")
+    p.add_argument("--no-curves", action="store_true", help="leave out the Fig. 5 runs with 2 and 6 environments")
+    p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
+    p.add_argument("--no-figures", action="store_true", help="tables only")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (the per-cell lines stay)")
+    p.set_defaults(func=_cmd_run)
+    p = sub.add_parser("report", help="Table 4 and the figures from a results store")
+    p.add_argument("--out", default=str(DEFAULT_OUT), help=f"results store (default {DEFAULT_OUT}/)")
+    p.add_argument("--no-figures", action="store_true", help="tables only")
+    p.set_defaults(func=_cmd_report)

@@ -1,0 +1,177 @@
+"""PPO agents: a learning signal, checkpoint round-trips, determinism, resume, the CLI (fast: short runs)."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from mpcbench.agents import load_agent, train
+from mpcbench.agents.common import VecEnv, load_checkpoint
+from mpcbench.agents.ppo_paper import Config as PaperConfig
+from mpcbench.agents.ppo_paper import converged, returns_to_go
+from mpcbench.bench import evaluate
+from mpcbench.controllers import make_controller
+from mpcbench.scenario import resolve_scenario
+
+SET1 = "paper-set-1"
+
+
+def _curve(out: Path, env: int = 0) -> list[dict[str, str]]:
+    with open(out / f"curve_env{env}.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def _invalid_rate(out: Path, n_envs: int, rows: slice) -> float:
+    inv = steps = 0
+    for i in range(n_envs):
+        for r in _curve(out, i)[rows]:
+            inv += int(r["invalid"])
+            steps += int(r["steps"])
+    return inv / steps
+
+
+@pytest.fixture(scope="module")
+def paper_run(tmp_path_factory: pytest.TempPathFactory):
+    out = tmp_path_factory.mktemp("paper")
+    res = train("ppo-paper", SET1, seed=0, out=out, progress=False, episodes=60, eval_every=0)
+    return out, res
+
+
+@pytest.fixture(scope="module")
+def ppo_run(tmp_path_factory: pytest.TempPathFactory):
+    out = tmp_path_factory.mktemp("ppo")
+    res = train("ppo", SET1, seed=0, out=out, progress=False, episodes=12, n_envs=4, rollout=250, eval_every=0)
+    return out, res
+
+
+def test_paper_agent_learns_to_avoid_invalid_actions(paper_run):
+    out, res = paper_run
+    assert res.actions == 60 * 4 * 100
+    first, last = _invalid_rate(out, 4, slice(0, 5)), _invalid_rate(out, 4, slice(-5, None))
+    assert first > 0.3  # the untrained softmax picks invalid actions often
+    assert last < 0.5 * first  # the learning signal: the invalid-action rate falls
+
+
+def test_ppo_never_samples_invalid_actions_and_learns(ppo_run):
+    out, res = ppo_run
+    rows = _curve(out)
+    assert all(int(r["invalid"]) == 0 for r in rows)  # masked logits
+    with open(out / "updates.csv") as f:
+        upd = list(csv.DictReader(f))
+    assert len(upd) == 12 and {"approx_kl", "clipfrac", "explained_var", "entropy"} <= set(upd[0])
+    first = np.mean([int(r["products"]) for r in upd[:2]])
+    last = np.mean([int(r["products"]) for r in upd[-2:]])
+    assert last > first  # more products per update as it learns
+    assert res.pph > 0
+
+
+@pytest.mark.parametrize("which", ["paper", "ppo"])
+def test_checkpoint_round_trip_gives_identical_actions(which, paper_run, ppo_run):
+    out, res = paper_run if which == "paper" else ppo_run
+    kind = "ppo-paper" if which == "paper" else "ppo"
+    ck = load_checkpoint(out / "checkpoint.pt")
+    assert ck["kind"] == kind and ck["scenario"]["hash"] == resolve_scenario(SET1).content_hash
+    assert {"torch", "mpcbench", "numpy"} <= set(ck["versions"])
+    # the controller's actions equal the torch network's greedy masked actions
+    if kind == "ppo":
+        from mpcbench.agents.ppo import Agent, Config
+
+        net = Agent(ck["scenario"]["n_obs"], ck["scenario"]["n_actions"], Config().hidden)
+        net.load_state_dict(ck["state_dict"])
+        scale = torch.from_numpy(ck["obs_scale"])
+
+        def torch_logits(o):
+            return net.actor(torch.from_numpy(o)[None] * scale)[0]
+    else:
+        from mpcbench.agents.ppo_paper import make_policy
+
+        net = make_policy(ck["scenario"]["n_obs"], ck["scenario"]["n_actions"], PaperConfig().hidden)
+        net.load_state_dict(ck["state_dict"])
+
+        def torch_logits(o):
+            return net(torch.from_numpy(o)[None])[0]
+
+    ctrl = load_agent(out / "checkpoint.pt", SET1, kind=kind)
+    from mpcbench.env import ModularProductionEnv
+
+    env = ModularProductionEnv(SET1)
+    obs, info = env.reset(seed=0)
+    ctrl.reset(0)
+    for _ in range(300):
+        a = ctrl.act(obs, info)
+        with torch.no_grad():
+            lg = torch_logits(obs).numpy()
+        lg = np.where(info["action_mask"] > 0, lg, -np.inf)
+        assert a == int(np.argmax(lg))
+        obs, _, term, _, info = env.step(a)
+        if term:
+            obs, info = env.reset()
+    # and the suite loads it by spec, with the same score as the training run reported
+    via_spec = make_controller(f"{kind}:{out / 'checkpoint.pt'}", resolve_scenario(SET1))
+    assert evaluate(via_spec, SET1).pph == res.pph
+    with pytest.raises(ValueError):
+        load_agent(out / "checkpoint.pt", SET1, kind="ppo" if kind == "ppo-paper" else "ppo-paper")
+
+
+@pytest.mark.parametrize("kind", ["ppo-paper", "ppo"])
+def test_same_seed_same_weights_and_resume_is_exact(kind, tmp_path):
+    kw = {"episodes": 4, "eval_every": 0, "checkpoint_every": 0, "n_envs": 2, "rollout": 50}
+    if kind == "ppo":
+        kw["reset_every"] = 30  # exercise the truncation path too
+    a = train(kind, SET1, seed=3, out=tmp_path / "a", progress=False, **kw)
+    b = train(kind, SET1, seed=3, out=tmp_path / "b", progress=False, **kw)
+    c = train(kind, SET1, seed=4, out=tmp_path / "c", progress=False, **kw)
+    half = train(kind, SET1, seed=3, out=tmp_path / "d", progress=False, **{**kw, "episodes": 2})
+    resumed = train(kind, SET1, out=tmp_path / "d", resume=half.checkpoint, progress=False, episodes=4)
+    sa, sb, sc_ = (load_checkpoint(r.checkpoint)["state_dict"] for r in (a, b, c))
+    sr = load_checkpoint(resumed.checkpoint)["state_dict"]
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+    assert not all(torch.equal(sa[k], sc_[k]) for k in sa)
+    assert resumed.actions == a.actions and resumed.episodes == 4
+    assert all(torch.equal(sa[k], sr[k]) for k in sa)  # resume continues exactly (envs, RNG, optimizer)
+
+
+def test_returns_to_go_and_convergence_criterion():
+    r = np.array([[1.0, 1.0], [2.0, 2.0], [3.0, 3.0]])
+    d = np.array([[0.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
+    G = returns_to_go(r, d, 1.0)
+    assert G[:, 0].tolist() == [6.0, 5.0, 3.0]
+    assert G[:, 1].tolist() == [3.0, 2.0, 3.0]  # cut at the termination
+    cfg = PaperConfig()
+    assert not converged([-100.0] * 109, cfg)
+    assert converged([-100.0] * 110, cfg)
+    assert not converged([-100.0] * 109 + [-100.2], cfg)
+    assert converged([-100.0] * 109 + [-100.09], cfg)
+
+
+def test_vecenv_truncation_reports_final_obs():
+    v = VecEnv(resolve_scenario(SET1), 2, 0, 30.0, -100.0, reset_every=4)
+    finals = []
+    for _ in range(8):
+        a = np.array([int(np.flatnonzero(m)[0]) for m in v.masks])
+        _, term, valid, final, _ = v.step(a)
+        assert valid.all() and not term.any()
+        finals.append([f is not None for f in final])
+    # env 0 restarts every 4 steps, env 1 (staggered by half) first after 6, then every 4
+    assert [f[0] for f in finals] == [False, False, False, True, False, False, False, True]
+    assert [f[1] for f in finals] == [False, False, False, False, False, True, False, False]
+
+
+def test_cli_train_json(tmp_path, capsys):
+    from mpcbench.cli import main
+
+    rc = main(["train", "--agent", "ppo-paper", "--scenario", SET1, "--seed", "1", "--episodes", "3",
+               "--out", str(tmp_path / "cli"), "--quiet", "--json", "--set", "lr=1e-3"])  # fmt: skip
+    assert rc == 0
+    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert {"checkpoint", "pph", "actions", "wall_s"} <= set(last)
+    assert last["actions"] == 1200 and Path(last["checkpoint"]).exists()
+    assert load_checkpoint(last["checkpoint"])["config"]["lr"] == 1e-3
+    assert main(["evaluate", "--controller", f"ppo-paper:{last['checkpoint']}", "--scenario", SET1, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["pph"] == last["pph"]

@@ -1,0 +1,293 @@
+"""``mpcbench run``: planning, resuming after SIGKILL, redoing corrupt and stale records, the report at the end.
+
+The optimum solver and the learned agents are replaced by fast fakes here (their own tests live beside
+them); the classical rules are the real ones. The SIGKILL test runs the real command line in a subprocess
+with a slow fake controller, so that it can be killed while records are being written.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import types
+from pathlib import Path
+
+import pytest
+
+from mpcbench import sweep
+from mpcbench.replay import SequenceController, parse_actions
+from mpcbench.scenario import BUNDLED_DIR, resolve_scenario
+from mpcbench.store import RecordKey, RecordStatus, iter_records, read_record, record_path
+
+REPO = Path(__file__).resolve().parent.parent
+CYCLE_1 = ["source", "M1.IB", "M1.OB", "M2.IB", "M2.OB", "sink"]
+RAMP_1 = ["source", "M1.IB", "source", "M1.IB", "M1.OB", "M2.IB"]
+
+
+# -- fakes --------------------------------------------------------------------------------------------------------------
+class FakeOptimum:
+    """What baselines.optimum.solve returns, for the cell of paper set 1 (and its variants)."""
+
+    def __init__(self, scenario):
+        self.pph, self.proven, self.upper_bound_pph = 72.0, True, 72.0
+        self.cycle, self.ramp_up = list(CYCLE_1), list(RAMP_1)
+        self.period_s, self.products_per_cycle, self.status = 50, 1, "OPTIMAL"
+
+    def to_dict(self):
+        return dict(vars(self))
+
+
+def fake_solve(scenario, time_limit=None, cache=True, k_max=None):
+    return FakeOptimum(scenario)
+
+
+def fake_train(kind, scenario, seed, episodes=10, envs=4, out=None, progress=True):
+    out = Path(out)
+    for e in range(envs):
+        rows = ["episode,actions,reward"] + [f"{i},{100 * envs * (i + 1)},{-400 + 20 * i + 7 * e + seed}" for i in range(episodes)]
+        (out / f"curve_env{e}.csv").write_text("\n".join(rows) + "\n")
+    ck = out / "checkpoint.pt"
+    ck.write_text(json.dumps({"kind": kind, "seed": seed}))
+    return types.SimpleNamespace(checkpoint=str(ck), pph=72.0, actions=100 * envs * episodes, wall_s=0.01)
+
+
+def fake_load_agent(path, scenario, kind="ppo-paper"):
+    seed = json.loads(Path(path).read_text())["seed"]
+    ramp = RAMP_1 if seed % 2 == 0 else []  # odd seeds never ramp up: a worse policy
+    return SequenceController(parse_actions(scenario, ramp), parse_actions(scenario, CYCLE_1), name=kind)
+
+
+@pytest.fixture
+def fakes(monkeypatch):
+    """Fake ``baselines.optimum`` and ``mpcbench.agents`` (train, load_agent), counting calls."""
+    calls = {"solve": 0, "train": 0}
+
+    def solve(*a, **k):
+        calls["solve"] += 1
+        return fake_solve(*a, **k)
+
+    def train(*a, **k):
+        calls["train"] += 1
+        return fake_train(*a, **k)
+
+    opt = types.ModuleType("baselines.optimum")
+    opt.solve, opt.cached_optimum = solve, lambda sc: FakeOptimum(sc)
+    agents = types.ModuleType("mpcbench.agents")
+    agents.train, agents.load_agent, agents.KINDS = train, fake_load_agent, ("ppo-paper", "ppo")
+    monkeypatch.setitem(sys.modules, "baselines.optimum", opt)
+    monkeypatch.setitem(sys.modules, "mpcbench.agents", agents)
+    return calls
+
+
+def count_evaluate(monkeypatch) -> dict[str, int]:
+    calls = {"evaluate": 0}
+    real = sweep.RUNNERS["evaluate"]
+
+    def counted(*a):
+        calls["evaluate"] += 1
+        return real(*a)
+
+    monkeypatch.setitem(sweep.RUNNERS, "evaluate", counted)
+    return calls
+
+
+def small_config(**kw) -> sweep.SweepConfig:
+    base = {"seeds": 2, "episodes": 5, "curve_seeds": 2, "curve_envs": (2, 4), "envs": 4}
+    return sweep.SweepConfig(**{**base, **kw})
+
+
+# -- planning -----------------------------------------------------------------------------------------------------------
+def test_plan_orders_solve_first_and_includes_fig5_runs():
+    cfg = small_config()
+    jobs = sweep.plan_jobs(["paper-set-1", "paper-set-2"], ["fifo", "ppo-paper"], cfg)
+    kinds = [j.kind for j in jobs]
+    assert kinds[:2] == ["solve", "solve"]
+    assert kinds.index("evaluate") > max(i for i, k in enumerate(kinds) if k == "train")
+    labels = {(j.scenario_name, j.label) for j in jobs}
+    assert ("paper-set-1", "ppo-paper-envs2") in labels and ("paper-set-2", "ppo-paper-envs2") not in labels
+    assert len(jobs) == 2 + 2 * 2 + 2 * 2 + 2  # solves, fifo, ppo-paper (4 envs), the 2-env curve runs
+    assert len({j.key for j in jobs}) == len(jobs)
+    assert len(sweep.plan_jobs(["paper-set-1"], ["fifo"], small_config(optimum="none"))) == 2
+
+
+def test_quick_config_is_smaller():
+    q, full = sweep.SweepConfig.quick_config(), sweep.SweepConfig()
+    assert q.quick and q.seeds < full.seeds and q.episodes < full.episodes and full.seeds == 10
+
+
+# -- resume, corrupt, stale (in process, inline) ------------------------------------------------------------------------
+def test_sweep_resumes_redoes_truncated_and_writes_report(tmp_path, fakes, monkeypatch):
+    ev = count_evaluate(monkeypatch)
+    jobs = sweep.plan_jobs(["paper-set-1"], ["nearest", "ppo-paper"], small_config())
+    lines: list[str] = []
+    out = sweep.run_sweep(jobs, tmp_path, 1, progress=False, echo=lines.append)
+    assert (out.done, out.skipped, out.failed) == (len(jobs), 0, [])
+    assert fakes == {"solve": 1, "train": 4} and ev["evaluate"] == 2
+    assert any("nearest: 72.0 PPH" in s and "100.0% of 72" in s and "2/2 within 1%" in s for s in lines)
+    # everything is there: nothing is run again
+    again = sweep.run_sweep(jobs, tmp_path, 1, progress=False, echo=lines.append)
+    assert (again.done, again.skipped) == (0, len(jobs)) and ev["evaluate"] == 2 and fakes["train"] == 4
+    # a truncated record is redone, and only it
+    p = record_path(tmp_path, RecordKey("paper-set-1", "nearest", 1))
+    p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2])
+    assert read_record(p)[0] is RecordStatus.CORRUPT
+    third = sweep.run_sweep(jobs, tmp_path, 1, progress=False, echo=lines.append)
+    assert (third.done, third.skipped) == (1, len(jobs) - 1) and ev["evaluate"] == 3
+    assert read_record(p)[0] is RecordStatus.OK
+    # a changed config (more episodes) redoes the trainings, not the rules
+    more = sweep.plan_jobs(["paper-set-1"], ["nearest", "ppo-paper"], small_config(episodes=6))
+    fourth = sweep.run_sweep(more, tmp_path, 1, progress=False, echo=lines.append)
+    assert fourth.done == 4 and fakes["train"] == 8 and ev["evaluate"] == 3
+    # the train record carries its curves and checkpoint, the learned cycle, and the report draws from them
+    status, rec = read_record(record_path(tmp_path, RecordKey("paper-set-1", "ppo-paper", 0)))
+    assert status is RecordStatus.OK and rec["result"]["pph"] == 72.0
+    assert rec["result"]["strategy"]["cycle"] == CYCLE_1 and rec["result"]["strategy"]["pph"] == 72.0
+    assert len(rec["result"]["curves"]) == 4 and (tmp_path / rec["result"]["checkpoint"]).is_file()
+    from mpcbench.report import write_report
+
+    written = write_report(tmp_path)
+    names = {p.name for p in written}
+    for stem in ("learning-curves", "throughput", "strategy-paper-set-1", "gantt-paper-set-1"):
+        assert f"{stem}.png" in names and f"{stem}.pdf" in names, stem
+    table = (tmp_path / "table4.md").read_text()
+    assert "| paper-set-1 |" in table and "72.0 [72.0, 72.0] · 100.0% · 2/2" in table
+
+
+def test_changed_scenario_invalidates_its_records(tmp_path, monkeypatch):
+    ev = count_evaluate(monkeypatch)
+    src = (BUNDLED_DIR / "paper-set-1.toml").read_text()
+    path = tmp_path / "cell.toml"
+    path.write_text(src.replace('name = "paper-set-1"', 'name = "my-cell"'))
+    store = tmp_path / "store"
+    cfg = small_config(optimum="none")
+    sweep.run_sweep(sweep.plan_jobs([str(path)], ["fifo"], cfg), store, 1, progress=False, echo=lambda s: None)
+    before = read_record(record_path(store, RecordKey("my-cell", "fifo", 0)))[1]
+    # the description does not change behaviour: the records stay
+    path.write_text(path.read_text().replace("description = ", 'description = "edited" # '))
+    out = sweep.run_sweep(sweep.plan_jobs([str(path)], ["fifo"], cfg), store, 1, progress=False, echo=lambda s: None)
+    assert out.skipped == 2 and ev["evaluate"] == 2
+    # the second operation now takes 100 s: every record of the scenario is redone
+    path.write_text(path.read_text().replace('{ machine = "M2", time = 50 }', '{ machine = "M2", time = 100 }'))
+    out = sweep.run_sweep(sweep.plan_jobs([str(path)], ["fifo"], cfg), store, 1, progress=False, echo=lambda s: None)
+    assert (out.done, out.skipped) == (2, 0) and ev["evaluate"] == 4
+    after = read_record(record_path(store, RecordKey("my-cell", "fifo", 0)))[1]
+    assert after["scenario_hash"] == resolve_scenario(path).content_hash != before["scenario_hash"]
+
+
+def test_missing_parts_are_skipped_not_recorded(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "baselines.optimum", None)  # import fails
+    jobs = sweep.plan_jobs(["paper-set-1"], ["fifo"], small_config())
+    lines: list[str] = []
+    out = sweep.run_sweep(jobs, tmp_path, 1, progress=False, echo=lines.append)
+    assert len(out.unavailable) == 1 and out.done == 2 and not out.failed
+    assert any("optimum solver" in s for s in lines)
+    assert not record_path(tmp_path, RecordKey("paper-set-1", "optimum", None)).exists()
+
+
+# -- the command line, killed with SIGKILL and resumed -------------------------------------------------------------------
+SLOW_CONTROLLER = '''
+import time
+import numpy as np
+
+
+class Slow:
+    """Random valid actions, seeded; slow to reset so that a sweep can be killed in the middle."""
+
+    stochastic = True
+
+    def reset(self, seed):
+        time.sleep(0.12)
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, obs, info):
+        valid = np.flatnonzero(info["action_mask"])
+        return int(valid[self.rng.integers(len(valid))])
+'''
+
+
+def _run_cli(args: list[str], env: dict[str, str], **kw) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "mpcbench.cli", "run", *args],
+        env=env,
+        cwd=kw.pop("cwd"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+        **kw,
+    )
+
+
+def _group_gone(pgid: int, timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.1)
+    return False
+
+
+def _valid_records(out: Path) -> dict[str, str]:
+    return {str(p.relative_to(out)): rec["checksum"] for p, st, rec in iter_records(out) if st is RecordStatus.OK}
+
+
+def test_sigkill_mid_sweep_then_resume_matches_uninterrupted_run(tmp_path):
+    (tmp_path / "slowctl.py").write_text(SLOW_CONTROLLER)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(REPO)]), "MPLBACKEND": "Agg"}
+    args = ["paper-set-1", "paper-set-5", "--controllers", "slowctl:Slow", "--seeds", "8"]
+    args += ["--optimum", "none", "--no-figures", "--no-progress", "--jobs", "2"]
+    n_records = 2 * 8
+    killed, clean = tmp_path / "killed", tmp_path / "clean"
+
+    # an uninterrupted run, for reference
+    ref = _run_cli([*args, "--out", str(clean)], env, cwd=tmp_path)
+    assert ref.wait(timeout=60) == 0, ref.stdout.read().decode()
+
+    # a run killed with SIGKILL once a few records exist
+    proc = _run_cli([*args, "--out", str(killed)], env, cwd=tmp_path)
+    try:
+        deadline = time.monotonic() + 40
+        while len(_valid_records(killed)) < 4 and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.02)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        # the workers notice that their parent is gone and stop (they must not write on behind our back)
+        assert _group_gone(proc.pid, 10), "worker processes outlived the killed sweep"
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # our own process group, should anything be left
+        except ProcessLookupError:
+            pass
+    before = _valid_records(killed)
+    assert 4 <= len(before) < n_records, f"{len(before)} records before the kill: not mid-way"
+    assert not (killed / "table4.md").exists()
+
+    res = _run_cli([*args, "--out", str(killed)], env, cwd=tmp_path)
+    log = res.communicate(timeout=60)[0].decode()
+    assert res.returncode == 0, log
+    assert f"{len(before)} of {n_records} records already in" in log
+    after = _valid_records(killed)
+    files = [p for p in (killed / "records").rglob("*") if p.is_file()]
+    assert len(after) == n_records == len(files), "every record exactly once, no temporary files"
+    assert all(after[k] == v for k, v in before.items()), "a finished record was made again"
+    for name in ("table4.md", "table4.csv", "results.csv"):
+        assert (killed / name).read_text() == (clean / name).read_text(), name
+
+
+def test_cli_run_errors_are_one_line(tmp_path):
+    from mpcbench.cli import main
+
+    assert main(["run", "--out", str(tmp_path)]) == 2
+    assert main(["run", "paper-set-1", "--controllers", "nosuchrule", "--out", str(tmp_path)]) == 2
+
+
+@pytest.mark.skipif(shutil.which("git") is None, reason="needs git")
+def test_versions_name_the_suite():
+    v = sweep.versions()
+    assert v["mpcbench"] and v["python"] and "numpy" in v
