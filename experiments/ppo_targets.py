@@ -34,7 +34,13 @@ from pathlib import Path
 from typing import Any
 
 OPTIMA = {"paper-set-1": 72.0, "paper-set-2": 72.0, "paper-set-3": 36.0, "paper-set-4": 36.0, "paper-set-5": 72.0}
-PAPER_LEARNED = {"paper-set-1": 72.0, "paper-set-2": 70.0, "paper-set-3": 36.0, "paper-set-4": 36.0, "paper-set-5": 72.0}
+PAPER_LEARNED = {
+    "paper-set-1": 72.0,
+    "paper-set-2": 70.0,
+    "paper-set-3": 36.0,
+    "paper-set-4": 36.0,
+    "paper-set-5": 72.0,
+}
 EVAL_FIELDS = ("agent", "scenario", "seed", "actions", "pph", "optimum", "pct", "train_cpu_s")
 RUN_FIELDS = ("agent", "scenario", "seed", "final_pph", "pct", "cpu_s", "wall_s", "actions", "converged_at")
 
@@ -44,7 +50,6 @@ def optimum_of(scenario: str) -> float:
         return OPTIMA[scenario]
     try:
         from baselines.optimum import cached_optimum
-
         from mpcbench.scenario import resolve_scenario
 
         res = cached_optimum(resolve_scenario(scenario))
@@ -105,7 +110,9 @@ def run_one(agent: str, scenario: str, seed: int, actions: int, eval_every: int)
     return rows, run
 
 
-def run_maskable(scenario: str, seed: int, actions: int, eval_every: int) -> tuple[list[tuple[int, float, float]], float]:
+def run_maskable(
+    scenario: str, seed: int, actions: int, eval_every: int
+) -> tuple[list[tuple[int, float, float]], float]:
     """sb3-contrib MaskablePPO, default settings, greedy (deterministic, masked) evaluations every eval_every steps."""
     from sb3_contrib import MaskablePPO
     from stable_baselines3.common.callbacks import BaseCallback
@@ -156,9 +163,14 @@ def parse_seeds(text: str) -> list[int]:
     return out
 
 
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
 def summarize(out: Path) -> str:
-    rows = list(csv.DictReader(open(out / "evals.csv")))
-    runs = {(r["agent"], r["scenario"], int(r["seed"])): r for r in csv.DictReader(open(out / "runs.csv"))}
+    rows = read_csv(out / "evals.csv")
+    runs = {(r["agent"], r["scenario"], int(r["seed"])): r for r in read_csv(out / "runs.csv")}
     by: dict[tuple[str, str, int], list[tuple[int, float, float, float]]] = defaultdict(list)
     for r in rows:
         by[(r["agent"], r["scenario"], int(r["seed"]))].append(
@@ -225,7 +237,7 @@ def main() -> None:
             with open(p, "w", newline="") as f:
                 csv.writer(f).writerow(fields)
     if not args.summary_only:
-        done = {(r["agent"], r["scenario"], int(r["seed"])) for r in csv.DictReader(open(run_path))}
+        done = {(r["agent"], r["scenario"], int(r["seed"])) for r in read_csv(run_path)}
         jobs = [
             (a, s, seed)
             for seed in parse_seeds(args.seeds)
@@ -235,7 +247,9 @@ def main() -> None:
         ]
         print(f"{len(jobs)} runs, {args.jobs} in parallel")
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-            futs = {pool.submit(run_one, a, s, seed, args.actions, args.eval_every): (a, s, seed) for a, s, seed in jobs}
+            futs = {
+                pool.submit(run_one, a, s, seed, args.actions, args.eval_every): (a, s, seed) for a, s, seed in jobs
+            }
             for fut in as_completed(futs):
                 rows, run = fut.result()
                 with open(ev_path, "a", newline="") as f:

@@ -193,10 +193,10 @@ def _agv_lp(sc: Scenario) -> float:
         for i in range(1, len(layers) - 1):
             for m in layers[i]:
                 row: dict[int, float] = {}
-                for (a, b), j in zs[i - 1].items():
+                for (_a, b), j in zs[i - 1].items():
                     if b == m:
                         row[j] = row.get(j, 0.0) + 1.0
-                for (a, b), j in zs[i].items():
+                for (a, _b), j in zs[i].items():
                     if a == m:
                         row[j] = row.get(j, 0.0) - 1.0
                 eq_rows.append(row)

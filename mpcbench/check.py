@@ -112,7 +112,8 @@ class ScenarioCheck:
     trained_steps: int | None = None  # None: the agent does not learn
     train_wall_s: float = 0.0
     eval_wall_s: float = 0.0
-    error: str | None = None  # the exception (with traceback) when status is "error"
+    error: str | None = None  # why, when status is "error": the agent's traceback, or why there is no optimum
+    error_source: str | None = None  # "agent" (it raised while being built, learning or acting) or "optimum"
 
     @property
     def passed(self) -> bool:
@@ -145,7 +146,7 @@ class ScenarioCheck:
         kind = "optimum" if opt.proven else "best known"
         line = (
             f"{self.scenario}: {self.pph:.2f} PPH{ci} over {self.n_runs} run(s), {kind} {opt.pph:.2f} PPH"
-            f" -> ratio {self.ratio:.3f} {cmp} {self.min_ratio:g}: {self.status.upper()}"
+            f" -> ratio {self.ratio:.3f} {cmp} threshold {self.min_ratio:g}: {self.status.upper()}"
         )
         if self.deadlock_runs:
             line += f" (deadlock in {self.deadlock_runs}/{self.n_runs} run(s))"
@@ -171,6 +172,7 @@ class ScenarioCheck:
             "train_wall_s": round(self.train_wall_s, 3),
             "eval_wall_s": round(self.eval_wall_s, 3),
             "error": self.error,
+            "error_source": self.error_source,
         }
 
 
@@ -264,9 +266,9 @@ class CheckReport:
         if passed:
             lines.append("passing:")
             lines += [f"  {r.summary()}" for r in passed]
-        errors = [r for r in self.failed if r.error]
-        for r in errors:
-            lines.append(f"\n{r.scenario}: the agent raised:\n{r.error.rstrip()}")
+        for r in self.failed:
+            if r.error and r.error_source == "agent":
+                lines.append(f"\n{r.scenario}: the agent raised:\n{r.error.rstrip()}")
         return "\n".join(lines)
 
     # -- machine-readable ------------------------------------------------------
@@ -321,7 +323,8 @@ class CheckReport:
                 el.text = r.summary()
             elif r.status == "error":
                 last = (r.error or "").strip().splitlines()[-1:] or ["error"]
-                el = ET.SubElement(case, "error", {"message": last[0], "type": "AgentError"})
+                kind = "AgentError" if r.error_source == "agent" else "NoOptimum"
+                el = ET.SubElement(case, "error", {"message": last[0], "type": kind})
                 el.text = r.error
             ET.SubElement(case, "system-out").text = r.summary()
         ET.indent(root)
@@ -344,9 +347,15 @@ def solve_optimum(scenario: Scenario) -> OptimumRef:
         raise CheckError(f"the optimum solver (baselines.optimum) cannot be imported: {e}") from None
     res = solve(scenario)
     ub = getattr(res, "upper_bound_pph", None)
+    proven = bool(getattr(res, "proven", False))
+    if not proven and (res.pph is None or res.pph <= 0 or not getattr(res, "cycle", True)):
+        # no certified schedule (a cell outside the model's scope, or nothing found): no value to compare with
+        why = getattr(res, "message", "") or getattr(res, "status", "not solved")
+        bound = f"; upper bound {ub:.2f} PPH" if ub is not None else ""
+        raise RuntimeError(f"no certified optimum ({why}{bound})")
     return OptimumRef(
         pph=float(res.pph),
-        proven=bool(getattr(res, "proven", False)),
+        proven=proven,
         upper_bound_pph=None if ub is None else float(ub),
     )
 
@@ -450,7 +459,7 @@ def check(
         except (ValueError, FileNotFoundError) as e:
             raise CheckError(str(e)) from None
         except Exception:  # the user's factory raised: the agent's failure, shown with its traceback
-            results.append(_error_row(sc.name, min_ratio, traceback.format_exc(), None))
+            results.append(_error_row(sc.name, min_ratio, traceback.format_exc(), "agent", None))
             continue
         say(f"{sc.name}: solving the optimum")
         try:
@@ -458,7 +467,7 @@ def check(
         except CheckError:
             raise
         except Exception as e:  # the solver's trouble is the scenario's row, not a crash of the whole check
-            results.append(_error_row(sc.name, min_ratio, f"no optimum for {sc.name}: {type(e).__name__}: {e}", None))
+            results.append(_error_row(sc.name, min_ratio, f"no optimum for {sc.name}: {e}", "optimum", None))
             continue
         trained: int | None = None
         t_train = 0.0
@@ -471,7 +480,7 @@ def check(
             say(f"{sc.name}: evaluating {agent_spec}")
             res = evaluate(agent, sc, seeds=seeds, name=agent_spec)
         except Exception:
-            results.append(_error_row(sc.name, min_ratio, traceback.format_exc(), opt, trained, t_train))
+            results.append(_error_row(sc.name, min_ratio, traceback.format_exc(), "agent", opt, trained, t_train))
             continue
         ratio = _ratio(res.pph, opt.pph)
         ok = passes(res.pph, opt.pph, min_ratio)
@@ -514,7 +523,13 @@ def _make_agent(agent_spec: str, scenario: Scenario) -> Any:
 
 
 def _error_row(
-    name: str, min_ratio: float, error: str, opt: OptimumRef | None, trained: int | None = None, t_train: float = 0.0
+    name: str,
+    min_ratio: float,
+    error: str,
+    source: str,
+    opt: OptimumRef | None,
+    trained: int | None = None,
+    t_train: float = 0.0,
 ) -> ScenarioCheck:
     return ScenarioCheck(
         scenario=name,
@@ -528,6 +543,7 @@ def _error_row(
         trained_steps=trained,
         train_wall_s=t_train,
         error=error,
+        error_source=source,
     )
 
 
@@ -555,7 +571,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
     else:
         print(report.table())
         for r in report.results:
-            if r.error:
+            if r.error and r.error_source == "agent":
                 print(f"\n{r.scenario}: the agent raised:\n{r.error.rstrip()}", file=sys.stderr)
     return report.exit_code
 

@@ -448,18 +448,37 @@ def execute(job: Job, out: str, vers: dict[str, Any]) -> tuple[str, Any]:
     return "ok", rec
 
 
-def _worker_init() -> None:
-    """A pool worker: one thread for torch and BLAS; exit at once if the parent is killed."""
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie, killed but not yet reaped, counts as dead)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            return f.read().rsplit(b")", 1)[-1].split()[0] != b"Z"
+    except OSError:
+        return True
+
+
+def _worker_init(main_pid: int) -> None:
+    """A pool worker: one thread for torch and BLAS; exit at once when the sweep's main process is gone.
+
+    A SIGKILL of the main process leaves its pool workers (and the forkserver) behind, blocked on a
+    queue that nobody feeds; they would also finish and store the job they were running. The watch
+    thread ends them within half a second instead.
+    """
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ[var] = "1"
     os.environ.setdefault("MPCBENCH_TORCH_THREADS", "1")
-    ppid = os.getppid()
 
     def watch() -> None:
         while True:
             time.sleep(0.5)
-            if os.getppid() != ppid:
-                os._exit(1)  # orphaned by a SIGKILL: do not keep writing into the store
+            if not _alive(main_pid):
+                os._exit(1)
 
     threading.Thread(target=watch, name="mpcbench-parent-watch", daemon=True).start()
 
@@ -573,9 +592,11 @@ def run_sweep(
         if outcome.skipped:
             say(f"resuming: {outcome.skipped} of {len(jobs)} records already in {outp}, skipped")
         warned: set[str] = set()
+        count = [outcome.skipped]
 
         def finished(job: Job, status: str, payload: Any) -> None:
             bar.update(1)
+            count[0] += 1
             pending[job.cell] -= 1
             if status == "ok":
                 outcome.done += 1
@@ -593,7 +614,7 @@ def run_sweep(
             if pending[job.cell] == 0 and have[job.cell]:
                 recs = sorted(have[job.cell], key=lambda r: -1 if r["seed"] is None else r["seed"])
                 line = _cell_line(job.cell, recs, optimum.get(job.scenario_name), len(cells[job.cell]))
-                say(f"[{bar.n}/{len(jobs)}] {line}")
+                say(f"[{count[0]}/{len(jobs)}] {line}")
 
         try:
             if n_jobs <= 1 or len(todo) <= 1:
@@ -620,7 +641,7 @@ def _run_pool(todo: list[Job], out: Path, vers: dict[str, Any], n: int, finished
     ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
     if ctx.get_start_method() == "forkserver":
         ctx.set_forkserver_preload(["mpcbench.sweep"])
-    with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init) as ex:
+    with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),)) as ex:
         futures: dict[Future, Job] = {ex.submit(execute, j, str(out), vers): j for j in todo}
         remaining = set(futures)
         try:

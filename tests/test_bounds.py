@@ -145,7 +145,10 @@ def random_cell(seed: int):
     names = [f"M{i + 1}" for i in range(r.randint(2, 3))]
     n_loc = 2 * len(names) + 2
     pos = [(r.randint(0, 10), r.randint(0, 10)) for _ in range(n_loc)]
-    times = [[0 if i == j else max(1, abs(a[0] - b[0]) + abs(a[1] - b[1])) for j, b in enumerate(pos)] for i, a in enumerate(pos)]
+    times = [
+        [0 if i == j else max(1, abs(a[0] - b[0]) + abs(a[1] - b[1])) for j, b in enumerate(pos)]
+        for i, a in enumerate(pos)
+    ]
 
     def ops():
         out = []

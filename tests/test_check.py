@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -89,6 +90,17 @@ def user_pkg(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     return tmp_path
 
 
+def table_row(out: str, scenario: str) -> dict[str, str]:
+    """The cells of one scenario's row of the table, by the columns of its dashed rule."""
+    lines = out.splitlines()
+    i = next(k for k, line in enumerate(lines) if line.startswith("scenario"))
+    spans = [m.span() for m in re.finditer(r"-+", lines[i + 1])]
+    names = [lines[i][a:b].strip() if j < len(spans) - 1 else lines[i][a:].strip() for j, (a, b) in enumerate(spans)]
+    row = next(line for line in lines[i + 2 :] if line.split()[:1] == [scenario])
+    cells = [row[a:b].strip() if j < len(spans) - 1 else row[a:].strip() for j, (a, b) in enumerate(spans)]
+    return dict(zip(names, cells, strict=True))
+
+
 def _fake_optimum(sc) -> OptimumRef:
     return OptimumRef(72.0, proven=sc.name != "paper-set-2", upper_bound_pph=75.0)
 
@@ -99,16 +111,15 @@ def test_check_random_fails_on_paper_set_1(capsys: pytest.CaptureFixture[str], t
     rc = main(["check", "--agent", "random", "--scenarios", "paper-set-1", "--seeds", "3", "--junit", str(junit), "-q"])
     out = capsys.readouterr().out
     assert rc == 1
-    lines = out.splitlines()
-    header = next(line for line in lines if line.startswith("scenario"))
-    assert header.split() == ["scenario", "PPH", "95%", "CI", "optimum", "ratio", "result", "notes"]
-    row = next(line for line in lines if line.startswith("paper-set-1"))
-    cells = row.split()
-    pph, optimum, ratio = float(cells[1]), float(cells[4]), float(cells[5])
-    assert cells[6] == "FAIL"
+    row = table_row(out, "paper-set-1")
+    assert list(row) == ["scenario", "PPH", "95% CI", "optimum", "ratio", "result", "notes"]
+    pph, optimum, ratio = float(row["PPH"]), float(row["optimum"]), float(row["ratio"])
+    assert row["result"] == "FAIL"
     assert optimum == pytest.approx(72.0)
     assert 0 < pph < 0.9 * optimum
     assert ratio == pytest.approx(pph / optimum, abs=1e-3)
+    lo, hi = (float(x) for x in row["95% CI"].strip("[]").split(","))
+    assert lo <= pph <= hi  # the interval beside the mean (3 seeds of a stochastic agent)
     assert "FAILED: 1 of 1" in out
     # JUnit: one test case per scenario, a failure that names the numbers
     root = ET.parse(junit).getroot()
@@ -128,11 +139,10 @@ def test_check_cyclic_optimum_passes_on_paper_set_1(capsys: pytest.CaptureFixtur
     rc = main(["check", "--agent", "cyclic-optimum", "--scenarios", "paper-set-1", "--junit", str(junit), "-q"])
     out = capsys.readouterr().out
     assert rc == 0, out
-    row = next(line for line in out.splitlines() if line.startswith("paper-set-1"))
-    cells = row.split()
-    assert cells[6] == "PASS"
-    assert float(cells[1]) >= 0.98 * 72.0
-    assert float(cells[5]) >= 0.98
+    row = table_row(out, "paper-set-1")
+    assert row["result"] == "PASS" and row["95% CI"] == "-"  # deterministic: one run
+    assert float(row["PPH"]) >= 0.98 * 72.0
+    assert float(row["ratio"]) >= 0.98
     assert "PASSED: all 1 scenario(s)" in out
     root = ET.parse(junit).getroot()
     assert root.get("failures") == "0" and root.get("errors") == "0"
@@ -232,12 +242,19 @@ def test_example_agent_reaches_the_optimum(monkeypatch: pytest.MonkeyPatch, caps
 def test_not_proven_optimum_is_named_best_known() -> None:
     rep = check("fifo", ["paper-set-1", "paper-set-2"], optimum=_fake_optimum)
     table = rep.table()
-    row2 = next(line for line in table.splitlines() if line.startswith("paper-set-2"))
-    row1 = next(line for line in table.splitlines() if line.startswith("paper-set-1"))
-    assert "72.00*" in row2 and "best known, bound 75.00" in row2
-    assert "*" not in row1 and "best known" not in row1
+    row1, row2 = table_row(table, "paper-set-1"), table_row(table, "paper-set-2")
+    assert row2["optimum"] == "72.00*" and row2["notes"] == "best known, bound 75.00"
+    assert row1["optimum"] == "72.00" and row1["notes"] == ""
     assert "not proven optimal" in table
     assert rep["paper-set-2"].to_dict()["optimum_proven"] is False
+
+
+def test_deadlocks_are_shown() -> None:
+    rep = check("random", ["paper-set-3"], seeds=3, optimum=lambda sc: OptimumRef(36.0, True))
+    row = rep["paper-set-3"]
+    assert row.deadlock_runs == 3 and row.status == "fail"
+    assert table_row(rep.table(), "paper-set-3")["notes"] == "deadlock in 3/3 run(s)"
+    assert "(deadlock in 3/3 run(s))" in rep.failure_message()
 
 
 def test_pass_rule_allows_one_product_in_the_window() -> None:
@@ -252,7 +269,24 @@ def test_solver_failure_is_an_error_row_not_a_crash() -> None:
         raise RuntimeError("solver exploded")
 
     rep = check("fifo", ["paper-set-1"], optimum=broken)
-    assert rep.results[0].status == "error" and "solver exploded" in rep.results[0].error
+    (row,) = rep.results
+    assert row.status == "error" and row.error_source == "optimum" and "solver exploded" in row.error
+    assert rep.exit_code == 1 and "the agent raised" not in rep.failure_message()
+
+
+def test_scenario_without_a_certified_optimum_is_an_error_not_a_pass(tmp_path: Path) -> None:
+    """A stochastic cell is outside the solver's model: it must not pass against a value of 0."""
+    src = (REPO / "scenarios" / "paper-set-1.toml").read_text()
+    noisy = tmp_path / "noisy.toml"
+    noisy.write_text(src + "\n[dynamics]\nprocessing_cv = 0.1\n")
+    try:
+        resolve_scenario(str(noisy))
+    except Exception as e:  # the [dynamics] table of another issue may name its fields differently
+        pytest.skip(f"no noisy scenario to try: {e}")
+    rep = check("fifo", [str(noisy)], seeds=2)
+    (row,) = rep.results
+    assert row.status == "error" and row.error_source == "optimum" and "no certified optimum" in row.error
+    assert not rep.passed
 
 
 def test_defaults() -> None:

@@ -76,10 +76,10 @@ class _FirstValid:
 
 
 def test_breakdown_suspends_the_operation_and_it_resumes_with_the_time_left():
-    # Fixed MTBF 25 s, MTTR 20 s: M1 is down in [25, 45), [70, 90), [115, 135), ...
-    # The product is dropped at t = 10 and needs 50 s: it runs 10-25 (15 s), 45-70
-    # (25 s) and 90-100 (10 s), so it reaches OB at t = 100 (60 without breakdowns).
-    sc = _one_machine(50, {"breakdowns": {"mtbf": 25, "mttr": 20, "distribution": "fixed"}})
+    # Fixed MTBF 55 s, MTTR 20 s: M1 is down in [55, 75), [130, 150), ... The product
+    # is dropped at t = 10 and needs 50 s: it runs 10-55 (45 s) and 75-80 (5 s), so it
+    # reaches OB at t = 80 (60 without breakdowns; 125 if it restarted from scratch).
+    sc = _one_machine(50, {"breakdowns": {"mtbf": 55, "mttr": 20, "distribution": "fixed"}})
     cell = Cell(sc)
     src, ib, ob = 0, 1, 2
     cell.step(src)  # pickup at t = 0 (the AGV stands at the source)
@@ -89,7 +89,7 @@ def test_breakdown_suspends_the_operation_and_it_resumes_with_the_time_left():
     m = cell.view.machines[0]
     assert m.up and m.slot is not None and m.finish == 60
     elapsed, _ = cell.step(ob)  # the AGV waits at the OB parking for its product
-    assert cell.time == 100 and elapsed == 90
+    assert cell.time == 80 and elapsed == 70
     assert cell.agvs[0].load is not None
 
 
@@ -206,7 +206,7 @@ def test_processing_noise_lognormal_mean_preserved_whole_seconds():
     sc = _one_machine(op, {"processing_cv": cv})
     cell = Cell(sc, np.random.default_rng(7))
     durations = []
-    for _ in range(3000):
+    for _ in range(20_000):
         cell.step(0)  # source
         cell.step(1)  # M1.IB: the product starts at once
         elapsed, _ = cell.step(2)  # M1.OB: wait for it
@@ -214,16 +214,17 @@ def test_processing_noise_lognormal_mean_preserved_whole_seconds():
         cell.step(3)  # sink
     d = np.array(durations)
     assert d.dtype.kind == "i" and (d >= 1).all()
-    # sd of the mean: 20 / sqrt(3000) = 0.37 s; tolerance 1.6 s (> 4 sd). The rounding
-    # to whole seconds is unbiased to well below that.
-    assert abs(d.mean() - op) < 1.6
-    # sd of the sample CV ~ cv * sqrt((kurtosis - 1) / (4 n)) ~ 0.0037; tolerance 0.02.
-    assert abs(d.std() / d.mean() - cv) < 0.02
+    # sd of the mean: 20 / sqrt(20000) = 0.14 s; tolerance 0.6 s (> 4 sd), while a
+    # factor with median 1 instead of mean 1 would be 2 s off. Rounding to whole
+    # seconds is unbiased to well below that.
+    assert abs(d.mean() - op) < 0.6
+    # sd of the sample CV ~ cv * sqrt((kurtosis - 1) / (4 n)) ~ 0.0015; tolerance 0.01.
+    assert abs(d.std() / d.mean() - cv) < 0.01
     # Lognormal, not normal: right-skewed, median exp(mu) = op / sqrt(1 + cv^2) = 98.06.
     assert np.median(d) < d.mean() - 1
     logs = np.log(d)
     sigma = np.sqrt(np.log1p(cv * cv))
-    assert abs(logs.std() - sigma) < 0.02
+    assert abs(logs.std() - sigma) < 0.01
     assert len(set(durations)) > 30
 
 

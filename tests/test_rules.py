@@ -252,9 +252,8 @@ def random_scenario(rng: random.Random, stochastic: bool = False) -> Scenario:
     release = tuple(rng.randrange(len(products)) for _ in range(rng.randint(1, 4)))
     n_loc = 2 * nm + 2
     travel = [[0 if i == j else rng.randint(1, 12) for j in range(n_loc)] for i in range(n_loc)]
-    dyn = None
-    if stochastic:
-        dyn = Dynamics(Breakdowns(rng.randint(200, 900), rng.randint(10, 60)), rng.choice((0.0, 0.2)))
+    # processing-time noise only: with breakdowns a deadlocked cell never ends (failures keep coming)
+    dyn = Dynamics(None, 0.3) if stochastic else None
     sc = _sc(
         machines,
         products,
@@ -269,7 +268,20 @@ def random_scenario(rng: random.Random, stochastic: bool = False) -> Scenario:
     return dataclasses.replace(sc, agv_start=rng.randrange(n_loc))
 
 
-RANDOM_CELLS = [random_scenario(random.Random(i), stochastic=i % 4 == 3) for i in range(12)]
+def breakdown_line() -> Scenario:
+    """A flow line with an alternative machine and breakdowns; one AGV, so it cannot deadlock."""
+    ops = (Operation((0,), 20), Operation((1, 2), 45), Operation((3,), 15))
+    sc = _sc(
+        [Machine(f"M{k + 1}", 2, 5) for k in range(4)],
+        [Product("P", ops)],
+        [[0 if i == j else 3 + (i * 7 + j * 3) % 9 for j in range(10)] for i in range(10)],
+        n_wpc=6,
+        dynamics=Dynamics(Breakdowns(300, 40), 0.1),
+    )
+    return sc
+
+
+RANDOM_CELLS = [random_scenario(random.Random(i), stochastic=i % 4 == 3) for i in range(12)] + [breakdown_line()]
 
 
 def _run_checked(rule: str, sc: Scenario, seed: int, horizon: int) -> list[int]:

@@ -14,7 +14,7 @@ pytest.importorskip("sb3_contrib")
 
 from mpcbench.adapters.sb3 import MaskablePPOAgent, make_agent  # noqa: E402
 from mpcbench.bench import evaluate  # noqa: E402
-from mpcbench.check import OptimumRef, check, train_agent  # noqa: E402
+from mpcbench.check import check, train_agent  # noqa: E402
 from mpcbench.env import ModularProductionEnv  # noqa: E402
 from mpcbench.scenario import resolve_scenario  # noqa: E402
 
@@ -76,9 +76,9 @@ def test_check_trains_and_scores_the_adapter() -> None:
         ["paper-set-1"],
         min_ratio=0.05,
         budget=BUDGET,
-        optimum=lambda sc: OptimumRef(72.0, True),
     )
     (row,) = rep.results
     assert row.status in ("pass", "fail"), row.error
     assert row.trained_steps == BUDGET and row.train_wall_s > 0
     assert row.n_runs == 1 and row.pph is not None and row.pph > 0
+    assert row.optimum is not None and row.optimum.pph == 72.0 and row.ratio == row.pph / 72.0

@@ -266,3 +266,40 @@ def test_bundled_layout_cell_uses_ceil_times():
         for j, b in enumerate(sc.locations):
             d = abs(lay[a][0] - lay[b][0]) + abs(lay[a][1] - lay[b][1])
             assert sc.travel[i][j] == math.ceil(d / speed)
+
+
+# -- the hard cells: the bottleneck bound is not reachable ----------------------------
+
+# bottleneck bound by hand: 3600 / (processing seconds per product on the busiest machine)
+HARD = {
+    "tight-2wpc": 3600 / 60,  # M2 60 s
+    "reentrant-3m": 3600 / (30 + 30),  # M1 visited twice, 30 s each
+    "onebuf-3wpc": 3600 / 50,  # M2 50 s
+}
+
+
+@pytest.mark.parametrize("name", sorted(HARD))
+def test_hard_cells_stay_below_the_bottleneck_bound(name):
+    exact = pytest.importorskip("baselines.optimum.exact")
+    bounds = pytest.importorskip("mpcbench.bounds")
+    from reference_sim import RefCell
+
+    sc = resolve_scenario(name)
+    b = bounds.simple_bounds(sc)
+    assert b.machine == pytest.approx(HARD[name])
+    r = exact.exact_optimum(sc)
+    assert r is not None and r.cycle
+    assert r.pph < b.best - 1  # not at any simple bound, the bottleneck bound included
+    assert f"{r.pph:.2f} PPH" in sc.description  # the description documents the measured optimum
+    # the optimal cycle replays in the independent reference simulator at the same exact rate
+    ref = RefCell(sc)
+    for a in r.ramp_up:
+        ref.step(a)
+    laps = []
+    for _ in range(3):
+        t0, f0 = ref.time, ref.finished
+        for a in r.cycle:
+            ref.step(a)
+        laps.append((ref.time - t0, ref.finished - f0))
+    assert laps == [(r.period_s, r.products)] * 3
+    assert 3600 * r.products / r.period_s == pytest.approx(r.pph)

@@ -291,9 +291,9 @@ def test_reentrant_one_place_buffers_deadlock():
 
 
 def test_paper_set_3_random_play_deadlocks():
-    # SPEC section 2: random valid play deadlocks paper set 3 within 400 actions (checked here on 100 tries)
+    # SPEC section 2: random valid play deadlocks paper set 3 within 400 actions, in each of 300 tries
     sc = resolve_scenario("paper-set-3")
-    for seed in range(100):
+    for seed in range(300):
         rng = random.Random(seed)
         cell = Cell(sc)
         for _ in range(400):

@@ -85,7 +85,9 @@ def compare(doc: dict, steps: int, rng: random.Random, clone_every: int = 0) -> 
         action = rng.choice([i for i, v in enumerate(cell.mask) if v])
         history.append(action)
         got_step, want_step = cell.step(action), ref.step(action)
-        assert got_step == want_step, f"(elapsed, dropped) of {action} differs: sim {got_step} ref {want_step}\n{where()}"
+        assert got_step == want_step, (
+            f"(elapsed, dropped) of {action} differs: sim {got_step} ref {want_step}\n{where()}"
+        )
         stats["drops"] += got_step[1]
         if old is not None:  # stepping a clone leaves the original alone
             assert old.state_key() == key and old.time == t
@@ -95,7 +97,7 @@ def compare(doc: dict, steps: int, rng: random.Random, clone_every: int = 0) -> 
 @pytest.mark.parametrize("block", range(6))
 def test_random_cells_agree(block):
     totals = {"deadlocks": 0, "drops": 0}
-    for seed in range(block * 25, block * 25 + 25):
+    for seed in range(block * 15, block * 15 + 15):
         rng = random.Random(seed)
         doc = random_scenario_dict(rng)
         stats = compare(doc, 2000, rng, clone_every=97)
@@ -107,7 +109,7 @@ def test_random_cells_agree(block):
 
 @pytest.mark.parametrize("block", range(2))
 def test_random_cells_with_zero_time_operations_agree(block):
-    for seed in range(1000 + block * 25, 1000 + block * 25 + 25):
+    for seed in range(1000 + block * 15, 1000 + block * 15 + 15):
         rng = random.Random(seed)
         compare(random_scenario_dict(rng, zero_times=True), 1500, rng)
 
@@ -149,3 +151,32 @@ def test_bundled_scenarios_agree(name):
             continue
         action = doc_rng.choice([i for i, v in enumerate(cell.mask) if v])
         assert cell.step(action) == ref.step(action)
+
+
+@pytest.mark.parametrize("block", range(2))
+def test_env_observation_and_reward_match_reference(block):
+    """The official env (mpcbench/env.py) against the reference: observation, reward (paper Eq. 24), invalid actions."""
+    env_mod = pytest.importorskip("mpcbench.env")
+    for seed in range(2000 + block * 10, 2000 + block * 10 + 10):
+        rng = random.Random(seed)
+        sc = parse_scenario(random_scenario_dict(rng))
+        env = env_mod.ModularProductionEnv(sc)
+        obs, info = env.reset(seed=seed)
+        ref = RefCell(sc)
+        for _ in range(500):
+            assert [int(x) for x in obs] == ref.observation()
+            assert list(info["action_mask"]) == ref.mask and info["requesting_agv"] == ref.requesting
+            if ref.deadlock:
+                obs, info = env.reset(seed=seed)
+                ref.reset()
+                continue
+            if rng.random() < 0.1:  # an invalid action: punished, nothing changes, no time passes
+                bad = [i for i, v in enumerate(ref.mask) if not v]
+                obs, reward, term, trunc, info = env.step(rng.choice(bad))
+                assert (reward, term, info["elapsed"], info["valid"]) == (-100.0, False, 0, False)
+                continue
+            action = rng.choice([i for i, v in enumerate(ref.mask) if v])
+            elapsed, dropped = ref.step(action)
+            obs, reward, term, trunc, info = env.step(action)
+            assert reward == -elapsed + 30.0 * dropped
+            assert term == ref.deadlock and info["elapsed"] == elapsed

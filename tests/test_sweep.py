@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -222,12 +221,24 @@ def _run_cli(args: list[str], env: dict[str, str], **kw) -> subprocess.Popen:
     )
 
 
+def _live_in_group(pgid: int) -> list[int]:
+    """Processes of group ``pgid`` that still run (zombies, dead but not reaped, do not count)."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                fields = (d / "stat").read_bytes().rsplit(b")", 1)[-1].split()
+            except OSError:
+                continue
+            if int(fields[2]) == pgid and fields[0] != b"Z":
+                pids.append(int(d.name))
+    return pids
+
+
 def _group_gone(pgid: int, timeout: float) -> bool:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
-        try:
-            os.killpg(pgid, 0)
-        except ProcessLookupError:
+        if not _live_in_group(pgid):
             return True
         time.sleep(0.1)
     return False
@@ -237,6 +248,7 @@ def _valid_records(out: Path) -> dict[str, str]:
     return {str(p.relative_to(out)): rec["checksum"] for p, st, rec in iter_records(out) if st is RecordStatus.OK}
 
 
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
 def test_sigkill_mid_sweep_then_resume_matches_uninterrupted_run(tmp_path):
     (tmp_path / "slowctl.py").write_text(SLOW_CONTROLLER)
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(REPO)]), "MPLBACKEND": "Agg"}
@@ -287,7 +299,6 @@ def test_cli_run_errors_are_one_line(tmp_path):
     assert main(["run", "paper-set-1", "--controllers", "nosuchrule", "--out", str(tmp_path)]) == 2
 
 
-@pytest.mark.skipif(shutil.which("git") is None, reason="needs git")
 def test_versions_name_the_suite():
     v = sweep.versions()
     assert v["mpcbench"] and v["python"] and "numpy" in v

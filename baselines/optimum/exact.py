@@ -116,9 +116,7 @@ class StateGraph:
         return acts[::-1]
 
 
-def build_graph(
-    scenario: Scenario, max_states: int = 1_000_000, time_limit: float | None = None
-) -> StateGraph | None:
+def build_graph(scenario: Scenario, max_states: int = 1_000_000, time_limit: float | None = None) -> StateGraph | None:
     """Breadth-first search of every decision state reachable from the empty cell (``None`` past the limits)."""
     t0 = time.perf_counter()
     cell = Cell(scenario)
@@ -298,7 +296,14 @@ class _Evaluation:
 
 
 def _evaluate(
-    n: int, pol: np.ndarray, D: np.ndarray, T: np.ndarray, P: np.ndarray, nodes: np.ndarray, levels: int, guard: tuple[int, int]
+    n: int,
+    pol: np.ndarray,
+    D: np.ndarray,
+    T: np.ndarray,
+    P: np.ndarray,
+    nodes: np.ndarray,
+    levels: int,
+    guard: tuple[int, int],
 ) -> _Evaluation:
     succ = D[pol]
     pe = P[pol]
@@ -423,4 +428,3 @@ def exact_optimum(
         if replay.rate != result.rate:
             raise AssertionError(f"replayed rate {replay.rate} differs from the exact optimum {result.rate}")
     return result
-

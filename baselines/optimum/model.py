@@ -347,8 +347,34 @@ class CyclicModel:
                     opts.append(c)
                 m.AddBoolOr(opts).OnlyEnforceIf(waits)
 
-        # -- redundant: the AGV's period holds its loaded and empty travel; each machine its work ----------
-        m.Add(T >= loaded_total + sum(tr[moves[y].drop][moves[x].pick] * lit for (y, x), lit in self.lit.items()))
+        # -- products of one type never overtake each other: they follow the same machines, each FIFO, and
+        # the AGV moves one product at a time. So at every stage the absolute decision times of a type's
+        # products increase in release order, and the K products of a period span less than one period.
+        seq = sc.release_sequence
+        slot_moves: dict[int, list[int]] = {}
+        for x, mv in enumerate(moves):
+            slot_moves.setdefault(mv.slot, []).append(x)
+        abs_d: dict[int, cp_model.LinearExpr] = {}
+        for i, xs in slot_moves.items():
+            acc: list[cp_model.IntVar] = []
+            for x in xs:  # in stage order
+                abs_d[x] = d[x] + sum(acc)
+                if moves[x].drop_op is not None:
+                    acc.append(self.dT[moves[x].drop_op])
+        for ptype in sorted(set(seq)):
+            same = [i for i in range(k) if seq[i % len(seq)] == ptype]
+            for stage in range(len(sc.products[ptype].ops) + 1):
+                xs = [slot_moves[i][stage] for i in same]
+                for x0, x1 in zip(xs, xs[1:], strict=False):
+                    m.Add(abs_d[x1] >= abs_d[x0] + 1)
+                if len(xs) > 1:
+                    m.Add(abs_d[xs[0]] + T >= abs_d[xs[-1]] + 1)
+
+        # -- redundant: the period is the AGV's loaded travel, empty travel, waits and idle time; each
+        # machine's work fits in it ----------------------------------------------------------------------
+        empty = sum(tr[moves[y].drop][moves[x].pick] * lit for (y, x), lit in self.lit.items())
+        m.Add(T == sum(r[x] - a[x] for x in range(nm)) + sum(idle) + empty)
+        m.Add(T >= loaded_total + empty)
         for q in used:
             m.Add(T >= sum(o.time for o in ops if o.machine == q))
         m.Minimize(T)

@@ -190,20 +190,85 @@ def _greedy_ramp_ups(sc: Scenario, s: Schedule, passes: int):
         yield list(acts)
 
 
-def _replay(sc: Scenario, s: Schedule) -> tuple[Fraction | None, list[int], list[int], str]:
+def _on_orbit(cell: Cell, cycle: list[int], target: Fraction) -> bool:
+    """Does one lap of ``cycle`` from ``cell`` come back to the same state at rate ``target``?"""
+    c = cell.clone()
+    key = c.state_key()
+    t0, f0 = c.time, c.finished
+    for a in cycle:
+        if c.deadlock or not c.mask[a]:
+            return False
+        c.step(a)
+    return c.time > t0 and Fraction(c.finished - f0, c.time - t0) == target and c.state_key() == key
+
+
+def _bfs_ramp_up(sc: Scenario, s: Schedule, max_states: int, time_limit: float) -> list[int] | None:
+    """Shortest action sequence from the empty cell to a state on the cycle's orbit (breadth-first, bounded).
+
+    Candidates are the states where the AGV stands empty where the cycle's last drop is, with
+    as many WPCs at the source as the schedule has there; each is tested with one lap of the cycle.
+    """
+    cycle = s.actions()
+    target = _rate(s)
+    start_loc = s.moves[s.order[-1]].drop
+    in_cell = sum(s.heights[x] for x, mv in enumerate(s.moves) if mv.drop_machine is None)
+    free = sc.n_wpc - in_cell
+    t_end = time.perf_counter() + time_limit
+    root = Cell(sc)
+    seen = {root.state_key(): 0}
+    parent: list[tuple[int, int]] = [(-1, -1)]
+    queue = [root]
+    head = 0
+    while head < len(queue):
+        cell = queue[head]
+        idx = head
+        head += 1
+        agv = cell.agvs[0]
+        if agv.load is None and agv.loc == start_loc and cell.source_free == free and _on_orbit(cell, cycle, target):
+            path: list[int] = []
+            while parent[idx][0] >= 0:
+                idx, a = parent[idx]
+                path.append(a)
+            return path[::-1]
+        if len(queue) >= max_states or time.perf_counter() > t_end:
+            continue  # stop growing, but still test what is queued
+        for a, v in enumerate(cell.mask):
+            if not v:
+                continue
+            nxt = cell.clone()
+            nxt.step(a)
+            key = nxt.state_key()
+            if key not in seen:
+                seen[key] = len(queue)
+                parent.append((idx, a))
+                queue.append(nxt)
+        queue[idx] = None  # type: ignore[call-overload]  # free memory of expanded states
+    return None
+
+
+def _replay(
+    sc: Scenario, s: Schedule, ramp_states: int = 200_000, ramp_time: float = 30.0
+) -> tuple[Fraction | None, list[int], list[int], str]:
     """Replay a ramp-up + the cycle; the steady rate, or None with the reason.
 
     The first ramp-up tried plays, in frame ``f``, the moves of height ``<= f``. The simulator
     decides as soon as an action is valid, so in the emptier cell of the ramp-up an action of
     the steady state may not be valid yet; then ramp-ups that skip moves not yet possible
-    (:func:`_greedy_ramp_ups`) are tried. Only the cycle is certified; any valid ramp-up will do.
+    (:func:`_greedy_ramp_ups`) are tried, and last a breadth-first search of the simulator's states for
+    one on the cycle's orbit (:func:`_bfs_ramp_up`). Only the cycle is certified; any valid ramp-up will do.
     """
     cyc = s.actions()
     target = _rate(s)
     first_why = ""
     best: tuple[Fraction | None, list[int]] = (None, [])
-    candidates = [s.ramp_up()]
-    for i, ramp in enumerate([*candidates, *_greedy_ramp_ups(sc, s, max(s.heights) + 6)]):
+    def candidates():
+        yield s.ramp_up()
+        yield from _greedy_ramp_ups(sc, s, max(s.heights) + 6)
+        bfs = _bfs_ramp_up(sc, s, ramp_states, ramp_time)
+        if bfs is not None:
+            yield bfs
+
+    for i, ramp in enumerate(candidates()):
         try:
             cr = cycle_rate(sc, ramp, cyc)
         except (SequenceError, RuntimeError) as e:

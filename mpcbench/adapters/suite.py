@@ -50,7 +50,9 @@ class SuiteAgent:
         if hasattr(cfg, "eval_every") and "eval_every" not in self.overrides:
             overrides["eval_every"] = 0  # the check evaluates; no periodic evaluations while training
         with tempfile.TemporaryDirectory(prefix="mpcbench-check-") as out:
-            self.result = train(self.kind, self.scenario, 0 if seed is None else seed, out=out, progress=False, **overrides)
+            self.result = train(
+                self.kind, self.scenario, 0 if seed is None else seed, out=out, progress=False, **overrides
+            )
             if self.result.checkpoint is None:
                 raise RuntimeError(f"{self.kind}: training wrote no checkpoint")
             self.controller = load_agent(self.result.checkpoint, self.scenario, kind=self.kind)

@@ -39,8 +39,6 @@ def _parse_value(cls: type, key: str, text: str) -> Any:
         return int(float(text))
     if "float" in s:
         return float(text)
-    if t is int or "int" in s:
-        return int(float(text))
     return text
 
 
