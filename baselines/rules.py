@@ -90,6 +90,7 @@ __all__ = [
     "choose_fifo",
     "choose_longest_queue",
     "choose_nearest",
+    "next_release",
     "pickups",
 ]
 
@@ -121,15 +122,14 @@ def pickups(view: CellView, mask: Sequence[int], machines: tuple[MachineView, ..
     """The valid pickups (``source`` and ``Mk.OB`` set in ``mask``), in location order."""
     sc = view.scenario
     out: list[Pickup] = []
+    if machines is None:
+        machines = view.machines
     if mask[0]:
         src = view.source
         claims = view.source_claims
-        wpc = src[claims] if claims < len(src) else src[-1]
-        # the next release's type (WpcView.next_type of the first unclaimed WPC)
-        ptype = next(p for p in sc.products if p.name == wpc.next_type)
+        wpc = src[min(claims, len(src) - 1)]  # the first unclaimed WPC (claims take the oldest)
+        ptype = sc.products[next_release(view, machines)]
         out.append(Pickup(0, True, float(wpc.returned), len(src) - claims, ptype.ops[0].machines))
-    if machines is None:
-        machines = view.machines
     for k, m in enumerate(machines):
         if not mask[_ob(k)]:
             continue
@@ -145,6 +145,20 @@ def pickups(view: CellView, mask: Sequence[int], machines: tuple[MachineView, ..
                 t = math.inf  # down: the operation is suspended until the repair
             out.append(Pickup(_ob(k), False, t, 0, m.slot.next_machines))
     return out
+
+
+def next_release(view: CellView, machines: tuple[MachineView, ...] | None = None) -> int:
+    """Index of the product type that the next pickup at the source gets (SPEC: no skipping).
+
+    Releases so far = products created (finished + in the cell) + source claims not yet
+    picked up; the next one is that entry of the release sequence.
+    """
+    if machines is None:
+        machines = view.machines
+    wip = sum(len(m.ib) + (m.slot is not None) + len(m.ob) for m in machines)
+    wip += sum(a.load is not None for a in view.agvs)
+    seq = view.scenario.release_sequence
+    return seq[(view.finished + wip + view.source_claims) % len(seq)]
 
 
 def _wait_or_first(cands: list[Pickup], mask: Sequence[int]) -> int:

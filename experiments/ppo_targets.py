@@ -18,7 +18,7 @@ so an interrupted experiment resumes.
     /work/venv/bin/python experiments/ppo_targets.py --agents ppo,ppo-paper,maskable --seeds 0-9 --jobs 2
     /work/venv/bin/python experiments/ppo_targets.py --summary-only --out experiments/results/ppo_targets
 
-Targets: ``ppo`` >= 99% of the optimum on all five paper sets in >= 9 of 10 seeds within 400,000 actions and
+Target: 99% of the optimum on the paper sets, 97% on the harder cells (``HARD``). ``ppo`` >= 99% of the optimum on all five paper sets in >= 9 of 10 seeds within 400,000 actions and
 every evaluation from 200,000 to 400,000 actions >= 99%; <= 30 s per 400,000-action run on one core.
 """
 
@@ -34,6 +34,9 @@ from pathlib import Path
 from typing import Any
 
 OPTIMA = {"paper-set-1": 72.0, "paper-set-2": 72.0, "paper-set-3": 36.0, "paper-set-4": 36.0, "paper-set-5": 72.0}
+# harder bundled cells (few WPCs, one-place buffers, a re-entrant route), optimum below the bottleneck bound:
+# the exact values from baselines/optimum/exact.py quoted in the scenario files; target >= 97% there
+HARD = {"tight-2wpc": 45.28, "onebuf-3wpc": 55.10, "reentrant-3m": 45.57}
 PAPER_LEARNED = {
     "paper-set-1": 72.0,
     "paper-set-2": 70.0,
@@ -48,6 +51,8 @@ RUN_FIELDS = ("agent", "scenario", "seed", "final_pph", "pct", "cpu_s", "wall_s"
 def optimum_of(scenario: str) -> float:
     if scenario in OPTIMA:
         return OPTIMA[scenario]
+    if scenario in HARD:
+        return HARD[scenario]
     try:
         from baselines.optimum import cached_optimum
         from mpcbench.scenario import resolve_scenario
@@ -180,8 +185,8 @@ def summarize(out: Path) -> str:
     for (agent, sc, seed), ev in sorted(by.items()):
         groups[(agent, sc)].append((seed, sorted(ev)))
     lines = [
-        "| agent | scenario | seeds | reached 99% | stayed 99% (200k-400k) | actions to 99% (median) | CPU s to 99% (median) "
-        "| evals >= 99% after first | final PPH per seed | CPU s / run (mean) |",
+        "| agent | scenario | seeds | reached target | stayed (200k-400k) | actions to target (median) "
+        "| CPU s to target (median) | evals >= target after first | final PPH per seed | CPU s / run (mean) |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for (agent, sc), seeds in sorted(groups.items()):
@@ -193,7 +198,8 @@ def summarize(out: Path) -> str:
         cpus: list[float] = []
         for seed, ev in seeds:
             opt = ev[0][2]
-            ok = [p >= 0.99 * opt - 1e-9 for _, p, _, _ in ev]
+            frac = 0.99 if sc in OPTIMA else 0.97
+            ok = [p >= frac * opt - 1e-9 for _, p, _, _ in ev]
             if any(ok):
                 reached += 1
                 i = ok.index(True)

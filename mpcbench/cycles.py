@@ -167,15 +167,18 @@ def trace_cycle(
     cell = _TracingCell(scenario)
     for a in idx[0]:
         cell.step(a)
-    t0, f0 = cell.time, cell.finished
-    state0 = cell_state(cell)
-    key0 = cell.state_key()
-    reps = 0
-    for reps in range(1, max_repetitions + 1):  # noqa: B007
+    seen: dict[Any, tuple[int, int, int, dict[str, Any]]] = {}
+    for rep in range(max_repetitions + 1):
+        key = cell.state_key()
+        if key in seen:
+            t0, f0, r0, state0 = seen[key]
+            reps = rep - r0
+            break
+        seen[key] = (cell.time, cell.finished, rep, cell_state(cell))
         for a in idx[1]:
             cell.step(a)
-        if cell.state_key() == key0:
-            break
+    else:
+        raise RuntimeError(f"no repeating state within {max_repetitions} repetitions of the cycle")
     t1 = cell.time
     products = cell.finished - f0
     for a in idx[1]:  # one more cycle, so that operations running at t1 are complete in the log

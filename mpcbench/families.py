@@ -126,7 +126,9 @@ def _routes(rng: np.random.Generator, kind: str, n_centres: int, n_types: int) -
     return routes
 
 
-def _layout(rng: np.random.Generator, spec: FamilySpec) -> tuple[list[tuple[int, int]], tuple[int, int], tuple[int, int]]:
+def _layout(
+    rng: np.random.Generator, spec: FamilySpec
+) -> tuple[list[tuple[int, int]], tuple[int, int], tuple[int, int]]:
     """IB positions of the machines (OB 2 m to the right), the source and the sink."""
     cols = spec.columns
     rows = math.ceil(spec.n_stations / cols)
@@ -213,8 +215,8 @@ def generate(family: str, seed: int, *, n_agv: int | None = None) -> str:
     out = [f"name = {q(f'{family}-seed{seed}')}", f"description = {q(desc)}"]
     out.append("release_sequence = [" + ", ".join(q(f"P{p + 1}") for p in release) + "]")
     out += ["", "[cell]", f"n_wpc = {n_wpc}", f"n_agv = {agvs}", 'agv_start = "source"', "machines = ["]
-    for c, s in enumerate(sizes):
-        for k in centres[c]:
+    for c, members in enumerate(centres):
+        for k in members:
             out.append(f"  {{ name = {q(names[k])}, n_buf = {bufs[c]} }},  # centre {c + 1} of {len(sizes)}")
     out += ["]", "", "[transport]", f"speed = {speed!r}   # m/s; travel = Manhattan distance / speed, rounded up"]
     out += ["", "[transport.layout]   # metres"]
@@ -236,6 +238,12 @@ def generate(family: str, seed: int, *, n_agv: int | None = None) -> str:
 # -- command line -------------------------------------------------------------------------
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def write_atomic(path: str | os.PathLike[str], text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file in the same folder and a rename.
 
@@ -246,6 +254,7 @@ def write_atomic(path: str | os.PathLike[str], text: str) -> None:
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
     try:
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it 0600; give it the mode open() would
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(text)
             f.flush()
@@ -256,20 +265,24 @@ def write_atomic(path: str | os.PathLike[str], text: str) -> None:
         raise
 
 
-def _cmd_generate(args: argparse.Namespace) -> int:
-    from .cli import UserError
+def _error(msg: str) -> int:
+    """A user error in the format of :func:`mpcbench.cli.main`: one line, exit status 2."""
+    print(f"mpcbench: error: {msg}", file=sys.stderr)
+    return 2
 
+
+def _cmd_generate(args: argparse.Namespace) -> int:
     try:
         text = generate(args.family, args.seed)
     except ValueError as e:
-        raise UserError(str(e)) from None
+        return _error(str(e))
     if args.out is None:
         sys.stdout.write(text)
         return 0
     try:
         write_atomic(args.out, text)
     except OSError as e:
-        raise UserError(f"{args.out}: cannot write ({e.strerror})") from None
+        return _error(f"{args.out}: cannot write ({e.strerror or e})")
     print(f"wrote {args.out} ({args.family}, seed {args.seed})", file=sys.stderr)
     return 0
 

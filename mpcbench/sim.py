@@ -113,7 +113,7 @@ class ProductView(NamedTuple):
     type_index: int
     next_op: int | None  # index of the next operation, None when all are done
     next_machines: tuple[int, ...]  # machines that can run it; () when it goes to the sink
-    ready: int  # when it became ready for pickup (entered OB or, at the source, the WPC came back)
+    ready: int  # when it last became ready for pickup (entered an OB, or its WPC came back to the source)
 
 
 class MachineView(NamedTuple):
@@ -174,7 +174,7 @@ class CellView:
     def action_mask(self) -> list[int]:
         return list(self._c.mask)
 
-    def _product(self, p: Product | None, in_ib: bool = False) -> ProductView | None:
+    def _product(self, p: Product | None) -> ProductView | None:
         if p is None:
             return None
         sc = self._c.scenario
@@ -192,7 +192,7 @@ class CellView:
             out.append(
                 MachineView(
                     spec.name,
-                    tuple(self._product(p, True) for p in m.ib),
+                    tuple(self._product(p) for p in m.ib),
                     self._product(m.slot),
                     m.finish if m.finish >= 0 else None,
                     m.blocked,
@@ -231,8 +231,9 @@ class CellView:
         c = self._c
         sc = c.scenario
         seq = sc.release_sequence
+        first = c.release_idx - c.source_claims  # the claimed WPCs are the first ones
         return tuple(
-            WpcView(t, sc.products[seq[(c.release_idx + i) % len(seq)]].name) for i, t in enumerate(c.source_times)
+            WpcView(t, sc.products[seq[(first + i) % len(seq)]].name) for i, t in enumerate(c.source_times)
         )
 
     @property
@@ -414,7 +415,7 @@ class Cell:
                         self.requesting = a
                         self.mask = mask
                         return
-            if not heap:
+            if not heap or (self._breakdowns is not None and not self._progress_pending()):
                 self._round = r
                 self.deadlock = True
                 self.requesting = None
@@ -528,6 +529,18 @@ class Cell:
             self._serve(k, self.machines[k])
 
     # -- stochastic dynamics (scenario [dynamics]) ---------------------------------
+    def _progress_pending(self) -> bool:
+        """Can a pending event still change what an AGV may do? Failures never can, and a
+        repair only when the machine has a suspended operation or an IB product to start."""
+        for _, pr, k, _, kind in self.events.heap:
+            if pr == _AGV or kind == _FINISH:
+                return True
+            if kind == _REPAIR:
+                m = self.machines[k]
+                if k in self._remaining or (m.slot is None and m.ib):
+                    return True
+        return False
+
     def _noisy(self, dur: int) -> int:
         cv = self._noise_cv
         sigma2 = np.log1p(cv * cv)

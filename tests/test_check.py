@@ -81,6 +81,14 @@ USER_AGENTS = textwrap.dedent(
 )
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _run_elsewhere(tmp_path_factory: pytest.TempPathFactory):
+    """Run from a scratch folder, as a user's CI would: what the check writes (the optimum's cache) stays out of the repo."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp_path_factory.mktemp("cwd"))
+        yield
+
+
 @pytest.fixture
 def user_pkg(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     """A module ``user_agents`` outside the repository, importable for this test."""

@@ -327,21 +327,17 @@ def test_machine_up_bit_reflects_the_view():
     assert seen == {(k, b) for k in range(n) for b in (True, False)}
 
 
-# -- a known simulator issue -------------------------------------------------------------------
+# -- deadlock detection with breakdowns -------------------------------------------------------
 
 
 class _Hang(Exception):
     pass
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="sim.py: with breakdowns the event queue never empties (each repair schedules the next "
-    "failure), so a deadlocked cell is never detected and _next_request loops forever",
-)
 def test_deadlock_is_detected_with_breakdowns():
     # Paper set 3 (re-entrant M1, M2, M1, M2) deadlocks under random play within a few
-    # hundred actions; with breakdowns the same must end with info["deadlock"].
+    # hundred actions; with breakdowns the same must end with a detected deadlock, although
+    # failures and repairs keep the event queue from ever running empty.
     base = resolve_scenario("paper-set-3")
     sc = dataclasses.replace(base, dynamics=Dynamics(Breakdowns(1800.0, 120.0)))
 
@@ -351,9 +347,10 @@ def test_deadlock_is_detected_with_breakdowns():
     old = signal.signal(signal.SIGALRM, alarm)
     signal.alarm(2)
     try:
-        cell = Cell(sc, np.random.default_rng(0))
-        _random_play(cell, np.random.default_rng(100), 5000)
-        assert cell.deadlock
+        for seed in range(5):
+            cell = Cell(sc, np.random.default_rng(seed))
+            _random_play(cell, np.random.default_rng(100 + seed), 5000)
+            assert cell.deadlock and cell.requesting is None and not any(cell.mask)
     except _Hang:
         pytest.fail("the simulator did not return: deadlock not detected")
     finally:

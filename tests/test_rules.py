@@ -315,6 +315,23 @@ def test_valid_actions_and_determinism_on_random_cells(idx: int) -> None:
         assert _run_checked(rule, sc, seed=3, horizon=4000) == first, rule
 
 
+def test_next_release_with_claims_in_flight() -> None:
+    # Two AGVs and two types: the second AGV is asked while the first one's source claim is in
+    # flight, so the next release is the one after the claimed one (the cell's own counter).
+    for sc in [c for c in RANDOM_CELLS if len(c.release_sequence) > 1 and c.n_agv > 1][:3]:
+        cell = Cell(sc)
+        rng = random.Random(1)
+        seen_claims = 0
+        for _ in range(300):
+            if cell.deadlock:
+                break
+            expected = cell.release_seq[cell.release_idx % len(cell.release_seq)]
+            assert R.next_release(cell.view) == expected
+            seen_claims += cell.view.source_claims
+            cell.step(rng.choice([i for i, v in enumerate(cell.mask) if v]))
+        assert seen_claims > 0  # the case with claims in flight did occur
+
+
 @pytest.mark.parametrize("rule", DETERMINISTIC)
 def test_deterministic_rules_repeat_exactly(rule: str) -> None:
     for name in ("paper-set-1", "paper-set-3"):
@@ -354,8 +371,8 @@ def test_no_rule_exceeds_the_simple_bounds(name: str) -> None:
     sc = resolve_scenario(name)
     best = simple_bounds(sc).best
     for rule in CLASSICAL:
-        res = evaluate(make_controller(rule, sc), sc)
-        assert res.runs[0].invalid_actions == 0
+        res = evaluate(make_controller(rule, sc), sc, seeds=None if sc.deterministic else 3)
+        assert all(r.invalid_actions == 0 for r in res.runs)
         # a windowed PPH moves in steps of 0.1 (SPEC section 4)
         assert res.pph <= best + 0.1 + 1e-9, (rule, res.pph, best)
 

@@ -21,6 +21,14 @@ from mpcbench.scenario import resolve_scenario  # noqa: E402
 BUDGET = 256
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _run_elsewhere(tmp_path_factory: pytest.TempPathFactory):
+    """Run from a scratch folder: the optimum's cache of the check stays out of the repo."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp_path_factory.mktemp("cwd"))
+        yield
+
+
 @pytest.fixture(scope="module")
 def trained() -> MaskablePPOAgent:
     sc = resolve_scenario("paper-set-1")

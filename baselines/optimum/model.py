@@ -282,6 +282,15 @@ class CyclicModel:
                 for q in first_ms:
                     m.Add(nsm[y][q] == nsm[x][q]).OnlyEnforceIf(lit)
 
+        # -- domains in the frame: decisions in [0, T), every drop by the end of the frame, an op's times
+        # by the end of its pickup's frame (tight domains keep propagation around cycles short) -----------
+        for x in range(nm):
+            m.Add(d[x] <= T - 1)
+            m.Add(r[x] <= T)
+        for o in range(len(ops)):
+            m.Add(pu[o] <= self.dT[o] + T)
+            m.Add(e[o] <= pu[o])
+
         # -- each move: validity at its decision, pickup, drop, the machine -----------------------------
         hand_l, hand_u = sc.load_time, sc.unload_time
         loaded_total = 0

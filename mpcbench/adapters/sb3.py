@@ -67,7 +67,11 @@ class MaskablePPOAgent:
     ``n_envs`` sub-environments (a :class:`stable_baselines3.common.vec_env.DummyVecEnv`
     of ``make_env()``) collect the rollouts; ``ppo_kwargs`` override
     :data:`DEFAULT_PPO_KWARGS`. With a small budget, ``n_steps`` shrinks so that one
-    rollout fits into it (at least 16 steps per environment).
+    rollout fits into it (at least 16 steps per environment). ``num_threads`` (default 1)
+    is set with ``torch.set_num_threads`` before learning and acting: the policy is a
+    tiny MLP, and on a busy machine torch's intra-op threads cost far more CPU than
+    they save (measured: 15x the CPU time with 2 threads on 2 loaded cores); None
+    leaves torch's setting alone.
     """
 
     name = "maskable-ppo"
@@ -82,6 +86,7 @@ class MaskablePPOAgent:
         device: str = "cpu",
         verbose: int = 0,
         model: MaskablePPO | None = None,
+        num_threads: int | None = 1,
     ) -> None:
         self.scenario = scenario
         self.n_envs = int(n_envs)
@@ -90,6 +95,8 @@ class MaskablePPOAgent:
         self.verbose = verbose
         self.model = model
         self.trained_steps = 0
+        self.num_threads = num_threads
+        self._threads_set = False
 
     # -- construction ----------------------------------------------------------
     @classmethod
@@ -120,6 +127,8 @@ class MaskablePPOAgent:
         sb3_contrib = _require_sb3()
         from stable_baselines3.common.vec_env import DummyVecEnv
 
+        self._set_threads()
+
         venv = DummyVecEnv([make_env for _ in range(self.n_envs)])
         venv.seed(seed)
         if self.model is None:
@@ -137,6 +146,13 @@ class MaskablePPOAgent:
             self.trained_steps = int(self.model.num_timesteps)
         return self
 
+    def _set_threads(self) -> None:
+        if self.num_threads is not None:
+            import torch
+
+            torch.set_num_threads(self.num_threads)
+        self._threads_set = True
+
     def reset(self, seed: int | None) -> None:
         """Nothing to reset: the greedy policy has no state."""
 
@@ -144,6 +160,8 @@ class MaskablePPOAgent:
         """The most probable valid action (greedy, deterministic)."""
         if self.model is None:
             raise RuntimeError("the MaskablePPO agent has not learned: call learn() or load a model first")
+        if not self._threads_set:
+            self._set_threads()
         mask = np.asarray(info["action_mask"], dtype=bool)
         if not mask.any():  # the cell is deadlocked; any answer is ignored
             return 0
