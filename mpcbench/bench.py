@@ -25,7 +25,16 @@ from scipy import stats
 from .env import ModularProductionEnv
 from .scenario import Scenario, resolve_scenario
 
-__all__ = ["Controller", "EvalResult", "RunResult", "WARMUP_S", "HORIZON_S", "confidence_interval", "evaluate", "run_once"]
+__all__ = [
+    "Controller",
+    "EvalResult",
+    "RunResult",
+    "WARMUP_S",
+    "HORIZON_S",
+    "confidence_interval",
+    "evaluate",
+    "run_once",
+]
 
 WARMUP_S = 3600
 HORIZON_S = 39600
@@ -117,7 +126,9 @@ def confidence_interval(values: list[float] | np.ndarray, level: float = 0.95, s
     res = stats.bootstrap((x,), np.mean, confidence_level=level, n_resamples=9999, method="BCa", random_state=seed)
     lo, hi = res.confidence_interval
     if not (np.isfinite(lo) and np.isfinite(hi)):
-        res = stats.bootstrap((x,), np.mean, confidence_level=level, n_resamples=9999, method="percentile", random_state=seed)
+        res = stats.bootstrap(
+            (x,), np.mean, confidence_level=level, n_resamples=9999, method="percentile", random_state=seed
+        )
         lo, hi = res.confidence_interval
     return (float(lo), float(hi))
 

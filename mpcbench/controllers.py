@@ -58,7 +58,11 @@ def _call_factory(factory: Callable[..., Any], scenario: Scenario) -> Any:
         params = inspect.signature(factory).parameters
     except (TypeError, ValueError):
         params = {"scenario": None}
-    required = [p for p in params.values() if p.default is inspect.Parameter.empty and p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    required = [
+        p
+        for p in params.values()
+        if p.default is inspect.Parameter.empty and p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)
+    ]
     return factory(scenario) if params and (required or "scenario" in params) else factory()
 
 

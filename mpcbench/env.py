@@ -84,7 +84,8 @@ class ModularProductionEnv(gym.Env):
     ## Info
     ``time`` (simulated s), ``elapsed`` (s of this step), ``finished`` (products
     dropped at the sink so far), ``valid`` (was the action valid), ``action_mask``
-    (int8), ``deadlock``, ``requesting_agv``, ``view`` (a read-only
+    (int8), ``deadlock``, ``requesting_agv`` (-1 after a deadlock, so vector envs
+    can stack it), ``view`` (a read-only
     :class:`~mpcbench.sim.CellView` of the cell, for rule-based controllers).
     """
 
@@ -181,7 +182,7 @@ class ModularProductionEnv(gym.Env):
             "valid": valid,
             "action_mask": mask,
             "deadlock": cell.deadlock,
-            "requesting_agv": cell.requesting,
+            "requesting_agv": -1 if cell.requesting is None else cell.requesting,
             "view": cell.view,
         }
 

@@ -321,8 +321,13 @@ def draw_gantt(trace: dict[str, Any], stem: Path, title: str) -> list[Path]:
     xs = [max(p[0], t0) - t0 for p in pts if p[0] <= t1] + [t1 - t0]
     ys = [p[1] for p in pts if p[0] <= t1]
     ys.append(ys[-1] if ys else 0)
-    bx.step(xs, ys, where="post", color="#555", lw=1.0, ls=":", label="WPCs at source")
-    bx.set_ylabel("products")
+    cx = bx.twinx()
+    cx.step(xs, ys, where="post", color="#555", lw=1.0, ls=":", label="WPCs at source (right)")
+    cx.set_ylabel("WPCs at source")
+    cx.set_ylim(0, max(ys + [1]) + 0.5)
+    bx.plot([], [], color="#555", lw=1.0, ls=":", label="WPCs at source (right)")
+    bx.set_ylabel("products in buffer")
+    bx.set_ylim(-0.1, max([p[2][k][j] for p in pts for k in range(len(machines)) for j in (0, 1)] + [1]) + 0.5)
     bx.set_xlabel(f"time in the cycle (s), from t = {t0} s")
     bx.legend(fontsize=7, ncol=2 * len(machines) + 1, loc="upper center", bbox_to_anchor=(0.5, -0.35))
     bx.grid(alpha=0.3)

@@ -335,7 +335,9 @@ def parse_scenario(data: dict[str, Any], file: str = "<scenario>", path: str | N
     raw_rs = data.get("release_sequence", cell.get("release_sequence"))
     if raw_rs is None:
         if len(products) > 1:
-            raise r.fail("release_sequence", "a list of product names (required with several product types)", has_got=False)
+            raise r.fail(
+                "release_sequence", "a list of product names (required with several product types)", has_got=False
+            )
         release = (0,)
     else:
         if not isinstance(raw_rs, list) or not raw_rs:
@@ -396,7 +398,11 @@ def parse_scenario(data: dict[str, Any], file: str = "<scenario>", path: str | N
                 d = abs(coords[a][0] - coords[b][0]) + abs(coords[a][1] - coords[b][1])
                 t = math.ceil(d / speed)
                 if a != b and t == 0:
-                    raise r.fail(f"transport.layout.{b}", f"a position apart from {a} (travel 0 only on the diagonal)", list(layout[b]))
+                    raise r.fail(
+                        f"transport.layout.{b}",
+                        f"a position apart from {a} (travel 0 only on the diagonal)",
+                        list(layout[b]),
+                    )
                 row.append(t)
             travel.append(tuple(row))
     load_time = r.integer(tr.get("load_time", 0), "transport.load_time", 0)
@@ -473,5 +479,8 @@ def resolve_scenario(name_or_path: str | os.PathLike[str] | Scenario) -> Scenari
     if p.is_file():
         return load_scenario(p)
     raise ScenarioError(
-        s, "(scenario)", f"a bundled scenario name ({', '.join(bundled_names())}) or a path to a .toml file", has_got=False
+        s,
+        "(scenario)",
+        f"a bundled scenario name ({', '.join(bundled_names())}) or a path to a .toml file",
+        has_got=False,
     )

@@ -232,9 +232,7 @@ class CellView:
         sc = c.scenario
         seq = sc.release_sequence
         first = c.release_idx - c.source_claims  # the claimed WPCs are the first ones
-        return tuple(
-            WpcView(t, sc.products[seq[(first + i) % len(seq)]].name) for i, t in enumerate(c.source_times)
-        )
+        return tuple(WpcView(t, sc.products[seq[(first + i) % len(seq)]].name) for i, t in enumerate(c.source_times))
 
     @property
     def source_claims(self) -> int:

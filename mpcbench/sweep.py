@@ -99,8 +99,8 @@ class SweepConfig:
     curve_envs: tuple[int, ...] = (2, 4, 6)
     curve_seeds: int = 10
     optimum: str = "solve"  # solve (cached by content hash) | cache (only a cached value) | none
-    solve_time_limit: float = 60.0  # seconds per scenario for CP-SAT
-    solve_k_max: int | None = None  # products per cycle the model may use; None: the solver's default
+    solve_time_limit: float | None = None  # CP-SAT seconds (per K); None: the solver's default (its cache key)
+    solve_k_max: int | None = None  # release cycles per period the model may use; None: the solver's default
     warmup_s: int = WARMUP_S
     horizon_s: int = HORIZON_S
     quick: bool = False
@@ -271,18 +271,22 @@ def _optimum_dict(res: Any) -> dict[str, Any]:
 
 def _run_solve(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> dict[str, Any]:
     try:
-        from baselines.optimum import cached_optimum, solve
+        import baselines.optimum as optimum
     except ImportError as e:
         raise Unavailable(f"the optimum solver (baselines.optimum) is not installed ({e}); no optimum column") from None
+    if not hasattr(optimum, "solve"):
+        raise Unavailable("baselines.optimum has no solve(); no optimum column")
     if job.mode == "cache":
-        res = cached_optimum(sc)
+        cached = getattr(optimum, "cached_optimum", None)
+        res = cached(sc) if cached is not None else None
         if res is None:
             raise Unavailable(f"{sc.name}: no cached optimum for content hash {sc.content_hash} (--optimum cache)")
     else:
-        kw: dict[str, Any] = {"time_limit": cfg["time_limit"], "cache": True}
-        if cfg.get("k_max") is not None:
-            kw["k_max"] = cfg["k_max"]
-        res = solve(sc, **kw)
+        kw: dict[str, Any] = {"cache": True}
+        for name, key in (("time_limit", "time_limit"), ("k_max", "k_max")):
+            if cfg.get(key) is not None:
+                kw[name] = cfg[key]
+        res = optimum.solve(sc, **kw)
     result = _optimum_dict(res)
     cycle, ramp = result.get("cycle"), result.get("ramp_up") or []
     if cycle:
@@ -357,11 +361,7 @@ def _run_train(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> dict[s
     shutil.rmtree(rdir, ignore_errors=True)  # what a killed earlier try left behind
     rdir.mkdir(parents=True)
     t0 = time.perf_counter()
-    kw: dict[str, Any] = {"episodes": cfg["episodes"], "envs": cfg["envs"], "out": rdir}
-    with contextlib.suppress(TypeError, ValueError):
-        if "progress" in inspect.signature(train).parameters:
-            kw["progress"] = False  # the sweep has its own progress bar
-    res = train(job.spec, sc, job.seed, **kw)
+    res = train(job.spec, sc, job.seed, **_train_kwargs(train, job.spec, cfg, rdir))
     train_wall = time.perf_counter() - t0
     ckpt = _first_attr(res, ("checkpoint", "checkpoint_path", "path", "model_path"))
     if ckpt is None:
@@ -397,6 +397,23 @@ def _run_train(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> dict[s
         }
     )
     return json.loads(json.dumps(result, default=str))
+
+
+def _train_kwargs(train: Callable[..., Any], kind: str, cfg: dict[str, Any], rdir: Path) -> dict[str, Any]:
+    """Keyword arguments for ``agents.train``: episodes and environments under the names its Config uses."""
+    kw: dict[str, Any] = {"episodes": cfg["episodes"], "envs": cfg["envs"], "out": rdir}
+    try:
+        from . import agents
+
+        fields = set(getattr(agents.config_class(kind), "__dataclass_fields__", {}))
+    except (ImportError, AttributeError, ValueError):
+        fields = set()
+    if "n_envs" in fields and "envs" not in fields:
+        kw["n_envs"] = kw.pop("envs")
+    with contextlib.suppress(TypeError, ValueError):
+        if "progress" in inspect.signature(train).parameters:
+            kw["progress"] = False  # the sweep has its own progress bar
+    return kw
 
 
 RUNNERS: dict[str, Callable[[Job, Scenario, Path, dict[str, Any]], dict[str, Any]]] = {
@@ -825,7 +842,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="solve",
         help="solve the optimum (cached by content hash; default), use only a cached one, or none",
     )
-    p.add_argument("--time-limit", type=float, default=None, help="CP-SAT seconds per scenario (default 60)")
+    p.add_argument(
+        "--time-limit",
+        type=float,
+        default=None,
+        help="CP-SAT seconds per K (default: the solver's, which the committed cache is keyed on)",
+    )
     p.add_argument("--no-curves", action="store_true", help="leave out the Fig. 5 runs with 2 and 6 environments")
     p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
     p.add_argument("--no-figures", action="store_true", help="tables only")

@@ -95,7 +95,7 @@ def test_deadlock_terminates_with_zero_mask() -> None:
             break
     assert term and info["deadlock"]
     assert not info["action_mask"].any() and not obs[14:].any()
-    assert info["requesting_agv"] is None
+    assert info["requesting_agv"] == -1  # an int, so that vector envs can stack it
     with pytest.raises(RuntimeError):
         env.step(0)
 

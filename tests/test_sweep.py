@@ -48,7 +48,9 @@ def fake_solve(scenario, time_limit=None, cache=True, k_max=None):
 def fake_train(kind, scenario, seed, episodes=10, envs=4, out=None, progress=True):
     out = Path(out)
     for e in range(envs):
-        rows = ["episode,actions,reward"] + [f"{i},{100 * envs * (i + 1)},{-400 + 20 * i + 7 * e + seed}" for i in range(episodes)]
+        rows = ["episode,actions,reward"] + [
+            f"{i},{100 * envs * (i + 1)},{-400 + 20 * i + 7 * e + seed}" for i in range(episodes)
+        ]
         (out / f"curve_env{e}.csv").write_text("\n".join(rows) + "\n")
     ck = out / "checkpoint.pt"
     ck.write_text(json.dumps({"kind": kind, "seed": seed}))
