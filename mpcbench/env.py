@@ -133,10 +133,13 @@ class ModularProductionEnv(gym.Env):
         self._steps = 0
         self._mask_arr = np.zeros(n_loc, dtype=np.int8)
         self._obs_cache: dict[tuple, np.ndarray] = {}
+        self._n_obs = len(high)
+        self._observe = self._observe_memo if self._n_obs <= 64 else self._observe_fill
         self._mask_cache: dict[tuple, np.ndarray] = {}
 
     # -- observation -----------------------------------------------------------
-    def _observe(self) -> np.ndarray:
+    def _values(self) -> list:
+        """The observation as a flat Python list (SPEC section 3 order, then the options)."""
         cell = self.cell
         vals = [cell.source_free]
         for m in cell.machines:
@@ -152,20 +155,55 @@ class ModularProductionEnv(gym.Env):
             if cell.requesting is not None:
                 req[cell.requesting] = 1
             vals += req
+        vals += self._option_values()
+        return vals
+
+    def _option_values(self) -> list:
+        cell = self.cell
+        vals = []
         if self.extra_features:
             t = cell.time
             vals += [m.finish - t if m.finish >= 0 else 0 for m in cell.machines]
             vals += [0 if a.load is None else a.load.done + 1 for a in cell.agvs]
         if self.machine_up:
             vals += [m.up for m in cell.machines]
+        return vals
+
+    def _observe_memo(self) -> np.ndarray:
+        """Small cells: memoised, since they revisit few distinct observations and copying
+        a cached array is cheaper than building one."""
+        vals = self._values()
         key = tuple(vals)
         obs = self._obs_cache.get(key)
         if obs is None:
-            # memoised: cells revisit few distinct observations; a copy of the cached array is cheaper than a new one
             if len(self._obs_cache) >= _CACHE_MAX:
                 self._obs_cache.clear()
             obs = self._obs_cache[key] = np.array(vals, dtype=np.float32)
         return obs.copy()
+
+    def _observe_fill(self) -> np.ndarray:
+        """Large cells: fill a zero array block by block (the one-hots by index)."""
+        cell = self.cell
+        obs = np.zeros(self._n_obs, dtype=np.float32)
+        head = [cell.source_free]
+        for m in cell.machines:
+            head += (len(m.ib), m.slot is not None, len(m.ob))
+        obs[: len(head)] = head
+        base, stride = len(head), 1 + self.n_loc
+        ones = []
+        for i, agv in enumerate(cell.agvs):
+            b = base + i * stride
+            if agv.load is not None:
+                ones.append(b)
+            ones.append(b + 1 + agv.loc)
+        if self.n_agv > 1 and cell.requesting is not None:
+            ones.append(self._mask_slice.stop + cell.requesting)
+        obs[ones] = 1.0
+        obs[self._mask_slice] = cell.mask
+        opts = self._option_values()
+        if opts:
+            obs[len(obs) - len(opts) :] = opts
+        return obs
 
     def _info(self, elapsed: int, valid: bool) -> dict[str, Any]:
         cell = self.cell

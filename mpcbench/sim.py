@@ -558,6 +558,8 @@ class Cell:
     def _fail(self, k: int) -> None:
         """A breakdown: the running operation is suspended until the repair."""
         m = self.machines[k]
+        if m.finish == self.time:
+            self._finish(k)  # an operation ending this very second completes before the failure
         m.up = False
         if m.finish >= 0:
             self._remaining[k] = m.finish - self.time

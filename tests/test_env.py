@@ -142,3 +142,24 @@ def test_simulator_imports_neither_gymnasium_nor_torch() -> None:
             elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
                 names.add(node.module.split(".")[0])
         assert not names & {"gymnasium", "gym", "torch"}, module
+
+
+@pytest.mark.parametrize("options", [{}, {"extra_features": True, "machine_up": True}])
+def test_large_cell_encoding_equals_the_plain_list(options: dict) -> None:
+    # cells above 64 values fill a zero array block by block; it must equal the plain list encoding
+    import tomllib
+
+    from mpcbench.families import generate
+    from mpcbench.scenario import parse_scenario
+
+    sc = parse_scenario(tomllib.loads(generate("jobshop-12", 1)), "jobshop-12")
+    env = ModularProductionEnv(sc, **options)
+    assert env._n_obs > 64
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        np.testing.assert_array_equal(obs, np.array(env._values(), dtype=np.float32))
+        assert env.observation_space.contains(obs)
+        obs, _, term, _, _ = env.step(int(rng.choice(np.flatnonzero(env.action_masks()))))
+        if term:
+            obs, _ = env.reset()

@@ -16,7 +16,7 @@ def add_solve_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--k-max", type=int, default=3, help="largest number of release cycles per period (default 3)")
     p.add_argument("--time-limit", type=float, default=15.0, help="CP-SAT seconds per K (default 15)")
-    p.add_argument("--workers", type=int, default=2, help="CP-SAT workers (default 2)")
+    p.add_argument("--workers", type=int, default=1, help="CP-SAT workers (default 1: best on these small models)")
     p.add_argument("--seed", type=int, default=0, help="CP-SAT random seed (default 0)")
     p.add_argument("--exact-states", type=int, default=100_000, help="largest state graph for the exact check (0: off)")
     p.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")

@@ -330,7 +330,7 @@ def solve(
     scenario: Scenario | str,
     k_max: int = 3,
     time_limit: float = 15.0,
-    workers: int = 2,
+    workers: int = 1,
     seed: int = 0,
     cache: bool = True,
     cache_dir: str | os.PathLike[str] | None = None,

@@ -1,0 +1,206 @@
+"""The CP-SAT cyclic optimum (issue 4): paper values, replay = model, agreement with the exact method, no play beats it."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import random
+from fractions import Fraction
+
+import pytest
+
+from baselines.optimum import CyclicOptimumController, OptimumResult, solve
+from mpcbench.replay import cycle_rate, parse_actions
+from mpcbench.scenario import Machine, Operation, Product, Scenario, bundled_names, resolve_scenario
+from mpcbench.sim import Cell
+
+try:
+    from baselines.optimum.exact import exact_optimum
+except ImportError:  # pragma: no cover
+    exact_optimum = None
+
+PAPER = {"paper-set-1": 72.0, "paper-set-2": 72.0, "paper-set-3": 36.0, "paper-set-4": 36.0, "paper-set-5": 72.0}
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory: pytest.TempPathFactory):
+    return tmp_path_factory.mktemp("optimum-cache")
+
+
+def random_cell(seed: int, multi: bool = False) -> Scenario:
+    """A small random one-AGV cell: 2-3 machines, tight buffers, n_dl caps, re-entrant routes, 1-6 WPCs."""
+    rng = random.Random(seed)
+    n_m = rng.choice([2, 2, 3])
+    n_loc = 2 * n_m + 2
+    travel = [[0] * n_loc for _ in range(n_loc)]
+    for i in range(n_loc):
+        for j in range(i + 1, n_loc):
+            travel[i][j] = travel[j][i] = rng.randint(1, 20)
+    machines = []
+    for k in range(n_m):
+        b = rng.choice([1, 1, 2, 3])
+        ndl = rng.choice([2 * b + 1, rng.randint(1, 2 * b + 1)])
+        machines.append(Machine(f"M{k + 1}", b, ndl))
+    n_types = rng.choice([1, 2]) if multi else 1
+    prods = []
+    for t in range(n_types):
+        n_ops = rng.randint(1, 4 if n_types == 1 else 3)
+        ops = tuple(Operation((rng.randrange(n_m),), rng.choice([0, rng.randint(1, 80)])) for _ in range(n_ops))
+        prods.append(Product(f"P{t}", ops))
+    rs = (0,) if n_types == 1 else tuple(rng.choice([[0, 1], [0, 1, 1], [1, 0]]))
+    return Scenario(
+        name=f"random-{seed}{'m' if multi else ''}",
+        description="",
+        n_wpc=rng.randint(1, 6),
+        n_agv=1,
+        agv_start=rng.randrange(n_loc),
+        machines=tuple(machines),
+        products=tuple(prods),
+        release_sequence=rs,
+        travel=tuple(tuple(r) for r in travel),
+    )
+
+
+# -- the paper's cells ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", sorted(PAPER))
+def test_paper_sets_replayed(name: str, cache_dir) -> None:
+    res = solve(name, cache_dir=cache_dir)
+    assert res.pph == pytest.approx(PAPER[name], abs=1e-9)
+    assert res.cpsat_pph == pytest.approx(PAPER[name], abs=1e-9)
+    assert res.replay_ok and res.replay_pph == pytest.approx(res.pph, abs=1e-9)
+    assert res.proven and res.status == "optimal"
+    sc = resolve_scenario(name)
+    rate = cycle_rate(sc, parse_actions(sc, res.ramp_up), parse_actions(sc, res.cycle))
+    assert rate.rate == Fraction(res.products_per_cycle, res.period_s)
+
+
+def test_paper_set_1_one_wpc_is_25(cache_dir) -> None:
+    sc = dataclasses.replace(resolve_scenario("paper-set-1"), n_wpc=1)
+    res = solve(sc, cache_dir=cache_dir)
+    assert res.pph == 25.0 and res.cpsat_pph == 25.0 and res.replay_ok
+    assert (res.period_s, res.products_per_cycle) == (144, 1)
+    assert res.proven  # the exact method certifies it (no simple bound is tight here)
+    assert res.exact_pph == 25.0
+
+
+def test_replay_equals_model_on_every_bundled_scenario(cache_dir) -> None:
+    for name in bundled_names():
+        res = solve(name, k_max=2, time_limit=10, cache_dir=cache_dir)
+        if res.cpsat_pph is None:
+            assert res.status == "not solved"
+            continue
+        assert res.replay_ok, f"{name}: {res.message}"
+        assert res.replay_pph == pytest.approx(res.cpsat_pph, abs=1e-9)
+
+
+def test_result_json_and_cache(cache_dir, tmp_path) -> None:
+    res = solve("paper-set-1", cache_dir=tmp_path)
+    files = list(tmp_path.glob("*.json"))
+    assert len(files) == 1
+    d = json.loads(files[0].read_text())
+    for key in ("scenario", "pph", "cpsat_pph", "exact_pph", "period_s", "products_per_cycle", "status", "proven",
+                "upper_bound_pph", "bounds", "cycle", "ramp_up", "replay_pph", "replay_ok", "per_k", "solve_s",
+                "content_hash"):
+        assert key in d
+    assert set(d["bounds"]) >= {"machine", "agv", "wpc"}
+    assert d["per_k"][0].keys() >= {"k", "status", "pph", "bound_pph", "solve_s"}
+    again = solve("paper-set-1", cache_dir=tmp_path)
+    assert again == res and OptimumResult.from_dict(d) == res
+    assert res.cycle == ("source", "M1.IB", "M1.OB", "M2.IB", "M2.OB", "sink")  # paper Fig. 6
+
+
+def test_multi_agv_is_not_solved(tmp_path) -> None:
+    sc = dataclasses.replace(resolve_scenario("paper-set-1"), n_agv=2)
+    res = solve(sc, cache_dir=tmp_path)
+    assert res.status == "not solved" and not res.proven and res.cpsat_pph is None
+    assert res.bounds and res.upper_bound_pph is not None
+
+
+# -- the independent certificate ---------------------------------------------------------------------
+# unseen-style cells; several need K = 2 (103, 106, 124, 128) or K = 3 (110, 126) for their optimum
+AGREE = [0, 2, 4, 9, 10, 11, 100, 103, 106, 110, 124, 126, 128]
+
+
+@pytest.mark.skipif(exact_optimum is None, reason="baselines.optimum.exact not available")
+@pytest.mark.parametrize("seed", AGREE)
+def test_cpsat_agrees_with_exact(seed: int, tmp_path) -> None:
+    sc = random_cell(seed)
+    ex = exact_optimum(sc, max_states=200_000)
+    assert ex is not None
+    res = solve(sc, cache_dir=tmp_path, exact_states=0)
+    assert res.cpsat_pph == pytest.approx(ex.pph, abs=1e-9), res.per_k
+    assert res.pph == pytest.approx(ex.pph, abs=1e-9) and res.replay_ok, res.message
+
+
+# -- nothing beats it ---------------------------------------------------------------------------------
+def _stationary_policy_rate(sc: Scenario, seed: int, max_steps: int = 50_000) -> Fraction | None:
+    """Rate of the cycle a random *stationary* policy (valid action drawn once per state) ends in."""
+    cell = Cell(sc)
+    rng = random.Random(seed)
+    choice: dict[tuple, int] = {}
+    seen: dict[tuple, tuple[int, int]] = {}
+    for _ in range(max_steps):
+        if cell.deadlock:
+            return Fraction(0)
+        key = cell.state_key()
+        if key in seen:
+            t0, f0 = seen[key]
+            return Fraction(cell.finished - f0, cell.time - t0) if cell.time > t0 else Fraction(0)
+        seen[key] = (cell.time, cell.finished)
+        if key not in choice:
+            choice[key] = rng.choice([a for a, v in enumerate(cell.mask) if v])
+        cell.step(choice[key])
+    return None
+
+
+PROPERTY_CELLS = ["paper-set-1-wpc2", 0, 5, 103, 124, 128]
+
+
+def _property_cell(ref) -> Scenario:
+    if ref == "paper-set-1-wpc2":
+        return dataclasses.replace(resolve_scenario("paper-set-1"), n_wpc=2)
+    return random_cell(ref)
+
+
+hypothesis = pytest.importorskip("hypothesis")
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_OPT: dict = {}
+
+
+def _optimum(ref) -> OptimumResult:
+    if ref not in _OPT:
+        _OPT[ref] = solve(_property_cell(ref), cache=False)
+    return _OPT[ref]
+
+
+@settings(max_examples=25, deadline=None, derandomize=True)
+@given(cell=st.sampled_from(PROPERTY_CELLS), seed=st.integers(0, 2**31 - 1))
+def test_random_play_never_beats_the_optimum(cell, seed: int) -> None:
+    res = _optimum(cell)
+    assert res.proven
+    rate = _stationary_policy_rate(_property_cell(cell), seed)
+    assert rate is not None
+    assert 3600 * rate <= Fraction(res.pph) * (1 + Fraction(1, 10**9))
+
+
+@pytest.mark.parametrize("rule", ["fifo", "bottleneck-first", "nearest", "longest-queue", "random"])
+def test_no_rule_beats_the_optimum(rule: str) -> None:
+    from mpcbench.bench import evaluate
+    from mpcbench.controllers import make_controller
+
+    for ref in ["paper-set-1-wpc2", 103]:
+        sc = _property_cell(ref)
+        res = _optimum(ref)
+        ev = evaluate(make_controller(rule, sc), sc, seeds=1)
+        assert ev.pph <= res.pph + 0.1 + 1e-9, (rule, ref, ev.pph, res.pph)
+
+
+def test_controller_plays_the_optimum(cache_dir) -> None:
+    from mpcbench.bench import evaluate
+
+    sc = resolve_scenario("paper-set-1")
+    ctrl = CyclicOptimumController(sc, cache_dir=cache_dir)
+    ev = evaluate(ctrl, sc)
+    assert ev.pph == pytest.approx(72.0, abs=0.1 + 1e-9)
