@@ -7,6 +7,7 @@ Agents (``--agents``, comma-separated):
 * ``ppo-paper``: the paper's agent (mpcbench.agents.ppo_paper, Table 3, the convergence criterion on; after it
   stops, its later evaluations repeat the last one: the policy no longer changes);
 * ``ppo-paper-reset``: the paper's agent with resets to the empty cell every 500 steps;
+* ``AGENT[key=value;key=value]``: any of the above with ``Config`` fields changed (``ppo[gamma=0.999]``);
 * ``maskable``: sb3-contrib's MaskablePPO with default settings on the same environment.
 
 Every run evaluates the greedy policy from the empty cell (SPEC section 4, ``mpcbench.bench.evaluate``) every
@@ -76,21 +77,26 @@ def run_one(agent: str, scenario: str, seed: int, actions: int, eval_every: int)
     else:
         from mpcbench.agents import train
 
-        kind = "ppo" if agent.startswith("ppo") and not agent.startswith("ppo-paper") else "ppo-paper"
+        base, _, extra = agent.partition("[")
+        kind = "ppo" if base.startswith("ppo") and not base.startswith("ppo-paper") else "ppo-paper"
         kw: dict[str, Any] = {"eval_every": eval_every, "checkpoint_every": 0}
+        for item in extra.rstrip("]").split(";"):
+            if item:
+                key, _, val = item.partition("=")
+                kw[key] = float(val) if any(c in val for c in ".eE") else int(val)
         if kind == "ppo":
             from mpcbench.agents.ppo import Config
 
             per_update = Config().n_envs * Config().rollout
             kw["episodes"] = actions // per_update
-            if agent == "ppo-noreset":
+            if base == "ppo-noreset":
                 kw["reset_every"] = 0
         else:
             from mpcbench.agents.ppo_paper import Config
 
             per_update = Config().n_envs * Config().rollout
             kw["episodes"] = actions // per_update
-            if agent == "ppo-paper-reset":
+            if base == "ppo-paper-reset":
                 kw["reset_every"] = 500
         res = train(kind, scenario, seed, progress=False, **kw)
         evals = [(a, p, c) for a, p, c in res.evals]

@@ -157,7 +157,8 @@ def cell_stats(recs: list[dict[str, Any]], optimum: float | None) -> dict[str, A
 
 
 def _opt_value(o: dict[str, Any] | None) -> float | None:
-    if not o or o.get("pph") is None:
+    """The optimal (or best known) PPH; None when the solver found no certified cycle (pph 0)."""
+    if not o or not o.get("pph"):
         return None
     return float(o["pph"])
 
@@ -202,11 +203,12 @@ def _environment(i: dict[str, Any]) -> str:
 def _optimal_text(o: dict[str, Any] | None) -> str:
     v = _opt_value(o)
     if v is None:
-        return "—"
+        ub = (o or {}).get("upper_bound_pph")
+        return "—" if ub is None else f"— (≤ {float(ub):.4g})"
     if o.get("proven"):
-        return f"{v:g}"
+        return f"{v:.4g}"
     ub = o.get("upper_bound_pph")
-    return f"{v:g}* (≤ {float(ub):g})" if ub is not None else f"{v:g}*"
+    return f"{v:.4g}* (≤ {float(ub):.4g})" if ub is not None else f"{v:.4g}*"
 
 
 def _cell_text(st: dict[str, Any], optimum: bool = True) -> str:

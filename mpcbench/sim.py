@@ -32,6 +32,7 @@ all randomness (stochastic dynamics only) comes from the generator it is given.
 
 from __future__ import annotations
 
+import copy
 from collections import deque
 from heapq import heappop
 from typing import NamedTuple
@@ -578,7 +579,7 @@ class Cell:
 
     # -- copies and keys (exact methods, property tests) ---------------------------
     def clone(self) -> Cell:
-        """An independent copy of the present state (the RNG is copied too)."""
+        """An independent copy of the present state (on stochastic cells the RNG is copied too)."""
         c = Cell.__new__(Cell)
         c.__dict__.update(self.__dict__)
         pmap: dict[int, Product] = {}
@@ -613,8 +614,8 @@ class Cell:
         c.events = self.events.copy()
         c.mask = list(self.mask)
         c.drop_times = list(self.drop_times)
-        c.rng = np.random.Generator(type(self.rng.bit_generator)())
-        c.rng.bit_generator.state = self.rng.bit_generator.state
+        # a deterministic cell never draws, so the copy may share the generator (fresh ones are costly)
+        c.rng = self.rng if self.scenario.deterministic else copy.deepcopy(self.rng)
         c.view = CellView(c)
         c._remaining = dict(self._remaining)
         return c

@@ -91,8 +91,10 @@ class SweepConfig:
     """Everything that decides what a sweep computes (not where, nor how fast)."""
 
     seeds: int = 10  # evaluation seeds per controller, training seeds per learned agent
-    episodes: int = 1000  # training episodes of a learned agent (paper Table 3)
-    envs: int = 4  # parallel environments of a learned agent (paper Table 3)
+    episodes: int | None = None  # training episodes (updates) of every learned agent; None: each agent's default
+    episodes_scale: float = 1.0  # ... times this (--quick trains shorter)
+    envs: int | None = None  # parallel environments of every learned agent; None: each agent's default
+    learned_on: str = "paper"  # scenarios the learned agents train on: "paper" (paper-set-N) or "all"
     curves: bool = True  # Fig. 5: the curve agent with each of curve_envs on curve_scenario
     curve_scenario: str = "paper-set-1"
     curve_agent: str = "ppo-paper"
@@ -108,7 +110,7 @@ class SweepConfig:
     @classmethod
     def quick_config(cls, **overrides: Any) -> SweepConfig:
         """``--quick``: fewer seeds and episodes, same scenarios and controllers (about 3 min on 2 cores)."""
-        base = cls(seeds=3, episodes=60, curve_seeds=2, quick=True)
+        base = cls(seeds=3, episodes_scale=0.1, curve_seeds=2, quick=True)
         return replace(base, **overrides)
 
 
@@ -155,8 +157,24 @@ def is_learned(spec: str) -> bool:
     return spec not in BUILTIN and ":" not in spec
 
 
-def learned_label(kind: str, envs: int, cfg: SweepConfig) -> str:
-    return kind if envs == cfg.envs else f"{kind}-envs{envs}"
+def agent_defaults(kind: str) -> tuple[int, int]:
+    """(episodes, environments) of an agent's own Config; the paper's Table 3 when it cannot be read."""
+    try:
+        from . import agents
+
+        c = agents.config_class(kind)()
+        return int(c.episodes), int(getattr(c, "n_envs", getattr(c, "envs", 4)))
+    except (ImportError, AttributeError, ValueError, TypeError):
+        return 1000, 4
+
+
+def learned_label(kind: str, envs: int, default_envs: int) -> str:
+    return kind if envs == default_envs else f"{kind}-envs{envs}"
+
+
+def trains_on(cfg: SweepConfig, sc: Scenario) -> bool:
+    """Whether the learned agents train on ``sc`` (by default only on the paper's sets: the time budget)."""
+    return cfg.learned_on == "all" or sc.name.startswith("paper-set-") and sc.deterministic
 
 
 def plan_jobs(scenarios: Iterable[str], controllers: Iterable[str], cfg: SweepConfig) -> list[Job]:
@@ -176,22 +194,27 @@ def plan_jobs(scenarios: Iterable[str], controllers: Iterable[str], cfg: SweepCo
             jobs.append(job("solve", "optimum", "optimum", None, conf, 1e9))
         for spec in controllers:
             if is_learned(spec):
-                env_counts = [cfg.envs]
+                if not trains_on(cfg, sc):
+                    continue
+                ep0, env0 = agent_defaults(spec)
+                episodes = max(1, round((cfg.episodes or ep0) * cfg.episodes_scale))
+                envs = cfg.envs or env0
+                env_counts = [envs]
                 if cfg.curves and spec == cfg.curve_agent and sc.name == cfg.curve_scenario:
-                    env_counts += [n for n in cfg.curve_envs if n != cfg.envs]
+                    env_counts += [n for n in cfg.curve_envs if n != envs]
                 for n in env_counts:
-                    n_seeds = cfg.seeds if n == cfg.envs else cfg.curve_seeds
+                    n_seeds = cfg.seeds if n == envs else cfg.curve_seeds
                     for seed in range(n_seeds):
                         conf = {
                             "kind": "train",
                             "agent": spec,
                             "seed": seed,
-                            "episodes": cfg.episodes,
+                            "episodes": episodes,
                             "envs": n,
                             **base,
                         }
-                        label = learned_label(spec, n, cfg)
-                        jobs.append(job("train", label, spec, seed, conf, cfg.episodes * n))
+                        label = learned_label(spec, n, envs)
+                        jobs.append(job("train", label, spec, seed, conf, episodes * n))
             else:
                 for seed in range(cfg.seeds):
                     conf = {"kind": "evaluate", "controller": spec, "seed": seed, **base}
@@ -385,6 +408,8 @@ def _run_train(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> dict[s
     except Exception as e:  # the figure is lost, not the score
         result["strategy"] = {"found": False, "error": f"{type(e).__name__}: {e}"}
     greedy = _first_attr(res, ("greedy_pph", "pph"))
+    if hasattr(res, "to_dict"):
+        result["train"] = {k: v for k, v in res.to_dict().items() if k != "evals"}
     result.update(
         {
             "checkpoint": _rel(ckpt, out),
@@ -438,7 +463,7 @@ def execute(job: Job, out: str, vers: dict[str, Any]) -> tuple[str, Any]:
     job was planned with (a file edited during a sweep is not silently mixed in).
     """
     outp = Path(out)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         sc = resolve_scenario(job.scenario)
         if sc.content_hash != job.scenario_hash:
@@ -460,6 +485,7 @@ def execute(job: Job, out: str, vers: dict[str, Any]) -> tuple[str, Any]:
         result,
         scenario_ref=job.scenario,
         scenario_info=scenario_info(sc),
+        cpu_s=round(time.process_time() - c0, 3),
     )
     write_record(outp, rec)
     return "ok", rec
@@ -719,7 +745,7 @@ def _command_line(args: argparse.Namespace) -> str:
             parts.append("--" + flag.replace("_", "-"))
     if args.controllers:
         parts += ["--controllers", *args.controllers]
-    for flag in ("seeds", "episodes", "time_limit", "jobs", "out"):
+    for flag in ("seeds", "episodes", "learned_on", "time_limit", "jobs", "out"):
         v = getattr(args, flag)
         if v is not None:
             parts += ["--" + flag.replace("_", "-"), str(v)]
@@ -745,6 +771,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         over["seeds"] = over["curve_seeds"] = args.seeds
     if args.episodes is not None:
         over["episodes"] = args.episodes
+        over["episodes_scale"] = 1.0
+    if args.learned_on:
+        over["learned_on"] = args.learned_on
     if args.no_curves:
         over["curves"] = False
     over["optimum"] = args.optimum
@@ -832,7 +861,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         "e.g. fifo random ppo-paper ppo:PATH pkg.mod:callable or an external agent kind",
     )
     p.add_argument("--seeds", type=int, default=None, help="seeds per controller (default 10, --quick 3)")
-    p.add_argument("--episodes", type=int, default=None, help="training episodes of learned agents (default 1000)")
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help="training episodes of every learned agent (default: each agent's own)",
+    )
+    p.add_argument(
+        "--learned-on",
+        choices=("paper", "all"),
+        default=None,
+        help="train the learned agents on the paper's sets only (default, the time budget) or on every scenario",
+    )
     p.add_argument("--jobs", "-j", type=int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--out", default=None, help=f"results store (default {DEFAULT_OUT}/, --quick {QUICK_OUT}/)")
     p.add_argument("--quick", action="store_true", help="fewer seeds and episodes (a few minutes)")

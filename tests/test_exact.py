@@ -118,6 +118,7 @@ def test_out_of_scope_gives_none():
     assert exact_optimum(noisy) is None
     assert exact_optimum(sc, max_states=1000) is None
     assert build_graph(sc, max_states=1000) is None
+    assert exact_optimum(sc, time_limit=0.0) is None  # checked every 1024 states
 
 
 # -- random cells ------------------------------------------------------------------------
@@ -246,7 +247,7 @@ def test_max_cycle_ratio_matches_enumeration(seed):
             t = r.randint(0, 6)
             p = 0 if t == 0 else r.choice([0, 0, 1, 1, 2, 3])
             edges.append((u, r.randrange(n), t, p))
-    edges.sort(key=lambda e: e[0])
+    r.shuffle(edges)  # any edge order
     src, dst, tim, prod = (np.array([e[i] for e in edges], dtype=np.int64) for i in range(4))
     start = r.randrange(n)
     sol = max_cycle_ratio(n, src, dst, tim, prod, start=start)

@@ -7,6 +7,7 @@ with a slow fake controller, so that it can be killed while records are being wr
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -118,7 +119,7 @@ def test_plan_orders_solve_first_and_includes_fig5_runs():
 
 def test_quick_config_is_smaller():
     q, full = sweep.SweepConfig.quick_config(), sweep.SweepConfig()
-    assert q.quick and q.seeds < full.seeds and q.episodes < full.episodes and full.seeds == 10
+    assert q.quick and q.seeds < full.seeds and q.episodes_scale < full.episodes_scale and full.seeds == 10
 
 
 # -- resume, corrupt, stale (in process, inline) ------------------------------------------------------------------------
@@ -274,10 +275,8 @@ def test_sigkill_mid_sweep_then_resume_matches_uninterrupted_run(tmp_path):
         # the workers notice that their parent is gone and stop (they must not write on behind our back)
         assert _group_gone(proc.pid, 10), "worker processes outlived the killed sweep"
     finally:
-        try:
+        with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)  # our own process group, should anything be left
-        except ProcessLookupError:
-            pass
     before = _valid_records(killed)
     assert 4 <= len(before) < n_records, f"{len(before)} records before the kill: not mid-way"
     assert not (killed / "table4.md").exists()

@@ -33,4 +33,6 @@ class CyclicOptimumController(SequenceController):
         self.result = solve(sc, **solve_kwargs)
         if not self.result.cycle:
             raise ValueError(f"no certified cyclic schedule for {sc.name}: {self.result.message or self.result.status}")
-        super().__init__(parse_actions(sc, self.result.ramp_up), parse_actions(sc, self.result.cycle), name="cyclic-optimum")
+        super().__init__(
+            parse_actions(sc, self.result.ramp_up), parse_actions(sc, self.result.cycle), name="cyclic-optimum"
+        )

@@ -27,12 +27,14 @@ that no cycle beats its class ratio, hence the start's ratio is the maximum.
 :func:`mpcbench.replay.cycle_rate` and refuses a result whose replayed rate differs.
 
 Scope: one AGV, deterministic scenario, at most ``max_states`` states
-(``None`` otherwise). The build runs at roughly 10 000 states/s in CPython and
-takes about 1.5 kB per state; the solve is a fraction of that.
+(``None`` otherwise). The build runs at about 20 000 states per CPU second in
+CPython (paper set 1: 310 755 states in 16 s) and holds about 2 kB per state; the
+solve takes a few percent of that (paper set 1: 13 iterations, 0.9 s).
 """
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 from dataclasses import dataclass
@@ -117,7 +119,23 @@ class StateGraph:
 
 
 def build_graph(scenario: Scenario, max_states: int = 1_000_000, time_limit: float | None = None) -> StateGraph | None:
-    """Breadth-first search of every decision state reachable from the empty cell (``None`` past the limits)."""
+    """Breadth-first search of every decision state reachable from the empty cell (``None`` past the limits).
+
+    The cyclic garbage collector is paused during the search: it would rescan the
+    growing index of state keys again and again (more than half the build time on
+    100 000+ states). Cells are freed by reference counting instead: each one whose
+    state is already known drops its ``view`` (the only reference cycle of a cell).
+    """
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return _bfs(scenario, max_states, time_limit)
+    finally:
+        if enabled:
+            gc.enable()
+
+
+def _bfs(scenario: Scenario, max_states: int, time_limit: float | None) -> StateGraph | None:
     t0 = time.perf_counter()
     cell = Cell(scenario)
     index: dict[tuple, int] = {cell.state_key(): 0}
@@ -138,6 +156,7 @@ def build_graph(scenario: Scenario, max_states: int = 1_000_000, time_limit: flo
         head += 1
         if c.deadlock:
             deadlocks += 1
+            c.view = None  # break the cell <-> view cycle: freed at once
             continue
         actions = [a for a, v in enumerate(c.mask) if v]
         last = len(actions) - 1
@@ -154,6 +173,8 @@ def build_graph(scenario: Scenario, max_states: int = 1_000_000, time_limit: flo
                 queue.append(d)
                 parent.append(len(src))
                 depth.append(depth[u] + 1)
+            else:
+                d.view = None
             src.append(u)
             dst.append(v)
             act.append(a)
@@ -217,16 +238,14 @@ def max_cycle_ratio(
 ) -> CycleRatio:
     """Maximum of ``sum(products) / sum(seconds)`` over the cycles reachable from ``start`` (Howard, exact).
 
-    ``src`` must be sorted (non-decreasing). Weights are non-negative integers;
-    a cycle of zero seconds must have zero products (its ratio is then 0).
+    Edges are ``src[i] -> dst[i]`` in any order; weights are non-negative integers,
+    and a cycle of zero seconds must have zero products (its ratio is then 0).
     """
     src = np.asarray(src, dtype=np.int64)
     m = len(src)
-    if m and np.any(src[1:] < src[:-1]):
-        raise ValueError("edges must be sorted by source")
     out_deg = np.bincount(src, minlength=n)
     dead = np.flatnonzero(out_deg == 0)
-    # virtual self-loops at dead ends (1 s, 0 products); merge keeping the order by source
+    # virtual self-loops at dead ends (1 s, 0 products); edges sorted by source (CSR)
     S = np.concatenate([src, dead])
     D = np.concatenate([np.asarray(dst, dtype=np.int64), dead])
     T = np.concatenate([np.asarray(seconds, dtype=np.int64), np.ones(len(dead), dtype=np.int64)])
@@ -257,7 +276,8 @@ def max_cycle_ratio(
         better = best_r > rank
         if better.any():
             cand = np.flatnonzero((er == best_r[S]) & better[S])
-            pol[S[cand[_first_per_segment(S[cand])]]] = cand[_first_per_segment(S[cand])]
+            first = cand[_first_per_segment(S[cand])]
+            pol[S[first]] = first
             continue
         # 2. value improvement within the same ratio class
         same = er == rank[S]

@@ -120,6 +120,33 @@ def serial_period(sc: Scenario) -> int:
     return total
 
 
+def serial_schedule(sc: Scenario, k: int) -> Schedule | None:
+    """The schedule that moves one product at a time through the cell (``k`` slots), timed by the simulator.
+
+    Always valid unless the cell deadlocks by itself (e.g. ``n_dl = 1`` with two operations in a row on one
+    machine); a feasible first hint, and with its period a tight first upper bound on ``T``.
+    """
+    from mpcbench.sim import Cell
+
+    moves, _ = build_moves(sc, k)
+    cell = Cell(sc)
+    starts: list[list[int]] = []
+    for _lap in range(2):  # lap 1 starts at agv_start; from lap 2 on every lap starts in the same state
+        t0 = cell.time
+        lap: list[int] = []
+        for mv in moves:
+            if cell.deadlock or not cell.mask[mv.pick]:
+                return None
+            lap.append(cell.time - t0)
+            cell.step(mv.pick)
+            if cell.deadlock or not cell.mask[mv.drop]:
+                return None
+            cell.step(mv.drop)
+        starts.append(lap)
+        period = cell.time - t0
+    return Schedule(k, period, tuple(range(len(moves))), (0,) * len(moves), tuple(moves), tuple(starts[1]))
+
+
 def _ib(k: int) -> int:
     return 1 + 2 * k
 
@@ -213,7 +240,10 @@ class CyclicModel:
         wpu = {q: [[m.NewIntVar(lo, big, f"wpu{q}_{x}_{j}") for j in range(buf[q])] for x in range(nm)] for q in used}
         we = {q: [m.NewIntVar(lo, big, f"we{q}_{x}") for x in range(nm)] for q in used}
         # backwards: where the next pickup at machine q goes (a machine or -1 for the sink), per decision
-        targets = {q: sorted({mv.drop_machine if mv.drop_machine is not None else -1 for mv in moves if mv.pick_machine == q}) for q in used}
+        targets = {
+            q: sorted({mv.drop_machine if mv.drop_machine is not None else -1 for mv in moves if mv.pick_machine == q})
+            for q in used
+        }
         npt = {q: [{t: m.NewBoolVar(f"npt{q}_{x}_{t}") for t in targets[q]} for x in range(nm)] for q in used}
         first_ms = sorted({moves[x].drop_machine for x in range(nm) if moves[x].stage == 0})
         nsm = [{q: m.NewBoolVar(f"nsm{x}_{q}") for q in first_ms} for x in range(nm)]
@@ -364,7 +394,7 @@ class CyclicModel:
         for x, mv in enumerate(moves):
             slot_moves.setdefault(mv.slot, []).append(x)
         abs_d: dict[int, cp_model.LinearExpr] = {}
-        for i, xs in slot_moves.items():
+        for xs in slot_moves.values():
             acc: list[cp_model.IntVar] = []
             for x in xs:  # in stage order
                 abs_d[x] = d[x] + sum(acc)
@@ -382,10 +412,10 @@ class CyclicModel:
         # -- redundant: the period is the AGV's loaded travel, empty travel, waits and idle time; each
         # machine's work fits in it ----------------------------------------------------------------------
         empty = sum(tr[moves[y].drop][moves[x].pick] * lit for (y, x), lit in self.lit.items())
-        m.Add(T == sum(r[x] - a[x] for x in range(nm)) + sum(idle) + empty)
-        m.Add(T >= loaded_total + empty)
+        m.Add(sum(r[x] - a[x] for x in range(nm)) + sum(idle) + empty == T)
+        m.Add(loaded_total + empty <= T)
         for q in used:
-            m.Add(T >= sum(o.time for o in ops if o.machine == q))
+            m.Add(sum(o.time for o in ops if o.machine == q) <= T)
         m.Minimize(T)
 
     # -- hints and solutions ------------------------------------------------------------------------

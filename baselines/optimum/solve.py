@@ -35,7 +35,7 @@ from mpcbench.replay import SequenceError, cycle_rate
 from mpcbench.scenario import Scenario, resolve_scenario
 from mpcbench.sim import Cell
 
-from .model import CyclicModel, Schedule, model_scope, serial_period
+from .model import CyclicModel, Schedule, model_scope, serial_period, serial_schedule
 
 try:
     from mpcbench.bounds import simple_bounds
@@ -261,6 +261,7 @@ def _replay(
     target = _rate(s)
     first_why = ""
     best: tuple[Fraction | None, list[int]] = (None, [])
+
     def candidates():
         yield s.ramp_up()
         yield from _greedy_ramp_ups(sc, s, max(s.heights) + 6)
@@ -411,6 +412,11 @@ def _solve_uncached(
             continue
         t_lb = 1 if not math.isfinite(best_bound) else max(1, math.floor(3600 * k / best_bound * (1 - _REL)))
         t_ub = rep * serial
+        first_hint = None
+        if not scheds:  # nothing to repeat yet: one product at a time, timed by the simulator
+            first_hint = serial_schedule(sc, k)
+            if first_hint is not None:
+                t_ub = min(t_ub, first_hint.period)
         cut = False
         if best is not None:  # only schedules strictly better than the incumbent are of interest
             cap = math.ceil(k / _rate(best)) - 1
@@ -419,7 +425,7 @@ def _solve_uncached(
         if t_ub < t_lb:
             per_k.append(KResult(k, "dominated" if cut else "infeasible", None, None, 3600 * k / t_lb, 0.0))
             continue
-        hint = next((s for s in sorted(scheds, key=_rate, reverse=True) if k % s.k == 0), None)
+        hint = next((s for s in sorted(scheds, key=_rate, reverse=True) if k % s.k == 0), first_hint)
         status, sched, lb, secs = _solve_k(sc, k, t_lb, t_ub, hint, time_limit, workers, seed)
         if status == "infeasible" and cut:
             status = "dominated"
@@ -479,7 +485,11 @@ def _solve_uncached(
     upper = best_bound if math.isfinite(best_bound) else None
     if exact_pph is not None:
         upper = exact_pph if upper is None else min(upper, exact_pph)
-    proven = chosen is not None and replay_ok and (_meets(pph, best_bound) or (exact_pph is not None and _meets(pph, exact_pph)))
+    proven = (
+        chosen is not None
+        and replay_ok
+        and (_meets(pph, best_bound) or (exact_pph is not None and _meets(pph, exact_pph)))
+    )
     if chosen is None and exact_pph == 0.0:
         proven = True  # every run deadlocks: 0 is the optimum
     if proven:
