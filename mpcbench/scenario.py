@@ -183,9 +183,12 @@ class Scenario:
         blob = json.dumps(d, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
-    # -- simple upper bounds (SPEC section 5: checks, never substitutes) ----------
     def machine_loads(self) -> list[float]:
-        """Processing seconds per released product on each machine (alternatives split evenly)."""
+        """Processing seconds per released product on each machine, alternatives split evenly.
+
+        A heuristic load (the rules use it to name the bottleneck), not a bound: the valid
+        machine bound chooses the best split (:func:`mpcbench.bounds.simple_bounds`).
+        """
         loads = [0.0] * self.n_machines
         seq = self.release_sequence
         for pidx in seq:

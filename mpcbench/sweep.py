@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import fcntl
+import importlib
 import importlib.metadata
 import inspect
 import json
@@ -160,7 +161,7 @@ def is_learned(spec: str) -> bool:
 def agent_defaults(kind: str) -> tuple[int, int]:
     """(episodes, environments) of an agent's own Config; the paper's Table 3 when it cannot be read."""
     try:
-        from . import agents
+        agents = importlib.import_module("mpcbench.agents")
 
         c = agents.config_class(kind)()
         return int(c.episodes), int(getattr(c, "n_envs", getattr(c, "envs", 4)))
@@ -294,7 +295,7 @@ def _optimum_dict(res: Any) -> dict[str, Any]:
 
 def _run_solve(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> dict[str, Any]:
     try:
-        import baselines.optimum as optimum
+        optimum = importlib.import_module("baselines.optimum")
     except ImportError as e:
         raise Unavailable(f"the optimum solver (baselines.optimum) is not installed ({e}); no optimum column") from None
     if not hasattr(optimum, "solve"):
@@ -428,7 +429,7 @@ def _train_kwargs(train: Callable[..., Any], kind: str, cfg: dict[str, Any], rdi
     """Keyword arguments for ``agents.train``: episodes and environments under the names its Config uses."""
     kw: dict[str, Any] = {"episodes": cfg["episodes"], "envs": cfg["envs"], "out": rdir}
     try:
-        from . import agents
+        agents = importlib.import_module("mpcbench.agents")
 
         fields = set(getattr(agents.config_class(kind), "__dataclass_fields__", {}))
     except (ImportError, AttributeError, ValueError):
@@ -718,7 +719,7 @@ def _available(spec: str, sc: Scenario) -> str | None:
     """None when ``spec`` can run here, else why not."""
     if is_learned(spec):
         try:
-            from . import agents
+            agents = importlib.import_module("mpcbench.agents")
         except ImportError as e:
             return f"learned agents (mpcbench.agents) are not installed ({e})"
         kinds = getattr(agents, "KINDS", None) or getattr(agents, "AGENTS", None)

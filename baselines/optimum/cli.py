@@ -60,8 +60,9 @@ def _text(res: Any) -> str:
     lines = [f"{res.scenario}: {res.pph:.4f} PPH ({res.status}{', proven' if res.proven else ''})"]
     if res.period_s:
         lines.append(f"  period {res.period_s} s, {res.products_per_cycle} product(s) per cycle")
+    replay = "" if res.cpsat_pph is None else f" ({'ok' if res.replay_ok else 'MISMATCH'})"
     lines.append(
-        f"  CP-SAT {_fmt(res.cpsat_pph)}, replay {_fmt(res.replay_pph)} ({'ok' if res.replay_ok else 'MISMATCH'}), "
+        f"  CP-SAT {_fmt(res.cpsat_pph)}, replay {_fmt(res.replay_pph)}{replay}, "
         f"exact {_fmt(res.exact_pph)}, upper bound {_fmt(res.upper_bound_pph)}"
     )
     if res.bounds:

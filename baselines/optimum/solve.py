@@ -48,7 +48,19 @@ except ImportError:  # pragma: no cover
 
 __all__ = ["DEFAULT_CACHE_DIR", "MODEL_VERSION", "KResult", "OptimumResult", "ReplayMismatch", "solve"]
 
-DEFAULT_CACHE_DIR = Path(os.environ.get("MPCBENCH_OPTIMUM_CACHE", "results/optimum-cache"))
+def _default_cache_dir() -> Path:
+    """``$MPCBENCH_OPTIMUM_CACHE``; else the checkout's ``results/optimum-cache`` (committed, so
+    ``--quick`` can reuse it) when the package runs from a checkout; else the user's cache folder."""
+    env = os.environ.get("MPCBENCH_OPTIMUM_CACHE")
+    if env:
+        return Path(env)
+    checkout = Path(__file__).resolve().parents[2]
+    if (checkout / "pyproject.toml").is_file() and (checkout / "results").is_dir():
+        return checkout / "results" / "optimum-cache"
+    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "mpcbench" / "optimum"
+
+
+DEFAULT_CACHE_DIR = _default_cache_dir()
 MODEL_VERSION = 1  # bump when the model or the result format changes (invalidates the cache)
 _REL = 1e-9  # tolerance when a float bound is compared with an exact rate
 
