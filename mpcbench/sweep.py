@@ -13,11 +13,13 @@ A sweep is a list of independent *jobs*, one per (scenario, controller, seed):
   ``pkg.mod:callable``) for one evaluation seed.
 
 Each job is a plain function call, :func:`execute`, that writes one record to the
-store (:mod:`mpcbench.store`) and returns it; the parent runs jobs in a process
-pool (``--jobs``, 'forkserver' start, one torch thread per worker) or inline
-with ``--jobs 1``, skipping every job whose record is already complete and made
-for the same scenario and config. A killed sweep therefore resumes where it
-stopped. At the end, :mod:`mpcbench.report` writes the tables and figures.
+store (:mod:`mpcbench.store`) and returns it; the parent runs jobs through an
+executor (:mod:`mpcbench.executors`): a process pool (``--jobs``, 'forkserver'
+start, one torch thread per worker), inline with ``--jobs 1``, or Ray tasks
+(``--executor ray [--address ADDR]``), skipping every job whose record is already
+complete and made for the same scenario and config. A killed sweep therefore
+resumes where it stopped, on either executor. At the end, :mod:`mpcbench.report`
+writes the tables and figures.
 """
 
 from __future__ import annotations
@@ -29,7 +31,6 @@ import importlib
 import importlib.metadata
 import inspect
 import json
-import multiprocessing
 import os
 import platform
 import re
@@ -41,13 +42,12 @@ import time
 import traceback
 from collections import defaultdict
 from collections.abc import Callable, Iterable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from .bench import HORIZON_S, WARMUP_S
+from .executors import EXECUTORS, Executor, ExecutorUnavailable, LocalPoolExecutor, make_executor
 from .scenario import Scenario, bundled_names, resolve_scenario
 from .store import (
     RecordKey,
@@ -587,10 +587,12 @@ def run_sweep(
     progress: bool = True,
     echo: Callable[[str], None] | None = None,
     manifest: dict[str, Any] | None = None,
+    executor: Executor | None = None,
 ) -> SweepOutcome:
     """Run every job whose record is not already in the store; returns what happened.
 
-    ``n_jobs == 1`` runs inline (no subprocess); more uses a process pool. One
+    ``executor`` runs the jobs (:mod:`mpcbench.executors`); by default the local one:
+    ``n_jobs == 1`` runs inline (no subprocess), more uses a process pool. One
     progress bar counts every job of the sweep; a line is printed whenever all
     seeds of a (scenario, controller) cell are done.
     """
@@ -661,11 +663,7 @@ def run_sweep(
                 say(f"[{count[0]}/{len(jobs)}] {line}")
 
         try:
-            if n_jobs <= 1 or len(todo) <= 1:
-                for j in todo:
-                    finished(j, *execute(j, str(outp), vers))
-            else:
-                _run_pool(todo, outp, vers, min(n_jobs, len(todo)), finished)
+            (executor or LocalPoolExecutor(n_jobs)).run(todo, outp, vers, finished)
         finally:
             bar.close()
         outcome.wall_s = time.perf_counter() - t_start
@@ -678,29 +676,6 @@ def run_sweep(
         return outcome
     finally:
         lock.close()
-
-
-def _run_pool(todo: list[Job], out: Path, vers: dict[str, Any], n: int, finished: Callable[..., None]) -> None:
-    methods = multiprocessing.get_all_start_methods()
-    ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
-    if ctx.get_start_method() == "forkserver":
-        ctx.set_forkserver_preload(["mpcbench.sweep"])
-    with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),)) as ex:
-        futures: dict[Future, Job] = {ex.submit(execute, j, str(out), vers): j for j in todo}
-        remaining = set(futures)
-        try:
-            while remaining:
-                done, remaining = wait(remaining, return_when=FIRST_COMPLETED)
-                for f in sorted(done, key=lambda f: todo.index(futures[f])):
-                    try:
-                        status, payload = f.result()
-                    except BrokenProcessPool as e:
-                        status, payload = "error", f"a worker died ({e})"
-                    finished(futures[f], status, payload)
-        except BaseException:
-            for f in remaining:
-                f.cancel()
-            raise
 
 
 # ----------------------------------------------------------------------------------
@@ -752,6 +727,10 @@ def _command_line(args: argparse.Namespace) -> str:
             parts += ["--" + flag.replace("_", "-"), str(v)]
     if args.optimum != "solve":
         parts += ["--optimum", args.optimum]
+    if args.executor != "local":
+        parts += ["--executor", args.executor]
+    if args.address:
+        parts += ["--address", args.address]
     return " ".join(parts)
 
 
@@ -798,26 +777,34 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 print(f"mpcbench run: leaving out {c}: {why}", file=sys.stderr)
             else:
                 controllers.append(c)
-    jobs = plan_jobs(scenarios, controllers, cfg)
     n_jobs = args.jobs or os.cpu_count() or 1
+    try:
+        executor = make_executor(args.executor, jobs=n_jobs, address=args.address)
+    except ExecutorUnavailable as e:
+        raise UserError(str(e)) from None
+    jobs = plan_jobs(scenarios, controllers, cfg)
     manifest = {
         "command": _command_line(args),
         "scenarios": scenarios,
         "controllers": controllers,
         "config": asdict(cfg),
         "jobs": n_jobs,
+        "executor": args.executor if not args.address else f"{args.executor} at {args.address}",
         "cpus": os.cpu_count(),
         "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "plan": [[j.scenario_name, j.label, j.seed, j.kind, j.scenario_hash, j.config_hash] for j in jobs],
     }
     print(
         f"mpcbench run: {len(scenarios)} scenario(s), {len(controllers)} controller(s), {len(jobs)} jobs "
-        f"on {n_jobs} worker(s) into {out}/" + (" (--quick)" if cfg.quick else ""),
+        + (f"on the Ray cluster at {args.address} " if args.address else f"on {n_jobs} worker(s) ")
+        + (f"({args.executor}) " if args.executor != "local" else "")
+        + f"into {out}/"
+        + (" (--quick)" if cfg.quick else ""),
         flush=True,
     )
     try:
-        outcome = run_sweep(jobs, out, n_jobs, progress=not args.no_progress, manifest=manifest)
-    except RuntimeError as e:
+        outcome = run_sweep(jobs, out, n_jobs, progress=not args.no_progress, manifest=manifest, executor=executor)
+    except RuntimeError as e:  # the store is locked by another run; Ray could not start or join its cluster
         raise UserError(str(e)) from None
     print(
         f"mpcbench run: {outcome.done} record(s) made, {outcome.skipped} already there, "
@@ -874,7 +861,25 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="train the learned agents on the paper's sets only (default, the time budget) or on every scenario",
     )
-    p.add_argument("--jobs", "-j", type=int, default=None, help="worker processes (default: all cores)")
+    p.add_argument(
+        "--jobs",
+        "-j",
+        type=int,
+        default=None,
+        help="worker processes, or a local Ray instance's CPUs (default: all cores)",
+    )
+    p.add_argument(
+        "--executor",
+        choices=EXECUTORS,
+        default="local",
+        help="where the jobs run: a local process pool (default) or Ray tasks (needs mpcbench[ray])",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        metavar="ADDR",
+        help="--executor ray: the cluster to join (auto, HOST:PORT, ray://HOST:PORT; default: a new local instance)",
+    )
     p.add_argument("--out", default=None, help=f"results store (default {DEFAULT_OUT}/, --quick {QUICK_OUT}/)")
     p.add_argument("--quick", action="store_true", help="fewer seeds and episodes (a few minutes)")
     p.add_argument(

@@ -9,7 +9,8 @@ from fractions import Fraction
 
 import pytest
 
-from baselines.optimum import CyclicOptimumController, OptimumResult, solve
+from baselines.optimum import CyclicOptimumController, OptimumResult, RouteController, route_rate, solve
+from baselines.optimum.solve import parse_routes
 from mpcbench.replay import cycle_rate, parse_actions
 from mpcbench.scenario import Machine, Operation, Product, Scenario, bundled_names, resolve_scenario
 from mpcbench.sim import Cell
@@ -125,11 +126,119 @@ def test_result_json_and_cache(cache_dir, tmp_path) -> None:
     assert res.cycle == ("source", "M1.IB", "M1.OB", "M2.IB", "M2.OB", "sink")  # paper Fig. 6
 
 
-def test_multi_agv_is_not_solved(tmp_path) -> None:
-    sc = dataclasses.replace(resolve_scenario("paper-set-1"), n_agv=2)
-    res = solve(sc, cache_dir=tmp_path)
+def test_stochastic_is_not_solved(tmp_path) -> None:
+    res = solve("paper-set-1-noise", cache_dir=tmp_path)
     assert res.status == "not solved" and not res.proven and res.cpsat_pph is None
     assert res.bounds and res.upper_bound_pph is not None
+
+
+# -- alternative machines (one AGV) ------------------------------------------------------------------
+def test_flex_alt_reaches_the_exact_optimum(tmp_path) -> None:
+    res = solve("flex-alt", cache_dir=tmp_path, exact_states=0)  # exact (576 712 states): 85.71 = 2 per 84 s
+    assert res.cpsat_pph == pytest.approx(3600 * 2 / 84, abs=1e-9)
+    assert res.pph == pytest.approx(3600 * 2 / 84, abs=1e-9) and res.replay_ok, res.message
+    assert res.status == "feasible" and not res.proven  # no simple bound meets it; the exact check is off
+    assert any(c in ("M2.IB", "M3.IB") for c in res.cycle)
+
+
+def alt_cell(seed: int) -> Scenario:
+    """A random cell of :func:`random_cell` where about half the operations get a second machine."""
+    sc = random_cell(seed)
+    rng = random.Random(seed + 7)
+    n_m = len(sc.machines)
+    prods = []
+    for p in sc.products:
+        ops = tuple(
+            Operation(tuple(sorted(rng.sample(range(n_m), 2))), op.time) if rng.random() < 0.5 else op for op in p.ops
+        )
+        prods.append(Product(p.name, ops))
+    return dataclasses.replace(sc, name=f"alt-{seed}", products=tuple(prods))
+
+
+# cells whose optimum is K-cyclic for K <= 3 (1, 7, 15 and 17 need K >= 4; 6 needs K = 6, run with k_max 6)
+ALT_AGREE = [(0, 3), (2, 3), (3, 3), (5, 3), (6, 6), (8, 3), (11, 3), (14, 3), (19, 3), (21, 3)]
+
+
+@pytest.mark.skipif(exact_optimum is None, reason="baselines.optimum.exact not available")
+@pytest.mark.parametrize(("seed", "k_max"), ALT_AGREE)
+def test_alternatives_agree_with_exact(seed: int, k_max: int, tmp_path) -> None:
+    sc = alt_cell(seed)
+    assert any(len(op.machines) > 1 for p in sc.products for op in p.ops)
+    ex = exact_optimum(sc, max_states=200_000)
+    assert ex is not None
+    res = solve(sc, cache_dir=tmp_path, exact_states=0, k_max=k_max, time_limit=10)
+    assert res.cpsat_pph == pytest.approx(ex.pph, abs=1e-9), res.per_k
+    assert res.pph == pytest.approx(ex.pph, abs=1e-9) and res.replay_ok, res.message
+
+
+# -- several AGVs ------------------------------------------------------------------------------------
+def _rule_rate(sc: Scenario, rule: str, max_steps: int = 100_000) -> Fraction:
+    """Exact steady rate of a deterministic, state-free rule (cell state repetition)."""
+    from mpcbench.controllers import make_controller
+
+    ctrl = make_controller(rule, sc)
+    ctrl.reset(0)
+    cell = Cell(sc)
+    seen: dict = {}
+    for _ in range(max_steps):
+        if cell.deadlock:
+            return Fraction(0)
+        key = cell.state_key()
+        if key in seen:
+            t0, f0 = seen[key]
+            return Fraction(cell.finished - f0, cell.time - t0)
+        seen[key] = (cell.time, cell.finished)
+        info = {"action_mask": cell.mask, "view": cell.view, "requesting_agv": cell.requesting, "time": cell.time}
+        cell.step(ctrl.act(None, info))
+    raise AssertionError("no repetition")
+
+
+TWO_AGV = ["line-4m-2agv", "paper-set-1-2agv"]
+
+
+def _two_agv(name: str) -> Scenario:
+    if name == "paper-set-1-2agv":
+        return dataclasses.replace(resolve_scenario("paper-set-1"), name=name, n_agv=2)
+    return resolve_scenario(name)
+
+
+@pytest.mark.parametrize("name", TWO_AGV)
+def test_two_agv_schedule_is_certified_and_beats_the_rules(name: str, tmp_path) -> None:
+    from mpcbench.bounds import simple_bounds
+
+    sc = _two_agv(name)
+    res = solve(sc, cache_dir=tmp_path, time_limit=10)
+    assert res.cycle and res.ramp_up[0].startswith("@route:")
+    routes = parse_routes(sc, res.cycle)
+    rr = route_rate(sc, RouteController(routes, sc.n_agv, res.ramp_up[0].split(":", 1)[1]))
+    assert rr.rate is not None and not rr.deadlock
+    assert rr.pph == pytest.approx(res.pph, abs=1e-9)  # the reported value is the certified replay
+    assert Fraction(res.products_per_cycle, res.period_s) == rr.rate
+    b = simple_bounds(sc)
+    assert res.pph <= min(b.machine, b.agv, b.wpc) * (1 + 1e-9)
+    best_rule = max(_rule_rate(sc, r) for r in ["fifo", "bottleneck-first", "nearest", "longest-queue"])
+    assert Fraction(res.pph) >= 3600 * best_rule * (1 - Fraction(1, 10**9)), (res.pph, float(3600 * best_rule))
+    if res.proven:
+        assert res.replay_ok and res.pph == pytest.approx(res.cpsat_pph, abs=1e-9)
+        assert res.pph == pytest.approx(min(b.machine, b.agv, b.wpc), abs=1e-9)
+    assert res.pph == pytest.approx(72.0, abs=1e-9) and res.proven  # both cells reach the bottleneck bound
+
+
+def test_fleet_result_keys_unchanged(tmp_path) -> None:
+    one = solve("paper-set-1", cache_dir=tmp_path).to_dict()
+    fleet = solve("line-4m-2agv", cache_dir=tmp_path, time_limit=10).to_dict()
+    assert set(fleet) == set(one)
+    assert OptimumResult.from_dict(json.loads(json.dumps(fleet))).to_dict() == fleet
+    assert fleet["per_k"][0].keys() == one["per_k"][0].keys()
+
+
+def test_fleet_controller_plays_the_schedule(tmp_path) -> None:
+    from mpcbench.bench import evaluate
+
+    sc = resolve_scenario("line-4m-2agv")
+    ctrl = CyclicOptimumController(sc, cache_dir=tmp_path, time_limit=10)
+    ev = evaluate(ctrl, sc)
+    assert ev.pph == pytest.approx(ctrl.result.pph, abs=0.1 + sc.n_wpc / 10 + 1e-9)
 
 
 # -- the independent certificate ---------------------------------------------------------------------

@@ -165,7 +165,8 @@ def test_env_observation_and_reward_match_reference(block):
         ref = RefCell(sc)
         for _ in range(500):
             assert [int(x) for x in obs] == ref.observation()
-            assert list(info["action_mask"]) == ref.mask and info["requesting_agv"] == ref.requesting
+            expected_agv = -1 if ref.requesting is None else ref.requesting  # the env reports -1 after a deadlock
+            assert list(info["action_mask"]) == ref.mask and info["requesting_agv"] == expected_agv
             if ref.deadlock:
                 obs, info = env.reset(seed=seed)
                 ref.reset()

@@ -15,17 +15,26 @@ from typing import Any
 from mpcbench.replay import SequenceController, parse_actions
 from mpcbench.scenario import Scenario, resolve_scenario
 
-from .solve import KResult, OptimumResult, ReplayMismatch, solve
+from .fleet import RouteController, route_rate
+from .solve import KResult, OptimumResult, ReplayMismatch, parse_routes, solve
 
-__all__ = ["CyclicOptimumController", "KResult", "OptimumResult", "ReplayMismatch", "solve"]
+__all__ = [
+    "CyclicOptimumController",
+    "KResult",
+    "OptimumResult",
+    "ReplayMismatch",
+    "RouteController",
+    "route_rate",
+    "solve",
+]
 
 
 class CyclicOptimumController(SequenceController):
     """Plays the ramp-up, then the cycle of :func:`solve` (SPEC section 7 protocol).
 
     Keyword arguments go to :func:`solve` (``k_max``, ``time_limit``, ``cache`` ...).
-    Refuses a scenario without a replay-certified cycle (several AGVs, alternatives,
-    stochastic dynamics, or nothing found).
+    With several AGVs it plays the fleet schedule by route following (:class:`RouteController`).
+    Refuses a scenario without a replay-certified cycle (stochastic dynamics, or nothing found).
     """
 
     def __init__(self, scenario: Scenario | str, **solve_kwargs: Any) -> None:
@@ -33,6 +42,21 @@ class CyclicOptimumController(SequenceController):
         self.result = solve(sc, **solve_kwargs)
         if not self.result.cycle:
             raise ValueError(f"no certified cyclic schedule for {sc.name}: {self.result.message or self.result.status}")
-        super().__init__(
-            parse_actions(sc, self.result.ramp_up), parse_actions(sc, self.result.cycle), name="cyclic-optimum"
-        )
+        self._route: RouteController | None = None
+        ramp = self.result.ramp_up
+        if ramp and ramp[0].startswith("@route:"):  # several AGVs: route following (cycle = "g:location" entries)
+            self._route = RouteController(parse_routes(sc, self.result.cycle), sc.n_agv, ramp[0].split(":", 1)[1])
+            self.ramp_up, self.cycle, self.name = [], [], "cyclic-optimum"
+            return
+        super().__init__(parse_actions(sc, ramp), parse_actions(sc, self.result.cycle), name="cyclic-optimum")
+
+    def reset(self, seed: int | None = None) -> None:
+        if self._route is not None:
+            self._route.reset(seed)
+        else:
+            super().reset(seed)
+
+    def act(self, observation: Any, info: dict[str, Any]) -> int:
+        if self._route is not None:
+            return self._route.act(observation, info)
+        return super().act(observation, info)

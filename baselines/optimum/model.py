@@ -29,8 +29,9 @@ slot-leave)``), so the model has no freedom the simulator does not have. The AGV
 decides the moment it is free unless nothing is valid; a decision later than that
 is allowed only when every action is invalid one second before it.
 
-Scope: one AGV, no alternative machines (every operation on one machine), any
+Scope: one AGV, alternative machines (a choice literal per operation and machine), any
 number of product types in a release sequence (``K`` a multiple of its length).
+Several AGVs: :mod:`baselines.optimum.fleet`.
 """
 
 from __future__ import annotations
@@ -54,6 +55,7 @@ class Op:
     time: int
     drop_move: int
     pick_move: int
+    alts: tuple[int, ...] = ()  # the machines that can run it (``machine`` is the first, or the chosen one)
 
 
 @dataclass(frozen=True)
@@ -104,8 +106,6 @@ def model_scope(sc: Scenario) -> str | None:
         return "several AGVs (the model has one AGV)"
     if not sc.deterministic:
         return "stochastic dynamics"
-    if any(len(op.machines) > 1 for p in sc.release_sequence for op in sc.products[p].ops):
-        return "alternative machines"
     return None
 
 
@@ -166,7 +166,7 @@ def build_moves(sc: Scenario, k: int) -> tuple[list[Move], list[Op]]:
         first_move = len(moves)
         first_op = len(ops)
         for j, op in enumerate(prod.ops):
-            ops.append(Op(i, j, op.machines[0], op.time, first_move + j, first_move + j + 1))
+            ops.append(Op(i, j, op.machines[0], op.time, first_move + j, first_move + j + 1, tuple(op.machines)))
         for j in range(n + 1):
             pick_m = ops[first_op + j - 1].machine if j > 0 else None
             drop_m = ops[first_op + j].machine if j < n else None
@@ -185,8 +185,34 @@ def build_moves(sc: Scenario, k: int) -> tuple[list[Move], list[Op]]:
     return moves, ops
 
 
+def concrete_moves(sc: Scenario, moves: list[Move], machine_of_op: list[int]) -> list[Move]:
+    """The moves with each op on its chosen machine (``machine_of_op[op index]``)."""
+    out = []
+    for mv in moves:
+        pm = machine_of_op[mv.pick_op] if mv.pick_op is not None else None
+        dm = machine_of_op[mv.drop_op] if mv.drop_op is not None else None
+        out.append(
+            Move(
+                mv.slot,
+                mv.stage,
+                0 if pm is None else _ob(pm),
+                sc.sink if dm is None else _ib(dm),
+                mv.pick_op,
+                mv.drop_op,
+                pm,
+                dm,
+            )
+        )
+    return out
+
+
 class CyclicModel:
-    """The CP-SAT model for ``k`` products per period, ``t_lb <= T <= t_ub``; ``solve`` lives in ``solve.py``."""
+    """The CP-SAT model for ``k`` products per period, ``t_lb <= T <= t_ub``; ``solve`` lives in ``solve.py``.
+
+    Alternative machines: a choice literal per operation and machine (``self.choice``); every
+    per-machine update along the circuit (counts, shift registers, heads) is enforced under the
+    choice, the travel into and along a move under the choices of its pickup and drop.
+    """
 
     def __init__(self, sc: Scenario, k: int, t_lb: int, t_ub: int) -> None:
         if model_scope(sc) is not None:
@@ -198,7 +224,7 @@ class CyclicModel:
         nm = len(moves)
         tr = sc.travel
         W = sc.n_wpc
-        used = sorted({o.machine for o in ops})
+        used = sorted({q for o in ops for q in o.alts})
         self.used = used
         buf = {q: sc.machines[q].n_buf for q in used}
         ndl = {q: sc.machines[q].n_dl for q in used}
@@ -207,12 +233,53 @@ class CyclicModel:
         big = (dmax + 4) * t_ub
         lo = -(max(buf.values()) + 3) * t_ub
 
+        # -- machine choice per op: True (only one machine) or a literal ---------------------------------
+        self.choice: list[dict[int, cp_model.IntVar | bool]] = []
+        for oi, o in enumerate(ops):
+            if len(o.alts) == 1:
+                self.choice.append({o.alts[0]: True})
+            else:
+                lits = {q: m.NewBoolVar(f"c{oi}_{q}") for q in o.alts}
+                m.AddExactlyOne(lits.values())
+                self.choice.append(lits)
+        choice = self.choice
+
+        def on(oi: int | None, q: int):
+            """Op ``oi`` runs on ``q``: True, False or a literal."""
+            if oi is None:
+                return False
+            return choice[oi].get(q, False)
+
+        def enf(*conds):
+            """Enforcement list of a conjunction of True/False/literals; None when it is false."""
+            out = []
+            for c in conds:
+                if c is False:
+                    return None
+                if c is not True:
+                    out.append(c)
+            return out
+
+        def add(ct_fn, *conds) -> None:
+            e = enf(*conds)
+            if e is None:
+                return
+            ct = ct_fn()
+            if e:
+                ct.OnlyEnforceIf(e)
+
+        def as_int(c):
+            return int(c) if isinstance(c, bool) else c
+
+        def neg(c):
+            return (not c) if isinstance(c, bool) else c.Not()
+
         T = self.T = m.NewIntVar(t_lb, t_ub, "T")
         # -- per op: frames spent at the machine (delta) and delta * T ---------------------------------
         self.delta_z: list[list[cp_model.IntVar]] = []
         self.dT: list[cp_model.IntVar] = []
         for oi, o in enumerate(ops):
-            hi = min(dmax, cap[o.machine])
+            hi = min(dmax, max(cap[q] for q in o.alts))
             zs = [m.NewBoolVar(f"z{oi}_{h}") for h in range(hi + 1)]
             m.AddExactlyOne(zs)
             dt = m.NewIntVar(0, hi * t_ub, f"dT{oi}")
@@ -228,34 +295,75 @@ class CyclicModel:
         u = self.u = [m.NewIntVar(0, 2 * t_ub, f"u{x}") for x in range(nm)]
         r = [m.NewIntVar(0, 2 * t_ub, f"r{x}") for x in range(nm)]
         idle = [m.NewIntVar(0, t_ub, f"idle{x}") for x in range(nm)]
+        tmax = max(max(row) for row in tr)
+        emp = [m.NewIntVar(0, tmax, f"emp{x}") for x in range(nm)]  # empty travel into the move
+        ld = [m.NewIntVar(0, tmax + sc.load_time + sc.unload_time, f"ld{x}") for x in range(nm)]
         # -- per op: machine times in the frame of the drop ------------------------------------------------
         s = self.s = [m.NewIntVar(0, big, f"s{o}") for o in range(len(ops))]
         e = [m.NewIntVar(0, big, f"e{o}") for o in range(len(ops))]
         pu = [m.NewIntVar(0, big, f"pu{o}") for o in range(len(ops))]
 
+        # pickup / drop alternatives of each move: (machine or None, condition, location)
+        def picks(x: int) -> list[tuple[int | None, object, int]]:
+            mv = moves[x]
+            if mv.pick_op is None:
+                return [(None, True, 0)]
+            return [(q, on(mv.pick_op, q), _ob(q)) for q in ops[mv.pick_op].alts]
+
+        def drops(x: int) -> list[tuple[int | None, object, int]]:
+            mv = moves[x]
+            if mv.drop_op is None:
+                return [(None, True, sc.sink)]
+            return [(q, on(mv.drop_op, q), _ib(q)) for q in ops[mv.drop_op].alts]
+
         # -- state seen at each decision (before the move) -----------------------------------------------
-        ins = [m.NewIntVar(0, W - 1 if mv.pick_machine is None else W, f"ins{x}") for x, mv in enumerate(moves)]
+        ins = [m.NewIntVar(0, W - 1 if mv.pick_op is None else W, f"ins{x}") for x, mv in enumerate(moves)]
         cnt = {q: [m.NewIntVar(0, cap[q], f"cnt{q}_{x}") for x in range(nm)] for q in used}
         ws = {q: [[m.NewIntVar(lo, big, f"ws{q}_{x}_{j}") for j in range(buf[q])] for x in range(nm)] for q in used}
         wpu = {q: [[m.NewIntVar(lo, big, f"wpu{q}_{x}_{j}") for j in range(buf[q])] for x in range(nm)] for q in used}
         we = {q: [m.NewIntVar(lo, big, f"we{q}_{x}") for x in range(nm)] for q in used}
-        # backwards: where the next pickup at machine q goes (a machine or -1 for the sink), per decision
+
+        # where a product goes next: its next op's alternatives (a tuple), () for the sink
+        def group(oi: int | None) -> tuple[int, ...]:
+            return () if oi is None else ops[oi].alts
+
+        # backwards: where the next pickup at machine q goes, per decision
         targets = {
-            q: sorted({mv.drop_machine if mv.drop_machine is not None else -1 for mv in moves if mv.pick_machine == q})
+            q: sorted({group(mv.drop_op) for mv in moves if mv.pick_op is not None and q in ops[mv.pick_op].alts})
             for q in used
         }
         npt = {q: [{t: m.NewBoolVar(f"npt{q}_{x}_{t}") for t in targets[q]} for x in range(nm)] for q in used}
-        first_ms = sorted({moves[x].drop_machine for x in range(nm) if moves[x].stage == 0})
-        nsm = [{q: m.NewBoolVar(f"nsm{x}_{q}") for q in first_ms} for x in range(nm)]
+        first_ms = sorted({group(moves[x].drop_op) for x in range(nm) if moves[x].stage == 0})
+        nsm = [{g: m.NewBoolVar(f"nsm{x}_{g}") for g in first_ms} for x in range(nm)]
         for x, mv in enumerate(moves):
             for q in used:
-                m.AddExactlyOne(npt[q][x].values())
-                if mv.pick_machine == q:
-                    tgt = mv.drop_machine if mv.drop_machine is not None else -1
-                    m.Add(npt[q][x][tgt] == 1)
+                if targets[q]:
+                    m.AddExactlyOne(npt[q][x].values())
+                else:
+                    for v in npt[q][x].values():
+                        m.Add(v == 0)
+                pq = on(mv.pick_op, q)
+                if pq is not False:
+                    add(lambda q=q, x=x, mv=mv: m.Add(npt[q][x][group(mv.drop_op)] == 1), pq)
             m.AddExactlyOne(nsm[x].values())
             if mv.stage == 0:
-                m.Add(nsm[x][mv.drop_machine] == 1)
+                m.Add(nsm[x][group(mv.drop_op)] == 1)
+
+        # a machine that only optional ops may use: when none chooses it, its registers are "long ago" (lo)
+        used_q: dict[int, object] = {}
+        for q in used:
+            cs = [choice[oi][q] for oi, o in enumerate(ops) if q in o.alts]
+            if any(c is True for c in cs):
+                used_q[q] = True
+                continue
+            uq = m.NewBoolVar(f"used{q}")
+            m.AddBoolOr(cs).OnlyEnforceIf(uq)
+            for c in cs:
+                m.AddImplication(c, uq)
+            used_q[q] = uq
+            for x in range(nm):
+                for v in [*ws[q][x], *wpu[q][x], we[q][x]]:
+                    m.Add(v == lo).OnlyEnforceIf(uq.Not())
 
         # -- the circuit -----------------------------------------------------------------------------
         src_moves = [x for x, mv in enumerate(moves) if mv.stage == 0]  # in slot order
@@ -278,39 +386,75 @@ class CyclicModel:
 
         # anchors: the state at the frame start
         m.Add(ins[s0] == sum(delta))
+        dq: dict[tuple[int, int], object] = {}  # delta of op oi if it runs on q, else 0
+        for oi, o in enumerate(ops):
+            for q in o.alts:
+                c = choice[oi][q]
+                if c is True:
+                    dq[(oi, q)] = delta[oi]
+                else:
+                    v = m.NewIntVar(0, len(self.delta_z[oi]) - 1, f"dq{oi}_{q}")
+                    m.Add(v == delta[oi]).OnlyEnforceIf(c)
+                    m.Add(v == 0).OnlyEnforceIf(c.Not())
+                    dq[(oi, q)] = v
         for q in used:
-            m.Add(cnt[q][s0] == sum(delta[oi] for oi, o in enumerate(ops) if o.machine == q))
+            m.Add(cnt[q][s0] == sum(dq[(oi, q)] for oi, o in enumerate(ops) if q in o.alts))
+
+        # the move's own travel: empty into it (under the choices of the previous drop and its pickup), loaded
+        for x in range(nm):
+            m.Add(a[x] == d[x] + emp[x])
+            for _qp, cp_, lp in picks(x):
+                for _qd, cd, ldl in drops(x):
+                    add(
+                        lambda x=x, lp=lp, ldl=ldl: m.Add(ld[x] == sc.load_time + tr[lp][ldl] + sc.unload_time), cp_, cd
+                    )
 
         for (y, x), lit in self.lit.items():
-            my, mx = moves[y], moves[x]
+            my = moves[y]
             wrap = x == s0
             sh = T if wrap else 0
             m.Add(d[x] + sh == r[y] + idle[x]).OnlyEnforceIf(lit)
-            m.Add(a[x] == d[x] + tr[my.drop][mx.pick]).OnlyEnforceIf(lit)
-            m.Add(ins[x] == ins[y] + (my.stage == 0) - (my.drop_machine is None)).OnlyEnforceIf(lit)
+            for _qd, cd, ldl in drops(y):
+                for _qp, cp_, lp in picks(x):
+                    add(lambda x=x, ldl=ldl, lp=lp: m.Add(emp[x] == tr[ldl][lp]), lit, cd, cp_)
+            m.Add(ins[x] == ins[y] + (my.stage == 0) - (my.drop_op is None)).OnlyEnforceIf(lit)
             for q in used:
-                dc = (my.drop_machine == q) - (my.pick_machine == q)
-                m.Add(cnt[q][x] == cnt[q][y] + dc).OnlyEnforceIf(lit)
+                dr, pk = on(my.drop_op, q), on(my.pick_op, q)
+                m.Add(cnt[q][x] == cnt[q][y] + as_int(dr) - as_int(pk)).OnlyEnforceIf(lit)
                 nb = buf[q]
-                if my.drop_machine == q:
+                if dr is not False:
                     o = my.drop_op
-                    m.Add(ws[q][x][0] == s[o] - sh).OnlyEnforceIf(lit)
-                    m.Add(wpu[q][x][0] == pu[o] - sh).OnlyEnforceIf(lit)
-                    m.Add(we[q][x] == e[o] - sh).OnlyEnforceIf(lit)
-                    for j in range(1, nb):
-                        m.Add(ws[q][x][j] == ws[q][y][j - 1] - sh).OnlyEnforceIf(lit)
-                        m.Add(wpu[q][x][j] == wpu[q][y][j - 1] - sh).OnlyEnforceIf(lit)
-                else:
-                    for j in range(nb):
-                        m.Add(ws[q][x][j] == ws[q][y][j] - sh).OnlyEnforceIf(lit)
-                        m.Add(wpu[q][x][j] == wpu[q][y][j] - sh).OnlyEnforceIf(lit)
-                    m.Add(we[q][x] == we[q][y] - sh).OnlyEnforceIf(lit)
-                if my.pick_machine != q:
+
+                    def shift_in(q=q, x=x, y=y, o=o, nb=nb, sh=sh):
+                        return (
+                            [
+                                m.Add(ws[q][x][0] == s[o] - sh),
+                                m.Add(wpu[q][x][0] == pu[o] - sh),
+                                m.Add(we[q][x] == e[o] - sh),
+                            ]
+                            + [m.Add(ws[q][x][j] == ws[q][y][j - 1] - sh) for j in range(1, nb)]
+                            + [m.Add(wpu[q][x][j] == wpu[q][y][j - 1] - sh) for j in range(1, nb)]
+                        )
+
+                    for ct in shift_in():
+                        ct.OnlyEnforceIf(enf(lit, dr))
+                if dr is not True:
+
+                    def hold(q=q, x=x, y=y, nb=nb, sh=sh):
+                        return (
+                            [m.Add(ws[q][x][j] == ws[q][y][j] - sh) for j in range(nb)]
+                            + [m.Add(wpu[q][x][j] == wpu[q][y][j] - sh) for j in range(nb)]
+                            + [m.Add(we[q][x] == we[q][y] - sh)]
+                        )
+
+                    for ct in hold():
+                        ct.OnlyEnforceIf(enf(lit, neg(dr), used_q[q]))
+                if pk is not True:
                     for t in targets[q]:
-                        m.Add(npt[q][y][t] == npt[q][x][t]).OnlyEnforceIf(lit)
+                        add(lambda q=q, y=y, x=x, t=t: m.Add(npt[q][y][t] == npt[q][x][t]), lit, neg(pk))
             if my.stage != 0:
-                for q in first_ms:
-                    m.Add(nsm[y][q] == nsm[x][q]).OnlyEnforceIf(lit)
+                for g in first_ms:
+                    m.Add(nsm[y][g] == nsm[x][g]).OnlyEnforceIf(lit)
 
         # -- domains in the frame: decisions in [0, T), every drop by the end of the frame, an op's times
         # by the end of its pickup's frame (tight domains keep propagation around cycles short) -----------
@@ -322,12 +466,8 @@ class CyclicModel:
             m.Add(e[o] <= pu[o])
 
         # -- each move: validity at its decision, pickup, drop, the machine -----------------------------
-        hand_l, hand_u = sc.load_time, sc.unload_time
-        loaded_total = 0
         for x, mv in enumerate(moves):
-            loaded = hand_l + tr[mv.pick][mv.drop] + hand_u
-            loaded_total += loaded
-            m.Add(r[x] == u[x] + loaded)
+            m.Add(r[x] == u[x] + ld[x])
             if mv.pick_op is None:
                 m.Add(u[x] == a[x])
             else:
@@ -337,16 +477,41 @@ class CyclicModel:
                 m.AddMaxEquality(u[x], [a[x], ready])
                 m.Add(pu[o] == u[x] + self.dT[o])
                 m.Add(s[o] <= d[x] + self.dT[o])  # the product is in the slot or the OB when the AGV decides
-            q = mv.drop_machine
-            if q is not None:
+            o = mv.drop_op
+            if o is None:
+                continue
+            alts = ops[o].alts
+            if len(alts) == 1:
+                q = alts[0]
                 m.Add(ws[q][x][buf[q] - 1] <= d[x])  # an IB place is free at the decision
                 m.Add(cnt[q][x] <= ndl[q] - 1)
-                o = mv.drop_op
-                m.AddMaxEquality(s[o], [r[x], we[q][x]])
-                f = m.NewIntVar(0, big, f"f{o}")
-                m.Add(f == s[o] + ops[o].time)
-                m.AddMaxEquality(e[o], [f, wpu[q][x][buf[q] - 1]])
-                m.Add(pu[o] >= wpu[q][x][0] + 1)  # FIFO: the product before it leaves the OB first
+                w_e, w_last, w_first = we[q][x], wpu[q][x][buf[q] - 1], wpu[q][x][0]
+            else:
+                # the pickup is valid if some alternative takes the product at the decision; the AGV then
+                # drops at the chosen one, which must be valid when the loaded AGV asks (u + load time)
+                oks = []
+                for q in alts:
+                    ok = m.NewBoolVar(f"ok{x}_{q}")
+                    m.Add(ws[q][x][buf[q] - 1] <= d[x]).OnlyEnforceIf(ok)
+                    m.Add(cnt[q][x] <= ndl[q] - 1).OnlyEnforceIf(ok)
+                    oks.append(ok)
+                    c = choice[o][q]
+                    m.Add(ws[q][x][buf[q] - 1] <= u[x] + sc.load_time).OnlyEnforceIf(c)
+                    m.Add(cnt[q][x] - as_int(on(mv.pick_op, q)) <= ndl[q] - 1).OnlyEnforceIf(c)
+                m.AddBoolOr(oks)
+                w_e = m.NewIntVar(lo, big, f"wes{x}")
+                w_last = m.NewIntVar(lo, big, f"wls{x}")
+                w_first = m.NewIntVar(lo, big, f"wfs{x}")
+                for q in alts:
+                    c = choice[o][q]
+                    m.Add(w_e == we[q][x]).OnlyEnforceIf(c)
+                    m.Add(w_last == wpu[q][x][buf[q] - 1]).OnlyEnforceIf(c)
+                    m.Add(w_first == wpu[q][x][0]).OnlyEnforceIf(c)
+            m.AddMaxEquality(s[o], [r[x], w_e])
+            f = m.NewIntVar(0, big, f"f{o}")
+            m.Add(f == s[o] + ops[o].time)
+            m.AddMaxEquality(e[o], [f, w_last])
+            m.Add(pu[o] >= w_first + 1)  # FIFO: the product before it leaves the OB first
 
         # -- no idling the simulator cannot do ------------------------------------------------------
         for x in range(nm):
@@ -362,14 +527,15 @@ class CyclicModel:
                 m.Add(cnt[q][x] >= ndl[q]).OnlyEnforceIf(capped)
                 m.AddBoolOr([full, capped]).OnlyEnforceIf(b)
                 blocked[q] = b
-            # the source is invalid: no WPC, or the next release's first drop is invalid
+            # the source is invalid: no WPC, or the next release's first drop is invalid (at every alternative)
             no_wpc = m.NewBoolVar(f"nowpc{x}")
             m.Add(ins[x] >= W).OnlyEnforceIf(no_wpc)
             src_opts = [no_wpc]
-            for q in first_ms:
-                c = m.NewBoolVar(f"srcblk{x}_{q}")
-                m.AddImplication(c, nsm[x][q])
-                m.AddImplication(c, blocked[q])
+            for g in first_ms:
+                c = m.NewBoolVar(f"srcblk{x}_{g}")
+                m.AddImplication(c, nsm[x][g])
+                for q in g:
+                    m.AddImplication(c, blocked[q])
                 src_opts.append(c)
             m.AddBoolOr(src_opts).OnlyEnforceIf(waits)
             # every machine: empty, or the head's next drop is invalid (the sink is always valid)
@@ -378,17 +544,19 @@ class CyclicModel:
                 m.Add(cnt[q][x] == 0).OnlyEnforceIf(empty)
                 opts = [empty]
                 for t in targets[q]:
-                    if t < 0:
+                    if not t:
                         continue
                     c = m.NewBoolVar(f"hdblk{x}_{q}_{t}")
                     m.AddImplication(c, npt[q][x][t])
-                    m.AddImplication(c, blocked[t])
+                    for qq in t:
+                        m.AddImplication(c, blocked[qq])
                     opts.append(c)
                 m.AddBoolOr(opts).OnlyEnforceIf(waits)
 
-        # -- products of one type never overtake each other: they follow the same machines, each FIFO, and
-        # the AGV moves one product at a time. So at every stage the absolute decision times of a type's
-        # products increase in release order, and the K products of a period span less than one period.
+        # -- products of one type never overtake each other while they follow the same machines (each FIFO,
+        # the AGV moves one product at a time): up to the first op with alternatives, at every stage the
+        # absolute decision times of a type's products increase in release order, and the K products of a
+        # period span less than one period.
         seq = sc.release_sequence
         slot_moves: dict[int, list[int]] = {}
         for x, mv in enumerate(moves):
@@ -402,7 +570,9 @@ class CyclicModel:
                     acc.append(self.dT[moves[x].drop_op])
         for ptype in sorted(set(seq)):
             same = [i for i in range(k) if seq[i % len(seq)] == ptype]
-            for stage in range(len(sc.products[ptype].ops) + 1):
+            p_ops = sc.products[ptype].ops
+            last = next((j for j, op in enumerate(p_ops) if len(op.machines) > 1), len(p_ops))
+            for stage in range(last + 1):
                 xs = [slot_moves[i][stage] for i in same]
                 for x0, x1 in zip(xs, xs[1:], strict=False):
                     m.Add(abs_d[x1] >= abs_d[x0] + 1)
@@ -411,11 +581,10 @@ class CyclicModel:
 
         # -- redundant: the period is the AGV's loaded travel, empty travel, waits and idle time; each
         # machine's work fits in it ----------------------------------------------------------------------
-        empty = sum(tr[moves[y].drop][moves[x].pick] * lit for (y, x), lit in self.lit.items())
-        m.Add(sum(r[x] - a[x] for x in range(nm)) + sum(idle) + empty == T)
-        m.Add(loaded_total + empty <= T)
+        m.Add(sum(r[x] - a[x] for x in range(nm)) + sum(idle) + sum(emp) == T)
+        m.Add(sum(ld) + sum(emp) <= T)
         for q in used:
-            m.Add(sum(o.time for o in ops if o.machine == q) <= T)
+            m.Add(sum(o.time * as_int(on(oi, q)) for oi, o in enumerate(ops) if q in o.alts) <= T)
         m.Minimize(T)
 
     # -- hints and solutions ------------------------------------------------------------------------
@@ -461,6 +630,14 @@ class CyclicModel:
             dl = heights[o.pick_move] - heights[o.drop_move]
             for h, z in enumerate(self.delta_z[oi]):
                 m.AddHint(z, int(h == dl))
+        old_of = [x for _rho in range(rep) for x in sched.order]  # the old move of each entry of seq
+        for (nx, _, _), ox in zip(seq, old_of, strict=True):
+            q = old_moves[ox].drop_machine
+            oi = self.moves[nx].drop_op
+            if oi is not None and q is not None:
+                for qq, c in self.choice[oi].items():
+                    if not isinstance(c, bool):
+                        m.AddHint(c, int(qq == q))
         return True
 
     def extract(self, solver: cp_model.CpSolver) -> Schedule:
@@ -475,11 +652,12 @@ class CyclicModel:
             dl = next(h for h, z in enumerate(self.delta_z[oi]) if solver.BooleanValue(z))
             heights[o.pick_move] = heights[o.drop_move] + dl
         # ops are listed per slot in stage order, so heights accumulate correctly in that order
+        chosen = [next(q for q, c in ch.items() if c is True or solver.BooleanValue(c)) for ch in self.choice]
         return Schedule(
             k=self.k,
             period=solver.Value(self.T),
             order=tuple(order),
             heights=tuple(heights),
-            moves=tuple(self.moves),
+            moves=tuple(concrete_moves(self.sc, self.moves, chosen)),
             decisions=tuple(solver.Value(v) for v in self.d),
         )

@@ -35,6 +35,7 @@ from mpcbench.replay import SequenceError, cycle_rate
 from mpcbench.scenario import Scenario, resolve_scenario
 from mpcbench.sim import Cell
 
+from .fleet import FleetModel, FleetSchedule, RouteController, route_rate
 from .model import CyclicModel, Schedule, model_scope, serial_period, serial_schedule
 
 try:
@@ -47,6 +48,7 @@ except ImportError:  # pragma: no cover
     exact_optimum = None  # type: ignore[assignment]
 
 __all__ = ["DEFAULT_CACHE_DIR", "MODEL_VERSION", "KResult", "OptimumResult", "ReplayMismatch", "solve"]
+
 
 def _default_cache_dir() -> Path:
     """``$MPCBENCH_OPTIMUM_CACHE``; else the checkout's ``results/optimum-cache`` (committed, so
@@ -61,7 +63,7 @@ def _default_cache_dir() -> Path:
 
 
 DEFAULT_CACHE_DIR = _default_cache_dir()
-MODEL_VERSION = 1  # bump when the model or the result format changes (invalidates the cache)
+MODEL_VERSION = 2  # bump when the model or the result format changes (invalidates the cache)
 _REL = 1e-9  # tolerance when a float bound is compared with an exact rate
 
 
@@ -389,6 +391,8 @@ def _solve_uncached(
     best_bound = min(bounds.values()) if bounds else math.inf
     names = sc.locations
     scope = model_scope(sc)
+    if scope is not None and sc.deterministic and sc.n_agv > 1:
+        return _solve_fleet(sc, k_max, time_limit, workers, seed, settings, bounds, t_start)
     if scope is not None:
         return OptimumResult(
             scenario=sc.name,
@@ -539,3 +543,173 @@ def _solve_uncached(
         exact_states=n_states,
         settings=settings,
     )
+
+
+# -- several AGVs ---------------------------------------------------------------------------------------
+ROUTE_MODES = ("ready", "order")
+
+
+def route_tokens(routes: tuple[tuple[tuple[int, int], ...], ...], names: tuple[str, ...]) -> tuple[str, ...]:
+    """A fleet schedule's routes as ``cycle`` entries ``"g:location"`` (AGV ``g``, in its route's order)."""
+    return tuple(f"{g}:{names[a]}" for g, r in enumerate(routes) for mv in r for a in mv)
+
+
+def parse_routes(sc: Scenario, cycle: tuple[str, ...]) -> list[list[tuple[int, int]]]:
+    """The inverse of :func:`route_tokens`: per AGV, its (pickup, drop) moves."""
+    routes: list[list[tuple[int, int]]] = [[] for _ in range(sc.n_agv)]
+    flat: list[list[int]] = [[] for _ in range(sc.n_agv)]
+    for tok in cycle:
+        g, name = tok.split(":", 1)
+        flat[int(g)].append(sc.location_index(name))
+    for g, acts in enumerate(flat):
+        routes[g] = [(acts[i], acts[i + 1]) for i in range(0, len(acts), 2)]
+    return routes
+
+
+class _Pool(cp_model.CpSolverSolutionCallback):
+    """Keeps the last ``keep`` solutions of a fleet model (each improves on the one before)."""
+
+    def __init__(self, fm: FleetModel, keep: int = 4) -> None:
+        super().__init__()
+        self.fm, self.keep, self.sols = fm, keep, []
+
+    def on_solution_callback(self) -> None:
+        self.sols.append(self.fm.extract(self))
+        del self.sols[: -self.keep]
+
+
+def _solve_fleet(
+    sc: Scenario,
+    k_max: int,
+    time_limit: float,
+    workers: int,
+    seed: int,
+    settings: dict[str, Any],
+    bounds: dict[str, float],
+    t_start: float,
+) -> OptimumResult:
+    """Several AGVs: the fleet model per K (:mod:`baselines.optimum.fleet`), every kept solution replayed
+    by route following in both modes; the best replayed rate is the value, certified by state repetition."""
+    best_bound = min(bounds.values()) if bounds else math.inf
+    n_rel = len(sc.release_sequence)
+    serial = serial_period(sc)
+    per_k: list[KResult] = []
+    cands: list[FleetSchedule] = []
+    best_model: FleetSchedule | None = None
+    for rep in range(1, k_max + 1):
+        k = rep * n_rel
+        if best_model is not None and _meets(3600 * float(_frate(best_model)), best_bound):
+            per_k.append(KResult(k, "skipped", None, None, None, 0.0))
+            continue
+        t0 = time.perf_counter()
+        t_lb = 1 if not math.isfinite(best_bound) else max(1, math.floor(3600 * k / best_bound * (1 - _REL)))
+        t_ub = rep * serial
+        if best_model is not None:
+            t_ub = min(t_ub, math.ceil(Fraction(k * best_model.period, best_model.k)) - 1)
+        if t_ub < t_lb:
+            per_k.append(KResult(k, "dominated", None, None, 3600 * k / t_lb, 0.0))
+            continue
+        fm = FleetModel(sc, k, t_lb, t_ub)
+        if best_model is None:
+            fm.add_serial_hint(t_ub)
+        solver = cp_model.CpSolver()
+        p = solver.parameters
+        p.max_time_in_seconds = time_limit
+        p.num_workers = workers
+        p.random_seed = seed
+        pool = _Pool(fm)
+        code = solver.Solve(fm.model, pool)
+        status = _status_name(code)
+        if status == "infeasible" and best_model is not None:
+            status = "dominated"
+        lb = None
+        if code in (cp_model.OPTIMAL, cp_model.FEASIBLE):
+            lb = max(t_lb, math.ceil(solver.BestObjectiveBound() - 1e-6))
+        elif code == cp_model.INFEASIBLE:
+            lb = t_ub + 1
+        sched = pool.sols[-1] if pool.sols else None
+        cands += pool.sols
+        if sched is not None and (best_model is None or Fraction(sched.k, sched.period) > _frate(best_model)):
+            best_model = sched
+        per_k.append(
+            KResult(
+                k,
+                status,
+                3600 * k / sched.period if sched else None,
+                sched.period if sched else None,
+                None if lb is None else 3600 * k / lb,
+                round(time.perf_counter() - t0, 3),
+            )
+        )
+
+    # replay every kept solution in both modes; the best certified rate wins (ties: the better model value)
+    names = sc.locations
+    chosen: tuple[Fraction, FleetSchedule, str, Any] | None = None
+    best_model_replay: Fraction | None = None
+    replay_end = time.perf_counter() + max(10.0, time_limit / 4)  # one replay budget for all replays
+    for fs in sorted(cands, key=_frate, reverse=True)[:2]:  # the two best kept solutions
+        for mode in ROUTE_MODES:
+            left = replay_end - time.perf_counter()
+            if left <= 0:
+                break
+            rr = route_rate(sc, RouteController(fs.routes, sc.n_agv, mode), time_limit=left)
+            if rr.rate is None:
+                continue
+            if fs is best_model and (best_model_replay is None or rr.rate > best_model_replay):
+                best_model_replay = rr.rate
+            if chosen is None or rr.rate > chosen[0]:
+                chosen = (rr.rate, fs, mode, rr)
+    cpsat_rate = _frate(best_model) if best_model is not None else None
+    pph = 3600 * float(chosen[0]) if chosen else 0.0
+    replay_ok = chosen is not None and cpsat_rate is not None and chosen[0] >= cpsat_rate
+    proven = chosen is not None and chosen[0] == cpsat_rate and _meets(pph, best_bound)
+    upper = best_bound if math.isfinite(best_bound) else None
+    msgs: list[str] = []
+    if chosen is not None and cpsat_rate is not None and chosen[0] < cpsat_rate:
+        msg = (
+            f"REPLAY BELOW MODEL on {sc.name}: CP-SAT fleet schedule {3600 * float(cpsat_rate):.4f} PPH, "
+            f"route following replays at {pph:.4f} PPH (the model does not capture the no-idle rule and claims)"
+        )
+        warnings.warn(msg, ReplayMismatch, stacklevel=3)
+        msgs.append(msg)
+    if proven:
+        status, upper = "optimal", pph
+    elif chosen is not None:
+        status = "feasible"
+        gap = f", gap {100 * (1 - pph / upper):.2f}% to the upper bound {upper:.4f}" if upper else ""
+        msgs.append(f"best replayed fleet schedule for K <= {k_max * n_rel}: {pph:.4f} PPH{gap}")
+    elif cpsat_rate is not None:
+        status = "not solved"
+        msgs.append(
+            f"not solved: the CP-SAT fleet schedule ({3600 * float(cpsat_rate):.4f} PPH) was not certified: its "
+            "route-following replay did not reach a repeating state within the replay budget"
+        )
+    else:
+        status = "not solved"
+        msgs.append("not solved: no fleet schedule found within the time limit; only the simple bounds are reported")
+    fs = chosen[1] if chosen else None
+    return OptimumResult(
+        scenario=sc.name,
+        content_hash=sc.content_hash,
+        pph=pph,
+        cpsat_pph=3600 * float(cpsat_rate) if cpsat_rate is not None else None,
+        exact_pph=None,
+        period_s=chosen[3].period_s if chosen else None,  # the replayed steady period and its products
+        products_per_cycle=chosen[3].products if chosen else None,
+        status=status,
+        proven=proven,
+        upper_bound_pph=upper,
+        bounds=bounds,
+        cycle=route_tokens(fs.routes, names) if fs else (),
+        ramp_up=(f"@route:{chosen[2]}",) if chosen else (),
+        replay_pph=3600 * float(best_model_replay) if best_model_replay is not None else None,
+        replay_ok=replay_ok,
+        per_k=tuple(per_k),
+        solve_s=round(time.perf_counter() - t_start, 3),
+        message="; ".join(msgs),
+        settings=settings,
+    )
+
+
+def _frate(s: FleetSchedule) -> Fraction:
+    return Fraction(s.k, s.period)

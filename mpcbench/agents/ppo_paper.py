@@ -18,8 +18,10 @@ Read top to bottom:
 
 What the paper leaves open and is fixed here (see docs/agents-ppo.md): a deadlocked cell (possible in our
 simulator for re-entrant routes, e.g. paper set 3) ends that environment's episode with
-``deadlock_penalty`` added to the step's reward, returns-to-go are cut there, and the environment restarts
-from the empty cell; ``reset_every`` optionally restarts each environment from the empty cell periodically
+``deadlock_penalty`` added to the step's reward (default: ``r_punish`` for each action left in the
+trajectory, as if the agent kept answering a dead cell with invalid actions; a fixed -1000 taught the agent
+to deadlock on purpose, to escape the -100s of its early invalid actions), returns-to-go are cut there, and
+the environment restarts from the empty cell; ``reset_every`` optionally restarts each environment from the empty cell periodically
 (the ramp-up remedy the paper suggests; off by default, as in the paper).
 """
 
@@ -68,7 +70,7 @@ class Config:
     normalize: str = "per_step"  # returns normalisation: "per_step" (over the envs at each t) or "batch"
     r_bonus: float = 30.0  # reward for each product dropped at the sink
     r_punish: float = -100.0  # reward of an invalid action (which changes nothing)
-    deadlock_penalty: float = -1000.0  # added to the reward of a step that deadlocks the cell (then reset)
+    deadlock_penalty: float | None = None  # added to a deadlocking step's reward; None: r_punish per remaining step
     stop_on_convergence: bool = True  # stop when the paper's relative criterion holds
     convergence_window: int = 100  # ... the mean of the previous this-many trajectory scores
     convergence_run: int = 10  # ... this many consecutive scores
@@ -209,7 +211,9 @@ def train(
             obs_buf[t] = envs.obs
             a = sample_gumbel(policy.logits(envs.obs), rng)
             r, term, valid, _, drops = envs.step(a)
-            r = r + cfg.deadlock_penalty * term
+            # a deadlocked cell would answer every remaining action of the trajectory with r_punish
+            penalty = cfg.r_punish * (R - 1 - t) if cfg.deadlock_penalty is None else cfg.deadlock_penalty
+            r = r + penalty * term
             act_buf[t], rew_buf[t], done_buf[t] = a, r, term
             invalid += ~valid
             products += drops
