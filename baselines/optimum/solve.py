@@ -63,7 +63,7 @@ def _default_cache_dir() -> Path:
 
 
 DEFAULT_CACHE_DIR = _default_cache_dir()
-MODEL_VERSION = 2  # bump when the model or the result format changes (invalidates the cache)
+MODEL_VERSION = 3  # bump when the model or the result format changes (invalidates the cache)
 _REL = 1e-9  # tolerance when a float bound is compared with an exact rate
 
 
@@ -487,16 +487,23 @@ def _solve_uncached(
     pph = 3600 * float(_rate(chosen[0])) if chosen else 0.0
     exact_pph = None
     n_states = None
+    exact_cycle: tuple[list[int], list[int], int, int] | None = None  # ramp-up, cycle, period, products
     if exact_optimum is not None and exact_states > 0 and not (chosen and _meets(pph, best_bound)):
         ex = exact_optimum(sc, max_states=exact_states)
         if ex is not None:
             exact_pph, n_states = ex.pph, ex.states
             if chosen is not None and ex.rate != _rate(chosen[0]):
                 msg = f"DISAGREEMENT on {sc.name}: exact {ex.pph:.4f} PPH, CP-SAT certified {pph:.4f} PPH"
+                if ex.rate > _rate(chosen[0]):
+                    msg += f" (the optimum needs a cycle CP-SAT did not reach with K <= {k_max * n_rel})"
                 warnings.warn(msg, stacklevel=3)
                 msgs.append(msg)
             elif chosen is None and ex.rate > 0:
                 msgs.append(f"DISAGREEMENT on {sc.name}: exact {ex.pph:.4f} PPH, CP-SAT found no schedule")
+            if ex.rate > 0 and (chosen is None or ex.rate > _rate(chosen[0])):
+                # the exact method's own cycle is replay-checked inside exact_optimum: it is the best certified one
+                exact_cycle = (list(ex.ramp_up), list(ex.cycle), ex.period_s, ex.products)
+                pph = ex.pph
 
     upper = best_bound if math.isfinite(best_bound) else None
     if exact_pph is not None:
@@ -505,7 +512,7 @@ def _solve_uncached(
         chosen is not None
         and replay_ok
         and (_meets(pph, best_bound) or (exact_pph is not None and _meets(pph, exact_pph)))
-    )
+    ) or exact_cycle is not None
     if chosen is None and exact_pph == 0.0:
         proven = True  # every run deadlocks: 0 is the optimum
     if proven:
@@ -521,14 +528,18 @@ def _solve_uncached(
         gap = f", gap {100 * (1 - pph / upper):.2f}% to the upper bound {upper:.4f}" if upper else ""
         msgs.append(f"best K-cyclic schedule for K <= {k_max * n_rel}: {pph:.4f} PPH{gap}")
     s = chosen[0] if chosen else None
+    period, products = (s.period, s.k) if s else (None, None)
+    if exact_cycle is not None:
+        chosen_ramp, chosen_cycle, period, products = exact_cycle
+        chosen = (s, chosen_ramp, chosen_cycle)  # type: ignore[assignment]
     return OptimumResult(
         scenario=sc.name,
         content_hash=sc.content_hash,
         pph=pph,
         cpsat_pph=3600 * float(cpsat_rate) if cpsat_rate is not None else None,
         exact_pph=exact_pph,
-        period_s=s.period if s else None,
-        products_per_cycle=s.k if s else None,
+        period_s=period,
+        products_per_cycle=products,
         status=status,
         proven=proven,
         upper_bound_pph=upper,
