@@ -53,7 +53,11 @@ def test_env_step(benchmark, scenario: str, wrapped: bool) -> None:
         actions = record(scenario)
     except Exception as e:  # the 4-machine cell may not be bundled yet
         pytest.skip(str(e))
-    env = gym.make(mpcbench.ENV_ID, scenario=scenario) if wrapped else gym.make(mpcbench.ENV_ID, scenario=scenario).unwrapped
+    env = (
+        gym.make(mpcbench.ENV_ID, scenario=scenario)
+        if wrapped
+        else gym.make(mpcbench.ENV_ID, scenario=scenario).unwrapped
+    )
     benchmark.pedantic(replay, args=(env, actions), rounds=5, iterations=1, warmup_rounds=1)
     steps = sum(1 for a in actions if a >= 0)
     benchmark.extra_info["steps_per_s"] = steps / benchmark.stats.stats.median

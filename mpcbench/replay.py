@@ -8,9 +8,10 @@ products per period (``3600 K / T``), not a windowed count.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from fractions import Fraction
-from typing import Any, Sequence
+from typing import Any
 
 from .scenario import Scenario, resolve_scenario
 from .sim import Cell

@@ -107,6 +107,7 @@ class SweepConfig:
     warmup_s: int = WARMUP_S
     horizon_s: int = HORIZON_S
     quick: bool = False
+    budget: int = 50_000  # environment steps for a user agent that learns (``learn(make_env, budget, seed)``)
 
     @classmethod
     def quick_config(cls, **overrides: Any) -> SweepConfig:
@@ -219,6 +220,8 @@ def plan_jobs(scenarios: Iterable[str], controllers: Iterable[str], cfg: SweepCo
             else:
                 for seed in range(cfg.seeds):
                     conf = {"kind": "evaluate", "controller": spec, "seed": seed, **base}
+                    if ":" in spec:  # a user's agent: it may learn first (the budget is then part of the record's key)
+                        conf["budget"] = cfg.budget
                     jobs.append(job("evaluate", spec, spec, seed, conf, 1.0))
     order = {"solve": 0, "train": 1, "evaluate": 2}
     return sorted(jobs, key=lambda j: (order[j.kind], -j.cost))  # stable: scenario order kept within a kind
@@ -327,11 +330,16 @@ def _run_solve(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> dict[s
 
 def _run_evaluate(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> dict[str, Any]:
     from .bench import evaluate
+    from .check import train_agent
     from .controllers import make_controller
 
     ctrl = make_controller(job.spec, sc)
+    train_s = train_agent(ctrl, sc, cfg.get("budget", 0), seed=job.seed or 0)  # a no-op for agents that do not learn
     res = evaluate(ctrl, sc, seeds=[job.seed], name=job.label, warmup_s=cfg["warmup_s"], horizon_s=cfg["horizon_s"])
-    return _eval_summary(res)
+    summary = _eval_summary(res)
+    if train_s is not None:
+        summary["train_wall_s"] = round(train_s, 3)
+    return summary
 
 
 def _eval_summary(res: Any) -> dict[str, Any]:
@@ -759,6 +767,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     over["optimum"] = args.optimum
     if args.time_limit is not None:
         over["solve_time_limit"] = args.time_limit
+    if args.budget is not None:
+        over["budget"] = args.budget
     cfg = SweepConfig.quick_config(**over) if args.quick else replace(SweepConfig(), **over)
     out = Path(args.out) if args.out else (QUICK_OUT if args.quick else DEFAULT_OUT)
 
@@ -895,6 +905,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="CP-SAT seconds per K (default: the solver's, which the committed cache is keyed on)",
     )
     p.add_argument("--no-curves", action="store_true", help="leave out the Fig. 5 runs with 2 and 6 environments")
+    p.add_argument(
+        "--budget", type=int, default=None, help="environment steps for a user agent that learns (default 50000)"
+    )
     p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
     p.add_argument("--no-figures", action="store_true", help="tables only")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (the per-cell lines stay)")

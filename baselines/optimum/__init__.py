@@ -16,7 +16,7 @@ from mpcbench.replay import SequenceController, parse_actions
 from mpcbench.scenario import Scenario, resolve_scenario
 
 from .fleet import RouteController, route_rate
-from .solve import KResult, OptimumResult, ReplayMismatch, parse_routes, solve
+from .solve import KResult, OptimumResult, ReplayMismatch, cached_optimum, parse_routes, solve
 
 __all__ = [
     "CyclicOptimumController",
@@ -24,6 +24,7 @@ __all__ = [
     "OptimumResult",
     "ReplayMismatch",
     "RouteController",
+    "cached_optimum",
     "route_rate",
     "solve",
 ]

@@ -375,6 +375,26 @@ def solve(
     return res
 
 
+def cached_optimum(scenario: Scenario | str, cache_dir: str | os.PathLike[str] | None = None) -> OptimumResult | None:
+    """The cached result of the scenario's content hash, if any (never solves).
+
+    With several cached settings, the proven result first, then the highest PPH.
+    """
+    sc = resolve_scenario(scenario)
+    cdir = Path(cache_dir) if cache_dir is not None else DEFAULT_CACHE_DIR
+    found = []
+    for path in sorted(cdir.glob(f"{sc.content_hash}-*.json")):
+        try:
+            res = OptimumResult.from_dict(json.loads(path.read_text(encoding="utf-8")))
+        except (OSError, ValueError, TypeError, KeyError):
+            continue
+        if res.content_hash == sc.content_hash and res.settings.get("model_version") == MODEL_VERSION:
+            found.append(res)
+    if not found:
+        return None
+    return _renamed(max(found, key=lambda r: (r.proven, r.pph)), sc.name)
+
+
 def _renamed(res: OptimumResult, name: str) -> OptimumResult:
     if res.scenario == name:
         return res
