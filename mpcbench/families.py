@@ -42,18 +42,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
-import tempfile
 from dataclasses import dataclass
 from fractions import Fraction
-from pathlib import Path
 
 import numpy as np
 
+from .atomic import write_atomic
 from .scenario import Scenario
 
-__all__ = ["FAMILIES", "FamilySpec", "generate", "register", "wpc_cap", "write_atomic"]
+__all__ = ["FAMILIES", "FamilySpec", "generate", "register", "wpc_cap"]
 
 
 @dataclass(frozen=True)
@@ -236,33 +234,6 @@ def generate(family: str, seed: int, *, n_agv: int | None = None) -> str:
 
 
 # -- command line -------------------------------------------------------------------------
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def write_atomic(path: str | os.PathLike[str], text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename.
-
-    A reader never sees a half-written scenario, and an interrupted write leaves the
-    old file (if any) as it was.
-    """
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    try:
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it 0600; give it the mode open() would
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _error(msg: str) -> int:

@@ -30,12 +30,13 @@ import hashlib
 import json
 import os
 import re
-import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from .atomic import TMP_MARK, write_json_atomic
 
 __all__ = [
     "SCHEMA",
@@ -69,7 +70,7 @@ REQUIRED_KEYS = (
     "result",
     "checksum",
 )
-_TMP_MARK = ".tmp-"
+_TMP_MARK = TMP_MARK
 _UNSAFE = re.compile(r"[^A-Za-z0-9._+=@-]+")
 
 
@@ -147,31 +148,6 @@ def make_record(
     rec = json.loads(_canonical(rec))
     rec["checksum"] = _checksum(rec)
     return rec
-
-
-def write_json_atomic(path: str | os.PathLike[str], obj: Any, *, indent: int | None = 1) -> None:
-    """Write JSON to ``path`` atomically: temporary file in the same folder, fsync, rename, fsync the folder."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    data = json.dumps(obj, indent=indent, sort_keys=True, allow_nan=True).encode() + b"\n"
-    fd, tmp = tempfile.mkstemp(prefix=p.name + _TMP_MARK, dir=p.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            os.fchmod(f.fileno(), 0o644)  # mkstemp makes 0600; records are for everyone to read
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    with contextlib.suppress(OSError):  # make the rename itself durable
-        dfd = os.open(p.parent, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
 
 
 def write_record(out: str | os.PathLike[str], record: dict[str, Any]) -> Path:

@@ -21,7 +21,6 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 import time
 import warnings
 from dataclasses import asdict, dataclass, field
@@ -31,6 +30,7 @@ from typing import Any
 
 from ortools.sat.python import cp_model
 
+from mpcbench.atomic import write_json_atomic
 from mpcbench.replay import SequenceError, cycle_rate
 from mpcbench.scenario import Scenario, resolve_scenario
 from mpcbench.sim import Cell
@@ -315,20 +315,6 @@ def _cache_path(cache_dir: Path, content_hash: str, settings: dict[str, Any]) ->
     return cache_dir / f"{content_hash}-{key}.json"
 
 
-def _write_atomic(path: Path, data: dict[str, Any]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(data, f, indent=1, default=str)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def _bounds(sc: Scenario) -> dict[str, float]:
     if simple_bounds is None:
         return {}
@@ -371,7 +357,7 @@ def solve(
             pass  # a corrupt or outdated file: solve again
     res = _solve_uncached(sc, k_max, time_limit, workers, seed, exact_states, settings)
     if cache:
-        _write_atomic(path, res.to_dict())
+        write_json_atomic(path, res.to_dict())
     return res
 
 
