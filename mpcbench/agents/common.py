@@ -369,6 +369,19 @@ class TrainLog:
             self.bar.close()
 
 
+def resolve_config(
+    cls: type, config: Any, resume: str | os.PathLike[str] | None, seed: int, overrides: dict[str, Any]
+) -> tuple[Any, dict[str, Any] | None, int]:
+    """A run's config, checkpoint and seed: a resumed run keeps its own config (overrides on top) and seed."""
+    ck = load_checkpoint(resume) if resume is not None else None
+    if ck is not None:
+        return config_from_dict(cls, {**ck["config"], **overrides}), ck, ck["progress"]["seed"]
+    cfg = config or cls()
+    if overrides:
+        cfg = config_from_dict(cls, {**asdict(cfg), **overrides})
+    return cfg, None, seed
+
+
 def config_from_dict(cls: type, d: dict[str, Any]) -> Any:
     """A Config dataclass from a dict, ignoring unknown keys (older or newer checkpoints)."""
     names = {f for f in cls.__dataclass_fields__}

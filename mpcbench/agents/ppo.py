@@ -39,9 +39,8 @@ from .common import (
     TrainLog,
     TrainResult,
     VecEnv,
-    config_from_dict,
     greedy_pph,
-    load_checkpoint,
+    resolve_config,
     sample_gumbel,
     save_checkpoint,
     scenario_info,
@@ -130,14 +129,7 @@ def train(
     t_start = time.perf_counter()
     c_start = time.process_time()
     torch.set_num_threads(1)
-    ck = load_checkpoint(resume) if resume is not None else None
-    if ck is not None:
-        cfg = config_from_dict(Config, {**ck["config"], **overrides})
-        seed = ck["progress"]["seed"]
-    else:
-        cfg = config or Config()
-        if overrides:
-            cfg = config_from_dict(Config, {**asdict(cfg), **overrides})
+    cfg, ck, seed = resolve_config(Config, config, resume, seed, overrides)
     sc = resolve_scenario(scenario)
     out_dir = Path(out) if out is not None else None
     deadlock_value = cfg.deadlock_value if cfg.deadlock_value is not None else cfg.r_punish / (1 - cfg.gamma)

@@ -1,0 +1,70 @@
+"""`mpcbench run --all --quick` end to end, into a temporary folder (issue 6: CI runs it).
+
+The longest test of the suite (about 2-3 minutes on 2 cores): the real command in
+a subprocess, every bundled scenario, the optimum (from the committed cache where
+it is current), every classical controller and both learned agents, then the
+report. The assertions check what the command computed against independent
+expectations: the paper's optima, one record per (scenario, controller, seed),
+and the table rows.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mpcbench.controllers import CLASSICAL
+from mpcbench.scenario import bundled_names, resolve_scenario
+
+PAPER_OPTIMA = {"paper-set-1": 72.0, "paper-set-2": 72.0, "paper-set-3": 36.0, "paper-set-4": 36.0, "paper-set-5": 72.0}
+
+
+@pytest.mark.slow
+def test_run_all_quick_end_to_end(tmp_path: Path) -> None:
+    out = tmp_path / "quick"
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    proc = subprocess.run(
+        [sys.executable, "-m", "mpcbench.cli", "run", "--all", "--quick", "--out", str(out), "--no-progress"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=900,
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+
+    names = bundled_names()
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    assert rows, "results.csv is empty"
+    by = {(r["scenario"], r["controller"]): r for r in rows}
+    for sc in names:
+        for c in CLASSICAL:
+            assert (sc, c) in by, f"no result for {c} on {sc}"
+    # the optimum column carries the paper's known optima
+    opt = {}
+    for p in (out / "records").glob("*/optimum/*.json"):
+        rec = json.loads(p.read_text())
+        opt[rec["scenario"]] = rec["result"]["pph"]
+    for sc, value in PAPER_OPTIMA.items():
+        assert opt.get(sc) == pytest.approx(value), f"optimum of {sc}"
+    # every classical record once per seed (3 with --quick), and no rule above its scenario's optimum
+    for sc in names:
+        for c in CLASSICAL:
+            seeds = sorted(p.name for p in (out / "records" / sc / c).glob("seed-*.json"))
+            assert seeds == ["seed-0.json", "seed-1.json", "seed-2.json"], (sc, c, seeds)
+            # a 10 h window can hold up to n_wpc products more than the long-run rate gives (those in the cell
+            # when it opens), so a rule may exceed the optimum's PPH by n_wpc / 10, never by more
+            slack = resolve_scenario(sc).n_wpc / 10 + 1e-9
+            for p in (out / "records" / sc / c).glob("seed-*.json"):
+                pph = json.loads(p.read_text())["result"]["pph"]
+                if sc in opt and opt[sc] > 0:
+                    assert pph <= opt[sc] + slack, (sc, c, pph, opt[sc])
+    table = (out / "table4.md").read_text()
+    for sc in PAPER_OPTIMA:
+        assert sc in table
+    assert any((out / "figures").glob("*.png")) and any((out / "figures").glob("*.pdf"))
