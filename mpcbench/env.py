@@ -129,13 +129,13 @@ class ModularProductionEnv(gym.Env):
         self.observation_space = spaces.Box(0.0, np.array(high, dtype=np.float32), dtype=np.float32)
         self.action_space = spaces.Discrete(n_loc)
         self.cell = Cell(sc)
-        self._zeros = [0] * n_loc
         self._steps = 0
         self._mask_arr = np.zeros(n_loc, dtype=np.int8)
-        self._obs_cache: dict[tuple, np.ndarray] = {}
+        self._obs_cache: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # observation -> (obs, mask) arrays
+        self._onehot = [[int(i == j) for j in range(n_loc)] for i in range(n_loc)]
+        self._options = extra_features or machine_up
         self._n_obs = len(high)
         self._observe = self._observe_memo if self._n_obs <= 64 else self._observe_fill
-        self._mask_cache: dict[tuple, np.ndarray] = {}
 
     # -- observation -----------------------------------------------------------
     def _values(self) -> list:
@@ -144,18 +144,18 @@ class ModularProductionEnv(gym.Env):
         vals = [cell.source_free]
         for m in cell.machines:
             vals += (len(m.ib), m.slot is not None, len(m.ob))
+        onehot = self._onehot
         for agv in cell.agvs:
-            oh = self._zeros.copy()
-            oh[agv.loc] = 1
             vals.append(agv.load is not None)
-            vals += oh
+            vals += onehot[agv.loc]
         vals += cell.mask
         if self.n_agv > 1:
             req = [0] * self.n_agv
             if cell.requesting is not None:
                 req[cell.requesting] = 1
             vals += req
-        vals += self._option_values()
+        if self._options:
+            vals += self._option_values()
         return vals
 
     def _option_values(self) -> list:
@@ -174,12 +174,13 @@ class ModularProductionEnv(gym.Env):
         a cached array is cheaper than building one."""
         vals = self._values()
         key = tuple(vals)
-        obs = self._obs_cache.get(key)
-        if obs is None:
+        hit = self._obs_cache.get(key)
+        if hit is None:
             if len(self._obs_cache) >= _CACHE_MAX:
                 self._obs_cache.clear()
-            obs = self._obs_cache[key] = np.array(vals, dtype=np.float32)
-        return obs.copy()
+            hit = self._obs_cache[key] = (np.array(vals, dtype=np.float32), np.array(vals[self._mask_slice], np.int8))
+        self._mask_arr = hit[1].copy()
+        return hit[0].copy()
 
     def _observe_fill(self) -> np.ndarray:
         """Large cells: fill a zero array block by block (the one-hots by index)."""
@@ -200,19 +201,15 @@ class ModularProductionEnv(gym.Env):
             ones.append(self._mask_slice.stop + cell.requesting)
         obs[ones] = 1.0
         obs[self._mask_slice] = cell.mask
-        opts = self._option_values()
-        if opts:
+        if self._options:
+            opts = self._option_values()
             obs[len(obs) - len(opts) :] = opts
+        self._mask_arr = np.array(cell.mask, dtype=np.int8)
         return obs
 
     def _info(self, elapsed: int, valid: bool) -> dict[str, Any]:
         cell = self.cell
-        key = tuple(cell.mask)
-        mask = self._mask_cache.get(key)
-        if mask is None:
-            mask = self._mask_cache[key] = np.array(key, dtype=np.int8)
-        mask = mask.copy()
-        self._mask_arr = mask
+        mask = self._mask_arr  # made by the observation just before
         return {
             "time": cell.time,
             "elapsed": elapsed,
@@ -237,7 +234,7 @@ class ModularProductionEnv(gym.Env):
             raise RuntimeError("the cell is deadlocked (the episode terminated): call reset()")
         a = int(action)
         if 0 <= a < self.n_loc and cell.mask[a]:
-            elapsed, dropped = cell.step(a)
+            elapsed, dropped = cell.advance(a)  # validity checked just above
             reward = self.r_bonus * dropped - elapsed
             valid = True
         else:

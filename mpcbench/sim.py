@@ -368,8 +368,12 @@ class Cell:
             raise InvalidActionError("the cell is deadlocked: no AGV is asking")
         if not (0 <= action < self.n_loc) or not self.mask[action]:
             raise InvalidActionError(f"action {action} is not valid for AGV {a} (mask {self.mask})")
+        return self.advance(action)
+
+    def advance(self, action: int) -> tuple[int, int]:
+        """:meth:`step` without the validity check, for a caller that has just read ``mask``."""
         t0, f0 = self.time, self.finished
-        self._depart(a, action)
+        self._depart(self.requesting, action)
         self._next_request()
         return self.time - t0, self.finished - f0
 
