@@ -7,7 +7,8 @@ Agents (``--agents``, comma-separated):
 * ``ppo-paper``: the paper's agent (mpcbench.agents.ppo_paper, Table 3, the convergence criterion on; after it
   stops, its later evaluations repeat the last one: the policy no longer changes);
 * ``ppo-paper-reset``: the paper's agent with resets to the empty cell every 500 steps;
-* ``AGENT[key=value;key=value]``: any of the above with ``Config`` fields changed (``ppo[gamma=0.999]``);
+* ``AGENT[key=value;key=value]``: any of the above with ``Config`` fields changed (``ppo[gamma=0.999]``,
+  ``ppo[extra_features=true;hidden=128x128]``; the number of updates follows ``n_envs`` x ``rollout``);
 * ``maskable``: sb3-contrib's MaskablePPO with default settings on the same environment.
 
 Every run evaluates the greedy policy from the empty cell (SPEC section 4, ``mpcbench.bench.evaluate``) every
@@ -83,11 +84,11 @@ def run_one(agent: str, scenario: str, seed: int, actions: int, eval_every: int)
         for item in extra.rstrip("]").split(";"):
             if item:
                 key, _, val = item.partition("=")
-                kw[key] = float(val) if any(c in val for c in ".eE") else int(val)
+                kw[key] = parse_value(val)
         if kind == "ppo":
             from mpcbench.agents.ppo import Config
 
-            per_update = Config().n_envs * Config().rollout
+            per_update = kw.get("n_envs", Config().n_envs) * kw.get("rollout", Config().rollout)
             kw["episodes"] = actions // per_update
             if base == "ppo-noreset":
                 kw["reset_every"] = 0
@@ -119,6 +120,18 @@ def run_one(agent: str, scenario: str, seed: int, actions: int, eval_every: int)
            "cpu_s": round(cpu, 2), "wall_s": round(time.perf_counter() - t0, 1), "actions": actions,
            "converged_at": converged_at}  # fmt: skip
     return rows, run
+
+
+def parse_value(val: str) -> Any:
+    """A ``key=value`` value: true/false, none, ``64x64`` (a tuple, for ``hidden``), an int or a float."""
+    low = val.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    if low == "none":
+        return None
+    if "x" in low:
+        return tuple(int(v) for v in low.split("x"))
+    return float(val) if any(c in val for c in ".eE") else int(val)
 
 
 def run_maskable(

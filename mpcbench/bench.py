@@ -209,7 +209,8 @@ def evaluate(
         seed_list = list(range(seeds))
     else:
         seed_list = list(seeds)
-    env = ModularProductionEnv(sc, **(env_kwargs or {}))
+    # a controller may declare the observation options it was trained with (a PPO checkpoint's env_kwargs)
+    env = ModularProductionEnv(sc, **{**(getattr(controller, "env_kwargs", None) or {}), **(env_kwargs or {})})
     t0 = _time.perf_counter()
     runs = tuple(run_once(controller, env, s, warmup_s, horizon_s, max_invalid, trace) for s in seed_list)
     wall = _time.perf_counter() - t0

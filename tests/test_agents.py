@@ -118,6 +118,35 @@ def test_checkpoint_round_trip_gives_identical_actions(which, paper_run, ppo_run
         load_agent(out / "checkpoint.pt", SET1, kind="ppo" if kind == "ppo-paper" else "ppo-paper")
 
 
+def test_ppo_extra_features_checkpoint_is_self_describing(tmp_path):
+    """A checkpoint trained on the extra-features observation is evaluated on that observation."""
+    from mpcbench.agents.ppo import Agent, Config
+    from mpcbench.env import ModularProductionEnv
+
+    kw = {"episodes": 3, "n_envs": 2, "rollout": 100, "eval_every": 0, "extra_features": True, "gamma_per_s": 0.999}
+    res = train("ppo", SET1, seed=0, out=tmp_path, progress=False, **kw)
+    ck = load_checkpoint(res.checkpoint)
+    env = ModularProductionEnv(SET1, extra_features=True)
+    assert ck["env_kwargs"] == {"extra_features": True}
+    n_paper = ModularProductionEnv(SET1).observation_space.shape[0]
+    assert ck["scenario"]["n_obs"] == env.observation_space.shape[0] > n_paper
+    net = Agent(ck["scenario"]["n_obs"], ck["scenario"]["n_actions"], Config().hidden)
+    net.load_state_dict(ck["state_dict"])
+    scale = torch.from_numpy(ck["obs_scale"])
+    ctrl = make_controller(f"ppo:{res.checkpoint}", resolve_scenario(SET1))
+    assert ctrl.env_kwargs == {"extra_features": True}
+    obs, info = env.reset(seed=0)
+    for _ in range(200):
+        a = ctrl.act(obs, info)
+        with torch.no_grad():
+            lg = net.actor(torch.from_numpy(obs)[None] * scale)[0].numpy()
+        assert a == int(np.argmax(np.where(info["action_mask"] > 0, lg, -np.inf)))
+        obs, _, term, _, info = env.step(a)
+        if term:
+            obs, info = env.reset()
+    assert evaluate(ctrl, SET1).pph == res.pph  # evaluate() builds the extra-features env from the controller
+
+
 @pytest.mark.parametrize("kind", ["ppo-paper", "ppo"])
 def test_same_seed_same_weights_and_resume_is_exact(kind, tmp_path):
     kw = {"episodes": 4, "eval_every": 0, "checkpoint_every": 0, "n_envs": 2, "rollout": 50}

@@ -61,10 +61,13 @@ def load_agent(
     """A controller from a checkpoint (a file, or a training directory holding ``checkpoint.pt``).
 
     ``kind``, when given, must match the checkpoint's. Greedy by default (the most probable valid action);
-    ``greedy=False`` samples from the policy over the valid actions.
+    ``greedy=False`` samples from the policy over the valid actions. A checkpoint trained with observation
+    options (``env_kwargs``, e.g. ``extra_features``) gives a controller whose ``env_kwargs`` carry them, and
+    :func:`mpcbench.bench.evaluate` builds its environment with them.
     """
     ck = load_checkpoint(path)
     if kind is not None and ck["kind"] != kind:
         raise ValueError(f"{path}: a {ck['kind']!r} checkpoint, not {kind!r}")
     policy = policy_from_checkpoint(ck, scenario)
-    return PolicyController(policy, greedy=greedy, name=f"{ck['kind']}:{path}", **kwargs)
+    env_kwargs = ck.get("env_kwargs", {})
+    return PolicyController(policy, greedy=greedy, name=f"{ck['kind']}:{path}", env_kwargs=env_kwargs, **kwargs)

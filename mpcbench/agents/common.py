@@ -9,7 +9,8 @@ Checkpoint (one ``torch.save`` file, written atomically: temp file + ``os.replac
     {"format": 1, "kind": "ppo" | "ppo-paper", "config": {...}, "policy": [W1, b1, W2, b2, ...] (numpy),
      "activation": "relu" | "tanh", "obs_scale": numpy | None, "state_dict": {...}, "optimizer": {...},
      "scenario": {"name", "hash", "n_obs", "n_actions"}, "versions": {...}, "progress": {...},
-     "rng": {...}, "envs": bytes | None}
+     "rng": {...}, "envs": bytes | None, "env_kwargs": {...} (optional: observation options, e.g.
+     {"extra_features": True}; the evaluation env is built with them)}
 
 ``policy`` is all the controller needs (numpy only, no torch at play time); ``state_dict``, ``optimizer``,
 ``rng`` and ``envs`` (the pickled environments, in their last state) make a resumed run continue exactly
@@ -93,8 +94,17 @@ class PolicyController:
     (invalid actions possible, as the paper's agent plays while it learns).
     """
 
-    def __init__(self, policy: NumpyPolicy, greedy: bool = True, masked: bool = True, name: str = "ppo"):
+    def __init__(
+        self,
+        policy: NumpyPolicy,
+        greedy: bool = True,
+        masked: bool = True,
+        name: str = "ppo",
+        env_kwargs: dict[str, Any] | None = None,
+    ):
         self.policy = policy
+        # the observation options the policy was trained with (e.g. extra_features): evaluate() builds its env so
+        self.env_kwargs = dict(env_kwargs or {})
         self.greedy = greedy
         self.masked = masked
         self.name = name
@@ -114,11 +124,11 @@ class PolicyController:
         return int(sample_gumbel(logits[None, :], self.rng)[0])
 
 
-def greedy_pph(policy: NumpyPolicy, scenario: Scenario) -> float:
+def greedy_pph(policy: NumpyPolicy, scenario: Scenario, env_kwargs: dict[str, Any] | None = None) -> float:
     """PPH of the greedy policy from the empty cell (SPEC section 4, via :func:`mpcbench.bench.evaluate`)."""
     from ..bench import evaluate
 
-    return float(evaluate(PolicyController(policy, greedy=True), scenario).pph)
+    return float(evaluate(PolicyController(policy, greedy=True, env_kwargs=env_kwargs), scenario).pph)
 
 
 # -- the environments: a plain in-process loop over n ModularProductionEnv ------------------------------------------
@@ -132,8 +142,18 @@ class VecEnv:
     so that an actor-critic can bootstrap through truncations.
     """
 
-    def __init__(self, scenario: Scenario, n: int, seed: int, r_bonus: float, r_punish: float, reset_every: int = 0):
-        self.envs = [ModularProductionEnv(scenario, r_bonus=r_bonus, r_punish=r_punish) for _ in range(n)]
+    def __init__(
+        self,
+        scenario: Scenario,
+        n: int,
+        seed: int,
+        r_bonus: float,
+        r_punish: float,
+        reset_every: int = 0,
+        env_kwargs: dict[str, Any] | None = None,
+    ):
+        kw = env_kwargs or {}
+        self.envs = [ModularProductionEnv(scenario, r_bonus=r_bonus, r_punish=r_punish, **kw) for _ in range(n)]
         self.n = n
         self.reset_every = reset_every
         obs = []
@@ -144,6 +164,7 @@ class VecEnv:
             masks.append(info["action_mask"])
         self.obs = np.stack(obs)
         self.masks = np.stack(masks)
+        self.elapsed = np.zeros(n, dtype=np.float64)  # simulated seconds of each environment's last step
         # staggered counters: env i first restarts after (1 + i / n) * reset_every steps
         self.since_reset = [-(i * reset_every) // n for i in range(n)]
 
@@ -160,6 +181,7 @@ class VecEnv:
             before = env.cell.finished
             o, r, terminated, _, info = env.step(int(actions[i]))
             rewards[i] = r
+            self.elapsed[i] = info["elapsed"]
             valid[i] = info["valid"]
             drops[i] = env.cell.finished - before
             self.since_reset[i] += 1
@@ -181,6 +203,7 @@ class VecEnv:
     def restore(self, blob: bytes) -> None:
         self.envs, self.obs, self.masks, self.since_reset = pickle.loads(blob)
         self.n = len(self.envs)
+        self.elapsed = np.zeros(self.n, dtype=np.float64)
 
 
 # -- checkpoints ------------------------------------------------------------------------------------------------------

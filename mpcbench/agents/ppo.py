@@ -16,6 +16,12 @@ Every detail is here, top to bottom:
   ``gamma * V(final obs)`` and GAE stops there; a deadlocked cell is a *termination* whose value is
   ``deadlock_value`` (default: an invalid action forever, ``r_punish / (1 - gamma)``), because with the
   paper's negative rewards a value of 0 would make deadlocks look attractive.
+* Options for the harder few-WPC cells (off by default; docs/agents-ppo.md, "Harder cells"):
+  ``extra_features`` builds every environment (training and evaluation) with the env's timing observation
+  (per machine the remaining processing seconds, per AGV the carried product's next operation); the checkpoint
+  records it (``env_kwargs``), so ``load_agent`` and ``mpcbench.bench.evaluate`` rebuild the same observation.
+  ``gamma_per_s`` discounts a step by ``gamma_per_s ** elapsed`` (its simulated seconds, semi-MDP) instead of
+  ``gamma`` per action, so that the return ranks policies by products per hour rather than per action.
 * GAE(lambda), advantage normalisation per minibatch, clipped surrogate, clipped value loss, entropy bonus,
   global grad-norm clipping, linear learning-rate annealing, approx-KL and clip fraction logged.
 """
@@ -61,6 +67,7 @@ class Config:
     lr: float = 1e-3  # Adam step size at the start
     anneal_lr: bool = True  # decay the step size linearly to 0 over the updates
     gamma: float = 0.99  # discount per action
+    gamma_per_s: float | None = None  # semi-MDP: discount a step by gamma_per_s ** (its simulated seconds); None: gamma
     gae_lambda: float = 0.95  # GAE lambda
     clip: float = 0.2  # surrogate clipping epsilon
     clip_vloss: bool = True  # clip the value loss around the old values (same epsilon, in scaled units)
@@ -74,6 +81,7 @@ class Config:
     r_bonus: float = 30.0  # reward for each product dropped at the sink
     r_punish: float = -100.0  # reward of an invalid action (never sampled here: masked)
     deadlock_value: float | None = None  # value of a deadlocked cell, raw reward units; None: r_punish/(1-gamma)
+    extra_features: bool = False  # observation + per machine remaining processing s, per AGV next op (env option)
     reset_every: int = 500  # restart each env from the empty cell every this many of its steps (0: never)
     eval_every: int = 20000  # greedy PPH from the empty cell every this many actions (0: only at the end)
     checkpoint_every: int = 20  # write the checkpoint every this many updates (and at the end)
@@ -136,8 +144,9 @@ def train(
 
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    envs = VecEnv(sc, cfg.n_envs, seed, cfg.r_bonus, cfg.r_punish, cfg.reset_every)
-    probe = ModularProductionEnv(sc)
+    env_kwargs: dict[str, Any] = {"extra_features": True} if cfg.extra_features else {}
+    envs = VecEnv(sc, cfg.n_envs, seed, cfg.r_bonus, cfg.r_punish, cfg.reset_every, env_kwargs)
+    probe = ModularProductionEnv(sc, **env_kwargs)
     n_obs, n_act = probe.observation_space.shape[0], int(probe.action_space.n)
     obs_scale = (1.0 / np.maximum(probe.observation_space.high, 1.0)).astype(np.float32)
     t_scale = torch.from_numpy(obs_scale)
@@ -177,6 +186,7 @@ def train(
             "state_dict": agent.state_dict(),
             "optimizer": optimizer.state_dict(),
             "scenario": scenario_info(sc, n_obs, n_act),
+            "env_kwargs": env_kwargs,
             "rng": {"numpy": rng.bit_generator.state, "torch": torch.get_rng_state()},
             "envs": envs.state(),
             "progress": {"seed": seed, "episode": update, "actions": actions, "evals": evals,
@@ -193,6 +203,7 @@ def train(
     act_buf = np.zeros((T, N), dtype=np.int64)
     rew_buf = np.zeros((T, N), dtype=np.float64)
     done_buf = np.zeros((T, N), dtype=np.float64)
+    disc_buf = np.full((T, N), cfg.gamma, dtype=np.float64)  # discount of each step (per action or per second)
     invalid_rate = 0.0
     while update < cfg.episodes:
         update += 1
@@ -213,7 +224,9 @@ def train(
             r, term, valid, final, drops = envs.step(a)
             act_buf[t], rew_buf[t] = a, r * cfg.reward_scale
             done_buf[t] = term
-            rew_buf[t] += term * (cfg.gamma * deadlock_value * cfg.reward_scale)  # terminal: a known value
+            if cfg.gamma_per_s is not None:
+                disc_buf[t] = cfg.gamma_per_s**envs.elapsed
+            rew_buf[t] += term * (disc_buf[t] * deadlock_value * cfg.reward_scale)  # terminal: a known value
             for i, fo in enumerate(final):
                 if fo is not None:
                     truncations.append((t, i, fo))
@@ -235,14 +248,14 @@ def train(
                 fo = torch.from_numpy(np.stack([f for _, _, f in truncations])) * t_scale
                 v_final = agent.value(fo).numpy()
                 for (t, i, _), v in zip(truncations, v_final, strict=True):
-                    rew_buf[t, i] += cfg.gamma * float(v)  # truncation is not termination: bootstrap
+                    rew_buf[t, i] += disc_buf[t, i] * float(v)  # truncation is not termination: bootstrap
         advantages = np.zeros((T, N), dtype=np.float64)
         last_gae = np.zeros(N, dtype=np.float64)
         for t in range(T - 1, -1, -1):
             next_value = last_value if t == T - 1 else values[t + 1]
             nonterminal = 1.0 - done_buf[t]
-            delta = rew_buf[t] + cfg.gamma * next_value * nonterminal - values[t]
-            last_gae = delta + cfg.gamma * cfg.gae_lambda * nonterminal * last_gae
+            delta = rew_buf[t] + disc_buf[t] * next_value * nonterminal - values[t]
+            last_gae = delta + disc_buf[t] * cfg.gae_lambda * nonterminal * last_gae
             advantages[t] = last_gae
         returns = advantages + values
         b_adv = torch.from_numpy(advantages.reshape(-1).astype(np.float32))
@@ -299,7 +312,7 @@ def train(
                    "deadlocks": int(deadlocks.sum())})  # fmt: skip
         if cfg.eval_every and actions // cfg.eval_every > (actions - batch) // cfg.eval_every:
             t0, c0 = time.perf_counter(), time.process_time()
-            evals.append((actions, greedy_pph(actor, sc), c0 - c_start - eval_cpu))
+            evals.append((actions, greedy_pph(actor, sc, env_kwargs), c0 - c_start - eval_cpu))
             log.evaluation(actions, update, evals[-1][1], evals[-1][2])
             eval_s += time.perf_counter() - t0
             eval_cpu += time.process_time() - c0
@@ -308,7 +321,7 @@ def train(
             checkpoint()
 
     t0, c0 = time.perf_counter(), time.process_time()
-    final_pph = evals[-1][1] if evals and evals[-1][0] == actions else greedy_pph(actor, sc)
+    final_pph = evals[-1][1] if evals and evals[-1][0] == actions else greedy_pph(actor, sc, env_kwargs)
     if not evals or evals[-1][0] != actions:
         evals.append((actions, final_pph, c0 - c_start - eval_cpu))
         log.evaluation(actions, update, final_pph, evals[-1][2])
