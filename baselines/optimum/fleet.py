@@ -38,7 +38,7 @@ from ortools.sat.python import cp_model
 from mpcbench.scenario import Scenario
 from mpcbench.sim import Cell
 
-from .model import Move, _ib, _ob, build_moves, concrete_moves
+from .model import Move, _ib, _ob, build_moves, concrete_moves, machine_choice
 
 __all__ = ["FleetModel", "FleetSchedule", "RouteController", "RouteRate", "route_rate"]
 
@@ -74,14 +74,7 @@ class FleetModel:
         T = self.T = m.NewIntVar(t_lb, t_ub, "T")
 
         # machine choice per op
-        self.choice: list[dict[int, Any]] = []
-        for oi, o in enumerate(ops):
-            if len(o.alts) == 1:
-                self.choice.append({o.alts[0]: True})
-            else:
-                lits = {q: m.NewBoolVar(f"c{oi}_{q}") for q in o.alts}
-                m.AddExactlyOne(lits.values())
-                self.choice.append(lits)
+        self.choice = machine_choice(m, ops)
 
         def lits(*cs) -> list[Any] | None:
             out = []

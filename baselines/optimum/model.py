@@ -185,6 +185,19 @@ def build_moves(sc: Scenario, k: int) -> tuple[list[Move], list[Op]]:
     return moves, ops
 
 
+def machine_choice(m: cp_model.CpModel, ops: list[Op]) -> list[dict[int, cp_model.IntVar | bool]]:
+    """Per operation, machine -> "runs there": ``True`` when it has one machine, else exactly one of its literals."""
+    choice: list[dict[int, cp_model.IntVar | bool]] = []
+    for oi, o in enumerate(ops):
+        if len(o.alts) == 1:
+            choice.append({o.alts[0]: True})
+        else:
+            lits = {q: m.NewBoolVar(f"c{oi}_{q}") for q in o.alts}
+            m.AddExactlyOne(lits.values())
+            choice.append(lits)
+    return choice
+
+
 def concrete_moves(sc: Scenario, moves: list[Move], machine_of_op: list[int]) -> list[Move]:
     """The moves with each op on its chosen machine (``machine_of_op[op index]``)."""
     out = []
@@ -234,15 +247,7 @@ class CyclicModel:
         lo = -(max(buf.values()) + 3) * t_ub
 
         # -- machine choice per op: True (only one machine) or a literal ---------------------------------
-        self.choice: list[dict[int, cp_model.IntVar | bool]] = []
-        for oi, o in enumerate(ops):
-            if len(o.alts) == 1:
-                self.choice.append({o.alts[0]: True})
-            else:
-                lits = {q: m.NewBoolVar(f"c{oi}_{q}") for q in o.alts}
-                m.AddExactlyOne(lits.values())
-                self.choice.append(lits)
-        choice = self.choice
+        self.choice = choice = machine_choice(m, ops)
 
         def on(oi: int | None, q: int):
             """Op ``oi`` runs on ``q``: True, False or a literal."""
