@@ -8,7 +8,7 @@ products per period (``3600 K / T``), not a windowed count.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
 from typing import Any
@@ -16,7 +16,7 @@ from typing import Any
 from .scenario import Scenario, resolve_scenario
 from .sim import Cell
 
-__all__ = ["CycleRate", "SequenceController", "SequenceError", "cycle_rate", "parse_actions"]
+__all__ = ["CycleRate", "SequenceController", "SequenceError", "cycle_rate", "parse_actions", "policy_rate"]
 
 
 class SequenceError(ValueError):
@@ -86,6 +86,26 @@ def cycle_rate(
             cell.step(a)
             step += 1
     raise RuntimeError(f"no repeating state within {max_repetitions} repetitions of the cycle")
+
+
+def policy_rate(scenario: Scenario | str, choose: Callable[[Cell], int], max_steps: int = 200_000) -> Fraction:
+    """Exact long-run rate (products per second) of a policy whose action depends on the cell state only.
+
+    Such a play is deterministic and eventually periodic: the rate is products over
+    seconds between two visits of the first repeated decision state; 0 after a deadlock.
+    """
+    cell = Cell(resolve_scenario(scenario))
+    seen: dict[Any, tuple[int, int]] = {}
+    for _ in range(max_steps):
+        if cell.deadlock:
+            return Fraction(0)
+        key = cell.state_key()
+        if key in seen:
+            t0, f0 = seen[key]
+            return Fraction(cell.finished - f0, cell.time - t0)
+        seen[key] = (cell.time, cell.finished)
+        cell.step(choose(cell))
+    raise RuntimeError(f"no repeating state within {max_steps} steps")
 
 
 class SequenceController:

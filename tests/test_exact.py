@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from baselines.optimum.exact import build_graph, exact_optimum, max_cycle_ratio
-from mpcbench.replay import cycle_rate
+from mpcbench.replay import cycle_rate, policy_rate
 from mpcbench.scenario import Breakdowns, Dynamics, parse_scenario, resolve_scenario
 from mpcbench.sim import Cell
 
@@ -147,27 +147,17 @@ def random_cell(seed: int):
     return parse_scenario(d)
 
 
-def stationary_play_rate(sc, rng: random.Random, max_steps: int = 200_000) -> Fraction:
-    """Steady rate of a random stationary policy (one random valid action per state, kept forever).
-
-    The play is deterministic and eventually periodic, so its long-run rate is exact:
-    products / seconds between two visits of the first repeated state (0 after a deadlock).
-    """
-    cell = Cell(sc)
+def stationary_play_rate(sc, rng: random.Random) -> Fraction:
+    """Steady rate of a random stationary policy (one random valid action per state, kept forever)."""
     choice: dict = {}
-    seen: dict = {}
-    for _ in range(max_steps):
-        if cell.deadlock:
-            return Fraction(0)
+
+    def choose(cell: Cell) -> int:
         key = cell.state_key()
-        if key in seen:
-            t0, f0 = seen[key]
-            return Fraction(cell.finished - f0, cell.time - t0)
-        seen[key] = (cell.time, cell.finished)
         if key not in choice:
             choice[key] = rng.choice([a for a, v in enumerate(cell.mask) if v])
-        cell.step(choice[key])
-    raise AssertionError("the stationary play did not repeat a state")
+        return choice[key]
+
+    return policy_rate(sc, choose)
 
 
 def random_walk_rate(sc, rng: random.Random, steps: int = 3000) -> tuple[int, int]:

@@ -11,7 +11,7 @@ import pytest
 
 from baselines.optimum import CyclicOptimumController, OptimumResult, RouteController, route_rate, solve
 from baselines.optimum.solve import parse_routes
-from mpcbench.replay import cycle_rate, parse_actions
+from mpcbench.replay import cycle_rate, parse_actions, policy_rate
 from mpcbench.scenario import Machine, Operation, Product, Scenario, bundled_names, resolve_scenario
 from mpcbench.sim import Cell
 
@@ -172,25 +172,18 @@ def test_alternatives_agree_with_exact(seed: int, k_max: int, tmp_path) -> None:
 
 
 # -- several AGVs ------------------------------------------------------------------------------------
-def _rule_rate(sc: Scenario, rule: str, max_steps: int = 100_000) -> Fraction:
+def _rule_rate(sc: Scenario, rule: str) -> Fraction:
     """Exact steady rate of a deterministic, state-free rule (cell state repetition)."""
     from mpcbench.controllers import make_controller
 
     ctrl = make_controller(rule, sc)
     ctrl.reset(0)
-    cell = Cell(sc)
-    seen: dict = {}
-    for _ in range(max_steps):
-        if cell.deadlock:
-            return Fraction(0)
-        key = cell.state_key()
-        if key in seen:
-            t0, f0 = seen[key]
-            return Fraction(cell.finished - f0, cell.time - t0)
-        seen[key] = (cell.time, cell.finished)
+
+    def choose(cell: Cell) -> int:
         info = {"action_mask": cell.mask, "view": cell.view, "requesting_agv": cell.requesting, "time": cell.time}
-        cell.step(ctrl.act(None, info))
-    raise AssertionError("no repetition")
+        return ctrl.act(None, info)
+
+    return policy_rate(sc, choose)
 
 
 TWO_AGV = ["line-4m-2agv", "paper-set-1-2agv"]
