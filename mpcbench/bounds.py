@@ -53,6 +53,7 @@ WPC it is not tight (paper set 1 with ``n_wpc = 1``: 29.27 here, the optimum 25)
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -61,9 +62,10 @@ from scipy.optimize import linear_sum_assignment, linprog
 
 from .scenario import Scenario
 
-__all__ = ["Bounds", "simple_bounds"]
+__all__ = ["Bounds", "availability", "availability_bounds", "expected_op_time", "simple_bounds"]
 
 _LP_SHRINK = 1e-9  # relative safety margin on LP optima (lower bounds on time)
+OpTimes = Callable[[int, int], float]  # (product type, operation index) -> seconds
 
 
 @dataclass(frozen=True)
@@ -101,22 +103,32 @@ def _per_hour(numerator: int, seconds: float) -> float:
 
 
 # -- bottleneck machine ------------------------------------------------------------
-def machine_cycle_load(sc: Scenario) -> float:
-    """``W*``: the least possible largest machine load (s) of one release cycle."""
-    ops = [op for pidx in sc.release_sequence for op in sc.products[pidx].ops]
+def machine_cycle_load(sc: Scenario, times: OpTimes | None = None, capacity: Sequence[float] | None = None) -> float:
+    """``W*``: the least possible largest machine load (s) of one release cycle.
+
+    ``times(pidx, i)`` replaces the time of operation ``i`` of product type ``pidx`` (the expected time
+    under noise) and ``capacity[k]`` divides machine ``k``'s load (its availability); both default to
+    the scenario's own times and full capacity.
+    """
+    ops = [
+        (op.machines, float(op.time if times is None else times(pidx, i)))
+        for pidx in sc.release_sequence
+        for i, op in enumerate(sc.products[pidx].ops)
+    ]
+    cap = [1.0] * sc.n_machines if capacity is None else [float(c) for c in capacity]
     if not _has_alternatives(sc):
-        loads = [0] * sc.n_machines
-        for op in ops:
-            loads[op.machines[0]] += op.time
+        loads = [0.0] * sc.n_machines
+        for machines, t in ops:
+            loads[machines[0]] += t / cap[machines[0]]
         return float(max(loads))
     # LP: variables x[op, alt] (fraction of op on that alternative) and w; minimise w.
-    var = [(i, k) for i, op in enumerate(ops) for k in op.machines]
+    var = [(i, k) for i, (machines, _) in enumerate(ops) for k in machines]
     nv = len(var) + 1
     c = np.zeros(nv)
     c[-1] = 1.0
     a_ub = np.zeros((sc.n_machines, nv))
     for j, (i, k) in enumerate(var):
-        a_ub[k, j] = ops[i].time
+        a_ub[k, j] = ops[i][1] / cap[k]
     a_ub[:, -1] = -1.0
     a_eq = np.zeros((len(ops), nv))
     for j, (i, _) in enumerate(var):
@@ -228,14 +240,16 @@ def _agv_lp(sc: Scenario) -> float:
 
 
 # -- WPC cycle ---------------------------------------------------------------------
-def min_sojourn(sc: Scenario, pidx: int) -> int:
-    """Least seconds from a product's pickup at the source to its drop at the sink (no waiting)."""
+def min_sojourn(sc: Scenario, pidx: int, times: OpTimes | None = None) -> float:
+    """Least seconds from a product's pickup at the source to its drop at the sink (no waiting);
+    ``times`` as in :func:`machine_cycle_load`."""
     hand = sc.load_time + sc.unload_time
-    best: dict[int, int] = {0: 0}  # pickup location -> least time to be there, loaded
-    for op in sc.products[pidx].ops:
-        nxt: dict[int, int] = {}
+    best: dict[int, float] = {0: 0}  # pickup location -> least time to be there, loaded
+    for i, op in enumerate(sc.products[pidx].ops):
+        t_op = op.time if times is None else times(pidx, i)
+        nxt: dict[int, float] = {}
         for k in op.machines:
-            t = min(v + hand + sc.travel[loc][_ib(k)] for loc, v in best.items()) + op.time
+            t = min(v + hand + sc.travel[loc][_ib(k)] for loc, v in best.items()) + t_op
             nxt[_ob(k)] = min(nxt.get(_ob(k), t), t)
         best = nxt
     return min(v + hand + sc.travel[loc][sc.sink] for loc, v in best.items())
@@ -250,3 +264,75 @@ def simple_bounds(scenario: Scenario) -> Bounds:
     agv = _per_hour(sc.n_agv * n, agv_cycle_time(sc))
     wpc = _per_hour(sc.n_wpc * n, sum(min_sojourn(sc, p) for p in sc.release_sequence))
     return Bounds(machine=machine, agv=agv, wpc=wpc)
+
+
+# -- stochastic scenarios: the availability-adjusted bounds ------------------------------
+def _expected_draw(mean: float, distribution: str) -> float:
+    """E[max(1, round(X))] for the simulator's draw of an up or down time with this mean (s)."""
+    if distribution == "fixed":
+        return float(max(1, int(round(mean))))
+    # X ~ Exp(mean): round(X) = k on [k - 1/2, k + 1/2), so E[round X] = sum_k P(X >= k - 1/2); max(1, .) adds P(X < 1/2)
+    q = math.exp(-0.5 / mean)
+    return (1.0 - q) + q / (1.0 - math.exp(-1.0 / mean))
+
+
+def availability(scenario: Scenario) -> list[float]:
+    """Long-run fraction of time each machine is up: ``E[up] / (E[up] + E[down])`` (alternating renewal).
+
+    Up and down times are the simulator's draws (whole seconds, at least 1), so the expectations are
+    those of the rounded draws, not ``MTBF`` and ``MTTR`` themselves. 1 for a machine without breakdowns.
+    """
+    bd = None if scenario.dynamics is None else scenario.dynamics.breakdowns
+    out = [1.0] * scenario.n_machines
+    if bd is None:
+        return out
+    up, down = _expected_draw(bd.mtbf, bd.distribution), _expected_draw(bd.mttr, bd.distribution)
+    for k in bd.machines or range(scenario.n_machines):
+        out[k] = up / (up + down)
+    return out
+
+
+def expected_op_time(seconds: int, cv: float) -> float:
+    """E[max(0, round(seconds * X))], X lognormal with mean 1 and coefficient of variation ``cv`` (the
+    simulator's processing-time noise); ``seconds`` itself when ``cv`` is 0."""
+    if cv <= 0 or seconds == 0:
+        return float(seconds)
+    from scipy.stats import lognorm
+
+    sigma = math.sqrt(math.log1p(cv * cv))
+    dist = lognorm(s=sigma, scale=seconds * math.exp(-0.5 * sigma * sigma))
+    # E[round(Y)] = sum_{k >= 1} P(Y >= k - 1/2), Y = seconds * X; the tail beyond 1e-15 is dropped
+    hi = int(dist.isf(1e-15)) + 2
+    return float(dist.sf(np.arange(1, hi + 1) - 0.5).sum())
+
+
+def availability_bounds(scenario: Scenario) -> Bounds:
+    """Upper bounds on the long-run expected PPH of a stochastic scenario, for every controller.
+
+    * ``machine``: machine ``k`` can only process while up, a long-run fraction ``A_k``
+      (:func:`availability`; a failure suspends the operation, which resumes with the time it had
+      left, so no work is lost or added), and one release cycle needs ``E[W_k]`` seconds of its work
+      (expected noisy times, :func:`expected_op_time`); hence ``r <= A_k / E[W_k]`` per cycle, the
+      split over alternatives chosen by the same LP as in :func:`simple_bounds`.
+    * ``agv``: travel is deterministic, so the deterministic AGV bound.
+    * ``wpc``: Little's law with the expected least sojourn (expected processing times; downtime can
+      only lengthen a sojourn, so it is left out).
+
+    On a deterministic scenario these are :func:`simple_bounds`.
+    """
+    sc = scenario
+    det = simple_bounds(sc)
+    if sc.deterministic:
+        return det
+    cv = sc.dynamics.processing_cv if sc.dynamics is not None else 0.0
+    cache: dict[tuple[int, int], float] = {}
+
+    def times(pidx: int, i: int) -> float:
+        if (pidx, i) not in cache:
+            cache[(pidx, i)] = expected_op_time(sc.products[pidx].ops[i].time, cv)
+        return cache[(pidx, i)]
+
+    n = len(sc.release_sequence)
+    machine = _per_hour(n, machine_cycle_load(sc, times, availability(sc)))
+    wpc = _per_hour(sc.n_wpc * n, sum(min_sojourn(sc, p, times) for p in sc.release_sequence))
+    return Bounds(machine=machine, agv=det.agv, wpc=wpc)

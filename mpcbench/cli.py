@@ -47,7 +47,7 @@ def _cmd_list(args: argparse.Namespace) -> int:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
-    from .bounds import simple_bounds
+    from .bounds import availability, availability_bounds, simple_bounds
 
     sc = resolve_scenario(args.scenario)
     b = simple_bounds(sc)
@@ -56,6 +56,8 @@ def _cmd_show(args: argparse.Namespace) -> int:
         d["locations"] = list(sc.locations)
         d["content_hash"] = sc.content_hash
         d["bounds"] = b.to_dict()
+        if not sc.deterministic:
+            d["availability_bounds"] = availability_bounds(sc).to_dict()
         _print_json(d)
         return 0
     locs = sc.locations
@@ -86,6 +88,15 @@ def _cmd_show(args: argparse.Namespace) -> int:
     print(f"  AGV workload       {b.agv:.2f}")
     print(f"  WPC cycle          {b.wpc:.2f}")
     print(f"  best               {b.best:.2f}")
+    if not sc.deterministic:
+        a = availability_bounds(sc)
+        up = ", ".join(f"{m.name} {100 * v:.2f}%" for m, v in zip(sc.machines, availability(sc), strict=True))
+        print("\navailability-adjusted upper bounds on the long-run expected PPH (stochastic scenario):")
+        print(f"  machine availability: {up}")
+        print(f"  bottleneck machine {a.machine:.2f}")
+        print(f"  AGV workload       {a.agv:.2f}")
+        print(f"  WPC cycle          {a.wpc:.2f}")
+        print(f"  best               {a.best:.2f}")
     return 0
 
 

@@ -180,7 +180,10 @@ def controller_table(data: StoreData) -> pd.DataFrame:
                     "kind": "learned" if kind == "train" else "rule",
                     "optimum_pph": _opt_value(opt),
                     "optimum_proven": None if not opt else bool(opt.get("proven")),
-                    **cell_stats(recs, _opt_value(opt)),
+                    "availability_bound_pph": _avail_bound(opt),
+                    # pct: of the optimum; on stochastic scenarios of the availability-adjusted bound
+                    "pct_of": "optimum" if _avail_bound(opt) is None else "availability bound",
+                    **cell_stats(recs, _avail_bound(opt) or _opt_value(opt)),
                 }
             )
     return pd.DataFrame(rows)
@@ -200,7 +203,19 @@ def _environment(i: dict[str, Any]) -> str:
     )
 
 
+def _avail_bound(o: dict[str, Any] | None) -> float | None:
+    """The availability-adjusted bound of a stochastic scenario's optimum row, if any."""
+    v = (o or {}).get("availability_bound_pph")
+    return None if v is None else float(v)
+
+
 def _optimal_text(o: dict[str, Any] | None) -> str:
+    ab = _avail_bound(o)
+    if ab is not None:  # stochastic: the deterministic twin's optimum and the availability bound, both labelled
+        det = (o or {}).get("deterministic") or {}
+        dv = det.get("pph")
+        dtxt = "det. —" if not dv else f"det. {float(dv):.4g}{'' if det.get('proven') else '*'}"
+        return f"{dtxt} · ≤ {ab:.4g} (avail.)"
     v = _opt_value(o)
     if v is None:
         ub = (o or {}).get("upper_bound_pph")
@@ -211,10 +226,13 @@ def _optimal_text(o: dict[str, Any] | None) -> str:
     return f"{v:.4g}* (≤ {float(ub):.4g})" if ub is not None else f"{v:.4g}*"
 
 
-def _cell_text(st: dict[str, Any], optimum: bool = True) -> str:
+def _cell_text(st: dict[str, Any], optimum: bool = True, of_bound: bool = False) -> str:
     s = f"{st['pph']:.1f} [{st['ci_lo']:.1f}, {st['ci_hi']:.1f}]"
     if optimum and st["pct"] is not None:
-        s += f" · {st['pct']:.1f}% · {st['within_1pct']}/{st['seeds']}"
+        if of_bound:
+            s += f" · {st['pct']:.1f}% of bound · {st['seeds']} seeds"
+        else:
+            s += f" · {st['pct']:.1f}% · {st['within_1pct']}/{st['seeds']}"
     if st["deadlocks"]:
         s += f" · {st['deadlocks']} DL"
     return s
@@ -246,6 +264,8 @@ def table4(data: StoreData) -> tuple[pd.DataFrame, pd.DataFrame]:
     for s in data.scenarios:
         i, o = data.info.get(s, {}), data.optimum.get(s)
         opt = _opt_value(o)
+        ab = _avail_bound(o)
+        ref = ab if ab is not None else opt  # % column: of the optimum, or of the availability bound
         t: dict[str, Any] = {
             "Set": s,
             "Environment": _environment(i),
@@ -261,6 +281,8 @@ def table4(data: StoreData) -> tuple[pd.DataFrame, pd.DataFrame]:
             "optimal_pph": opt,
             "optimal_proven": None if o is None else bool(o.get("proven")),
             "optimal_bound_pph": None if o is None else _r(o.get("upper_bound_pph")),
+            "deterministic_optimum_pph": _r(((o or {}).get("deterministic") or {}).get("pph")),
+            "availability_bound_pph": _r(ab),
         }
         lrec = data.runs.get((s, agent)) if agent else None
         lst = cell_stats(lrec, opt) if lrec else None
@@ -272,8 +294,8 @@ def table4(data: StoreData) -> tuple[pd.DataFrame, pd.DataFrame]:
         )
         for c in cols:
             recs = data.runs.get((s, c))
-            st = cell_stats(recs, opt) if recs else None
-            t[c] = "—" if st is None else _cell_text(st)
+            st = cell_stats(recs, ref) if recs else None
+            t[c] = "—" if st is None else _cell_text(st, of_bound=ab is not None)
             for k in ("pph", "ci_lo", "ci_hi", "pct", "within_1pct", "seeds", "deadlocks"):
                 n[f"{c}_{k}"] = None if st is None else st[k]
         text_rows.append(t)
@@ -285,7 +307,11 @@ LEGEND = (
     "Optimal PPH: the optimum of the cyclic CP-SAT model, replayed in the simulator; `*`: best known value, "
     "not proven optimal, with its upper bound. Controller columns: mean PPH over seeds [95% bootstrap interval] "
     "· % of the optimum · seeds within 1% of the optimum / seeds; `DL`: runs that deadlocked the cell. "
-    "Learned PPH: the greedy policy of the agent in the Agent column, mean over training seeds."
+    "Learned PPH: the greedy policy of the agent in the Agent column, mean over training seeds. "
+    "Stochastic scenarios (breakdowns, noise): `det.` is the optimum of the same cell without its dynamics "
+    "(a reference, not a bound), `≤ … (avail.)` the availability-adjusted upper bound on the long-run "
+    "expected PPH (machine availability and expected processing times, `mpcbench.bounds.availability_bounds`); "
+    "their controller columns give % of that bound."
 )
 
 

@@ -31,6 +31,7 @@ import importlib
 import importlib.metadata
 import inspect
 import json
+import math
 import os
 import platform
 import re
@@ -315,6 +316,8 @@ def _run_solve(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> dict[s
                 kw[name] = cfg[key]
         res = optimum.solve(sc, **kw)
     result = _optimum_dict(res)
+    if not sc.deterministic:
+        result.update(_stochastic_optimum(sc, optimum, job.mode, kw if job.mode != "cache" else {}))
     cycle, ramp = result.get("cycle"), result.get("ramp_up") or []
     if cycle:
         from .cycles import rotate_to_sink, trace_cycle
@@ -326,6 +329,32 @@ def _run_solve(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> dict[s
         except Exception as e:  # the figure is lost, not the optimum
             result["trace_error"] = f"{type(e).__name__}: {e}"
     return result
+
+
+def _stochastic_optimum(sc: Scenario, optimum: Any, mode: str, kw: dict[str, Any]) -> dict[str, Any]:
+    """The optimum row of a stochastic scenario (issue 8): the optimum of its deterministic twin (same cell,
+    no ``[dynamics]``) and the availability-adjusted bounds (:func:`mpcbench.bounds.availability_bounds`).
+    Both are labelled as what they are: the first is no bound on the stochastic cell, the second is one."""
+    from .bounds import availability_bounds
+
+    b = availability_bounds(sc)
+    out: dict[str, Any] = {
+        "availability_bounds": {k: _finite(v) for k, v in b.to_dict().items()},
+        "availability_bound_pph": _finite(b.best),
+    }
+    twin = replace(sc, name=f"{sc.name} (deterministic)", dynamics=None)
+    cached = getattr(optimum, "cached_optimum", None)
+    det = (cached(twin) if cached is not None else None) if mode == "cache" else optimum.solve(twin, **kw)
+    if det is not None:
+        d = _optimum_dict(det)
+        out["deterministic"] = {
+            k: d.get(k) for k in ("pph", "proven", "status", "upper_bound_pph", "content_hash", "period_s")
+        }
+    return out
+
+
+def _finite(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
 
 
 def _run_evaluate(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> dict[str, Any]:
@@ -552,12 +581,25 @@ class SweepOutcome:
     wall_s: float = 0.0
 
 
-def _cell_line(cell: tuple[str, str], recs: list[dict[str, Any]], optimum: float | None, total: int) -> str:
+def _reference(result: dict[str, Any]) -> tuple[float, str] | None:
+    """What a cell's PPH is compared with: the optimum, or on a stochastic scenario its availability bound."""
+    if result.get("availability_bound_pph") is not None:
+        return float(result["availability_bound_pph"]), "bound"
+    return (float(result["pph"]), "optimum") if result.get("pph") else None
+
+
+def _cell_line(cell: tuple[str, str], recs: list[dict[str, Any]], ref: tuple[float, str] | None, total: int) -> str:
     from .bench import confidence_interval
 
     sname, label = cell
     if recs and recs[0]["kind"] == "solve":
         r = recs[0]["result"]
+        if r.get("availability_bound_pph") is not None:
+            det = r.get("deterministic") or {}
+            return (
+                f"{sname} · stochastic: deterministic optimum {det.get('pph')} PPH, availability-adjusted "
+                f"bound {r['availability_bound_pph']:.4g} PPH, {recs[0]['wall_s']:.1f} s"
+            )
         tag = "optimal" if r.get("proven") else f"best known (bound {r.get('upper_bound_pph')})"
         return f"{sname} · optimum: {r.get('pph')} PPH, {tag}, {recs[0]['wall_s']:.1f} s"
     vals = [float(r["result"]["pph"]) for r in recs]
@@ -566,7 +608,10 @@ def _cell_line(cell: tuple[str, str], recs: list[dict[str, Any]], optimum: float
     mean = sum(vals) / len(vals)
     lo, hi = confidence_interval(vals)
     s = f"{sname} · {label}: {mean:.1f} PPH [{lo:.1f}, {hi:.1f}]"
-    if optimum:
+    if ref is not None and ref[1] == "bound":
+        s += f", {100 * mean / ref[0]:.1f}% of the bound {ref[0]:.4g}"
+    elif ref is not None:
+        optimum = ref[0]
         within = sum(v >= 0.99 * optimum for v in vals)
         s += f", {100 * mean / optimum:.1f}% of {optimum:g} ({within}/{len(vals)} within 1%)"
     dl = sum(bool(r["result"].get("deadlock")) for r in recs)
@@ -619,15 +664,15 @@ def run_sweep(
         for j in jobs:
             cells[j.cell].append(j)
         have: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
-        optimum: dict[str, float] = {}
+        optimum: dict[str, tuple[float, str] | None] = {}
         todo: list[Job] = []
         for j in jobs:
             status, rec = check_record(outp, j.key, j.scenario_hash, j.config_hash)
             if status is RecordStatus.OK:
                 have[j.cell].append(rec)
                 outcome.skipped += 1
-                if j.kind == "solve" and rec["result"].get("pph"):
-                    optimum[j.scenario_name] = float(rec["result"]["pph"])
+                if j.kind == "solve":
+                    optimum[j.scenario_name] = _reference(rec["result"])
             else:
                 todo.append(j)
         pending = defaultdict(int)
@@ -655,8 +700,8 @@ def run_sweep(
             if status == "ok":
                 outcome.done += 1
                 have[job.cell].append(payload)
-                if job.kind == "solve" and payload["result"].get("pph"):
-                    optimum[job.scenario_name] = float(payload["result"]["pph"])
+                if job.kind == "solve":
+                    optimum[job.scenario_name] = _reference(payload["result"])
             elif status == "unavailable":
                 outcome.unavailable.append(f"{job.key}: {payload}")
                 if payload not in warned:

@@ -19,11 +19,12 @@ import dataclasses
 import math
 import random
 
+import numpy as np
 import pytest
 
 from baselines.optimum.exact import exact_optimum
 from mpcbench.bounds import Bounds, _agv_lp, agv_cycle_time, machine_cycle_load, min_sojourn, simple_bounds
-from mpcbench.scenario import parse_scenario, resolve_scenario
+from mpcbench.scenario import Scenario, parse_scenario, resolve_scenario
 
 PAPER_TIMES = [
     [0, 10, 15, 15, 21, 21],
@@ -180,3 +181,69 @@ def test_bounds_are_valid_upper_bounds_of_the_exact_optimum():
         b = simple_bounds(sc)
         assert res.pph <= b.best * (1 + 1e-9), (seed, res.pph, b)
     assert checked >= 25
+
+
+# -- stochastic scenarios: the availability-adjusted bounds ---------------------------------------------------------
+def test_expected_draws_are_those_of_the_simulators_rounded_draws():
+    from mpcbench.bounds import _expected_draw, expected_op_time
+
+    rng = np.random.default_rng(0)
+    n = 400_000
+    for mean in (0.3, 2.0, 120.0):  # small means: max(1, round(.)) moves the mean a lot
+        mc = np.maximum(1, np.round(rng.exponential(mean, n))).mean()
+        sd = max(mean, 1.0) / math.sqrt(n)
+        assert abs(_expected_draw(mean, "exponential") - mc) < 5 * sd, (mean, mc)
+    assert _expected_draw(0.3, "exponential") > 1.0  # never below the 1 s floor
+    assert _expected_draw(120.4, "fixed") == 120.0
+    for seconds, cv in ((50, 0.2), (3, 0.5), (1, 1.0)):
+        sigma2 = math.log1p(cv * cv)
+        x = rng.lognormal(-0.5 * sigma2, math.sqrt(sigma2), n)
+        mc = np.maximum(0, np.round(seconds * x)).mean()
+        assert abs(expected_op_time(seconds, cv) - mc) < 5 * seconds * max(cv, 0.1) / math.sqrt(n) + 1e-3
+    assert expected_op_time(50, 0.0) == 50.0
+
+
+def test_availability_bounds_on_the_bundled_stochastic_cells():
+    from mpcbench.bounds import availability, availability_bounds
+
+    det = simple_bounds(resolve_scenario("paper-set-1"))
+    bd = resolve_scenario("paper-set-1-breakdowns")  # MTBF 1800 s, MTTR 120 s on both machines
+    a = availability(bd)
+    assert a == pytest.approx([1800 / 1920] * 2, abs=1e-5)
+    b = availability_bounds(bd)
+    assert b.machine == pytest.approx(72 * a[0]) and b.agv == det.agv and b.wpc == det.wpc
+    noise = availability_bounds(resolve_scenario("paper-set-1-noise"))  # mean-preserving, 50 s: E = 50.0
+    assert noise.machine == pytest.approx(72.0, rel=1e-4)
+    assert availability_bounds(resolve_scenario("paper-set-1")) == det  # deterministic: the simple bounds
+
+
+def _with_dynamics(name: str, **dyn) -> Scenario:
+    from mpcbench.scenario import Breakdowns, Dynamics
+
+    bd = dyn.pop("breakdowns", None)
+    return dataclasses.replace(
+        resolve_scenario(name), dynamics=Dynamics(breakdowns=None if bd is None else Breakdowns(*bd), **dyn)
+    )
+
+
+@pytest.mark.parametrize(
+    "sc",
+    [
+        _with_dynamics("paper-set-1", breakdowns=(300, 300)),  # availability 1/2: bound 36 PPH
+        _with_dynamics("paper-set-4", breakdowns=(200, 100, "fixed", (1,))),  # only the bottleneck M2 fails
+        _with_dynamics("flex-alt", breakdowns=(400, 200), processing_cv=0.5),  # alternatives and noise
+    ],
+    ids=["set1-half-up", "set4-bottleneck-fixed", "flex-alt-noise"],
+)
+def test_no_rule_beats_the_availability_bound_over_a_long_run(sc: Scenario):
+    """Long runs (40,000 s, 3 seeds) of every rule stay under the bound, the bound is below the deterministic one."""
+    from mpcbench.bench import evaluate
+    from mpcbench.bounds import availability_bounds
+    from mpcbench.controllers import make_controller
+
+    b = availability_bounds(sc)
+    assert b.best < simple_bounds(sc).best
+    for rule in ("fifo", "nearest", "bottleneck-first"):
+        res = evaluate(make_controller(rule, sc), sc, seeds=range(3), horizon_s=40_000)
+        # 1%: a finite window may count a few products more than the long-run rate (set 4, fixed: 24.03 vs 24)
+        assert res.pph <= b.best * 1.01, (rule, res.pph, b)

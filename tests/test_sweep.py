@@ -160,6 +160,29 @@ def test_sweep_resumes_redoes_truncated_and_writes_report(tmp_path, fakes, monke
     assert "| paper-set-1 |" in table and "72.0 [72.0, 72.0] · 100.0% · 2/2" in table
 
 
+def test_stochastic_row_shows_the_deterministic_optimum_and_the_availability_bound(tmp_path):
+    """Issue 8: a stochastic scenario's optimum row (real solver: its deterministic twin is paper set 1, cached)."""
+    from mpcbench.report import load_store, table4, write_tables
+
+    jobs = sweep.plan_jobs(["paper-set-1-breakdowns"], ["nearest"], small_config(seeds=10))
+    lines: list[str] = []
+    out = sweep.run_sweep(jobs, tmp_path, 1, progress=False, echo=lines.append)
+    assert out.failed == []
+    assert any("deterministic optimum 72.0 PPH, availability-adjusted bound 67.5 PPH" in s for s in lines)
+    assert any("nearest:" in s and "of the bound 67.5" in s and "10/10 seeds" in s for s in lines)
+    _, rec = read_record(record_path(tmp_path, RecordKey("paper-set-1-breakdowns", "optimum", None)))
+    r = rec["result"]
+    assert r["deterministic"]["pph"] == 72.0 and r["deterministic"]["proven"]
+    assert r["availability_bound_pph"] == pytest.approx(72 * 1800 / 1920, abs=1e-3)
+    write_tables(tmp_path)
+    text, num = table4(load_store(tmp_path))
+    row = text.set_index("Set").loc["paper-set-1-breakdowns"]
+    assert row["Optimal PPH"] == "det. 72 · ≤ 67.5 (avail.)"
+    assert row["nearest"].endswith("% of bound · 10 seeds")
+    n = num.set_index("set").loc["paper-set-1-breakdowns"]
+    assert n["deterministic_optimum_pph"] == 72.0 and n["nearest_pct"] < 100
+
+
 def test_changed_scenario_invalidates_its_records(tmp_path, monkeypatch):
     ev = count_evaluate(monkeypatch)
     src = (BUNDLED_DIR / "paper-set-1.toml").read_text()
