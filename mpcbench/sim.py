@@ -121,7 +121,7 @@ class MachineView(NamedTuple):
     name: str
     ib: tuple[ProductView, ...]
     slot: ProductView | None
-    finish: int | None  # when the slot's operation ends; None when idle or already finished
+    finish: int | None  # when the slot's operation ends; None when idle, finished or suspended (down)
     blocked: bool
     ob: tuple[ProductView, ...]
     ib_claims: int
@@ -129,6 +129,7 @@ class MachineView(NamedTuple):
     n_buf: int
     n_dl: int
     up: bool
+    suspended_s: int | None = None  # seconds of work left on an operation suspended by a breakdown
 
 
 class AgvView(NamedTuple):
@@ -189,7 +190,7 @@ class CellView:
     def machines(self) -> tuple[MachineView, ...]:
         c = self._c
         out = []
-        for spec, m in zip(c.scenario.machines, c.machines, strict=True):
+        for k, (spec, m) in enumerate(zip(c.scenario.machines, c.machines, strict=True)):
             out.append(
                 MachineView(
                     spec.name,
@@ -203,6 +204,7 @@ class CellView:
                     m.n_buf,
                     m.n_dl,
                     m.up,
+                    c._remaining.get(k),
                 )
             )
         return tuple(out)

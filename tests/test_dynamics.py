@@ -93,6 +93,20 @@ def test_breakdown_suspends_the_operation_and_it_resumes_with_the_time_left():
     assert cell.agvs[0].load is not None
 
 
+def test_the_view_shows_the_work_left_on_a_suspended_operation():
+    # Fixed MTBF 15 s, MTTR 20 s: M1 is down in [15, 35). The product dropped at t = 10 runs 5 s, then
+    # waits with 45 s left; at t = 20 (the AGV has fetched the next product) the view says so.
+    sc = _one_machine(50, {"breakdowns": {"mtbf": 15, "mttr": 20, "distribution": "fixed"}})
+    cell = Cell(sc)
+    cell.step(0)
+    cell.step(1)
+    assert cell.view.machines[0].suspended_s is None
+    cell.step(0)
+    assert cell.time == 20
+    m = cell.view.machines[0]
+    assert not m.up and m.finish is None and m.suspended_s == 45 and m.slot is not None
+
+
 def test_a_down_machine_starts_nothing():
     # Fixed MTBF 5 s, MTTR 20 s: down in [5, 25), [30, 50), ...; up 5 s in every 25 s.
     # The product arrives at t = 10 while M1 is down: it waits in IB until the repair
