@@ -184,9 +184,19 @@ def plan_jobs(scenarios: Iterable[str], controllers: Iterable[str], cfg: SweepCo
     """Every job of a sweep, in the order they should start: solves, then trainings (longest first), then rules."""
     controllers = list(dict.fromkeys(controllers))
     jobs: list[Job] = []
+    seen: dict[str, tuple[str, str]] = {}  # scenario name -> (reference, content hash)
     for ref in dict.fromkeys(scenarios):
         sc = resolve_scenario(ref)
         h = sc.content_hash
+        if sc.name in seen and seen[sc.name][1] != h:
+            # records are stored per scenario name: two different cells of one name would overwrite each other
+            raise ValueError(
+                f"{ref}: name: expected a scenario name not used by another scenario of this sweep; "
+                f"{seen[sc.name][0]} is also named {sc.name!r} with different content (rename one)"
+            )
+        if sc.name in seen:
+            continue  # the same cell twice (a path and its bundled name): once is enough
+        seen[sc.name] = (str(ref), h)
         base = {"warmup_s": cfg.warmup_s, "horizon_s": cfg.horizon_s}
 
         def job(kind: str, label: str, spec: str, seed: int | None, conf: dict[str, Any], cost: float) -> Job:
@@ -837,7 +847,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
         executor = make_executor(args.executor, jobs=n_jobs, address=args.address)
     except ExecutorUnavailable as e:
         raise UserError(str(e)) from None
-    jobs = plan_jobs(scenarios, controllers, cfg)
+    try:
+        jobs = plan_jobs(scenarios, controllers, cfg)
+    except ValueError as e:
+        raise UserError(str(e)) from None
     manifest = {
         "command": _command_line(args),
         "scenarios": scenarios,

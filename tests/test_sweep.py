@@ -323,6 +323,20 @@ def test_cli_run_errors_are_one_line(tmp_path):
     assert main(["run", "paper-set-1", "--controllers", "nosuchrule", "--out", str(tmp_path)]) == 2
 
 
-def test_versions_name_the_suite():
+def test_two_different_scenarios_of_one_name_are_refused(tmp_path, capsys):
+    """Records are stored per scenario name: a second, different cell of the same name is a one-line error."""
+    from mpcbench.cli import main
+
+    src = (BUNDLED_DIR / "paper-set-1.toml").read_text()
+    other = tmp_path / "other.toml"
+    other.write_text(src.replace("n_wpc = 10", "n_wpc = 9"))
+    same = tmp_path / "same.toml"
+    same.write_text(src)
+    assert main(["run", "paper-set-1", str(other), "--controllers", "fifo", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "other.toml: name:" in err[0] and "'paper-set-1'" in err[0], err
+    jobs = sweep.plan_jobs(["paper-set-1", str(same)], ["fifo"], small_config())  # the same cell twice: once
+    assert sum(j.kind == "solve" for j in jobs) == 1
+
     v = sweep.versions()
     assert v["mpcbench"] and v["python"] and "numpy" in v
