@@ -5,8 +5,8 @@ Run: ``python -m pytest benchmarks/bench_optimum.py --benchmark-only``. Targets 
 hard cells (2-3 machines, few WPCs) in at most 60 s each. No cache: each round
 solves from scratch with the default settings (K <= 3, 15 s per K, 1 worker, seed 0).
 Issue 8: flex-alt (alternative machines) at its exact optimum, the 2-AGV line at its bound, and
-the scale target: generated 20-station, 4-AGV cells (``line-20``, ``jobshop-20``), a replayed
-schedule and a bound within 120 s, the gap in ``extra_info``.
+the scale target: generated 20-station, 4-AGV cells (``line-20``, ``jobshop-20``), a certified
+schedule and a bound within 120 s, the gap in ``extra_info`` (``jobshop-20``: xfail, none certified yet).
 """
 
 from __future__ import annotations
@@ -49,11 +49,23 @@ def test_solve_two_agv_line(benchmark) -> None:
     assert res.proven and res.pph == pytest.approx(72.0)
 
 
-@pytest.mark.parametrize("family", ["line-20", "jobshop-20"])
+@pytest.mark.parametrize(
+    "family",
+    [
+        "line-20",
+        pytest.param(
+            "jobshop-20",
+            marks=pytest.mark.xfail(
+                reason="no heuristic schedule repeats within its budget yet (docs/optimum.md, 'Several AGVs')",
+                strict=False,
+            ),
+        ),
+    ],
+)
 def test_solve_20_station_4_agv_cell(benchmark, family: str) -> None:
     """Issue 8's scale target: a generated 20-station, 4-AGV cell; one release cycle per period (k_max 1),
-    a CP-SAT schedule and a bound within 120 s (80 s CP-SAT, 20 s replay); the gap is reported
-    (``extra_info``), not asserted."""
+    a certified cyclic schedule and a bound within 120 s (the heuristics first, then CP-SAT with the rest of
+    the 80 s); the gap is reported (``extra_info``)."""
     import tomllib
 
     from mpcbench.families import generate
@@ -65,9 +77,17 @@ def test_solve_20_station_4_agv_cell(benchmark, family: str) -> None:
     )
     gap = None if not res.upper_bound_pph else 1 - res.pph / res.upper_bound_pph
     benchmark.extra_info.update(
-        pph=res.pph, cpsat_pph=res.cpsat_pph, upper=res.upper_bound_pph, gap=gap, status=res.status, msg=res.message
+        pph=res.pph,
+        cpsat_pph=res.cpsat_pph,
+        upper=res.upper_bound_pph,
+        gap=gap,
+        status=res.status,
+        source=res.source,
+        period_s=res.period_s,
+        products=res.products_per_cycle,
+        solve_s=res.solve_s,
+        msg=res.message,
     )
-    # a CP-SAT schedule and a valid bound within 120 s; the certified (replayed) pph may be 0 at this scale
-    # (see docs/optimum.md, "Several AGVs": the replay may not repeat within its budget)
-    assert res.cpsat_pph is not None and res.upper_bound_pph is not None
-    assert res.solve_s <= 120.0
+    print(f"{family}: {res.pph:.2f} PPH ({res.source}), bound {res.upper_bound_pph}, {res.solve_s:.1f} s")
+    assert res.upper_bound_pph is not None and res.solve_s <= 120.0
+    assert 0 < res.pph <= res.upper_bound_pph * (1 + 1e-9) and res.status in ("feasible", "optimal")

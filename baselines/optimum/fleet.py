@@ -318,8 +318,10 @@ class RouteController:
     at the OB for a product in the slot); ``mode="order"`` takes the first valid one. Skipped items are
     passed over (the simulator has no idle action). It then drops where the route pairs the pickup with
     if valid, else at the product's first valid drop. An AGV with nothing valid on its route falls back to
-    the ``fifo`` rule (:mod:`baselines.rules`). Deterministic; its state is every AGV's position in its
-    route and the drop it plans.
+    the ``fifo`` rule (:mod:`baselines.rules`); with ``mode`` ``"ready/first"`` or ``"order/first"`` (issue 8's
+    heuristic routes) on the first valid action instead, a choice that depends on the cell's
+    :meth:`~mpcbench.sim.Cell.state_key` only, so fewer states are told apart and long plays repeat sooner.
+    Deterministic; its state is every AGV's position in its route and the drop it plans.
     """
 
     def __init__(
@@ -329,10 +331,12 @@ class RouteController:
         mode: str = "ready",
         name: str = "route-optimum",
     ) -> None:
-        if mode not in ("ready", "order"):
-            raise ValueError(f"mode must be 'ready' or 'order', got {mode!r}")
+        base, _, fallback = mode.partition("/")
+        if base not in ("ready", "order") or fallback not in ("", "first"):
+            raise ValueError(f"mode must be 'ready' or 'order', optionally with '/first', got {mode!r}")
         self.routes = [list(r) for r in routes] + [[] for _ in range(max(0, n_agv - len(routes)))]
-        self.mode, self.name = mode, name
+        self.mode, self.name = base, name
+        self.fallback = fallback or "fifo"
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
@@ -344,7 +348,7 @@ class RouteController:
         :meth:`~mpcbench.sim.Cell.state_key` omits: the order of the ready times of the OB products and the
         WPCs at the source (dense ranks), so that equal keys mean equal futures."""
         own = (tuple(self.pos), tuple(self.plan))
-        if cell is None:
+        if cell is None or self.fallback == "first":
             return own
         times = [p.ready for m in cell.machines for p in m.ob] + list(cell.source_times)
         rank = {t: i for i, t in enumerate(sorted(set(times)))}
@@ -378,6 +382,8 @@ class RouteController:
             self.plan[g] = route[first_valid][1]
             return route[first_valid][0]
         self.plan[g] = None
+        if self.fallback == "first":
+            return mask.index(1)
         return choose_fifo(view, mask)
 
     def act(self, observation: Any, info: dict[str, Any]) -> int:

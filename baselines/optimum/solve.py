@@ -36,6 +36,7 @@ from mpcbench.scenario import Scenario, resolve_scenario
 from mpcbench.sim import Cell
 
 from .fleet import FleetModel, FleetSchedule, RouteController, route_rate
+from .heuristic import HeuristicSchedule, best_heuristic
 from .model import CyclicModel, Schedule, model_scope, serial_period, serial_schedule
 
 try:
@@ -63,7 +64,7 @@ def _default_cache_dir() -> Path:
 
 
 DEFAULT_CACHE_DIR = _default_cache_dir()
-MODEL_VERSION = 3  # bump when the model or the result format changes (invalidates the cache)
+MODEL_VERSION = 4  # bump when the model or the result format changes (invalidates the cache)
 _REL = 1e-9  # tolerance when a float bound is compared with an exact rate
 
 
@@ -115,6 +116,7 @@ class OptimumResult:
     message: str = ""
     exact_states: int | None = None
     settings: dict[str, Any] = field(default_factory=dict)
+    source: str = ""  # what gave ``pph``: "cp-sat", "exact", or a heuristic (e.g. "heuristic: the fifo rule's ...")
 
     # PyJobShop-style names
     @property
@@ -559,6 +561,7 @@ def _solve_uncached(
         message="; ".join(msgs),
         exact_states=n_states,
         settings=settings,
+        source="exact" if exact_cycle is not None else ("cp-sat" if chosen else ""),
     )
 
 
@@ -605,10 +608,18 @@ def _solve_fleet(
     bounds: dict[str, float],
     t_start: float,
 ) -> OptimumResult:
-    """Several AGVs: the fleet model per K (:mod:`baselines.optimum.fleet`), every kept solution replayed
-    by route following in both modes; the best replayed rate is the value, certified by state repetition."""
+    """Several AGVs: the constructive heuristics (:mod:`baselines.optimum.heuristic`) first, then the fleet
+    model per K (:mod:`baselines.optimum.fleet`), every kept solution replayed by route following in both
+    modes; the best certified rate (state repetition) is the value, CP-SAT's on a tie.
+
+    The heuristics get ``min(max(5, time_limit / 3), 40)`` seconds and the first K's CP-SAT time is cut by
+    what they used, so that the total stays near ``time_limit`` for ``k_max = 1``."""
     best_bound = min(bounds.values()) if bounds else math.inf
     n_rel = len(sc.release_sequence)
+    h_budget = min(max(5.0, time_limit / 3), 40.0)
+    t_h = time.perf_counter()
+    heur, _ = best_heuristic(sc, best_bound if math.isfinite(best_bound) else None, time_limit=h_budget)
+    h_secs = time.perf_counter() - t_h
     serial = serial_period(sc)
     per_k: list[KResult] = []
     cands: list[FleetSchedule] = []
@@ -631,7 +642,7 @@ def _solve_fleet(
             fm.add_serial_hint(t_ub)
         solver = cp_model.CpSolver()
         p = solver.parameters
-        p.max_time_in_seconds = time_limit
+        p.max_time_in_seconds = max(1.0, time_limit - h_secs) if rep == 1 else time_limit
         p.num_workers = workers
         p.random_seed = seed
         pool = _Pool(fm)
@@ -665,6 +676,8 @@ def _solve_fleet(
     best_model_replay: Fraction | None = None
     replay_end = time.perf_counter() + max(10.0, time_limit / 4)  # one replay budget for all replays
     for fs in sorted(cands, key=_frate, reverse=True)[:2]:  # the two best kept solutions
+        if heur is not None and _frate(fs) < heur.rate:
+            continue  # below the certified heuristic value: its replay budget is not worth spending
         for mode in ROUTE_MODES:
             left = replay_end - time.perf_counter()
             if left <= 0:
@@ -677,55 +690,89 @@ def _solve_fleet(
             if chosen is None or rr.rate > chosen[0]:
                 chosen = (rr.rate, fs, mode, rr)
     cpsat_rate = _frate(best_model) if best_model is not None else None
-    pph = 3600 * float(chosen[0]) if chosen else 0.0
-    replay_ok = chosen is not None and cpsat_rate is not None and chosen[0] >= cpsat_rate
-    proven = chosen is not None and chosen[0] == cpsat_rate and _meets(pph, best_bound)
+    use_heur = heur is not None and (chosen is None or heur.rate > chosen[0])
+    final = heur.rate if use_heur and heur is not None else (chosen[0] if chosen else None)
+    pph = 3600 * float(final) if final is not None else 0.0
+    replay_ok = final is not None and cpsat_rate is not None and final >= cpsat_rate
+    proven = final is not None and _meets(pph, best_bound) and (use_heur or chosen[0] == cpsat_rate)  # type: ignore[index]
     upper = best_bound if math.isfinite(best_bound) else None
     msgs: list[str] = []
     if chosen is not None and cpsat_rate is not None and chosen[0] < cpsat_rate:
         msg = (
             f"REPLAY BELOW MODEL on {sc.name}: CP-SAT fleet schedule {3600 * float(cpsat_rate):.4f} PPH, "
-            f"route following replays at {pph:.4f} PPH (the model does not capture the no-idle rule and claims)"
+            f"route following replays at {3600 * float(chosen[0]):.4f} PPH (the model does not capture the no-idle "
+            "rule and claims)"
         )
         warnings.warn(msg, ReplayMismatch, stacklevel=3)
         msgs.append(msg)
+    cp_words = (
+        "CP-SAT found no fleet schedule"
+        if cpsat_rate is None
+        else f"CP-SAT's best fleet schedule ({3600 * float(cpsat_rate):.4f} PPH in the model, "
+        f"{sum(k.solve_s for k in per_k):.0f} s) did not improve it"
+    )
     if proven:
         status, upper = "optimal", pph
-    elif chosen is not None:
+        if use_heur and heur is not None:
+            msgs.append(f"the heuristic schedule meets a simple bound: {heur.source}")
+    elif final is not None:
         status = "feasible"
         gap = f", gap {100 * (1 - pph / upper):.2f}% to the upper bound {upper:.4f}" if upper else ""
-        msgs.append(f"best replayed fleet schedule for K <= {k_max * n_rel}: {pph:.4f} PPH{gap}")
+        if use_heur and heur is not None:
+            msgs.append(f"best cyclic schedule found: {heur.source}, {pph:.4f} PPH{gap}; {cp_words}")
+        else:
+            msgs.append(f"best replayed fleet schedule for K <= {k_max * n_rel}: {pph:.4f} PPH{gap}")
     elif cpsat_rate is not None:
         status = "not solved"
         msgs.append(
             f"not solved: the CP-SAT fleet schedule ({3600 * float(cpsat_rate):.4f} PPH) was not certified: its "
-            "route-following replay did not reach a repeating state within the replay budget"
+            "route-following replay did not reach a repeating state within the replay budget, and no heuristic "
+            f"schedule was certified within {h_budget:.0f} s"
         )
     else:
         status = "not solved"
         msgs.append("not solved: no fleet schedule found within the time limit; only the simple bounds are reported")
-    fs = chosen[1] if chosen else None
+    names = sc.locations
+    if use_heur and heur is not None:
+        cycle, ramp_up, period_s, products, source = _heur_actions(heur, names)
+    elif chosen is not None:
+        cycle, ramp_up = route_tokens(chosen[1].routes, names), (f"@route:{chosen[2]}",)
+        period_s, products, source = chosen[3].period_s, chosen[3].products, "cp-sat"
+    else:
+        cycle, ramp_up, period_s, products, source = (), (), None, None, ""
     return OptimumResult(
         scenario=sc.name,
         content_hash=sc.content_hash,
         pph=pph,
         cpsat_pph=3600 * float(cpsat_rate) if cpsat_rate is not None else None,
         exact_pph=None,
-        period_s=chosen[3].period_s if chosen else None,  # the replayed steady period and its products
-        products_per_cycle=chosen[3].products if chosen else None,
+        period_s=period_s,  # the certified steady period and its products
+        products_per_cycle=products,
         status=status,
         proven=proven,
         upper_bound_pph=upper,
         bounds=bounds,
-        cycle=route_tokens(fs.routes, names) if fs else (),
-        ramp_up=(f"@route:{chosen[2]}",) if chosen else (),
+        cycle=cycle,
+        ramp_up=ramp_up,
         replay_pph=3600 * float(best_model_replay) if best_model_replay is not None else None,
         replay_ok=replay_ok,
         per_k=tuple(per_k),
         solve_s=round(time.perf_counter() - t_start, 3),
         message="; ".join(msgs),
         settings=settings,
+        source=source,
     )
+
+
+def _heur_actions(
+    h: HeuristicSchedule, names: tuple[str, ...]
+) -> tuple[tuple[str, ...], tuple[str, ...], int, int, str]:
+    """A heuristic schedule as result fields: (cycle, ramp_up, period, products, source). Fleet routes are
+    ``"g:location"`` entries with the ``"@route:<mode>"`` marker; a rule cycle is plain location names."""
+    if h.routes:
+        return route_tokens(h.routes, names), (f"@route:{h.mode}",), h.period_s, h.products, f"heuristic: {h.source}"
+    cycle = tuple(names[a] for a in h.cycle)
+    return cycle, tuple(names[a] for a in h.ramp_up), h.period_s, h.products, f"heuristic: {h.source}"
 
 
 def _frate(s: FleetSchedule) -> Fraction:

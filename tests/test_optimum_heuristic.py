@@ -1,0 +1,72 @@
+"""Issue 8: the constructive heuristics of the optimum (baselines/optimum/heuristic.py) give certified cyclic
+schedules where the fleet model finds nothing good in time, and the cyclic-optimum controller plays them."""
+
+from __future__ import annotations
+
+import tomllib
+from fractions import Fraction
+
+import pytest
+
+from baselines.optimum import CyclicOptimumController, RouteController, solve
+from baselines.optimum.heuristic import best_heuristic, long_route_rate, pipeline_routes, rule_cycles
+from mpcbench.families import generate
+from mpcbench.replay import cycle_rate, parse_actions
+from mpcbench.scenario import Scenario, parse_scenario
+
+
+def _generated(family: str, n_agv: int) -> Scenario:
+    return parse_scenario(tomllib.loads(generate(family, 0, n_agv=n_agv)), f"{family}-seed0-{n_agv}agv")
+
+
+def test_rule_cycle_is_certified_by_replay() -> None:
+    sc = _generated("line-6", 2)
+    found = list(rule_cycles(sc))
+    assert found
+    for h in found:
+        cr = cycle_rate(sc, list(h.ramp_up), list(h.cycle))
+        assert cr.rate == h.rate > 0 and (cr.period_s, cr.products) == (h.period_s, h.products)
+
+
+def test_pipeline_routes_are_certified_by_route_following() -> None:
+    sc = _generated("line-6", 2)
+    routes = pipeline_routes(sc, len(sc.release_sequence), 400.0, "zones")
+    n_moves = sum(len(sc.products[t].ops) + 1 for t in sc.release_sequence)
+    assert sum(len(r) for r in routes) == n_moves and len(routes) <= sc.n_agv  # every move once per period
+    rr = long_route_rate(sc, RouteController(routes, sc.n_agv, "order"), time_limit=20)
+    if rr.rate is not None and not rr.deadlock:
+        from baselines.optimum import route_rate
+
+        assert route_rate(sc, RouteController(routes, sc.n_agv, "order")).rate == rr.rate
+
+
+def test_heuristic_schedule_is_reported_and_played(tmp_path) -> None:
+    """On a generated 6-station, 2-AGV cell the heuristic beats the fleet model's schedule: the result names it,
+    its rate is certified by replay and within the bound, and the controller reproduces it."""
+    from mpcbench.bench import evaluate
+
+    sc = _generated("line-6", 2)
+    res = solve(sc, cache_dir=tmp_path, k_max=1, time_limit=10)
+    assert res.source.startswith("heuristic: ") and res.status in ("feasible", "optimal")
+    assert 0 < res.pph <= res.upper_bound_pph * (1 + 1e-9)
+    assert res.source[len("heuristic: ") :] in res.message
+    if res.ramp_up and res.ramp_up[0].startswith("@route:"):
+        pytest.skip("a route schedule: covered by the fleet tests")
+    cr = cycle_rate(sc, parse_actions(sc, res.ramp_up), parse_actions(sc, res.cycle))
+    assert cr.pph == pytest.approx(res.pph, abs=1e-9)
+    assert Fraction(res.products_per_cycle, res.period_s) == cr.rate
+    ctrl = CyclicOptimumController(sc, cache_dir=tmp_path, k_max=1, time_limit=10)
+    assert ctrl.result.pph == res.pph  # from the cache
+    ev = evaluate(ctrl, sc)
+    assert ev.pph == pytest.approx(res.pph, abs=0.1 + sc.n_wpc / 10 + 1e-9)
+
+
+def test_best_heuristic_never_claims_above_the_bound() -> None:
+    from mpcbench.bounds import simple_bounds
+
+    sc = _generated("jobshop-6", 2)
+    b = simple_bounds(sc)
+    bound = min(b.machine, b.agv, b.wpc)
+    h, log = best_heuristic(sc, bound, time_limit=10)
+    assert h is not None and log
+    assert 0 < h.pph <= bound * (1 + 1e-9)
