@@ -130,6 +130,9 @@ def test_stochastic_is_not_solved(tmp_path) -> None:
     res = solve("paper-set-1-noise", cache_dir=tmp_path)
     assert res.status == "not solved" and not res.proven and res.cpsat_pph is None
     assert res.bounds and res.upper_bound_pph is not None
+    bd = solve("paper-set-1-breakdowns", cache_dir=tmp_path)  # availability 1800 / 1920 on both machines
+    assert bd.status == "not solved" and bd.upper_bound_pph == pytest.approx(72 * 1800 / 1920, abs=1e-3)
+    assert "availability-adjusted" in bd.message
 
 
 # -- alternative machines (one AGV) ------------------------------------------------------------------

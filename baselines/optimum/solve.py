@@ -64,7 +64,7 @@ def _default_cache_dir() -> Path:
 
 
 DEFAULT_CACHE_DIR = _default_cache_dir()
-MODEL_VERSION = 4  # bump when the model or the result format changes (invalidates the cache)
+MODEL_VERSION = 5  # bump when the model or the result format changes (invalidates the cache)
 _REL = 1e-9  # tolerance when a float bound is compared with an exact rate
 
 
@@ -318,9 +318,15 @@ def _cache_path(cache_dir: Path, content_hash: str, settings: dict[str, Any]) ->
 
 
 def _bounds(sc: Scenario) -> dict[str, float]:
+    """The simple bounds; on a stochastic scenario the availability-adjusted ones (long-run expected PPH)."""
     if simple_bounds is None:
         return {}
-    b = simple_bounds(sc)
+    if not sc.deterministic:
+        from mpcbench.bounds import availability_bounds
+
+        b = availability_bounds(sc)
+    else:
+        b = simple_bounds(sc)
     return {"machine": b.machine, "agv": b.agv, "wpc": b.wpc}
 
 
@@ -420,7 +426,9 @@ def _solve_uncached(
             replay_ok=False,
             per_k=(),
             solve_s=time.perf_counter() - t_start,
-            message=f"not solved: {scope}; only the simple bounds are reported",
+            message=f"not solved: {scope}; only the "
+            + ("simple bounds" if sc.deterministic else "availability-adjusted bounds (long-run expected PPH)")
+            + " are reported",
             settings=settings,
         )
 
