@@ -36,9 +36,9 @@ from pathlib import Path
 from typing import Any
 
 OPTIMA = {"paper-set-1": 72.0, "paper-set-2": 72.0, "paper-set-3": 36.0, "paper-set-4": 36.0, "paper-set-5": 72.0}
-# harder bundled cells (few WPCs, one-place buffers, a re-entrant route), optimum below the bottleneck bound:
-# the exact values from baselines/optimum/exact.py quoted in the scenario files; target >= 97% there
-HARD = {"tight-2wpc": 45.28, "onebuf-3wpc": 55.10, "reentrant-3m": 45.57}
+# harder bundled cells (few WPCs, one-place buffers, a re-entrant route), optimum below the bottleneck bound;
+# target >= 97% there. Their optima come from baselines.optimum (the cache, else solved), not typed in.
+HARD = ("tight-2wpc", "onebuf-3wpc", "reentrant-3m")
 PAPER_LEARNED = {
     "paper-set-1": 72.0,
     "paper-set-2": 70.0,
@@ -51,20 +51,20 @@ RUN_FIELDS = ("agent", "scenario", "seed", "final_pph", "pct", "cpu_s", "wall_s"
 
 
 def optimum_of(scenario: str) -> float:
+    """The paper's optimum for a paper set, else baselines.optimum's: its cache, or solved (and cached) here."""
     if scenario in OPTIMA:
         return OPTIMA[scenario]
-    if scenario in HARD:
-        return HARD[scenario]
     try:
-        from baselines.optimum import cached_optimum
-        from mpcbench.scenario import resolve_scenario
+        from baselines.optimum import cached_optimum, solve
+    except ImportError as exc:
+        raise SystemExit(f"no known optimum for {scenario}: baselines.optimum is not importable ({exc})") from exc
+    from mpcbench.scenario import resolve_scenario
 
-        res = cached_optimum(resolve_scenario(scenario))
-        if res is not None:
-            return float(res.pph)
-    except ImportError:
-        pass
-    raise SystemExit(f"no known optimum for {scenario}: solve it first (mpcbench solve {scenario})")
+    sc = resolve_scenario(scenario)
+    res = cached_optimum(sc) or solve(sc)
+    if res.pph is None:
+        raise SystemExit(f"no optimum for {scenario}: {res.status} {res.message}")
+    return float(res.pph)
 
 
 def run_one(agent: str, scenario: str, seed: int, actions: int, eval_every: int) -> tuple[list[dict], dict]:

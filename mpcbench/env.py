@@ -52,8 +52,11 @@ class ModularProductionEnv(gym.Env):
     one-hot of the requesting AGV. Counts are physical (claims are not shown).
     Options append, after these: ``extra_features`` (per machine the remaining
     processing seconds of its slot; per AGV the index + 1 of the carried
-    product's next operation, 0 when empty) and ``machine_up`` (1 per machine
-    when it is not broken down).
+    product's next operation, 0 when empty), ``route_features`` (per machine
+    the index + 1 of the next operation of the product at the head of its OB
+    and of the product in its slot, 0 when none: on a re-entrant route it says
+    which visit a product is on, so where a pickup goes next) and
+    ``machine_up`` (1 per machine when it is not broken down).
 
     ## Rewards
     Paper Eq. 24, per step: ``-elapsed + r_bonus`` per product dropped at the sink
@@ -78,7 +81,8 @@ class ModularProductionEnv(gym.Env):
       TOML file, or a :class:`~mpcbench.scenario.Scenario`.
     * ``r_bonus`` (default 30), ``r_punish`` (default -100): paper Table 3.
     * ``max_steps``: truncate after that many steps (None: never).
-    * ``extra_features``, ``machine_up``: the optional observation blocks above.
+    * ``extra_features``, ``route_features``, ``machine_up``: the optional
+      observation blocks above (in that order when several are on).
     * ``render_mode``: ``"ansi"`` for a text picture of the cell.
 
     ## Info
@@ -100,6 +104,7 @@ class ModularProductionEnv(gym.Env):
         extra_features: bool = False,
         machine_up: bool = False,
         render_mode: str | None = None,
+        route_features: bool = False,
     ) -> None:
         self.scenario = sc = resolve_scenario(scenario)
         self.r_bonus = float(r_bonus)
@@ -107,6 +112,7 @@ class ModularProductionEnv(gym.Env):
         self.max_steps = max_steps
         self.extra_features = extra_features
         self.machine_up = machine_up
+        self.route_features = route_features
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
@@ -124,6 +130,8 @@ class ModularProductionEnv(gym.Env):
             max_op = max(op.time for p in sc.products for op in p.ops)
             max_ops = max(len(p.ops) for p in sc.products)
             high += [max(1, max_op)] * sc.n_machines + [max_ops + 1] * sc.n_agv
+        if route_features:
+            high += [max(len(p.ops) for p in sc.products) + 1] * (2 * sc.n_machines)
         if machine_up:
             high += [1] * sc.n_machines
         self.observation_space = spaces.Box(0.0, np.array(high, dtype=np.float32), dtype=np.float32)
@@ -133,7 +141,7 @@ class ModularProductionEnv(gym.Env):
         self._mask_arr = np.zeros(n_loc, dtype=np.int8)
         self._obs_cache: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # observation -> (obs, mask) arrays
         self._onehot = [[int(i == j) for j in range(n_loc)] for i in range(n_loc)]
-        self._options = extra_features or machine_up
+        self._options = extra_features or route_features or machine_up
         self._n_obs = len(high)
         self._observe = self._observe_memo if self._n_obs <= 64 else self._observe_fill
 
@@ -165,6 +173,9 @@ class ModularProductionEnv(gym.Env):
             t = cell.time
             vals += [m.finish - t if m.finish >= 0 else 0 for m in cell.machines]
             vals += [0 if a.load is None else a.load.done + 1 for a in cell.agvs]
+        if self.route_features:  # Product.done is the next operation's index outside an IB
+            for m in cell.machines:
+                vals += (m.ob[0].done + 1 if m.ob else 0, 0 if m.slot is None else m.slot.done + 1)
         if self.machine_up:
             vals += [m.up for m in cell.machines]
         return vals

@@ -205,3 +205,27 @@ def test_cli_train_json(tmp_path, capsys):
     assert main(["evaluate", "--controller", f"ppo-paper:{last['checkpoint']}", "--scenario", SET1, "--json"]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["pph"] == last["pph"]
+
+
+def test_ppo_route_features_checkpoint_records_both_options(tmp_path):
+    """``route_features`` goes into the checkpoint's env_kwargs next to ``extra_features``; evaluation uses both."""
+    from mpcbench.env import ModularProductionEnv
+
+    kw = {"episodes": 2, "n_envs": 2, "rollout": 50, "eval_every": 0, "extra_features": True, "route_features": True}
+    res = train("ppo", "reentrant-3m", seed=0, out=tmp_path, progress=False, **kw)
+    ck = load_checkpoint(res.checkpoint)
+    assert ck["env_kwargs"] == {"extra_features": True, "route_features": True}
+    env = ModularProductionEnv("reentrant-3m", extra_features=True, route_features=True)
+    assert ck["scenario"]["n_obs"] == env.observation_space.shape[0]
+    ctrl = make_controller(f"ppo:{res.checkpoint}", resolve_scenario("reentrant-3m"))
+    assert ctrl.env_kwargs == ck["env_kwargs"]
+    assert evaluate(ctrl, "reentrant-3m").pph == res.pph
+
+
+def test_ppo_hard_preset_names_config_fields():
+    from dataclasses import fields
+
+    from mpcbench.agents.ppo import HARD_PRESET, Config
+
+    assert set(HARD_PRESET) <= {f.name for f in fields(Config)}
+    assert Config().clip == 0.2 and not Config().route_features  # the defaults stay the paper-set ones

@@ -119,6 +119,37 @@ def test_extra_features_are_opt_in() -> None:
     assert obs[22] == 0  # the AGV is empty
 
 
+def test_route_features_tell_which_visit_a_product_is_on() -> None:
+    # reentrant-3m: M1 30 s, M2 40 s, M1 30 s, M3 35 s; per machine (OB head, slot): index + 1 of the next op
+    from mpcbench.controllers import make_controller
+
+    plain = ModularProductionEnv("reentrant-3m")
+    env = ModularProductionEnv("reentrant-3m", extra_features=True, route_features=True)
+    n = plain.observation_space.shape[0]
+    n_m = env.scenario.n_machines
+    assert env.observation_space.shape == (n + n_m + 1 + 2 * n_m,)
+    assert list(env.observation_space.high[-2 * n_m :]) == [5] * (2 * n_m)  # 4 ops + 1
+    obs, info = env.reset(seed=0)
+    plain.reset(seed=0)
+    env.step(SRC)
+    obs, *_ = env.step(1)  # M1.IB: the product starts op 0, its next op is op 1 (M2)
+    assert obs[n + n_m + 1 :][:2].tolist() == [0, 2]  # M1: OB empty, slot's product next op index 1 -> 2
+    fifo = make_controller("fifo", env.scenario)
+    fifo.reset(0)
+    obs, info = env.reset(seed=0)
+    seen_ob, seen_slot = set(), set()
+    for _ in range(300):
+        pobs = plain._observe()
+        np.testing.assert_array_equal(obs[:n], pobs)  # the paper's observation is the prefix, unchanged
+        seen_ob.add(int(obs[n + n_m + 1]))
+        seen_slot.add(int(obs[n + n_m + 2]))
+        a = fifo.act(obs, info)
+        obs, _, term, _, info = env.step(a)
+        plain.step(a)
+        assert not term
+    assert {2, 4} <= seen_ob and {2, 4} <= seen_slot  # M1 holds first visits (-> M2) and second ones (-> M3)
+
+
 def test_several_agvs_add_requesting_one_hot() -> None:
     name = "line-4m-2agv"
     if name not in bundled_names():
@@ -144,7 +175,9 @@ def test_simulator_imports_neither_gymnasium_nor_torch() -> None:
         assert not names & {"gymnasium", "gym", "torch"}, module
 
 
-@pytest.mark.parametrize("options", [{}, {"extra_features": True, "machine_up": True}])
+@pytest.mark.parametrize(
+    "options", [{}, {"extra_features": True, "machine_up": True}, {"extra_features": True, "route_features": True}]
+)
 def test_large_cell_encoding_equals_the_plain_list(options: dict) -> None:
     # cells above 64 values fill a zero array block by block; it must equal the plain list encoding
     import tomllib

@@ -20,6 +20,8 @@ Every detail is here, top to bottom:
   ``extra_features`` builds every environment (training and evaluation) with the env's timing observation
   (per machine the remaining processing seconds, per AGV the carried product's next operation); the checkpoint
   records it (``env_kwargs``), so ``load_agent`` and ``mpcbench.bench.evaluate`` rebuild the same observation.
+  ``route_features`` adds the env's route observation the same way (per machine the next operation of the
+  product at the head of its OB and in its slot: on a re-entrant route, which visit it is on).
   ``gamma_per_s`` discounts a step by ``gamma_per_s ** elapsed`` (its simulated seconds, semi-MDP) instead of
   ``gamma`` per action, so that the return ranks policies by products per hour rather than per action.
 * GAE(lambda), advantage normalisation per minibatch, clipped surrogate, clipped value loss, entropy bonus,
@@ -53,6 +55,8 @@ from .common import (
 )
 
 KIND = "ppo"
+# Config overrides for the harder few-WPC cells (docs/agents-ppo.md, "Harder cells"): train(..., **HARD_PRESET)
+HARD_PRESET: dict[str, Any] = {"extra_features": True, "route_features": True, "r_bonus": 100.0, "clip": 0.05}
 
 
 @dataclass
@@ -82,6 +86,7 @@ class Config:
     r_punish: float = -100.0  # reward of an invalid action (never sampled here: masked)
     deadlock_value: float | None = None  # value of a deadlocked cell, raw reward units; None: r_punish/(1-gamma)
     extra_features: bool = False  # observation + per machine remaining processing s, per AGV next op (env option)
+    route_features: bool = False  # observation + per machine next op of the OB head and of the slot (env option)
     reset_every: int = 500  # restart each env from the empty cell every this many of its steps (0: never)
     eval_every: int = 20000  # greedy PPH from the empty cell every this many actions (0: only at the end)
     checkpoint_every: int = 20  # write the checkpoint every this many updates (and at the end)
@@ -144,7 +149,7 @@ def train(
 
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    env_kwargs: dict[str, Any] = {"extra_features": True} if cfg.extra_features else {}
+    env_kwargs: dict[str, Any] = {k: True for k in ("extra_features", "route_features") if getattr(cfg, k)}
     envs = VecEnv(sc, cfg.n_envs, seed, cfg.r_bonus, cfg.r_punish, cfg.reset_every, env_kwargs)
     probe = ModularProductionEnv(sc, **env_kwargs)
     n_obs, n_act = probe.observation_space.shape[0], int(probe.action_space.n)
