@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import fcntl
+import hashlib
 import importlib
 import importlib.metadata
 import inspect
@@ -171,6 +172,17 @@ def agent_defaults(kind: str) -> tuple[int, int]:
         return 1000, 4
 
 
+def agent_config_hash(kind: str) -> str | None:
+    """A hash of an agent's default ``Config``, part of its training records' key: records trained with
+    other defaults (an older checkout) are then redone, not reused. None when the Config cannot be read."""
+    try:
+        c = importlib.import_module("mpcbench.agents").config_class(kind)()
+    except (ImportError, AttributeError, ValueError, TypeError):
+        return None
+    blob = json.dumps(asdict(c), sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:12]
+
+
 def learned_label(kind: str, envs: int, default_envs: int) -> str:
     return kind if envs == default_envs else f"{kind}-envs{envs}"
 
@@ -224,6 +236,7 @@ def plan_jobs(scenarios: Iterable[str], controllers: Iterable[str], cfg: SweepCo
                             "seed": seed,
                             "episodes": episodes,
                             "envs": n,
+                            "agent_config": agent_config_hash(spec),
                             **base,
                         }
                         label = learned_label(spec, n, envs)

@@ -45,7 +45,7 @@ def paper_run(tmp_path_factory: pytest.TempPathFactory):
 @pytest.fixture(scope="module")
 def ppo_run(tmp_path_factory: pytest.TempPathFactory):
     out = tmp_path_factory.mktemp("ppo")
-    res = train("ppo", SET1, seed=0, out=out, progress=False, episodes=12, n_envs=4, rollout=250, eval_every=0)
+    res = train("ppo", SET1, seed=0, out=out, progress=False, episodes=30, n_envs=4, rollout=250, eval_every=0)
     return out, res
 
 
@@ -57,13 +57,26 @@ def test_paper_agent_learns_to_avoid_invalid_actions(paper_run):
     assert last < 0.5 * first  # the learning signal: the invalid-action rate falls
 
 
+def test_curves_carry_the_simulated_seconds_of_each_trajectory(paper_run, ppo_run):
+    """``sim_s`` closes the paper's reward (Eq. 24) on a cell without deadlocks: reward = 30 products - seconds
+    - 100 invalid, so ``3600 products / sim_s`` is the training throughput (the paper's Fig. 5 measure)."""
+    rows = _curve(paper_run[0], 1)
+    assert rows and all(int(r["sim_s"]) > 0 for r in rows)
+    for r in rows:
+        assert int(r["deadlocks"]) == 0
+        want = 30 * int(r["products"]) - int(r["sim_s"]) - 100 * int(r["invalid"])
+        assert float(r["reward"]) == pytest.approx(want, abs=1e-6)
+    # ppo's trajectory reward also holds the truncation bootstraps of its periodic resets: only the seconds here
+    assert all(int(r["sim_s"]) > 0 for r in _curve(ppo_run[0], 1))
+
+
 def test_ppo_never_samples_invalid_actions_and_learns(ppo_run):
     out, res = ppo_run
     rows = _curve(out)
     assert all(int(r["invalid"]) == 0 for r in rows)  # masked logits
     with open(out / "updates.csv") as f:
         upd = list(csv.DictReader(f))
-    assert len(upd) == 12 and {"approx_kl", "clipfrac", "explained_var", "entropy"} <= set(upd[0])
+    assert len(upd) == 30 and {"approx_kl", "clipfrac", "explained_var", "entropy"} <= set(upd[0])
     first = np.mean([float(r["entropy"]) for r in upd[:2]])
     last = np.mean([float(r["entropy"]) for r in upd[-2:]])
     assert last < 0.9 * first  # the policy sharpens as it learns
@@ -99,7 +112,7 @@ def test_checkpoint_round_trip_gives_identical_actions(which, paper_run, ppo_run
     ctrl = load_agent(out / "checkpoint.pt", SET1, kind=kind)
     from mpcbench.env import ModularProductionEnv
 
-    env = ModularProductionEnv(SET1)
+    env = ModularProductionEnv(SET1, **ck.get("env_kwargs", {}))  # the observation it was trained on
     obs, info = env.reset(seed=0)
     ctrl.reset(0)
     for _ in range(300):
@@ -123,7 +136,8 @@ def test_ppo_extra_features_checkpoint_is_self_describing(tmp_path):
     from mpcbench.agents.ppo import Agent, Config
     from mpcbench.env import ModularProductionEnv
 
-    kw = {"episodes": 3, "n_envs": 2, "rollout": 100, "eval_every": 0, "extra_features": True, "gamma_per_s": 0.999}
+    kw = {"episodes": 3, "n_envs": 2, "rollout": 100, "eval_every": 0, "extra_features": True, "gamma_per_s": 0.999,
+          "route_features": False}  # fmt: skip
     res = train("ppo", SET1, seed=0, out=tmp_path, progress=False, **kw)
     ck = load_checkpoint(res.checkpoint)
     env = ModularProductionEnv(SET1, extra_features=True)
@@ -222,10 +236,13 @@ def test_ppo_route_features_checkpoint_records_both_options(tmp_path):
     assert evaluate(ctrl, "reentrant-3m").pph == res.pph
 
 
-def test_ppo_hard_preset_names_config_fields():
-    from dataclasses import fields
+def test_ppo_defaults_and_the_paper_observation_ablation():
+    from dataclasses import fields, replace
 
-    from mpcbench.agents.ppo import HARD_PRESET, Config
+    from mpcbench.agents.ppo import PAPER_OBSERVATION, Config
 
-    assert set(HARD_PRESET) <= {f.name for f in fields(Config)}
-    assert Config().clip == 0.2 and not Config().route_features  # the defaults stay the paper-set ones
+    assert set(PAPER_OBSERVATION) <= {f.name for f in fields(Config)}
+    c = Config()
+    assert (c.clip, c.r_bonus, c.extra_features, c.route_features) == (0.05, 100.0, True, True)
+    old = replace(c, **PAPER_OBSERVATION)
+    assert (old.clip, old.r_bonus, old.extra_features, old.route_features) == (0.2, 30.0, False, False)

@@ -323,6 +323,25 @@ def test_cli_run_errors_are_one_line(tmp_path):
     assert main(["run", "paper-set-1", "--controllers", "nosuchrule", "--out", str(tmp_path)]) == 2
 
 
+def test_training_records_are_keyed_on_the_agents_default_config(monkeypatch):
+    """A changed default of an agent's Config (a newer checkout) changes its training jobs' identity."""
+    import dataclasses
+
+    from mpcbench import agents
+    from mpcbench.agents.ppo import Config
+
+    def cfgs():
+        jobs = sweep.plan_jobs(["paper-set-1"], ["ppo"], small_config(optimum="none"))
+        return {json.loads(j.config_json)["agent_config"] for j in jobs if j.kind == "train"}
+
+    before = cfgs()
+    assert before == {sweep.agent_config_hash("ppo")} and None not in before
+    monkeypatch.setattr(agents, "config_class", lambda kind: dataclasses.make_dataclass(
+        "Changed", [(f.name, f.type, dataclasses.field(default=f.default if f.name != "clip" else 0.3))
+                    for f in dataclasses.fields(Config) if f.default is not dataclasses.MISSING]))  # fmt: skip
+    assert cfgs() != before
+
+
 def test_two_different_scenarios_of_one_name_are_refused(tmp_path, capsys):
     """Records are stored per scenario name: a second, different cell of the same name is a one-line error."""
     from mpcbench.cli import main

@@ -313,11 +313,13 @@ class TrainLog:
     """A tqdm progress bar, one learning-curve CSV per environment and an evaluations CSV under ``out``.
 
     Per environment (``curve_env{i}.csv``), one row per update: episode, actions (all environments so far),
-    the trajectory's reward, its invalid actions, products dropped and deadlocks. ``evals.csv``: actions,
+    the trajectory's reward, its invalid actions, products dropped, deadlocks and simulated seconds (so
+    ``3600 * products / sim_s`` is the throughput of the training trajectory, the paper's Fig. 5 measure,
+    as opposed to the greedy PPH from the empty cell). ``evals.csv``: actions,
     episode, greedy PPH, training CPU seconds so far.
     """
 
-    CURVE_FIELDS = ("episode", "actions", "reward", "steps", "invalid", "products", "deadlocks")
+    CURVE_FIELDS = ("episode", "actions", "reward", "steps", "invalid", "products", "deadlocks", "sim_s")
 
     def __init__(
         self, out: Path | None, n_envs: int, total: int, progress: bool, resume: bool = False, initial: int = 0

@@ -16,7 +16,8 @@ Every detail is here, top to bottom:
   ``gamma * V(final obs)`` and GAE stops there; a deadlocked cell is a *termination* whose value is
   ``deadlock_value`` (default: an invalid action forever, ``r_punish / (1 - gamma)``), because with the
   paper's negative rewards a value of 0 would make deadlocks look attractive.
-* Options for the harder few-WPC cells (off by default; docs/agents-ppo.md, "Harder cells"):
+* The observation: the paper's state plus two env option blocks, on by default since they solve the harder
+  few-WPC cells and keep the paper sets at the optimum (docs/agents-ppo.md, "Harder cells"):
   ``extra_features`` builds every environment (training and evaluation) with the env's timing observation
   (per machine the remaining processing seconds, per AGV the carried product's next operation); the checkpoint
   records it (``env_kwargs``), so ``load_agent`` and ``mpcbench.bench.evaluate`` rebuild the same observation.
@@ -55,8 +56,9 @@ from .common import (
 )
 
 KIND = "ppo"
-# Config overrides for the harder few-WPC cells (docs/agents-ppo.md, "Harder cells"): train(..., **HARD_PRESET)
-HARD_PRESET: dict[str, Any] = {"extra_features": True, "route_features": True, "r_bonus": 100.0, "clip": 0.05}
+# The defaults before the harder cells were solved (the paper's observation and bonus, CleanRL's clip): an
+# ablation, train(..., **PAPER_OBSERVATION) or `--set extra_features=false --set route_features=false ...`
+PAPER_OBSERVATION: dict[str, Any] = {"extra_features": False, "route_features": False, "r_bonus": 30.0, "clip": 0.2}
 
 
 @dataclass
@@ -73,7 +75,7 @@ class Config:
     gamma: float = 0.99  # discount per action
     gamma_per_s: float | None = None  # semi-MDP: discount a step by gamma_per_s ** (its simulated seconds); None: gamma
     gae_lambda: float = 0.95  # GAE lambda
-    clip: float = 0.2  # surrogate clipping epsilon
+    clip: float = 0.05  # surrogate clipping epsilon (small: the policy settles later, docs/agents-ppo.md)
     clip_vloss: bool = True  # clip the value loss around the old values (same epsilon, in scaled units)
     norm_adv: bool = True  # normalise advantages per minibatch
     ent_coef: float = 0.01  # entropy bonus
@@ -82,11 +84,11 @@ class Config:
     target_kl: float | None = None  # stop an update's epochs early when approx-KL exceeds this (None: never)
     hidden: tuple[int, ...] = (64, 64)  # hidden layer widths of actor and critic (tanh)
     reward_scale: float = 0.01  # rewards are multiplied by this before learning (values stay O(1))
-    r_bonus: float = 30.0  # reward for each product dropped at the sink
+    r_bonus: float = 100.0  # reward for each product dropped at the sink (the paper's Table 3: 30)
     r_punish: float = -100.0  # reward of an invalid action (never sampled here: masked)
     deadlock_value: float | None = None  # value of a deadlocked cell, raw reward units; None: r_punish/(1-gamma)
-    extra_features: bool = False  # observation + per machine remaining processing s, per AGV next op (env option)
-    route_features: bool = False  # observation + per machine next op of the OB head and of the slot (env option)
+    extra_features: bool = True  # observation + per machine remaining processing s, per AGV next op (env option)
+    route_features: bool = True  # observation + per machine next op of the OB head and of the slot (env option)
     reset_every: int = 500  # restart each env from the empty cell every this many of its steps (0: never)
     eval_every: int = 20000  # greedy PPH from the empty cell every this many actions (0: only at the end)
     checkpoint_every: int = 20  # write the checkpoint every this many updates (and at the end)
@@ -219,6 +221,7 @@ def train(
         truncations: list[tuple[int, int, np.ndarray]] = []  # (t, env, observation before the reset)
         invalid = np.zeros(N, dtype=np.int64)
         products = np.zeros(N, dtype=np.int64)
+        sim_s = np.zeros(N)  # simulated seconds of each trajectory (whole seconds)
         deadlocks = np.zeros(N, dtype=np.int64)
         for t in range(T):
             obs_buf[t] = envs.obs
@@ -238,6 +241,7 @@ def train(
                     done_buf[t, i] = 1.0
             invalid += ~valid
             products += drops
+            sim_s += envs.elapsed
             deadlocks += term
         actions += batch
 
@@ -309,7 +313,9 @@ def train(
         explained_var = float("nan") if var_y == 0 else 1.0 - float(np.var(returns - values)) / var_y
         traj = rew_buf.sum(axis=0) / cfg.reward_scale
         invalid_rate = float(invalid.sum() / batch)
-        log.curve(update, actions, [(traj[i], T, invalid[i], products[i], deadlocks[i]) for i in range(N)])
+        log.curve(
+            update, actions, [(traj[i], T, invalid[i], products[i], deadlocks[i], int(sim_s[i])) for i in range(N)]
+        )
         log.stats({"episode": update, "actions": actions, "lr": optimizer.param_groups[0]["lr"],
                    "pg_loss": pg_loss.item(), "v_loss": v_loss.item(), "entropy": entropy_loss.item(),
                    "approx_kl": approx_kl.item(), "clipfrac": float(np.mean(clipfracs)),

@@ -198,6 +198,7 @@ def train(
         # 1. generate n_env trajectories of length R with pi_old (unmasked softmax over all actions)
         invalid = np.zeros(N, dtype=np.int64)
         products = np.zeros(N, dtype=np.int64)
+        sim_s = np.zeros(N)  # simulated seconds of each trajectory (whole seconds)
         deadlocks = np.zeros(N, dtype=np.int64)
         for t in range(R):
             obs_buf[t] = envs.obs
@@ -209,6 +210,7 @@ def train(
             act_buf[t], rew_buf[t], done_buf[t] = a, r, term
             invalid += ~valid
             products += drops
+            sim_s += envs.elapsed
             deadlocks += term
         episode += 1
         actions += R * N
@@ -246,7 +248,9 @@ def train(
         traj = rew_buf.sum(axis=0)
         scores.append(float(traj.mean()))
         invalid_rate = float(invalid.sum() / (R * N))
-        log.curve(episode, actions, [(traj[i], R, invalid[i], products[i], deadlocks[i]) for i in range(N)])
+        log.curve(
+            episode, actions, [(traj[i], R, invalid[i], products[i], deadlocks[i], int(sim_s[i])) for i in range(N)]
+        )
         log.stats({"episode": episode, "actions": actions, "loss": loss.item(), "entropy": entropy.mean().item(),
                    "approx_kl": approx_kl, "clipfrac": clipfrac, "invalid_rate": invalid_rate,
                    "products": int(products.sum()), "deadlocks": int(deadlocks.sum())})  # fmt: skip
