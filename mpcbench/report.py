@@ -384,12 +384,14 @@ def to_latex(df: pd.DataFrame, caption: str, label: str) -> str:
 
 
 def write_tables(out: str | Path, data: StoreData | None = None) -> list[Path]:
-    """``table4.md``, ``table4.csv``, ``table4.tex`` and ``results.csv`` under ``out``."""
+    """``table4.md``, ``table4.csv``, ``table4.tex``, ``results.csv`` and ``summary.md`` (the README's short
+    table, :func:`summary_table`) under ``out``."""
     outp = Path(out)
     data = data or load_store(outp)
     text, num = table4(data)
     longdf = controller_table(data)
-    paths = [outp / "table4.md", outp / "table4.csv", outp / "table4.tex", outp / "results.csv"]
+    paths = [outp / "table4.md", outp / "table4.csv", outp / "table4.tex", outp / "results.csv", outp / "summary.md"]
+    paths[4].write_text(to_markdown(summary_table(data)) + "\n", encoding="utf-8")
     paths[0].write_text(to_markdown(text) + "\n" + LEGEND + "\n", encoding="utf-8")
     num.to_csv(paths[1], index=False, float_format="%.4g", lineterminator="\n")
     paths[2].write_text(
@@ -483,3 +485,43 @@ def read_curves(out: Path, rec: dict[str, Any]) -> list[pd.DataFrame]:
             df["env"] = int(m.group(1)) if m else i
         frames.append(df)
     return frames
+
+
+# ----------------------------------------------------------------------------------
+# The short table of the README
+# ----------------------------------------------------------------------------------
+def summary_table(data: StoreData) -> pd.DataFrame:
+    """The README's results table: per scenario the optimum (or, stochastic, its references), the best
+    classical rule by mean PPH, ``random``, ``ppo-paper`` and ``ppo``; % of the optimum (or of the bound)."""
+    from .controllers import CLASSICAL
+
+    def cell(st: dict[str, Any] | None, name: str = "") -> str:
+        if st is None:
+            return "—"
+        s = f"{name} {st['pph']:.1f}".strip()
+        if st["ci_lo"] != st["ci_hi"]:
+            s += f" [{st['ci_lo']:.1f}, {st['ci_hi']:.1f}]"
+        if st["pct"] is not None:
+            s += f" ({st['pct']:.0f}%)"
+        if st["deadlocks"]:
+            s += f", {st['deadlocks']} DL"
+        return s
+
+    rows = []
+    for s in data.scenarios:
+        o = data.optimum.get(s)
+        ref = _avail_bound(o) or _opt_value(o)
+        stats = {c: cell_stats(recs, ref) for (sc, c), recs in data.runs.items() if sc == s}
+        rules = [c for c in CLASSICAL if c != "random" and c in stats]
+        best = max(rules, key=lambda c: (stats[c]["pph"], -rules.index(c))) if rules else None
+        rows.append(
+            {
+                "scenario": s,
+                "optimum PPH": _optimal_text(o),
+                "best classical rule": cell(stats.get(best), best or ""),
+                "random": cell(stats.get("random")),
+                "ppo-paper (the paper's PPO)": cell(stats.get("ppo-paper")),
+                "ppo (actor-critic)": cell(stats.get("ppo")),
+            }
+        )
+    return pd.DataFrame(rows)

@@ -97,7 +97,7 @@ class SweepConfig:
     episodes: int | None = None  # training episodes (updates) of every learned agent; None: each agent's default
     episodes_scale: float = 1.0  # ... times this (--quick trains shorter)
     envs: int | None = None  # parallel environments of every learned agent; None: each agent's default
-    learned_on: str = "paper"  # scenarios the learned agents train on: "paper" (paper-set-N) or "all"
+    learned_on: str = "all"  # scenarios the learned agents train on: "all" or "paper" (paper-set-N only)
     curves: bool = True  # Fig. 5: the curve agent with each of curve_envs on curve_scenario
     curve_scenario: str = "paper-set-1"
     curve_agent: str = "ppo-paper"
@@ -113,8 +113,9 @@ class SweepConfig:
 
     @classmethod
     def quick_config(cls, **overrides: Any) -> SweepConfig:
-        """``--quick``: fewer seeds and episodes, same scenarios and controllers (about 3 min on 2 cores)."""
-        base = cls(seeds=3, episodes_scale=0.1, curve_seeds=2, quick=True)
+        """``--quick``: fewer seeds and episodes, the learned agents on the paper's sets only, same scenarios
+        and controllers (about 2 min on 2 cores)."""
+        base = cls(seeds=3, episodes_scale=0.1, curve_seeds=2, quick=True, learned_on="paper")
         return replace(base, **overrides)
 
 
@@ -940,7 +941,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--learned-on",
         choices=("paper", "all"),
         default=None,
-        help="train the learned agents on the paper's sets only (default, the time budget) or on every scenario",
+        help="train the learned agents on every scenario (default) or on the paper's sets only (--quick's default)",
     )
     p.add_argument(
         "--jobs",
