@@ -72,3 +72,15 @@ def test_report_command_writes_tables_report_and_figures(store, capsys):
 def test_report_without_records_is_a_one_line_error(tmp_path, capsys):
     assert main(["report", "--out", str(tmp_path)]) == 2
     assert "no records" in capsys.readouterr().err
+
+
+def test_readme_results_table_is_the_reference_runs_summary():
+    """The README's results table is ``results/summary.md`` (written by the report from the committed
+    reference run), not numbers typed in: rerun the report and paste the file when the results change."""
+    root = Path(__file__).resolve().parent.parent
+    summary = (root / "results" / "summary.md").read_text(encoding="utf-8").strip().splitlines()
+    readme = (root / "README.md").read_text(encoding="utf-8").splitlines()
+    start = readme.index(summary[0])
+    assert readme[start : start + len(summary)] == summary
+    fresh = report.to_markdown(report.summary_table(report.load_store(root / "results"))).strip().splitlines()
+    assert fresh == summary  # and the file is what the report makes of the records
