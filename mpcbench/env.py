@@ -258,6 +258,13 @@ class ModularProductionEnv(gym.Env):
         """The valid-action mask of the requesting AGV (int8), as sb3-contrib expects."""
         return self._mask_arr.copy()
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled without the observation memo (a pure cache, rebuilt on use): checkpoints that store the
+        training environments stay small (a 2-AGV cell's memo made them ~80 MB each)."""
+        state = self.__dict__.copy()
+        state["_obs_cache"] = {}
+        return state
+
     def render(self) -> str | None:
         if self.render_mode != "ansi":
             return None

@@ -196,3 +196,29 @@ def test_large_cell_encoding_equals_the_plain_list(options: dict) -> None:
         obs, _, term, _, _ = env.step(int(rng.choice(np.flatnonzero(env.action_masks()))))
         if term:
             obs, _ = env.reset()
+
+
+def test_pickled_env_leaves_out_its_observation_memo_and_continues_identically():
+    """Checkpoints pickle the training environments: the memo is left out, the trajectory is unchanged."""
+    import pickle
+
+    env = ModularProductionEnv("line-4m-2agv")
+    obs, info = env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(3000):
+        obs, _, term, _, info = env.step(int(rng.choice(np.flatnonzero(info["action_mask"]))))
+        if term:
+            obs, info = env.reset()
+    assert len(env._obs_cache) > 100
+    blob = pickle.dumps(env)
+    copy = pickle.loads(blob)
+    assert copy._obs_cache == {} and len(blob) < len(pickle.dumps(env.__dict__["_obs_cache"]))
+    for _ in range(500):
+        a = int(rng.choice(np.flatnonzero(info["action_mask"])))
+        o1, r1, t1, _, info = env.step(a)
+        o2, r2, t2, _, info2 = copy.step(a)
+        assert np.array_equal(o1, o2) and r1 == r2 and t1 == t2
+        assert np.array_equal(info["action_mask"], info2["action_mask"])
+        if t1:
+            _, info = env.reset()
+            copy.reset()
