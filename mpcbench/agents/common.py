@@ -25,7 +25,6 @@ import os
 import pickle
 import platform
 import sys
-import tempfile
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -226,26 +225,16 @@ def scenario_info(sc: Scenario, n_obs: int, n_actions: int) -> dict[str, Any]:
 
 
 def save_checkpoint(path: str | os.PathLike[str], payload: dict[str, Any]) -> Path:
-    """Write ``payload`` with ``torch.save`` atomically (temp file in the same folder, then ``os.replace``)."""
+    """Write ``payload`` with ``torch.save`` atomically (:func:`mpcbench.atomic.write_atomic`: a temporary file
+    in the same folder, fsync, then a rename; the results store sweeps away a temporary file a kill leaves)."""
     import torch
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    from ..atomic import write_atomic
+
     payload = {"format": CHECKPOINT_FORMAT, "versions": versions(), **payload}
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            buf = io.BytesIO()
-            torch.save(payload, buf)
-            f.write(buf.getvalue())
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    buf = io.BytesIO()
+    torch.save(payload, buf)
+    return write_atomic(path, buf.getvalue())
 
 
 def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
