@@ -51,7 +51,7 @@ class ModularProductionEnv(gym.Env):
     ``(vo, vp one-hot)`` per AGV; the valid-action bits; with several AGVs a
     one-hot of the requesting AGV. Counts are physical (claims are not shown).
     Options append, after these: ``extra_features`` (per machine the remaining
-    processing seconds of its slot; per AGV the index + 1 of the carried
+    processing seconds of its slot, also while a breakdown suspends it; per AGV the index + 1 of the carried
     product's next operation, 0 when empty), ``route_features`` (per machine
     the index + 1 of the next operation of the product at the head of its OB
     and of the product in its slot, 0 when none: on a re-entrant route it says
@@ -171,7 +171,8 @@ class ModularProductionEnv(gym.Env):
         vals = []
         if self.extra_features:
             t = cell.time
-            vals += [m.finish - t if m.finish >= 0 else 0 for m in cell.machines]
+            left = cell._remaining  # operations suspended by a breakdown: the work they have left
+            vals += [m.finish - t if m.finish >= 0 else left.get(k, 0) for k, m in enumerate(cell.machines)]
             vals += [0 if a.load is None else a.load.done + 1 for a in cell.agvs]
         if self.route_features:  # Product.done is the next operation's index outside an IB
             for m in cell.machines:

@@ -222,3 +222,30 @@ def test_pickled_env_leaves_out_its_observation_memo_and_continues_identically()
         if t1:
             _, info = env.reset()
             copy.reset()
+
+
+def test_extra_features_show_the_work_left_on_a_suspended_operation():
+    """Fixed MTBF 15 s, MTTR 20 s: the operation dropped at t = 10 runs 5 s of its 50, then is suspended;
+    at t = 20 the timing block says 45 s left (the machine is down), not 0."""
+    from mpcbench.scenario import parse_scenario
+
+    times = [[0 if i == j else 10 for j in range(4)] for i in range(4)]
+    sc = parse_scenario(
+        {
+            "name": "one-machine",
+            "cell": {"n_wpc": 3, "n_buf": 2, "machines": ["M1"], "n_agv": 1},
+            "transport": {"times": times},
+            "products": [{"name": "P", "ops": [{"machine": "M1", "time": 50}]}],
+            "dynamics": {"breakdowns": {"mtbf": 15, "mttr": 20, "distribution": "fixed"}},
+        },
+        file="one-machine",
+    )
+    env = ModularProductionEnv(sc, extra_features=True, machine_up=True)
+    plain = ModularProductionEnv(sc).observation_space.shape[0]
+    env.reset(seed=0)
+    env.step(0)
+    env.step(1)
+    obs, *_ = env.step(0)
+    assert env.cell.time == 20
+    remaining, agv_next_op, up = obs[plain], obs[plain + 1], obs[plain + 2]
+    assert (remaining, agv_next_op, up) == (45, 1, 0)
