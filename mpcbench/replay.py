@@ -102,7 +102,7 @@ def policy_rate(scenario: Scenario | str, choose: Callable[[Cell], int], max_ste
         key = cell.state_key()
         if key in seen:
             t0, f0 = seen[key]
-            return Fraction(cell.finished - f0, cell.time - t0)
+            return Fraction(cell.finished - f0, cell.time - t0) if cell.time > t0 else Fraction(0)
         seen[key] = (cell.time, cell.finished)
         cell.step(choose(cell))
     raise RuntimeError(f"no repeating state within {max_steps} steps")

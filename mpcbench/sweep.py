@@ -341,7 +341,7 @@ def _run_solve(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> dict[s
         res = optimum.solve(sc, **kw)
     result = _optimum_dict(res)
     if not sc.deterministic:
-        result.update(_stochastic_optimum(sc, optimum, job.mode, kw if job.mode != "cache" else {}))
+        result.update(_stochastic_optimum(sc, result, optimum, job.mode, kw if job.mode != "cache" else {}))
     cycle, ramp = result.get("cycle"), result.get("ramp_up") or []
     if cycle:
         from .cycles import rotate_to_sink, trace_cycle
@@ -355,16 +355,18 @@ def _run_solve(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> dict[s
     return result
 
 
-def _stochastic_optimum(sc: Scenario, optimum: Any, mode: str, kw: dict[str, Any]) -> dict[str, Any]:
+def _stochastic_optimum(
+    sc: Scenario, result: dict[str, Any], optimum: Any, mode: str, kw: dict[str, Any]
+) -> dict[str, Any]:
     """The optimum row of a stochastic scenario (issue 8): the optimum of its deterministic twin (same cell,
-    no ``[dynamics]``) and the availability-adjusted bounds (:func:`mpcbench.bounds.availability_bounds`).
-    Both are labelled as what they are: the first is no bound on the stochastic cell, the second is one."""
-    from .bounds import availability_bounds
-
-    b = availability_bounds(sc)
+    no ``[dynamics]``) and the availability-adjusted bounds, which ``solve`` already reports as the bounds of
+    a stochastic scenario (:func:`mpcbench.bounds.availability_bounds`). Both are labelled as what they are:
+    the first is no bound on the stochastic cell, the second is one."""
+    bounds = {k: _finite(float(v)) for k, v in (result.get("bounds") or {}).items()}
+    best = result.get("upper_bound_pph")
     out: dict[str, Any] = {
-        "availability_bounds": {k: _finite(v) for k, v in b.to_dict().items()},
-        "availability_bound_pph": _finite(b.best),
+        "availability_bounds": {**bounds, "best": best},
+        "availability_bound_pph": best,
     }
     twin = replace(sc, name=f"{sc.name} (deterministic)", dynamics=None)
     cached = getattr(optimum, "cached_optimum", None)

@@ -256,22 +256,19 @@ def test_cpsat_agrees_with_exact(seed: int, tmp_path) -> None:
 # -- nothing beats it ---------------------------------------------------------------------------------
 def _stationary_policy_rate(sc: Scenario, seed: int, max_steps: int = 50_000) -> Fraction | None:
     """Rate of the cycle a random *stationary* policy (valid action drawn once per state) ends in."""
-    cell = Cell(sc)
     rng = random.Random(seed)
     choice: dict[tuple, int] = {}
-    seen: dict[tuple, tuple[int, int]] = {}
-    for _ in range(max_steps):
-        if cell.deadlock:
-            return Fraction(0)
+
+    def choose(cell: Cell) -> int:
         key = cell.state_key()
-        if key in seen:
-            t0, f0 = seen[key]
-            return Fraction(cell.finished - f0, cell.time - t0) if cell.time > t0 else Fraction(0)
-        seen[key] = (cell.time, cell.finished)
         if key not in choice:
             choice[key] = rng.choice([a for a, v in enumerate(cell.mask) if v])
-        cell.step(choice[key])
-    return None
+        return choice[key]
+
+    try:
+        return policy_rate(sc, choose, max_steps)
+    except RuntimeError:  # no repeating state within max_steps
+        return None
 
 
 PROPERTY_CELLS = ["paper-set-1-wpc2", 0, 5, 103, 124, 128]

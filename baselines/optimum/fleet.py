@@ -38,7 +38,7 @@ from ortools.sat.python import cp_model
 from mpcbench.scenario import Scenario
 from mpcbench.sim import Cell
 
-from .model import Move, _ib, _ob, build_moves, concrete_moves, machine_choice
+from .model import Move, _ib, _ob, build_moves, concrete_moves, enforcement, machine_choice
 
 __all__ = ["FleetModel", "FleetSchedule", "RouteController", "RouteRate", "route_rate"]
 
@@ -76,15 +76,6 @@ class FleetModel:
         # machine choice per op
         self.choice = machine_choice(m, ops)
 
-        def lits(*cs) -> list[Any] | None:
-            out = []
-            for c in cs:
-                if c is False:
-                    return None
-                if c is not True:
-                    out.append(c)
-            return out
-
         def picks(x: int) -> list[tuple[Any, int]]:
             mv = moves[x]
             if mv.pick_op is None:
@@ -98,7 +89,7 @@ class FleetModel:
             return [(self.choice[mv.drop_op][q], _ib(q)) for q in ops[mv.drop_op].alts]
 
         def enforce(ct, *cs) -> None:
-            e = lits(*cs)
+            e = enforcement(*cs)
             if e is None:
                 raise AssertionError
             if e:

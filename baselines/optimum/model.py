@@ -100,6 +100,17 @@ class Schedule:
         return out
 
 
+def enforcement(*conds: object) -> list | None:
+    """Enforcement literals of a conjunction of True / False / literals: None when it is false, [] when true."""
+    out = []
+    for c in conds:
+        if c is False:
+            return None
+        if c is not True:
+            out.append(c)
+    return out
+
+
 def model_scope(sc: Scenario) -> str | None:
     """Why the model does not apply to ``sc`` (``None`` when it does)."""
     if sc.n_agv != 1:
@@ -255,18 +266,8 @@ class CyclicModel:
                 return False
             return choice[oi].get(q, False)
 
-        def enf(*conds):
-            """Enforcement list of a conjunction of True/False/literals; None when it is false."""
-            out = []
-            for c in conds:
-                if c is False:
-                    return None
-                if c is not True:
-                    out.append(c)
-            return out
-
         def add(ct_fn, *conds) -> None:
-            e = enf(*conds)
+            e = enforcement(*conds)
             if e is None:
                 return
             ct = ct_fn()
@@ -442,7 +443,7 @@ class CyclicModel:
                         )
 
                     for ct in shift_in():
-                        ct.OnlyEnforceIf(enf(lit, dr))
+                        ct.OnlyEnforceIf(enforcement(lit, dr))
                 if dr is not True:
 
                     def hold(q=q, x=x, y=y, nb=nb, sh=sh):
@@ -453,7 +454,7 @@ class CyclicModel:
                         )
 
                     for ct in hold():
-                        ct.OnlyEnforceIf(enf(lit, neg(dr), used_q[q]))
+                        ct.OnlyEnforceIf(enforcement(lit, neg(dr), used_q[q]))
                 if pk is not True:
                     for t in targets[q]:
                         add(lambda q=q, y=y, x=x, t=t: m.Add(npt[q][y][t] == npt[q][x][t]), lit, neg(pk))

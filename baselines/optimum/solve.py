@@ -330,6 +330,11 @@ def _bounds(sc: Scenario) -> dict[str, float]:
     return {"machine": b.machine, "agv": b.agv, "wpc": b.wpc}
 
 
+def _period_lb(k: int, best_bound: float) -> int:
+    """Least period (s) of a K-cyclic schedule that the best simple bound allows."""
+    return 1 if not math.isfinite(best_bound) else max(1, math.floor(3600 * k / best_bound * (1 - _REL)))
+
+
 def _meets(value: float, bound: float | None) -> bool:
     return bound is not None and math.isfinite(bound) and value >= bound * (1 - _REL)
 
@@ -442,7 +447,7 @@ def _solve_uncached(
         if best is not None and _meets(3600 * float(_rate(best)), best_bound):
             per_k.append(KResult(k, "skipped", None, None, None, 0.0))
             continue
-        t_lb = 1 if not math.isfinite(best_bound) else max(1, math.floor(3600 * k / best_bound * (1 - _REL)))
+        t_lb = _period_lb(k, best_bound)
         t_ub = rep * serial
         first_hint = None
         if not scheds:  # nothing to repeat yet: one product at a time, timed by the simulator
@@ -638,7 +643,7 @@ def _solve_fleet(
             per_k.append(KResult(k, "skipped", None, None, None, 0.0))
             continue
         t0 = time.perf_counter()
-        t_lb = 1 if not math.isfinite(best_bound) else max(1, math.floor(3600 * k / best_bound * (1 - _REL)))
+        t_lb = _period_lb(k, best_bound)
         t_ub = rep * serial
         if best_model is not None:
             t_ub = min(t_ub, math.ceil(Fraction(k * best_model.period, best_model.k)) - 1)
