@@ -6,7 +6,7 @@ hard cells (2-3 machines, few WPCs) in at most 60 s each. No cache: each round
 solves from scratch with the default settings (K <= 3, 15 s per K, 1 worker, seed 0).
 Issue 8: flex-alt (alternative machines) at its exact optimum, the 2-AGV line at its bound, and
 the scale target: generated 20-station, 4-AGV cells (``line-20``, ``jobshop-20``), a certified
-schedule and a bound within 120 s, the gap in ``extra_info`` (``jobshop-20``: xfail, none certified yet).
+schedule and a bound within 120 s, the gap in ``extra_info``.
 """
 
 from __future__ import annotations
@@ -49,19 +49,7 @@ def test_solve_two_agv_line(benchmark) -> None:
     assert res.proven and res.pph == pytest.approx(72.0)
 
 
-@pytest.mark.parametrize(
-    "family",
-    [
-        "line-20",
-        pytest.param(
-            "jobshop-20",
-            marks=pytest.mark.xfail(
-                reason="no heuristic schedule repeats within its budget yet (docs/optimum.md, 'Several AGVs')",
-                strict=False,
-            ),
-        ),
-    ],
-)
+@pytest.mark.parametrize("family", ["line-20", "jobshop-20"])
 def test_solve_20_station_4_agv_cell(benchmark, family: str) -> None:
     """Issue 8's scale target: a generated 20-station, 4-AGV cell; one release cycle per period (k_max 1),
     a certified cyclic schedule and a bound within 120 s (the heuristics first, then CP-SAT with the rest of

@@ -70,3 +70,75 @@ def test_best_heuristic_never_claims_above_the_bound() -> None:
     h, log = best_heuristic(sc, bound, time_limit=10)
     assert h is not None and log
     assert 0 < h.pph <= bound * (1 + 1e-9)
+
+
+def test_priority_rule_takes_only_valid_actions_and_follows_its_plan() -> None:
+    """Random plans and pickup orders on a job shop with alternative machines: every decision is valid, a loaded
+    AGV drops at its planned machine whenever that IB is valid, and an empty one takes a ready pickup over
+    parking at a busy slot."""
+    import random
+
+    from baselines.optimum.heuristic import PriorityRule
+    from mpcbench.sim import Cell
+
+    sc = _generated("jobshop-6", 2)
+    rng = random.Random(3)
+    for _ in range(5):
+        plan = tuple(tuple(rng.choice(op.machines) for op in p.ops) for p in sc.products)
+        order = [0, *(2 + 2 * k for k in range(sc.n_machines))]
+        rng.shuffle(order)
+        rule = PriorityRule(plan, tuple(order))
+        cell = Cell(sc)
+        for _ in range(2_000):
+            if cell.deadlock:
+                break
+            mask = cell.mask
+            a = rule.choose(cell)
+            assert mask[a]
+            agv = cell.agvs[cell.requesting]
+            if agv.load is not None and agv.load.done < len(plan[agv.load.type]):
+                want = 1 + 2 * plan[agv.load.type][agv.load.done]
+                assert a == want or not mask[want]
+            elif agv.load is None:
+                ready = [
+                    x
+                    for x in order
+                    if mask[x]
+                    and (x == 0 or len(cell.machines[(x - 2) // 2].ob) > len(cell.machines[(x - 2) // 2].ob_claimants))
+                ]
+                if ready:
+                    assert a == ready[0]
+            cell.step(a)
+
+
+def test_rule_search_is_certified_deterministic_and_within_the_bound() -> None:
+    from baselines.optimum.heuristic import rule_search
+    from mpcbench.bounds import simple_bounds
+
+    sc = _generated("line-12", 4)
+    b = simple_bounds(sc)
+    bound = min(b.machine, b.agv, b.wpc)
+    h = rule_search(sc, time_limit=300, seed=1, max_evals=6)
+    assert h is not None and 0 < h.pph <= bound * (1 + 1e-9)
+    cr = cycle_rate(sc, list(h.ramp_up), list(h.cycle))
+    assert cr.rate == h.rate and (cr.period_s, cr.products) == (h.period_s, h.products)
+    again = rule_search(sc, time_limit=300, seed=1, max_evals=6)
+    assert again is not None and (again.rate, again.cycle) == (h.rate, h.cycle)
+
+
+def test_rule_search_stops_at_the_bound(monkeypatch) -> None:
+    """On the 2-AGV line the first rule meets the bottleneck bound (72 PPH): no further rule is played."""
+    from baselines.optimum import heuristic
+    from mpcbench.scenario import resolve_scenario
+
+    sc = resolve_scenario("line-4m-2agv")
+    calls = []
+    play = heuristic._rule_play
+
+    def counting(*a, **k):
+        calls.append(1)
+        return play(*a, **k)
+
+    monkeypatch.setattr(heuristic, "_rule_play", counting)
+    h = heuristic.rule_search(sc, time_limit=300, max_evals=50, bound_pph=72.0)
+    assert h is not None and h.pph == pytest.approx(72.0) and len(calls) == 1

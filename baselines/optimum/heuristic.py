@@ -10,6 +10,12 @@ reported rate is a true lower bound on the optimum whatever the heuristic got wr
   whichever AGV asks, which the simulator makes deterministic). Cheap and exact on small cells; on
   20-station, 4-AGV cells the rules' play does not repeat within hundreds of thousands of decisions
   (alternative machines and four AGVs racing for requests), so it is run with a step budget.
+* **searched priority rules** (:func:`rule_search`): a :class:`PriorityRule` is a static dispatcher
+  (each operation of each product type on one fixed machine, the pickups in one fixed order), so its
+  decision is a function of the cell's ``state_key`` alone. Such rules are rigid enough that their play
+  often repeats where the classical rules' does not (a saturated machine paces the cell); a local search
+  over the machine plan and the order keeps the best certified rate. The cycle is certified like a rule
+  cycle, by :func:`~mpcbench.replay.cycle_rate`.
 * **pipeline routes** (:func:`pipeline_routes`): a rigid fleet schedule built without a solver.
   ``K`` product slots (``r`` release cycles) get fixed machines (least assigned work first), a
   nominal timing (slot ``i`` released at ``i T / K``, every stage as early as the processing and
@@ -24,9 +30,10 @@ reported rate is a true lower bound on the optimum whatever the heuristic got wr
 
 from __future__ import annotations
 
+import random
 import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from fractions import Fraction
 from typing import Any
 
@@ -37,7 +44,7 @@ from mpcbench.sim import Cell
 from .fleet import RouteController, RouteRate
 from .model import Move, build_moves, concrete_moves
 
-__all__ = ["HeuristicSchedule", "best_heuristic", "pipeline_routes", "rule_cycles"]
+__all__ = ["HeuristicSchedule", "PriorityRule", "best_heuristic", "pipeline_routes", "rule_cycles", "rule_search"]
 
 
 @dataclass(frozen=True)
@@ -167,6 +174,178 @@ def long_route_rate(
     return RouteRate(0.0, None, None, None, None, False, step)
 
 
+# -- searched priority rules ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PriorityRule:
+    """A static dispatcher whose decision depends on the cell's :meth:`~mpcbench.sim.Cell.state_key` only.
+
+    * Loaded AGV: drop at ``plan[type][op]`` (the machine fixed for that operation of that product type)
+      if that IB is valid, else the first valid action (the sink when the product is done).
+    * Empty AGV: the first *ready* pickup in ``order`` (``source``, or an ``Mk.OB`` holding an unclaimed
+      finished product); else park at the valid ``Mk.OB`` whose slot finishes first (ties in ``order``);
+      else the first valid action.
+    """
+
+    plan: tuple[tuple[int, ...], ...]  # per product type (scenario order), per operation: its machine
+    order: tuple[int, ...]  # the pickup locations (0 and every Mk.OB), most preferred first
+    _drops: tuple[tuple[int, ...], ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_drops", tuple(tuple(1 + 2 * q for q in ops) for ops in self.plan))
+
+    def choose(self, cell: Cell) -> int:
+        mask = cell.mask
+        agv = cell.agvs[cell.requesting]
+        p = agv.load
+        if p is not None:
+            drops = self._drops[p.type]
+            if p.done < len(drops) and mask[drops[p.done]]:
+                return drops[p.done]
+            return mask.index(1)
+        wait: tuple[int, int] | None = None
+        for a in self.order:
+            if not mask[a]:
+                continue
+            if a == 0:
+                return 0
+            m = cell.machines[(a - 2) >> 1]  # the simulator's machine record, read only
+            if len(m.ob) > len(m.ob_claimants):
+                return a
+            left = m.finish - cell.time if m.finish >= 0 else 1 << 30
+            if wait is None or left < wait[0]:
+                wait = (left, a)
+        return wait[1] if wait is not None else mask.index(1)
+
+
+def _balanced_plan(sc: Scenario) -> list[list[int]]:
+    """Each operation on the alternative with the least work so far, heaviest operations (time times the
+    type's share of the release sequence) first."""
+    seq = sc.release_sequence
+    items = sorted(
+        ((op.time * seq.count(t), t, j) for t, prod in enumerate(sc.products) for j, op in enumerate(prod.ops)),
+        key=lambda x: (-x[0], x[1], x[2]),
+    )
+    work = [0] * sc.n_machines
+    plan = [[prod.ops[j].machines[0] for j in range(len(prod.ops))] for prod in sc.products]
+    for w, t, j in items:
+        q = min(sc.products[t].ops[j].machines, key=lambda q: (work[q], q))
+        work[q] += w
+        plan[t][j] = q
+    return plan
+
+
+def _rule_play(sc: Scenario, rule: PriorityRule, max_steps: int) -> tuple[Fraction, list[int], int, int] | None:
+    """Play ``rule`` from the empty cell until a decision state repeats: (rate, actions, i, j) with the
+    repetition between decisions ``i`` and ``j`` (rate from the play; certified later), or None.
+
+    States are compared only at the requests of an AGV that has just dropped a product at the sink: a
+    repeating play with a positive rate passes such a state in every period, and ``state_key`` (most of
+    the cost of a decision) is computed about once per product instead of at every decision."""
+    cell = Cell(sc)
+    sink = sc.sink
+    seen: dict[int, tuple[int, int, int]] = {}
+    acts: list[int] = []
+    for step in range(max_steps):
+        if cell.deadlock:
+            return None
+        if cell.agvs[cell.requesting].loc != sink:
+            a = rule.choose(cell)
+            acts.append(a)
+            cell.step(a)
+            continue
+        h = hash(cell.state_key())
+        hit = seen.get(h)
+        if hit is not None:
+            i, t0, f0 = hit
+            if cell.time == t0:
+                return None
+            return Fraction(cell.finished - f0, cell.time - t0), acts, i, step
+        seen[h] = (step, cell.time, cell.finished)
+        a = rule.choose(cell)
+        acts.append(a)
+        cell.step(a)
+    return None
+
+
+def rule_search(
+    sc: Scenario,
+    time_limit: float = 10.0,
+    seed: int = 0,
+    max_steps: int = 100_000,
+    max_evals: int | None = None,
+    bound_pph: float | None = None,
+) -> HeuristicSchedule | None:
+    """The best certified :class:`PriorityRule` a local search finds in ``time_limit`` seconds.
+
+    Start: the pickups in location order with the balanced machine plan, then with every operation on its
+    first machine; while nothing repeats, random plans and orders. Then a (1+1) search: one or two changes (an operation moved to another of its
+    machines, two pickups swapped in the order), kept when the rate is not lower. A play counts only if
+    its state repeats within ``max_steps`` decisions; every improvement is certified by
+    :func:`~mpcbench.replay.cycle_rate` (a hash match that does not replay is passed over). Deterministic
+    for a ``seed`` and a number of evaluations (``max_evals``); ``time_limit`` caps the wall time. The
+    search stops early once a certified rate meets ``bound_pph`` (a valid upper bound).
+    """
+    t0 = time.perf_counter()
+    t_end = t0 + time_limit
+    rng = random.Random(seed)
+    choices = [(t, j) for t, prod in enumerate(sc.products) for j, op in enumerate(prod.ops) if len(op.machines) > 1]
+    pickups = [0, *(2 + 2 * k for k in range(sc.n_machines))]
+    # starting points: the balanced plan, and every operation on its first machine (an unbalanced plan whose
+    # busiest machine paces the cell, so that its play tends to repeat)
+    starts = [_balanced_plan(sc), [[op.machines[0] for op in prod.ops] for prod in sc.products]]
+    plan, order = starts[0], list(pickups)
+    best: tuple[Fraction, list[list[int]], list[int]] | None = None
+    found: HeuristicSchedule | None = None
+    evals = 0
+    while time.perf_counter() < t_end and (max_evals is None or evals < max_evals):
+        if found is not None and bound_pph is not None and found.pph >= bound_pph * (1 - 1e-9):
+            break
+        if 0 < evals < len(starts):
+            plan, order = starts[evals], list(pickups)
+        elif evals > 0:
+            if best is None:  # nothing repeats yet: a random restart
+                plan = [[rng.choice(op.machines) for op in prod.ops] for prod in sc.products]
+                order = list(pickups)
+                rng.shuffle(order)
+            else:
+                plan = [list(ops) for ops in best[1]]
+                order = list(best[2])
+                for _ in range(rng.randint(1, 2)):
+                    if choices and rng.random() < 0.6:
+                        t, j = rng.choice(choices)
+                        plan[t][j] = rng.choice(sc.products[t].ops[j].machines)
+                    else:
+                        x, y = rng.randrange(len(order)), rng.randrange(len(order))
+                        order[x], order[y] = order[y], order[x]
+        evals += 1
+        rule = PriorityRule(tuple(map(tuple, plan)), tuple(order))
+        got = _rule_play(sc, rule, max_steps)
+        if got is None:
+            continue
+        rate, acts, i, j = got
+        if best is not None and rate < best[0]:
+            continue
+        if best is None or rate > best[0]:
+            try:
+                cr = cycle_rate(sc, acts[:i], acts[i:j])
+            except (SequenceError, RuntimeError):  # pragma: no cover - a hash collision
+                continue
+            if cr.deadlock or cr.rate <= 0:
+                continue
+            found = HeuristicSchedule(
+                f"a searched priority rule's steady cycle ({evals} rules tried)",
+                cr.rate,
+                cr.period_s,
+                cr.products,
+                ramp_up=tuple(acts[:i]),
+                cycle=tuple(acts[i:j]),
+                seconds=time.perf_counter() - t0,
+            )
+            rate = cr.rate
+        best = (rate, [list(ops) for ops in plan], list(order))
+    return found
+
+
 # -- pipeline routes -------------------------------------------------------------------------------------
 def _assign_machines(sc: Scenario, k: int) -> tuple[list[Move], list[int], list[float]]:
     """Concrete moves of ``k`` slots: every op on the alternative with the least work assigned so far."""
@@ -273,14 +452,14 @@ PIPELINE_VARIANTS: tuple[tuple[int, float, str, str], ...] = (
 
 
 def best_heuristic(
-    sc: Scenario, bound_pph: float | None, time_limit: float = 20.0, rule_steps: int = 10_000
+    sc: Scenario, bound_pph: float | None, time_limit: float = 20.0, rule_steps: int = 10_000, seed: int = 0
 ) -> tuple[HeuristicSchedule | None, list[str]]:
     """The best certified heuristic schedule within about ``time_limit`` seconds, and a log of what was tried.
 
     Rule cycles first (at most a fifth of the time; cheap on small cells), then, with several AGVs, the
-    pipeline variants of :data:`PIPELINE_VARIANTS` (target periods from the best simple bound
-    ``bound_pph`` and the busiest machine), each certified by :func:`long_route_rate` with a share of
-    the time left.
+    priority-rule search (:func:`rule_search`, half the time left, random ``seed``) and the pipeline
+    variants of :data:`PIPELINE_VARIANTS` (target periods from the best simple bound ``bound_pph`` and
+    the busiest machine), each certified by :func:`long_route_rate` with a share of the time left.
     """
     t_end = time.perf_counter() + time_limit
     best: HeuristicSchedule | None = None
@@ -296,10 +475,15 @@ def best_heuristic(
         consider(h)
     if sc.n_agv == 1:
         return best, log
+    searched = rule_search(sc, time_limit=0.5 * (t_end - time.perf_counter()), seed=seed, bound_pph=bound_pph)
+    if searched is not None:
+        consider(searched)
+    else:
+        log.append("searched priority rules: none repeated")
     n_rel = len(sc.release_sequence)
     for n, (r, factor, assign, mode) in enumerate(PIPELINE_VARIANTS):
         left = t_end - time.perf_counter()
-        if left <= 0.5:
+        if left <= 0.5 or (best is not None and bound_pph is not None and best.pph >= bound_pph * (1 - 1e-9)):
             break
         k = r * n_rel
         _, _, work = _assign_machines(sc, k)

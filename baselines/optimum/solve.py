@@ -64,7 +64,7 @@ def _default_cache_dir() -> Path:
 
 
 DEFAULT_CACHE_DIR = _default_cache_dir()
-MODEL_VERSION = 5  # bump when the model or the result format changes (invalidates the cache)
+MODEL_VERSION = 6  # bump when the model or the result format changes (invalidates the cache)
 _REL = 1e-9  # tolerance when a float bound is compared with an exact rate
 
 
@@ -625,13 +625,13 @@ def _solve_fleet(
     model per K (:mod:`baselines.optimum.fleet`), every kept solution replayed by route following in both
     modes; the best certified rate (state repetition) is the value, CP-SAT's on a tie.
 
-    The heuristics get ``min(max(5, time_limit / 3), 40)`` seconds and the first K's CP-SAT time is cut by
+    The heuristics get ``min(max(5, time_limit / 2), 60)`` seconds and the first K's CP-SAT time is cut by
     what they used, so that the total stays near ``time_limit`` for ``k_max = 1``."""
     best_bound = min(bounds.values()) if bounds else math.inf
     n_rel = len(sc.release_sequence)
-    h_budget = min(max(5.0, time_limit / 3), 40.0)
+    h_budget = min(max(5.0, time_limit / 2), 60.0)
     t_h = time.perf_counter()
-    heur, _ = best_heuristic(sc, best_bound if math.isfinite(best_bound) else None, time_limit=h_budget)
+    heur, _ = best_heuristic(sc, best_bound if math.isfinite(best_bound) else None, time_limit=h_budget, seed=seed)
     h_secs = time.perf_counter() - t_h
     serial = serial_period(sc)
     per_k: list[KResult] = []
