@@ -58,6 +58,17 @@ class ModularProductionEnv(gym.Env):
     which visit a product is on, so where a pickup goes next) and
     ``machine_up`` (1 per machine when it is not broken down).
 
+    ## Action masks
+    ``info["action_mask"]`` and :meth:`action_masks` give the valid actions of the
+    requesting AGV (int8). With ``ready_first`` they are narrowed, as every
+    classical rule narrows its choice: an empty AGV for which a *ready* pickup is
+    valid (``source``, or an ``Mk.OB`` holding an unclaimed finished product) is
+    offered only the ready pickups, not the parkings at a busy slot; otherwise the
+    mask is unchanged. It is an action design for large fleets (a controller that
+    parks while a product waits ages that product), not a rule of the cell: the
+    valid-action bits of the observation stay the simulator's, and an action
+    outside the narrowed mask that is valid is still carried out.
+
     ## Rewards
     Paper Eq. 24, per step: ``-elapsed + r_bonus`` per product dropped at the sink
     during the step; ``r_punish`` for an invalid action; ``-elapsed`` otherwise.
@@ -83,6 +94,7 @@ class ModularProductionEnv(gym.Env):
     * ``max_steps``: truncate after that many steps (None: never).
     * ``extra_features``, ``route_features``, ``machine_up``: the optional
       observation blocks above (in that order when several are on).
+    * ``ready_first``: narrow the action mask as in "Action masks" above.
     * ``render_mode``: ``"ansi"`` for a text picture of the cell.
 
     ## Info
@@ -105,6 +117,7 @@ class ModularProductionEnv(gym.Env):
         machine_up: bool = False,
         render_mode: str | None = None,
         route_features: bool = False,
+        ready_first: bool = False,
     ) -> None:
         self.scenario = sc = resolve_scenario(scenario)
         self.r_bonus = float(r_bonus)
@@ -113,6 +126,7 @@ class ModularProductionEnv(gym.Env):
         self.extra_features = extra_features
         self.machine_up = machine_up
         self.route_features = route_features
+        self.ready_first = ready_first
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
@@ -144,6 +158,8 @@ class ModularProductionEnv(gym.Env):
         self._options = extra_features or route_features or machine_up
         self._n_obs = len(high)
         self._observe = self._observe_memo if self._n_obs <= 64 else self._observe_fill
+        if ready_first:
+            self._observe_base, self._observe = self._observe, self._observe_ready_first
 
     # -- observation -----------------------------------------------------------
     def _values(self) -> list:
@@ -217,6 +233,25 @@ class ModularProductionEnv(gym.Env):
             opts = self._option_values()
             obs[len(obs) - len(opts) :] = opts
         self._mask_arr = np.array(cell.mask, dtype=np.int8)
+        return obs
+
+    def _observe_ready_first(self) -> np.ndarray:
+        """The observation, then the ``ready_first`` narrowing of the mask (after the memo: readiness
+        depends on claims, which the observation does not show)."""
+        obs = self._observe_base()
+        cell = self.cell
+        g = cell.requesting
+        if g is None or cell.agvs[g].load is not None:
+            return obs
+        mask = self._mask_arr
+        ready = [0] if mask[0] else []
+        for k, m in enumerate(cell.machines):
+            if mask[2 + 2 * k] and len(m.ob) > len(m.ob_claimants):
+                ready.append(2 + 2 * k)
+        if ready:
+            narrow = np.zeros_like(mask)
+            narrow[ready] = 1
+            self._mask_arr = narrow
         return obs
 
     def _info(self, elapsed: int, valid: bool) -> dict[str, Any]:

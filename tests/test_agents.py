@@ -246,3 +246,40 @@ def test_ppo_defaults_and_the_paper_observation_ablation():
     assert (c.clip, c.r_bonus, c.extra_features, c.route_features) == (0.05, 100.0, True, True)
     old = replace(c, **PAPER_OBSERVATION)
     assert (old.clip, old.r_bonus, old.extra_features, old.route_features) == (0.2, 30.0, False, False)
+
+
+def test_ppo_large_cell_preset_is_a_semi_mdp_discount():
+    from dataclasses import fields, replace
+
+    from mpcbench.agents.ppo import LARGE_CELL, Config
+
+    assert set(LARGE_CELL) <= {f.name for f in fields(Config)}
+    big = replace(Config(), **LARGE_CELL)
+    assert big.gamma_per_s is not None and 0 < big.gamma_per_s < 1 and Config().gamma_per_s is None
+    assert big.ready_first and not Config().ready_first
+
+
+def test_ppo_ready_first_trains_and_evaluates_on_the_narrowed_mask(tmp_path):
+    """``ready_first`` (part of ``LARGE_CELL``) reaches the env of training and of evaluation: the checkpoint
+    records it and the loaded controller acts within the narrowed mask."""
+    from mpcbench.bench import evaluate
+    from mpcbench.env import ModularProductionEnv
+
+    name = "line-4m-2agv"
+    kw = {"episodes": 2, "n_envs": 2, "rollout": 100, "eval_every": 0, "ready_first": True}
+    res = train("ppo", name, seed=0, out=tmp_path, progress=False, **kw)
+    ck = load_checkpoint(res.checkpoint)
+    assert ck["env_kwargs"] == {"extra_features": True, "route_features": True, "ready_first": True}
+    ctrl = make_controller(f"ppo:{res.checkpoint}", resolve_scenario(name))
+    assert ctrl.env_kwargs == ck["env_kwargs"]
+    env = ModularProductionEnv(name, **ctrl.env_kwargs)
+    obs, info = env.reset(seed=0)
+    narrowed = 0
+    for _ in range(500):
+        a = ctrl.act(obs, info)
+        assert info["action_mask"][a]
+        narrowed += int(sum(info["action_mask"]) < sum(env.cell.mask))
+        obs, _, term, _, info = env.step(a)
+        assert not term
+    assert narrowed > 0
+    assert evaluate(ctrl, name).pph > 0

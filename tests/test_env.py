@@ -249,3 +249,42 @@ def test_extra_features_show_the_work_left_on_a_suspended_operation():
     assert env.cell.time == 20
     remaining, agv_next_op, up = obs[plain], obs[plain + 1], obs[plain + 2]
     assert (remaining, agv_next_op, up) == (45, 1, 0)
+
+
+def test_ready_first_narrows_the_mask_to_ready_pickups() -> None:
+    """``ready_first``: with a ready pickup valid, an empty AGV is offered exactly the ready pickups; otherwise,
+    and for a loaded AGV, the mask is the simulator's. The valid-action bits of the observation are unchanged,
+    and both envs play the same cell."""
+    import tomllib
+
+    from mpcbench.families import generate
+    from mpcbench.scenario import parse_scenario
+
+    sc = parse_scenario(tomllib.loads(generate("jobshop-12", 0)), "jobshop-12")
+    env, plain = ModularProductionEnv(sc, ready_first=True), ModularProductionEnv(sc)
+    check_env(ModularProductionEnv(sc, ready_first=True), skip_render_check=True)
+    obs, info = env.reset(seed=0)
+    pobs, pinfo = plain.reset(seed=0)
+    rng = np.random.default_rng(0)
+    narrowed = 0
+    for _ in range(3_000):
+        cell = env.cell
+        full = np.array(cell.mask, dtype=np.int8)
+        np.testing.assert_array_equal(obs, pobs)
+        np.testing.assert_array_equal(pinfo["action_mask"], full)
+        agv = cell.agvs[cell.requesting]
+        ready = [a for a in np.flatnonzero(full) if agv.load is None and (a == 0 or (
+            a % 2 == 0 and a < sc.sink and len(cell.machines[(a - 2) // 2].ob) > len(cell.machines[(a - 2) // 2].ob_claimants)
+        ))]  # fmt: skip
+        want = full.copy()
+        if ready:
+            want[:] = 0
+            want[ready] = 1
+        np.testing.assert_array_equal(info["action_mask"], want)
+        np.testing.assert_array_equal(env.action_masks(), want)
+        narrowed += int((want != full).any())
+        a = int(rng.choice(np.flatnonzero(info["action_mask"])))
+        obs, _, term, _, info = env.step(a)
+        pobs, _, _, _, pinfo = plain.step(a)
+        assert not term
+    assert narrowed > 100

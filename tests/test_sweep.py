@@ -342,6 +342,30 @@ def test_training_records_are_keyed_on_the_agents_default_config(monkeypatch):
     assert cfgs() != before
 
 
+def test_a_neutral_new_option_keeps_the_reference_records(monkeypatch):
+    """An option added with a value at which it changes nothing (``Config.HASH_NEUTRAL``, e.g. ``ready_first``)
+    leaves the key of the training records as it was: the committed reference run's records carry today's hash,
+    so ``mpcbench run --all`` resumes them. Turned on by default, the option changes the key."""
+    import dataclasses
+
+    from mpcbench import agents
+    from mpcbench.agents.ppo import Config
+
+    root = Path(__file__).resolve().parents[1] / "results" / "records" / "paper-set-1"
+    for kind in ("ppo", "ppo-paper"):
+        rec = json.loads((root / kind / "seed-0.json").read_text(encoding="utf-8"))
+        assert rec["config"]["agent_config"] == sweep.agent_config_hash(kind)
+    assert Config.HASH_NEUTRAL == {"ready_first": False} and Config().ready_first is False
+    before = sweep.agent_config_hash("ppo")
+
+    @dataclasses.dataclass
+    class ReadyFirstOn(Config):
+        ready_first: bool = True
+
+    monkeypatch.setattr(agents, "config_class", lambda kind: ReadyFirstOn)
+    assert sweep.agent_config_hash("ppo") != before
+
+
 def test_two_different_scenarios_of_one_name_are_refused(tmp_path, capsys):
     """Records are stored per scenario name: a second, different cell of the same name is a one-line error."""
     from mpcbench.cli import main

@@ -34,7 +34,7 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -59,6 +59,12 @@ KIND = "ppo"
 # The defaults before the harder cells were solved (the paper's observation and bonus, CleanRL's clip): an
 # ablation, train(..., **PAPER_OBSERVATION) or `--set extra_features=false --set route_features=false ...`
 PAPER_OBSERVATION: dict[str, Any] = {"extra_features": False, "route_features": False, "r_bonus": 30.0, "clip": 0.2}
+# Large cells with several AGVs (issue 8): a step there lasts a few simulated seconds, so gamma = 0.99 per action
+# looks ~100 decisions (~150 s on line-20-seed0) ahead, far less than a product's time in the cell; discounting
+# by simulated seconds keeps the horizon at ~1000 s whatever the fleet. And an empty AGV is offered only the
+# ready pickups when there are any (the env's ready_first mask), as every rule does. train(..., **LARGE_CELL)
+# or `--set gamma_per_s=0.999 --set ready_first=true` (docs/agents-ppo.md, "At scale")
+LARGE_CELL: dict[str, Any] = {"gamma_per_s": 0.999, "ready_first": True}
 
 
 @dataclass
@@ -89,9 +95,14 @@ class Config:
     deadlock_value: float | None = None  # value of a deadlocked cell, raw reward units; None: r_punish/(1-gamma)
     extra_features: bool = True  # observation + per machine remaining processing s, per AGV next op (env option)
     route_features: bool = True  # observation + per machine next op of the OB head and of the slot (env option)
+    ready_first: bool = False  # mask: an empty AGV gets only the ready pickups when there are any (env option)
     reset_every: int = 500  # restart each env from the empty cell every this many of its steps (0: never)
     eval_every: int = 20000  # greedy PPH from the empty cell every this many actions (0: only at the end)
     checkpoint_every: int = 20  # write the checkpoint every this many updates (and at the end)
+
+    # options added after the reference run, left out of the records' key while at this value (their effect
+    # is then nil, so the stored training records stay valid): mpcbench.sweep.agent_config_hash
+    HASH_NEUTRAL: ClassVar[dict[str, Any]] = {"ready_first": False}
 
     def __post_init__(self) -> None:
         self.hidden = tuple(int(h) for h in self.hidden)
@@ -151,7 +162,9 @@ def train(
 
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    env_kwargs: dict[str, Any] = {k: True for k in ("extra_features", "route_features") if getattr(cfg, k)}
+    env_kwargs: dict[str, Any] = {
+        k: True for k in ("extra_features", "route_features", "ready_first") if getattr(cfg, k)
+    }
     envs = VecEnv(sc, cfg.n_envs, seed, cfg.r_bonus, cfg.r_punish, cfg.reset_every, env_kwargs)
     probe = ModularProductionEnv(sc, **env_kwargs)
     n_obs, n_act = probe.observation_space.shape[0], int(probe.action_space.n)
