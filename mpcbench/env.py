@@ -67,7 +67,10 @@ class ModularProductionEnv(gym.Env):
     mask is unchanged. It is an action design for large fleets (a controller that
     parks while a product waits ages that product), not a rule of the cell: the
     valid-action bits of the observation stay the simulator's, and an action
-    outside the narrowed mask that is valid is still carried out.
+    outside the narrowed mask that is valid is still carried out. With
+    ``least_loaded_drops`` a loaded AGV with several valid drops (alternative
+    machines) is offered only those at the machines with the fewest products
+    (IB + slot + OB + IB places promised), as the rules choose.
 
     ## Rewards
     Paper Eq. 24, per step: ``-elapsed + r_bonus`` per product dropped at the sink
@@ -94,7 +97,8 @@ class ModularProductionEnv(gym.Env):
     * ``max_steps``: truncate after that many steps (None: never).
     * ``extra_features``, ``route_features``, ``machine_up``: the optional
       observation blocks above (in that order when several are on).
-    * ``ready_first``: narrow the action mask as in "Action masks" above.
+    * ``ready_first``, ``least_loaded_drops``: narrow the action mask as in
+      "Action masks" above.
     * ``render_mode``: ``"ansi"`` for a text picture of the cell.
 
     ## Info
@@ -118,6 +122,7 @@ class ModularProductionEnv(gym.Env):
         render_mode: str | None = None,
         route_features: bool = False,
         ready_first: bool = False,
+        least_loaded_drops: bool = False,
     ) -> None:
         self.scenario = sc = resolve_scenario(scenario)
         self.r_bonus = float(r_bonus)
@@ -127,6 +132,7 @@ class ModularProductionEnv(gym.Env):
         self.machine_up = machine_up
         self.route_features = route_features
         self.ready_first = ready_first
+        self.least_loaded_drops = least_loaded_drops
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
@@ -158,8 +164,8 @@ class ModularProductionEnv(gym.Env):
         self._options = extra_features or route_features or machine_up
         self._n_obs = len(high)
         self._observe = self._observe_memo if self._n_obs <= 64 else self._observe_fill
-        if ready_first:
-            self._observe_base, self._observe = self._observe, self._observe_ready_first
+        if ready_first or least_loaded_drops:
+            self._observe_base, self._observe = self._observe, self._observe_narrowed
 
     # -- observation -----------------------------------------------------------
     def _values(self) -> list:
@@ -235,22 +241,31 @@ class ModularProductionEnv(gym.Env):
         self._mask_arr = np.array(cell.mask, dtype=np.int8)
         return obs
 
-    def _observe_ready_first(self) -> np.ndarray:
-        """The observation, then the ``ready_first`` narrowing of the mask (after the memo: readiness
-        depends on claims, which the observation does not show)."""
+    def _observe_narrowed(self) -> np.ndarray:
+        """The observation, then the ``ready_first`` / ``least_loaded_drops`` narrowing of the mask (after
+        the memo: readiness and promised places depend on claims, which the observation does not show)."""
         obs = self._observe_base()
         cell = self.cell
         g = cell.requesting
-        if g is None or cell.agvs[g].load is not None:
+        if g is None:
             return obs
         mask = self._mask_arr
-        ready = [0] if mask[0] else []
-        for k, m in enumerate(cell.machines):
-            if mask[2 + 2 * k] and len(m.ob) > len(m.ob_claimants):
-                ready.append(2 + 2 * k)
-        if ready:
+        keep: list[int] = []
+        if cell.agvs[g].load is None:
+            if self.ready_first:
+                keep = [0] if mask[0] else []
+                for k, m in enumerate(cell.machines):
+                    if mask[2 + 2 * k] and len(m.ob) > len(m.ob_claimants):
+                        keep.append(2 + 2 * k)
+        elif self.least_loaded_drops:
+            drops = [(len(m.ib) + (m.slot is not None) + len(m.ob) + m.ib_claims, 1 + 2 * k)
+                     for k, m in enumerate(cell.machines) if mask[1 + 2 * k]]  # fmt: skip
+            if len(drops) > 1:
+                fewest = min(n for n, _ in drops)
+                keep = [a for n, a in drops if n == fewest]
+        if keep:
             narrow = np.zeros_like(mask)
-            narrow[ready] = 1
+            narrow[keep] = 1
             self._mask_arr = narrow
         return obs
 

@@ -256,20 +256,25 @@ def test_ppo_large_cell_preset_is_a_semi_mdp_discount():
     assert set(LARGE_CELL) <= {f.name for f in fields(Config)}
     big = replace(Config(), **LARGE_CELL)
     assert big.gamma_per_s is not None and 0 < big.gamma_per_s < 1 and Config().gamma_per_s is None
-    assert big.ready_first and not Config().ready_first
+    assert big.ready_first and big.least_loaded_drops and not Config().ready_first and not Config().least_loaded_drops
 
 
-def test_ppo_ready_first_trains_and_evaluates_on_the_narrowed_mask(tmp_path):
-    """``ready_first`` (part of ``LARGE_CELL``) reaches the env of training and of evaluation: the checkpoint
-    records it and the loaded controller acts within the narrowed mask."""
+def test_ppo_narrowed_masks_train_and_evaluate(tmp_path):
+    """``ready_first`` and ``least_loaded_drops`` (part of ``LARGE_CELL``) reach the env of training and of
+    evaluation: the checkpoint records them and the loaded controller acts within the narrowed mask."""
     from mpcbench.bench import evaluate
     from mpcbench.env import ModularProductionEnv
 
     name = "line-4m-2agv"
-    kw = {"episodes": 2, "n_envs": 2, "rollout": 100, "eval_every": 0, "ready_first": True}
+    kw = {"episodes": 2, "n_envs": 2, "rollout": 100, "eval_every": 0, "ready_first": True, "least_loaded_drops": True}
     res = train("ppo", name, seed=0, out=tmp_path, progress=False, **kw)
     ck = load_checkpoint(res.checkpoint)
-    assert ck["env_kwargs"] == {"extra_features": True, "route_features": True, "ready_first": True}
+    assert ck["env_kwargs"] == {
+        "extra_features": True,
+        "route_features": True,
+        "ready_first": True,
+        "least_loaded_drops": True,
+    }
     ctrl = make_controller(f"ppo:{res.checkpoint}", resolve_scenario(name))
     assert ctrl.env_kwargs == ck["env_kwargs"]
     env = ModularProductionEnv(name, **ctrl.env_kwargs)

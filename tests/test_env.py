@@ -288,3 +288,35 @@ def test_ready_first_narrows_the_mask_to_ready_pickups() -> None:
         pobs, _, _, _, pinfo = plain.step(a)
         assert not term
     assert narrowed > 100
+
+
+def test_least_loaded_drops_narrows_a_loaded_agvs_alternatives() -> None:
+    """``least_loaded_drops``: a loaded AGV with several valid drops is offered the machines with the fewest
+    products (IB + slot + OB + promised places); one valid drop, the sink, or an empty AGV: unchanged."""
+    import tomllib
+
+    from mpcbench.families import generate
+    from mpcbench.scenario import parse_scenario
+
+    sc = parse_scenario(tomllib.loads(generate("jobshop-12", 0)), "jobshop-12")
+    env = ModularProductionEnv(sc, least_loaded_drops=True)
+    check_env(ModularProductionEnv(sc, least_loaded_drops=True), skip_render_check=True)
+    obs, info = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    narrowed = 0
+    for _ in range(3_000):
+        cell = env.cell
+        full = np.array(cell.mask, dtype=np.int8)
+        want = full.copy()
+        if cell.agvs[cell.requesting].load is not None:
+            drops = [a for a in np.flatnonzero(full) if a != sc.sink]
+            if len(drops) > 1:
+                n = {a: (lambda m: len(m.ib) + (m.slot is not None) + len(m.ob) + m.ib_claims)(cell.machines[(a - 1) // 2])
+                     for a in drops}  # fmt: skip
+                want[:] = 0
+                want[[a for a in drops if n[a] == min(n.values())]] = 1
+        np.testing.assert_array_equal(info["action_mask"], want)
+        narrowed += int((want != full).any())
+        obs, _, term, _, info = env.step(int(rng.choice(np.flatnonzero(info["action_mask"]))))
+        assert not term
+    assert narrowed > 50

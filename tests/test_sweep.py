@@ -355,7 +355,8 @@ def test_a_neutral_new_option_keeps_the_reference_records(monkeypatch):
     for kind in ("ppo", "ppo-paper"):
         rec = json.loads((root / kind / "seed-0.json").read_text(encoding="utf-8"))
         assert rec["config"]["agent_config"] == sweep.agent_config_hash(kind)
-    assert Config.HASH_NEUTRAL == {"ready_first": False} and Config().ready_first is False
+    assert Config.HASH_NEUTRAL == {"ready_first": False, "least_loaded_drops": False}
+    assert not Config().ready_first and not Config().least_loaded_drops
     before = sweep.agent_config_hash("ppo")
 
     @dataclasses.dataclass

@@ -25,6 +25,9 @@ Every detail is here, top to bottom:
   product at the head of its OB and in its slot: on a re-entrant route, which visit it is on).
   ``gamma_per_s`` discounts a step by ``gamma_per_s ** elapsed`` (its simulated seconds, semi-MDP) instead of
   ``gamma`` per action, so that the return ranks policies by products per hour rather than per action.
+* The masks: ``ready_first`` and ``least_loaded_drops`` (off by default, on in ``LARGE_CELL``) build the envs
+  with the env's narrowed action masks (an empty AGV only the ready pickups when there are any, a loaded one only
+  its least loaded alternative machines), recorded in the checkpoint's ``env_kwargs`` like the observation options.
 * GAE(lambda), advantage normalisation per minibatch, clipped surrogate, clipped value loss, entropy bonus,
   global grad-norm clipping, linear learning-rate annealing, approx-KL and clip fraction logged.
 """
@@ -61,10 +64,11 @@ KIND = "ppo"
 PAPER_OBSERVATION: dict[str, Any] = {"extra_features": False, "route_features": False, "r_bonus": 30.0, "clip": 0.2}
 # Large cells with several AGVs (issue 8): a step there lasts a few simulated seconds, so gamma = 0.99 per action
 # looks ~100 decisions (~150 s on line-20-seed0) ahead, far less than a product's time in the cell; discounting
-# by simulated seconds keeps the horizon at ~1000 s whatever the fleet. And an empty AGV is offered only the
-# ready pickups when there are any (the env's ready_first mask), as every rule does. train(..., **LARGE_CELL)
-# or `--set gamma_per_s=0.999 --set ready_first=true` (docs/agents-ppo.md, "At scale")
-LARGE_CELL: dict[str, Any] = {"gamma_per_s": 0.999, "ready_first": True}
+# by simulated seconds keeps the horizon at ~1000 s whatever the fleet. And the env's narrowed masks, as every
+# rule chooses: an empty AGV gets only the ready pickups when there are any, a loaded one only the least loaded
+# of its alternative machines. train(..., **LARGE_CELL) or `--set gamma_per_s=0.999 --set ready_first=true
+# --set least_loaded_drops=true` (docs/agents-ppo.md, "At scale")
+LARGE_CELL: dict[str, Any] = {"gamma_per_s": 0.999, "ready_first": True, "least_loaded_drops": True}
 
 
 @dataclass
@@ -96,13 +100,14 @@ class Config:
     extra_features: bool = True  # observation + per machine remaining processing s, per AGV next op (env option)
     route_features: bool = True  # observation + per machine next op of the OB head and of the slot (env option)
     ready_first: bool = False  # mask: an empty AGV gets only the ready pickups when there are any (env option)
+    least_loaded_drops: bool = False  # mask: a loaded AGV gets only its least loaded alternative machines (env option)
     reset_every: int = 500  # restart each env from the empty cell every this many of its steps (0: never)
     eval_every: int = 20000  # greedy PPH from the empty cell every this many actions (0: only at the end)
     checkpoint_every: int = 20  # write the checkpoint every this many updates (and at the end)
 
     # options added after the reference run, left out of the records' key while at this value (their effect
     # is then nil, so the stored training records stay valid): mpcbench.sweep.agent_config_hash
-    HASH_NEUTRAL: ClassVar[dict[str, Any]] = {"ready_first": False}
+    HASH_NEUTRAL: ClassVar[dict[str, Any]] = {"ready_first": False, "least_loaded_drops": False}
 
     def __post_init__(self) -> None:
         self.hidden = tuple(int(h) for h in self.hidden)
@@ -163,7 +168,7 @@ def train(
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     env_kwargs: dict[str, Any] = {
-        k: True for k in ("extra_features", "route_features", "ready_first") if getattr(cfg, k)
+        k: True for k in ("extra_features", "route_features", "ready_first", "least_loaded_drops") if getattr(cfg, k)
     }
     envs = VecEnv(sc, cfg.n_envs, seed, cfg.r_bonus, cfg.r_punish, cfg.reset_every, env_kwargs)
     probe = ModularProductionEnv(sc, **env_kwargs)
