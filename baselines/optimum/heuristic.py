@@ -278,8 +278,9 @@ def rule_search(
     """The best certified :class:`PriorityRule` a local search finds in ``time_limit`` seconds.
 
     Start: the pickups in location order with the balanced machine plan, then with every operation on its
-    first machine; while nothing repeats, random plans and orders. Then a (1+1) search: one or two changes (an operation moved to another of its
-    machines, two pickups swapped in the order), kept when the rate is not lower. A play counts only if
+    first machine; while nothing repeats, random plans and orders. Then a (1+1) search: one or two changes
+    (an operation moved to another of its machines, two pickups swapped in the order), kept when the rate
+    is not lower. A play counts only if
     its state repeats within ``max_steps`` decisions; every improvement is certified by
     :func:`~mpcbench.replay.cycle_rate` (a hash match that does not replay is passed over). Deterministic
     for a ``seed`` and a number of evaluations (``max_evals``); ``time_limit`` caps the wall time. The
