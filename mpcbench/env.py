@@ -254,12 +254,9 @@ class ModularProductionEnv(gym.Env):
         if cell.agvs[g].load is None:
             if self.ready_first:
                 keep = [0] if mask[0] else []
-                for k, m in enumerate(cell.machines):
-                    if mask[2 + 2 * k] and len(m.ob) > len(m.ob_claimants):
-                        keep.append(2 + 2 * k)
-        elif self.least_loaded_drops:
-            drops = [(len(m.ib) + (m.slot is not None) + len(m.ob) + m.ib_claims, 1 + 2 * k)
-                     for k, m in enumerate(cell.machines) if mask[1 + 2 * k]]  # fmt: skip
+                keep += [2 + 2 * k for k, m in enumerate(cell.machines) if mask[2 + 2 * k] and m.ready]
+        elif self.least_loaded_drops:  # products at the machine plus the IB places promised to other AGVs
+            drops = [(m.count + m.ib_claims, 1 + 2 * k) for k, m in enumerate(cell.machines) if mask[1 + 2 * k]]
             if len(drops) > 1:
                 fewest = min(n for n, _ in drops)
                 keep = [a for n, a in drops if n == fewest]

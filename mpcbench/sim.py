@@ -90,6 +90,11 @@ class _Machine:
         self.n_dl = n_dl
         self.up = True
 
+    @property
+    def ready(self) -> bool:
+        """An OB product no AGV has claimed yet waits for pickup (claims beyond the OB are on the slot)."""
+        return len(self.ob) > len(self.ob_claimants)
+
 
 class _Agv:
     __slots__ = ("loc", "prev", "load", "state", "claim_type", "since")

@@ -112,22 +112,30 @@ def rule_cycles(sc: Scenario, max_steps: int = 20_000, time_limit: float = 10.0)
             cell.advance(a)
         if found is None:
             continue
-        i, j = found
-        try:
-            cr = cycle_rate(sc, acts[:i], acts[i:j])
-        except (SequenceError, RuntimeError):  # pragma: no cover - equal keys replay equally
-            continue
-        if cr.deadlock or cr.rate <= 0:
-            continue
-        yield HeuristicSchedule(
-            f"the {name} rule's steady cycle",
-            cr.rate,
-            cr.period_s,
-            cr.products,
-            ramp_up=tuple(acts[:i]),
-            cycle=tuple(acts[i:j]),
-            seconds=time.perf_counter() - t0,
-        )
+        h = _certified(sc, f"the {name} rule's steady cycle", acts, *found, t0)
+        if h is not None:
+            yield h
+
+
+def _certified(sc: Scenario, source: str, acts: list[int], i: int, j: int, t0: float) -> HeuristicSchedule | None:
+    """The play ``acts`` read as ramp-up ``acts[:i]`` and cycle ``acts[i:j]``, certified by
+    :func:`~mpcbench.replay.cycle_rate`; None when it does not replay (a hash collision), deadlocks or
+    finishes nothing."""
+    try:
+        cr = cycle_rate(sc, acts[:i], acts[i:j])
+    except (SequenceError, RuntimeError):  # pragma: no cover - equal states replay equally
+        return None
+    if cr.deadlock or cr.rate <= 0:
+        return None
+    return HeuristicSchedule(
+        source,
+        cr.rate,
+        cr.period_s,
+        cr.products,
+        ramp_up=tuple(acts[:i]),
+        cycle=tuple(acts[i:j]),
+        seconds=time.perf_counter() - t0,
+    )
 
 
 def long_route_rate(
@@ -209,7 +217,7 @@ class PriorityRule:
             if a == 0:
                 return 0
             m = cell.machines[(a - 2) >> 1]  # the simulator's machine record, read only
-            if len(m.ob) > len(m.ob_claimants):
+            if m.ready:
                 return a
             left = m.finish - cell.time if m.finish >= 0 else 1 << 30
             if wait is None or left < wait[0]:
@@ -327,22 +335,10 @@ def rule_search(
         if best is not None and rate < best[0]:
             continue
         if best is None or rate > best[0]:
-            try:
-                cr = cycle_rate(sc, acts[:i], acts[i:j])
-            except (SequenceError, RuntimeError):  # pragma: no cover - a hash collision
+            h = _certified(sc, f"a searched priority rule's steady cycle ({evals} rules tried)", acts, i, j, t0)
+            if h is None:
                 continue
-            if cr.deadlock or cr.rate <= 0:
-                continue
-            found = HeuristicSchedule(
-                f"a searched priority rule's steady cycle ({evals} rules tried)",
-                cr.rate,
-                cr.period_s,
-                cr.products,
-                ramp_up=tuple(acts[:i]),
-                cycle=tuple(acts[i:j]),
-                seconds=time.perf_counter() - t0,
-            )
-            rate = cr.rate
+            found, rate = h, h.rate
         best = (rate, [list(ops) for ops in plan], list(order))
     return found
 
