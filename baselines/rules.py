@@ -1,6 +1,6 @@
-"""Classical priority-rule dispatchers: the rules a plant runs today (issue 3).
+"""Classical priority-rule dispatchers: the rules a plant runs today.
 
-Each rule is a controller of the suite's protocol (SPEC section 7): ``reset(seed)``
+Each rule is a controller of the suite's protocol (docs/spec.md section 7): ``reset(seed)``
 and ``act(observation, info) -> int``, built as ``Rule(scenario)``. The rules read
 only ``info["action_mask"]`` and the read-only view ``info["view"]``, so they work
 for any cell of the simulator (several machines, several AGVs with claims,
@@ -148,7 +148,7 @@ def pickups(view: CellView, mask: Sequence[int], machines: tuple[MachineView, ..
 
 
 def next_release(view: CellView, machines: tuple[MachineView, ...] | None = None) -> int:
-    """Index of the product type that the next pickup at the source gets (SPEC: no skipping).
+    """Index of the product type that the next pickup at the source gets (docs/spec.md: no skipping).
 
     Releases so far = products created (finished + in the cell) + source claims not yet
     picked up; the next one is that entry of the release sequence.

@@ -1,4 +1,4 @@
-"""env.step throughput with pre-drawn random valid actions (issue 2's speed target).
+"""env.step throughput with pre-drawn random valid actions (the speed target).
 
 Run: ``python -m pytest benchmarks/bench_env.py --benchmark-only``. Target: at
 least 200,000 steps/s on the unwrapped paper cell (one core). A trajectory of

@@ -10,8 +10,8 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
+from mpcbench.baselines.optimum.exact import build_graph, max_cycle_ratio
 
-from baselines.optimum.exact import build_graph, max_cycle_ratio
 from mpcbench.scenario import resolve_scenario
 
 CELLS = {

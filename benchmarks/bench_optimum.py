@@ -1,10 +1,10 @@
-"""Solve time of the CP-SAT cyclic optimum (issue 4's targets), replay certification included.
+"""Solve time of the CP-SAT cyclic optimum (the targets), replay certification included.
 
 Run: ``python -m pytest benchmarks/bench_optimum.py --benchmark-only``. Targets on
 2 cores: every paper set solved and replayed in at most 10 s; the bundled small
 hard cells (2-3 machines, few WPCs) in at most 60 s each. No cache: each round
 solves from scratch with the default settings (K <= 3, 15 s per K, 1 worker, seed 0).
-Issue 8: flex-alt (alternative machines) at its exact optimum, the 2-AGV line at its bound, and
+Beyond the paper: flex-alt (alternative machines) at its exact optimum, the 2-AGV line at its bound, and
 the scale target: generated 20-station, 4-AGV cells (``line-20``, ``jobshop-20``), a certified
 schedule and a bound within 120 s, the gap in ``extra_info``.
 """
@@ -12,8 +12,8 @@ schedule and a bound within 120 s, the gap in ``extra_info``.
 from __future__ import annotations
 
 import pytest
+from mpcbench.baselines.optimum import solve
 
-from baselines.optimum import solve
 from mpcbench.scenario import bundled_names
 
 PAPER = {"paper-set-1": 72.0, "paper-set-2": 72.0, "paper-set-3": 36.0, "paper-set-4": 36.0, "paper-set-5": 72.0}
@@ -51,7 +51,7 @@ def test_solve_two_agv_line(benchmark) -> None:
 
 @pytest.mark.parametrize("family", ["line-20", "jobshop-20"])
 def test_solve_20_station_4_agv_cell(benchmark, family: str) -> None:
-    """Issue 8's scale target: a generated 20-station, 4-AGV cell; one release cycle per period (k_max 1),
+    """the scale target: a generated 20-station, 4-AGV cell; one release cycle per period (k_max 1),
     a certified cyclic schedule and a bound within 120 s (the heuristics first, then CP-SAT with the rest of
     the 80 s); the gap is reported (``extra_info``)."""
     import tomllib

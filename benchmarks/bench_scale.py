@@ -1,4 +1,4 @@
-"""Simulator throughput on a generated 20-station, 4-AGV cell (issue 8's scale target).
+"""Simulator throughput on a generated 20-station, 4-AGV cell (the scale target).
 
 Run: ``python -m pytest benchmarks/bench_scale.py --benchmark-only`` (add ``-s`` to
 see the figures). Target: at least 50,000 steps/s on one core.

@@ -1,4 +1,4 @@
-"""`ppo-paper` measured two ways: greedy from the empty cell (SPEC section 4) and as the paper measures it.
+"""`ppo-paper` measured two ways: greedy from the empty cell (docs/spec.md section 4) and as the paper measures it.
 
 The paper's learned column (Table 4: 72, 70, 36, 36, 72) comes with learning curves of the *training*
 trajectories (Fig. 5): the continuing environments, sampling from the policy, long after the empty cell.
@@ -13,7 +13,7 @@ The suite scores every controller greedily from the empty cell instead. This exp
 Written to ``--out``: ``runs.csv`` (one row per run; runs already there are skipped, so it resumes) and
 ``summary.md``.
 
-    /work/venv/bin/python experiments/ppo_paper_measure.py --seeds 0-4 --jobs 2 \\
+    python experiments/ppo_paper_measure.py --seeds 0-4 --jobs 2 \\
         --out experiments/results/ppo_paper_measure
 """
 

@@ -1,12 +1,12 @@
-"""PPO at scale (issue 8, item 4): ``ppo`` on generated larger cells, greedy PPH against the simple bounds,
+"""PPO at scale: ``ppo`` on generated larger cells, greedy PPH against the simple bounds,
 the optimum where it is cached, and the classical rules.
 
-    /work/venv/bin/python experiments/ppo_scale.py --agents "ppo,ppo[extra_features=true;r_bonus=100]" \\
+    python experiments/ppo_scale.py --agents "ppo,ppo[extra_features=true;r_bonus=100]" \\
         --scenarios scenarios/families/line-6-seed0.toml,scenarios/families/jobshop-6-seed0.toml \\
         --seeds 0-2 --out experiments/results/ppo_scale
 
 Agents as in ``experiments/ppo_targets.py`` (``ppo`` or ``ppo[key=value;...]``, ``Config`` fields; the number of
-updates follows ``n_envs`` x ``rollout``). Every run evaluates the greedy policy from the empty cell (SPEC section
+updates follows ``n_envs`` x ``rollout``). Every run evaluates the greedy policy from the empty cell (docs/spec.md section
 4) every ``--eval-every`` actions up to ``--actions``. Written to ``--out``: ``refs.csv`` (per scenario: the simple
 bounds, ``best`` = their minimum, the cached optimum if any, and the PPH of the rules fifo, nearest,
 bottleneck-first), ``evals.csv``, ``runs.csv`` (one row per run; resumable: runs already there are skipped) and
@@ -42,7 +42,7 @@ def references(path: str) -> dict[str, Any]:
     b = simple_bounds(sc)
     opt = None
     try:
-        from baselines.optimum import cached_optimum
+        from mpcbench.baselines.optimum import cached_optimum
 
         res = cached_optimum(sc)
         opt = None if res is None or res.pph is None else round(float(res.pph), 2)

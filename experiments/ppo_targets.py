@@ -1,4 +1,4 @@
-"""The PPO targets experiment (issue 5): seeds x scenarios x agents, greedy PPH every 20,000 actions.
+"""The PPO targets experiment: seeds x scenarios x agents, greedy PPH every 20,000 actions.
 
 Agents (``--agents``, comma-separated):
 
@@ -11,14 +11,14 @@ Agents (``--agents``, comma-separated):
   ``ppo[extra_features=true;hidden=128x128]``; the number of updates follows ``n_envs`` x ``rollout``);
 * ``maskable``: sb3-contrib's MaskablePPO with default settings on the same environment.
 
-Every run evaluates the greedy policy from the empty cell (SPEC section 4, ``mpcbench.bench.evaluate``) every
+Every run evaluates the greedy policy from the empty cell (docs/spec.md section 4, ``mpcbench.bench.evaluate``) every
 ``--eval-every`` actions (evaluation time is not training time; invalid actions count as actions), up to
 ``--actions``. Written to ``--out``: ``evals.csv`` (agent, scenario, seed, actions, pph, optimum, pct,
 train_cpu_s), ``runs.csv`` (one row per run) and ``summary.md``. Runs already in ``evals.csv`` are skipped,
 so an interrupted experiment resumes.
 
-    /work/venv/bin/python experiments/ppo_targets.py --agents ppo,ppo-paper,maskable --seeds 0-9 --jobs 2
-    /work/venv/bin/python experiments/ppo_targets.py --summary-only --out experiments/results/ppo_targets
+    python experiments/ppo_targets.py --agents ppo,ppo-paper,maskable --seeds 0-9 --jobs 2
+    python experiments/ppo_targets.py --summary-only --out experiments/results/ppo_targets
 
 Target: 99% of the optimum on the paper sets, 97% on the harder cells (``HARD``). ``ppo`` >= 99% of the optimum on all five paper sets in >= 9 of 10 seeds within 400,000 actions and
 every evaluation from 200,000 to 400,000 actions >= 99%; <= 30 s per 400,000-action run on one core.
@@ -37,7 +37,7 @@ from typing import Any
 
 OPTIMA = {"paper-set-1": 72.0, "paper-set-2": 72.0, "paper-set-3": 36.0, "paper-set-4": 36.0, "paper-set-5": 72.0}
 # harder bundled cells (few WPCs, one-place buffers, a re-entrant route), optimum below the bottleneck bound;
-# target >= 97% there. Their optima come from baselines.optimum (the cache, else solved), not typed in.
+# target >= 97% there. Their optima come from mpcbench.baselines.optimum (the cache, else solved), not typed in.
 HARD = ("tight-2wpc", "onebuf-3wpc", "reentrant-3m")
 PAPER_LEARNED = {
     "paper-set-1": 72.0,
@@ -51,13 +51,15 @@ RUN_FIELDS = ("agent", "scenario", "seed", "final_pph", "pct", "cpu_s", "wall_s"
 
 
 def optimum_of(scenario: str) -> float:
-    """The paper's optimum for a paper set, else baselines.optimum's: its cache, or solved (and cached) here."""
+    """The paper's optimum for a paper set, else mpcbench.baselines.optimum's: its cache, or solved (and cached) here."""
     if scenario in OPTIMA:
         return OPTIMA[scenario]
     try:
-        from baselines.optimum import cached_optimum, solve
+        from mpcbench.baselines.optimum import cached_optimum, solve
     except ImportError as exc:
-        raise SystemExit(f"no known optimum for {scenario}: baselines.optimum is not importable ({exc})") from exc
+        raise SystemExit(
+            f"no known optimum for {scenario}: mpcbench.baselines.optimum is not importable ({exc})"
+        ) from exc
     from mpcbench.scenario import resolve_scenario
 
     sc = resolve_scenario(scenario)

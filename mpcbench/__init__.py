@@ -2,7 +2,7 @@
 
 One simulator (:mod:`mpcbench.sim`), a Gymnasium environment registered as
 ``mpcbench/ModularProduction-v0`` (:mod:`mpcbench.env`), the scoring protocol
-(:mod:`mpcbench.bench`), classical rules and the provable optimum (:mod:`baselines`),
+(:mod:`mpcbench.bench`), classical rules and the provable optimum (:mod:`mpcbench.baselines`),
 PPO agents (:mod:`mpcbench.agents`) and the reports (:mod:`mpcbench.report`).
 """
 

@@ -1,4 +1,4 @@
-"""The scoring protocol of SPEC section 4: every controller is scored the same way.
+"""The scoring protocol of docs/spec.md section 4: every controller is scored the same way.
 
 :func:`evaluate` starts from the empty cell, runs the controller through the
 environment for a warm-up of one simulated hour, then counts the products
@@ -10,7 +10,7 @@ it finished in the window; one that keeps choosing invalid actions is stopped
 after ``max_invalid`` of them in a row and scored the same way.
 
 A controller is any object with ``reset(seed)`` and ``act(observation, info)``
-(SPEC section 7); ``stochastic = True`` on it asks for several seeds.
+(docs/spec.md section 7); ``stochastic = True`` on it asks for several seeds.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ WINDOW_H = (HORIZON_S - WARMUP_S) / 3600
 
 @runtime_checkable
 class Controller(Protocol):
-    """The controller protocol (SPEC section 7)."""
+    """The controller protocol (docs/spec.md section 7)."""
 
     def reset(self, seed: int | None) -> None: ...
 
@@ -142,7 +142,7 @@ def run_once(
     max_invalid: int = 1000,
     trace: bool = False,
 ) -> RunResult:
-    """One run of SPEC section 4 from the empty cell; drops counted in ``[warmup_s, horizon_s)``."""
+    """One run of docs/spec.md section 4 from the empty cell; drops counted in ``[warmup_s, horizon_s)``."""
     controller.reset(seed)
     obs, info = env.reset(seed=seed)
     cell = env.cell
@@ -196,7 +196,7 @@ def evaluate(
     env_kwargs: dict[str, Any] | None = None,
     trace: bool = False,
 ) -> EvalResult:
-    """Score ``controller`` on ``scenario`` (SPEC section 4).
+    """Score ``controller`` on ``scenario`` (docs/spec.md section 4).
 
     ``seeds``: a list of evaluation seeds, a count (seeds 0..n-1), or None: one run
     when both controller and scenario are deterministic, else 10 seeds.

@@ -1,4 +1,4 @@
-"""Simple analytic upper bounds on the throughput of a cell (SPEC section 5: checks, never substitutes).
+"""Simple analytic upper bounds on the throughput of a cell (docs/spec.md section 5: checks, never substitutes).
 
 :func:`simple_bounds` returns three upper bounds on the long-run products per hour
 (PPH) that *any* controller can sustain; each holds for every sequence of valid

@@ -1,4 +1,4 @@
-"""``mpcbench check``: a regression test of an agent against the optimum (issue 7).
+"""``mpcbench check``: a regression test of an agent against the optimum.
 
 Users build new agents and want CI to tell them when one falls behind the
 optimum. :func:`check` does that for one agent on several scenarios:
@@ -9,22 +9,22 @@ optimum. :func:`check` does that for one agent on several scenarios:
    suite's own agents, untrained (:mod:`mpcbench.adapters.suite`);
 2. if the agent learns (it has ``learn(make_env, budget, seed)``), train it with a
    budget of ``budget`` environment steps on fresh environments of that scenario;
-3. score it with :func:`mpcbench.bench.evaluate` (SPEC section 4: warm-up 1 h,
+3. score it with :func:`mpcbench.bench.evaluate` (docs/spec.md section 4: warm-up 1 h,
    then the window ``3600 <= t < 39600``; one run for deterministic agents on
    deterministic scenarios, else several seeds, with a 95% interval);
-4. compare the mean PPH with the optimum of :func:`baselines.optimum.solve`
+4. compare the mean PPH with the optimum of :func:`mpcbench.baselines.optimum.solve`
    (cached by the scenario's content hash). Where the solver did not prove its
    value optimal, the comparison is with the best known value, and the table
    says so together with the solver's upper bound.
 
 A scenario **passes** when ``mean PPH / optimum >= min_ratio``, less one product
-in the window: a windowed PPH moves in steps of 0.1 (SPEC section 4), so an agent
+in the window: a windowed PPH moves in steps of 0.1 (docs/spec.md section 4), so an agent
 that plays the optimal cycle but whose window happens to cut one product short
 is not a regression. The :class:`CheckReport` prints a table, serialises to JSON
 and to JUnit XML (one test case per scenario, so that CI systems show each one),
 and writes the failure message of the pytest plugin (:mod:`mpcbench.pytest_plugin`).
 
-The command line: ``mpcbench check --agent SPEC [--scenarios ...] [--min-ratio
+The command line: ``mpcbench check --agent FACTORY [--scenarios ...] [--min-ratio
 0.98] [--seeds N] [--budget STEPS] [--json] [--junit FILE]``; exit status 0 when
 every scenario passes, 1 when one fails (or the agent raised while learning or
 acting), 2 for a usage error (an unknown scenario or agent, no optimum solver).
@@ -65,7 +65,7 @@ __all__ = [
 
 DEFAULT_MIN_RATIO = 0.98
 DEFAULT_BUDGET = 50_000
-WINDOW_STEP_PPH = 0.1  # one product in the 10-hour window (SPEC section 4)
+WINDOW_STEP_PPH = 0.1  # one product in the 10-hour window (docs/spec.md section 4)
 _EPS = 1e-9
 
 
@@ -84,7 +84,7 @@ class OptimumRef:
     pph: float
     proven: bool
     upper_bound_pph: float | None = None
-    source: str = "baselines.optimum"
+    source: str = "mpcbench.baselines.optimum"
 
     @property
     def label(self) -> str:
@@ -340,11 +340,11 @@ class CheckReport:
 
 # -- the optimum ---------------------------------------------------------------------
 def solve_optimum(scenario: Scenario) -> OptimumRef:
-    """The optimum of :func:`baselines.optimum.solve` (cached there by content hash) as an :class:`OptimumRef`."""
+    """The optimum of :func:`mpcbench.baselines.optimum.solve` (cached there by content hash) as an :class:`OptimumRef`."""
     try:
-        from baselines.optimum import solve
+        from mpcbench.baselines.optimum import solve
     except ImportError as e:
-        raise CheckError(f"the optimum solver (baselines.optimum) cannot be imported: {e}") from None
+        raise CheckError(f"the optimum solver (mpcbench.baselines.optimum) cannot be imported: {e}") from None
     res = solve(scenario)
     ub = getattr(res, "upper_bound_pph", None)
     proven = bool(getattr(res, "proven", False))
@@ -582,7 +582,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "check",
         help="regression test: an agent against the optimum (exit 1 when below --min-ratio)",
         description=(
-            "Train the agent if it learns, evaluate it on each scenario (SPEC section 4), compare the mean PPH with "
+            "Train the agent if it learns, evaluate it on each scenario (docs/spec.md section 4), compare the mean PPH with "
             "the optimum and exit 1 when any scenario falls below --min-ratio (0 all pass, 2 usage errors)."
         ),
     )

@@ -21,7 +21,7 @@ __all__ = ["main"]
 
 COMMAND_MODULES = (
     "mpcbench.cli",  # list, show, replay, evaluate
-    "baselines.optimum.cli",  # solve
+    "mpcbench.baselines.optimum.cli",  # solve
     "mpcbench.agents.cli",  # train
     "mpcbench.sweep",  # run, report
     "mpcbench.check",  # check
@@ -174,7 +174,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 def _known_optimum(sc: Any) -> float | None:
     """The cached optimum of the scenario, when one has been solved (never solves here)."""
     try:
-        from baselines.optimum import cached_optimum
+        from mpcbench.baselines.optimum import cached_optimum
     except ImportError:
         return None
     res = cached_optimum(sc)
@@ -194,7 +194,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--cycle", required=True, help="comma-separated location names, repeated")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_replay)
-    p = sub.add_parser("evaluate", help="score a controller on a scenario (SPEC section 4)")
+    p = sub.add_parser("evaluate", help="score a controller on a scenario (docs/spec.md section 4)")
     p.add_argument("--controller", required=True, help="built-in name, ppo:PATH, ppo-paper:PATH or pkg.mod:callable")
     p.add_argument("--scenario", required=True)
     p.add_argument("--seeds", type=int, default=None, help="evaluation seeds (default: 1 if deterministic, else 10)")

@@ -23,12 +23,12 @@ __all__ = ["BUILTIN", "CLASSICAL", "LEARNED", "load_factory", "make_controller"]
 
 # name -> "module:attribute" of a factory taking the scenario (imported lazily)
 BUILTIN: dict[str, str] = {
-    "fifo": "baselines.rules:FifoController",
-    "bottleneck-first": "baselines.rules:BottleneckFirstController",
-    "nearest": "baselines.rules:NearestController",
-    "longest-queue": "baselines.rules:LongestQueueController",
-    "random": "baselines.rules:RandomController",
-    "cyclic-optimum": "baselines.optimum:CyclicOptimumController",
+    "fifo": "mpcbench.baselines.rules:FifoController",
+    "bottleneck-first": "mpcbench.baselines.rules:BottleneckFirstController",
+    "nearest": "mpcbench.baselines.rules:NearestController",
+    "longest-queue": "mpcbench.baselines.rules:LongestQueueController",
+    "random": "mpcbench.baselines.rules:RandomController",
+    "cyclic-optimum": "mpcbench.baselines.optimum:CyclicOptimumController",
 }
 CLASSICAL = ("fifo", "bottleneck-first", "nearest", "longest-queue", "random")
 LEARNED = ("ppo", "ppo-paper")

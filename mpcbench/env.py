@@ -1,4 +1,4 @@
-"""The Gymnasium environment of a modular production cell (SPEC sections 2 and 3)."""
+"""The Gymnasium environment of a modular production cell (docs/spec.md sections 2 and 3)."""
 
 from __future__ import annotations
 
@@ -169,7 +169,7 @@ class ModularProductionEnv(gym.Env):
 
     # -- observation -----------------------------------------------------------
     def _values(self) -> list:
-        """The observation as a flat Python list (SPEC section 3 order, then the options)."""
+        """The observation as a flat Python list (docs/spec.md section 3 order, then the options)."""
         cell = self.cell
         vals = [cell.source_free]
         for m in cell.machines:

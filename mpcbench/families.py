@@ -1,6 +1,6 @@
 """Scenario families: seeded generators of larger cells (flow lines and job shops).
 
-``generate(family, seed)`` returns the text of a scenario file (SPEC section 6)
+``generate(family, seed)`` returns the text of a scenario file (docs/spec.md section 6)
 drawn from ``numpy.random.default_rng(seed)``: the same family and seed always give
 the same text. ``mpcbench generate FAMILY --seed N [--out FILE]`` is the command.
 

@@ -1,4 +1,4 @@
-"""Action sequences: a ramp-up played once, then a cycle repeated (SPEC sections 4 and 5).
+"""Action sequences: a ramp-up played once, then a cycle repeated (docs/spec.md sections 4 and 5).
 
 :class:`SequenceController` is a controller of the suite's protocol that plays such
 a sequence; :func:`cycle_rate` measures a cycle's exact steady rate: it replays
@@ -109,7 +109,7 @@ def policy_rate(scenario: Scenario | str, choose: Callable[[Cell], int], max_ste
 
 
 class SequenceController:
-    """Plays ``ramp_up`` once, then ``cycle`` forever (a controller of SPEC section 7)."""
+    """Plays ``ramp_up`` once, then ``cycle`` forever (a controller of docs/spec.md section 7)."""
 
     def __init__(self, ramp_up: Sequence[int], cycle: Sequence[int], name: str = "sequence"):
         if not cycle:

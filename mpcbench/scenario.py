@@ -1,11 +1,11 @@
-"""Scenario files: load and validate the TOML format of SPEC section 6.
+"""Scenario files: load and validate the TOML format of docs/spec.md section 6.
 
 A scenario is a frozen :class:`Scenario` built from a TOML file with
 :func:`load_scenario` (a bundled name such as ``paper-set-1`` or any path).
 Every problem with a file raises one :class:`ScenarioError` that names the file,
 the field and what was expected; nothing is half-built.
 
-Locations are numbered in the fixed order of SPEC section 1, which is also the
+Locations are numbered in the fixed order of docs/spec.md section 1, which is also the
 order of the actions: ``source``, then ``Mk.IB``, ``Mk.OB`` for each machine in
 scenario order, then ``sink``.
 """
@@ -22,6 +22,8 @@ from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
+from .resources import bundled_scenario_dir
+
 __all__ = [
     "BUNDLED_DIR",
     "Breakdowns",
@@ -37,7 +39,7 @@ __all__ = [
     "resolve_scenario",
 ]
 
-BUNDLED_DIR = Path(os.environ.get("MPCBENCH_SCENARIOS", Path(__file__).resolve().parent.parent / "scenarios"))
+BUNDLED_DIR = bundled_scenario_dir()
 
 
 class ScenarioError(ValueError):
@@ -464,7 +466,7 @@ def load_scenario(path: str | os.PathLike[str]) -> Scenario:
 
 
 def bundled_names() -> list[str]:
-    """Names of the scenarios shipped in ``scenarios/``, sorted."""
+    """Names of the scenarios shipped with the package (``mpcbench.scenarios``), sorted."""
     if not BUNDLED_DIR.is_dir():
         return []
     return sorted(p.stem for p in BUNDLED_DIR.glob("*.toml"))

@@ -1,4 +1,4 @@
-"""The one discrete-event simulator of a modular production cell (SPEC sections 1 and 2).
+"""The one discrete-event simulator of a modular production cell (docs/spec.md sections 1 and 2).
 
 :class:`Cell` holds the state of a cell and moves it from one *action request* to
 the next: ``reset()`` runs to the first request, ``step(action)`` applies the
@@ -6,7 +6,7 @@ requesting AGV's destination and runs to the next request of any AGV. In between
 machines process, block and hand products on, AGVs travel, wait at an OB's
 parking for their product, or wait without asking when no action is valid.
 
-Semantics, in brief (the SPEC is binding; this is the reading the code follows):
+Semantics, in brief (docs/spec.md is binding; this is the reading the code follows):
 
 * Locations, and actions, in order: ``source``, ``Mk.IB``, ``Mk.OB`` per machine,
   ``sink``. An AGV asks after a drop (at an IB or the sink, empty) and after a
@@ -109,7 +109,7 @@ class _Agv:
 
 
 # ----------------------------------------------------------------------------------
-# Read-only views for controllers (SPEC section 7)
+# Read-only views for controllers (docs/spec.md section 7)
 # ----------------------------------------------------------------------------------
 
 

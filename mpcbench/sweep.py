@@ -2,7 +2,7 @@
 
 A sweep is a list of independent *jobs*, one per (scenario, controller, seed):
 
-* ``solve``: the optimum of a scenario (:func:`baselines.optimum.solve`, cached by
+* ``solve``: the optimum of a scenario (:func:`mpcbench.baselines.optimum.solve`, cached by
   content hash); one per scenario, queued first since the %-of-optimum columns
   need it;
 * ``train``: train a learned agent (:func:`mpcbench.agents.train`), then score it
@@ -330,11 +330,13 @@ def _optimum_dict(res: Any) -> dict[str, Any]:
 
 def _run_solve(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> dict[str, Any]:
     try:
-        optimum = importlib.import_module("baselines.optimum")
+        optimum = importlib.import_module("mpcbench.baselines.optimum")
     except ImportError as e:
-        raise Unavailable(f"the optimum solver (baselines.optimum) is not installed ({e}); no optimum column") from None
+        raise Unavailable(
+            f"the optimum solver (mpcbench.baselines.optimum) is not installed ({e}); no optimum column"
+        ) from None
     if not hasattr(optimum, "solve"):
-        raise Unavailable("baselines.optimum has no solve(); no optimum column")
+        raise Unavailable("mpcbench.baselines.optimum has no solve(); no optimum column")
     if job.mode == "cache":
         cached = getattr(optimum, "cached_optimum", None)
         res = cached(sc) if cached is not None else None
@@ -365,7 +367,7 @@ def _run_solve(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> dict[s
 def _stochastic_optimum(
     sc: Scenario, result: dict[str, Any], optimum: Any, mode: str, kw: dict[str, Any]
 ) -> dict[str, Any]:
-    """The optimum row of a stochastic scenario (issue 8): the optimum of its deterministic twin (same cell,
+    """The optimum row of a stochastic scenario: the optimum of its deterministic twin (same cell,
     no ``[dynamics]``) and the availability-adjusted bounds, which ``solve`` already reports as the bounds of
     a stochastic scenario (:func:`mpcbench.bounds.availability_bounds`). Both are labelled as what they are:
     the first is no bound on the stochastic cell, the second is one."""

@@ -1,11 +1,11 @@
-"""An independent reference implementation of SPEC sections 1-3, for differential tests.
+"""An independent reference implementation of docs/spec.md sections 1-3, for differential tests.
 
-Written from the SPEC alone (only the public API of :mod:`mpcbench.sim` was read), so
+Written from docs/spec.md alone (only the public API of :mod:`mpcbench.sim` was read), so
 that a comparison with :class:`mpcbench.sim.Cell` catches misreadings on either side.
 It is deliberately plain and slow: a loop over event instants, driven by a Python
 generator that stops at every action request.
 
-Reading of the SPEC that this file follows:
+Reading of docs/spec.md that this file follows:
 
 * At an instant ``t`` the cell first settles: machine completions and the zero-time
   transfers they cause (slot -> OB, IB head -> slot), AGVs parked at an OB taking
@@ -132,7 +132,7 @@ class RefCell:
         return self.time - t0, self._dropped
 
     def observation(self) -> list[int]:
-        """SPEC section 3: ss, (ib, p, ob) per machine, (vo, vp one-hot) per AGV, mask, [requesting one-hot]."""
+        """docs/spec.md section 3: ss, (ib, p, ob) per machine, (vo, vp one-hot) per AGV, mask, [requesting one-hot]."""
         obs = [self.ss]
         for m in self.m:
             obs += [len(m.ib), int(m.slot is not None), len(m.ob)]
@@ -338,7 +338,7 @@ class RefCell:
 
 
 def random_scenario_dict(rng, zero_times: bool = False) -> dict:
-    """A random valid scenario document (the TOML structure of SPEC section 6) from a ``random.Random``.
+    """A random valid scenario document (the TOML structure of docs/spec.md section 6) from a ``random.Random``.
 
     2-4 machines (per-machine ``n_buf`` 1-3 and sometimes an ``n_dl`` cap), 1-3 AGVs,
     1-8 WPCs, 1-3 product types of 1-5 operations on random machines (so routes are

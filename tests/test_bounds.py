@@ -1,6 +1,6 @@
 """The analytic upper bounds of :mod:`mpcbench.bounds`: hand-computed values, and validity against the exact optimum.
 
-Paper cell (SPEC section 6, Table 2 travel matrix), one product M1 50 s then M2 50 s:
+Paper cell (docs/spec.md section 6, Table 2 travel matrix), one product M1 50 s then M2 50 s:
 
 * machine: each machine works 50 s per product -> 3600 / 50 = 72 PPH.
 * AGV: loaded moves source->M1.IB 10, M1.OB->M2.IB 4, M2.OB->sink 9 = 23 s. Empty
@@ -21,8 +21,8 @@ import random
 
 import numpy as np
 import pytest
+from mpcbench.baselines.optimum.exact import exact_optimum
 
-from baselines.optimum.exact import exact_optimum
 from mpcbench.bounds import Bounds, _agv_lp, agv_cycle_time, machine_cycle_load, min_sojourn, simple_bounds
 from mpcbench.scenario import Scenario, parse_scenario, resolve_scenario
 

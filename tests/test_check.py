@@ -1,4 +1,4 @@
-"""``mpcbench check``: exit codes, the table, JSON, JUnit XML, learning agents and user agents (issue 7)."""
+"""``mpcbench check``: exit codes, the table, JSON, JUnit XML, learning agents and user agents."""
 
 from __future__ import annotations
 

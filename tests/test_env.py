@@ -84,7 +84,7 @@ def test_max_steps_truncates_and_nothing_else_ends_a_live_cell() -> None:
 
 
 def test_deadlock_terminates_with_zero_mask() -> None:
-    # paper set 3 (M1, M2, M1, M2): random valid play deadlocks it (SPEC section 2)
+    # paper set 3 (M1, M2, M1, M2): random valid play deadlocks it (docs/spec.md section 2)
     env = ModularProductionEnv("paper-set-3")
     env.reset(seed=1)
     rng = np.random.default_rng(1)

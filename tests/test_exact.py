@@ -1,4 +1,4 @@
-"""The exact optimum (:mod:`baselines.optimum.exact`): paper cells, hand-checked cells, random cells and the solver."""
+"""The exact optimum (:mod:`mpcbench.baselines.optimum.exact`): paper cells, hand-checked cells, random cells and the solver."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
+from mpcbench.baselines.optimum.exact import build_graph, exact_optimum, max_cycle_ratio
 
-from baselines.optimum.exact import build_graph, exact_optimum, max_cycle_ratio
 from mpcbench.replay import cycle_rate, policy_rate
 from mpcbench.scenario import Breakdowns, Dynamics, parse_scenario, resolve_scenario
 from mpcbench.sim import Cell

@@ -1,4 +1,4 @@
-"""The CP-SAT cyclic optimum (issue 4): paper values, replay = model, agreement with the exact method, no play beats it."""
+"""The CP-SAT cyclic optimum: paper values, replay = model, agreement with the exact method, no play beats it."""
 
 from __future__ import annotations
 
@@ -8,15 +8,15 @@ import random
 from fractions import Fraction
 
 import pytest
+from mpcbench.baselines.optimum import CyclicOptimumController, OptimumResult, RouteController, route_rate, solve
+from mpcbench.baselines.optimum.solve import parse_routes
 
-from baselines.optimum import CyclicOptimumController, OptimumResult, RouteController, route_rate, solve
-from baselines.optimum.solve import parse_routes
 from mpcbench.replay import cycle_rate, parse_actions, policy_rate
 from mpcbench.scenario import Machine, Operation, Product, Scenario, bundled_names, resolve_scenario
 from mpcbench.sim import Cell
 
 try:
-    from baselines.optimum.exact import exact_optimum
+    from mpcbench.baselines.optimum.exact import exact_optimum
 except ImportError:  # pragma: no cover
     exact_optimum = None
 
@@ -162,7 +162,7 @@ def alt_cell(seed: int) -> Scenario:
 ALT_AGREE = [(0, 3), (2, 3), (3, 3), (5, 3), (6, 6), (8, 3), (11, 3), (14, 3), (19, 3), (21, 3)]
 
 
-@pytest.mark.skipif(exact_optimum is None, reason="baselines.optimum.exact not available")
+@pytest.mark.skipif(exact_optimum is None, reason="mpcbench.baselines.optimum.exact not available")
 @pytest.mark.parametrize(("seed", "k_max"), ALT_AGREE)
 def test_alternatives_agree_with_exact(seed: int, k_max: int, tmp_path) -> None:
     sc = alt_cell(seed)
@@ -242,7 +242,7 @@ def test_fleet_controller_plays_the_schedule(tmp_path) -> None:
 AGREE = [0, 2, 4, 9, 10, 11, 100, 103, 106, 110, 124, 126, 128]
 
 
-@pytest.mark.skipif(exact_optimum is None, reason="baselines.optimum.exact not available")
+@pytest.mark.skipif(exact_optimum is None, reason="mpcbench.baselines.optimum.exact not available")
 @pytest.mark.parametrize("seed", AGREE)
 def test_cpsat_agrees_with_exact(seed: int, tmp_path) -> None:
     sc = random_cell(seed)

@@ -1,4 +1,4 @@
-"""Issue 8: the constructive heuristics of the optimum (baselines/optimum/heuristic.py) give certified cyclic
+"""The constructive heuristics of the optimum (baselines/optimum/heuristic.py) give certified cyclic
 schedules where the fleet model finds nothing good in time, and the cyclic-optimum controller plays them."""
 
 from __future__ import annotations
@@ -7,9 +7,9 @@ import tomllib
 from fractions import Fraction
 
 import pytest
+from mpcbench.baselines.optimum import CyclicOptimumController, RouteController, solve
+from mpcbench.baselines.optimum.heuristic import best_heuristic, long_route_rate, pipeline_routes, rule_cycles
 
-from baselines.optimum import CyclicOptimumController, RouteController, solve
-from baselines.optimum.heuristic import best_heuristic, long_route_rate, pipeline_routes, rule_cycles
 from mpcbench.families import generate
 from mpcbench.replay import cycle_rate, parse_actions
 from mpcbench.scenario import Scenario, parse_scenario
@@ -35,7 +35,7 @@ def test_pipeline_routes_are_certified_by_route_following() -> None:
     assert sum(len(r) for r in routes) == n_moves and len(routes) <= sc.n_agv  # every move once per period
     rr = long_route_rate(sc, RouteController(routes, sc.n_agv, "order"), time_limit=20)
     if rr.rate is not None and not rr.deadlock:
-        from baselines.optimum import route_rate
+        from mpcbench.baselines.optimum import route_rate
 
         assert route_rate(sc, RouteController(routes, sc.n_agv, "order")).rate == rr.rate
 
@@ -78,7 +78,8 @@ def test_priority_rule_takes_only_valid_actions_and_follows_its_plan() -> None:
     parking at a busy slot."""
     import random
 
-    from baselines.optimum.heuristic import PriorityRule
+    from mpcbench.baselines.optimum.heuristic import PriorityRule
+
     from mpcbench.sim import Cell
 
     sc = _generated("jobshop-6", 2)
@@ -112,7 +113,8 @@ def test_priority_rule_takes_only_valid_actions_and_follows_its_plan() -> None:
 
 
 def test_rule_search_is_certified_deterministic_and_within_the_bound() -> None:
-    from baselines.optimum.heuristic import rule_search
+    from mpcbench.baselines.optimum.heuristic import rule_search
+
     from mpcbench.bounds import simple_bounds
 
     sc = _generated("line-12", 4)
@@ -128,7 +130,8 @@ def test_rule_search_is_certified_deterministic_and_within_the_bound() -> None:
 
 def test_rule_search_stops_at_the_bound(monkeypatch) -> None:
     """On the 2-AGV line the first rule meets the bottleneck bound (72 PPH): no further rule is played."""
-    from baselines.optimum import heuristic
+    from mpcbench.baselines.optimum import heuristic
+
     from mpcbench.scenario import resolve_scenario
 
     sc = resolve_scenario("line-4m-2agv")

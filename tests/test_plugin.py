@@ -1,4 +1,4 @@
-"""The pytest plugin: ``mpcbench_check`` in a user's own test suite (issue 7)."""
+"""The pytest plugin: ``mpcbench_check`` in a user's own test suite."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""`mpcbench run --all --quick` end to end, into a temporary folder (issue 6: CI runs it).
+"""`mpcbench run --all --quick` end to end, into a temporary folder (CI runs it).
 
 The longest test of the suite (about 2-3 minutes on 2 cores): the real command in
 a subprocess, every bundled scenario, the optimum (from the committed cache where

@@ -1,4 +1,4 @@
-"""Tests of the classical priority rules (``baselines.rules``, issue 3).
+"""Tests of the classical priority rules (``mpcbench.baselines.rules``).
 
 Hand-checked traces on the paper cells, the decisions where the rules part ways,
 the common fallbacks (wait for the product ready first, the emptiest alternative
@@ -13,8 +13,8 @@ import json
 import random
 
 import pytest
+from mpcbench.baselines import rules as R
 
-from baselines import rules as R
 from mpcbench.bench import evaluate
 from mpcbench.bounds import simple_bounds
 from mpcbench.cli import main
@@ -47,7 +47,7 @@ def named_trace(rule: str, scenario: str | Scenario, n: int, seed: int | None = 
     return [(t, sc.locations[a]) for t, _, a in res.runs[0].trace[:n]]
 
 
-# Paper set 1 (SPEC section 6): locations 0 source, 1 M1.IB, 2 M1.OB, 3 M2.IB, 4 M2.OB, 5 sink;
+# Paper set 1 (docs/spec.md section 6): locations 0 source, 1 M1.IB, 2 M1.OB, 3 M2.IB, 4 M2.OB, 5 sink;
 # travel source->M1.IB 10, M1.IB->source 10, M1.IB->M1.OB 1, M1.OB->M2.IB 4, M2.IB->source 15;
 # M1 and M2 take 50 s, n_buf 3, n_dl 4, 10 WPCs (all returned at t = 0), one AGV at the source.
 PAPER_1_FIRST_12 = [
@@ -373,7 +373,7 @@ def test_no_rule_exceeds_the_simple_bounds(name: str) -> None:
     for rule in CLASSICAL:
         res = evaluate(make_controller(rule, sc), sc, seeds=None if sc.deterministic else 3)
         assert all(r.invalid_actions == 0 for r in res.runs)
-        # a windowed PPH moves in steps of 0.1 (SPEC section 4)
+        # a windowed PPH moves in steps of 0.1 (docs/spec.md section 4)
         assert res.pph <= best + 0.1 + 1e-9, (rule, res.pph, best)
 
 

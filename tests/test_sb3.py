@@ -1,4 +1,4 @@
-"""The sb3-contrib MaskablePPO adapter: trains a few hundred steps, then is scored like any agent (issue 7).
+"""The sb3-contrib MaskablePPO adapter: trains a few hundred steps, then is scored like any agent.
 
 CI installs the extra ``mpcbench[sb3]``, so these run there; without sb3-contrib they are skipped.
 """

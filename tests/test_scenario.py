@@ -1,4 +1,4 @@
-"""Scenario files (SPEC section 6): broken files are refused with a message naming file, field and expectation."""
+"""Scenario files (docs/spec.md section 6): broken files are refused with a message naming file, field and expectation."""
 
 from __future__ import annotations
 
@@ -280,7 +280,7 @@ HARD = {
 
 @pytest.mark.parametrize("name", sorted(HARD))
 def test_hard_cells_stay_below_the_bottleneck_bound(name):
-    exact = pytest.importorskip("baselines.optimum.exact")
+    exact = pytest.importorskip("mpcbench.baselines.optimum.exact")
     bounds = pytest.importorskip("mpcbench.bounds")
     from reference_sim import RefCell
 

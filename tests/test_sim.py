@@ -1,4 +1,4 @@
-"""Unit tests of the simulator against SPEC sections 1-2, every expected value worked out by hand.
+"""Unit tests of the simulator against docs/spec.md sections 1-2, every expected value worked out by hand.
 
 Location indices: with two machines ``0 source, 1 M1.IB, 2 M1.OB, 3 M2.IB, 4 M2.OB, 5 sink``;
 with one machine ``0 source, 1 M1.IB, 2 M1.OB, 3 sink``.
@@ -291,7 +291,7 @@ def test_reentrant_one_place_buffers_deadlock():
 
 
 def test_paper_set_3_random_play_deadlocks():
-    # SPEC section 2: random valid play deadlocks paper set 3 within 400 actions, in each of 300 tries
+    # docs/spec.md section 2: random valid play deadlocks paper set 3 within 400 actions, in each of 300 tries
     sc = resolve_scenario("paper-set-3")
     for seed in range(300):
         rng = random.Random(seed)

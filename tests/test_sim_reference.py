@@ -2,7 +2,7 @@
 
 At every request both simulators must agree on the time, the requesting AGV, the
 mask, the deadlock flag, the products finished and the physical observation of
-SPEC section 3; every step must agree on ``(elapsed, dropped)``. Actions are drawn
+docs/spec.md section 3; every step must agree on ``(elapsed, dropped)``. Actions are drawn
 at random among the valid ones; after a deadlock both are reset and play goes on.
 """
 
@@ -19,7 +19,7 @@ from mpcbench.sim import Cell
 
 
 def sim_observation(cell: Cell) -> list[int]:
-    """The observation of SPEC section 3, built from mpcbench's view (the env builds it officially)."""
+    """The observation of docs/spec.md section 3, built from mpcbench's view (the env builds it officially)."""
     v = cell.view
     locs = list(cell.scenario.locations)
     obs = [len(v.source)]

@@ -31,7 +31,7 @@ RAMP_1 = ["source", "M1.IB", "source", "M1.IB", "M1.OB", "M2.IB"]
 
 # -- fakes --------------------------------------------------------------------------------------------------------------
 class FakeOptimum:
-    """What baselines.optimum.solve returns, for the cell of paper set 1 (and its variants)."""
+    """What mpcbench.baselines.optimum.solve returns, for the cell of paper set 1 (and its variants)."""
 
     def __init__(self, scenario):
         self.pph, self.proven, self.upper_bound_pph = 72.0, True, 72.0
@@ -66,7 +66,7 @@ def fake_load_agent(path, scenario, kind="ppo-paper"):
 
 @pytest.fixture
 def fakes(monkeypatch):
-    """Fake ``baselines.optimum`` and ``mpcbench.agents`` (train, load_agent), counting calls."""
+    """Fake ``mpcbench.baselines.optimum`` and ``mpcbench.agents`` (train, load_agent), counting calls."""
     calls = {"solve": 0, "train": 0}
 
     def solve(*a, **k):
@@ -77,11 +77,11 @@ def fakes(monkeypatch):
         calls["train"] += 1
         return fake_train(*a, **k)
 
-    opt = types.ModuleType("baselines.optimum")
+    opt = types.ModuleType("mpcbench.baselines.optimum")
     opt.solve, opt.cached_optimum = solve, lambda sc: FakeOptimum(sc)
     agents = types.ModuleType("mpcbench.agents")
     agents.train, agents.load_agent, agents.KINDS = train, fake_load_agent, ("ppo-paper", "ppo")
-    monkeypatch.setitem(sys.modules, "baselines.optimum", opt)
+    monkeypatch.setitem(sys.modules, "mpcbench.baselines.optimum", opt)
     monkeypatch.setitem(sys.modules, "mpcbench.agents", agents)
     return calls
 
@@ -161,7 +161,7 @@ def test_sweep_resumes_redoes_truncated_and_writes_report(tmp_path, fakes, monke
 
 
 def test_stochastic_row_shows_the_deterministic_optimum_and_the_availability_bound(tmp_path):
-    """Issue 8: a stochastic scenario's optimum row (real solver: its deterministic twin is paper set 1, cached)."""
+    """A stochastic scenario's optimum row (real solver: its deterministic twin is paper set 1, cached)."""
     from mpcbench.report import load_store, table4, write_tables
 
     jobs = sweep.plan_jobs(["paper-set-1-breakdowns"], ["nearest"], small_config(seeds=10))
@@ -205,7 +205,7 @@ def test_changed_scenario_invalidates_its_records(tmp_path, monkeypatch):
 
 
 def test_missing_parts_are_skipped_not_recorded(tmp_path, monkeypatch):
-    monkeypatch.setitem(sys.modules, "baselines.optimum", None)  # import fails
+    monkeypatch.setitem(sys.modules, "mpcbench.baselines.optimum", None)  # import fails
     jobs = sweep.plan_jobs(["paper-set-1"], ["fifo"], small_config())
     lines: list[str] = []
     out = sweep.run_sweep(jobs, tmp_path, 1, progress=False, echo=lines.append)

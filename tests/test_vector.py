@@ -1,4 +1,4 @@
-"""Vector environments: ``gymnasium.make_vec`` with the registered id, masks included (issue 7)."""
+"""Vector environments: ``gymnasium.make_vec`` with the registered id, masks included."""
 
 from __future__ import annotations
 

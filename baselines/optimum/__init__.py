@@ -1,10 +1,10 @@
-"""The optimum of a scenario (issue 4): a CP-SAT K-cyclic schedule, certified by replay, and its controller.
+"""The optimum of a scenario: a CP-SAT K-cyclic schedule, certified by replay, and its controller.
 
 * :func:`solve` -> :class:`OptimumResult`: PPH, period, products per cycle, per-K
   statuses and bounds, the simple bounds, the replayed cycle and whether it is proven.
 * :class:`CyclicOptimumController`: plays the optimum's ramp-up, then its cycle
   (the ``cyclic-optimum`` controller of the suite).
-* :mod:`baselines.optimum.exact`: the exact maximum cycle ratio over the
+* :mod:`mpcbench.baselines.optimum.exact`: the exact maximum cycle ratio over the
   simulator's decision-state graph (small cells), the independent certificate.
 """
 
@@ -31,7 +31,7 @@ __all__ = [
 
 
 class CyclicOptimumController(SequenceController):
-    """Plays the ramp-up, then the cycle of :func:`solve` (SPEC section 7 protocol).
+    """Plays the ramp-up, then the cycle of :func:`solve` (docs/spec.md section 7 protocol).
 
     Keyword arguments go to :func:`solve` (``k_max``, ``time_limit``, ``cache`` ...).
     With several AGVs it plays the fleet schedule by route following (:class:`RouteController`).

@@ -1,4 +1,4 @@
-"""``mpcbench solve SCENARIO``: the optimum of a scenario (issue 4); registered by :mod:`mpcbench.cli`."""
+"""``mpcbench solve SCENARIO``: the optimum of a scenario; registered by :mod:`mpcbench.cli`."""
 
 from __future__ import annotations
 
@@ -20,7 +20,11 @@ def add_solve_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="CP-SAT random seed (default 0)")
     p.add_argument("--exact-states", type=int, default=100_000, help="largest state graph for the exact check (0: off)")
     p.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
-    p.add_argument("--cache-dir", default=None, help="cache folder (default results/optimum-cache)")
+    p.add_argument(
+        "--cache-dir",
+        default=None,
+        help="cache folder to read and write (default: the user cache, MPCBENCH_OPTIMUM_CACHE or ~/.cache/mpcbench/optimum, then the bundled cache)",
+    )
     p.set_defaults(func=solve_main)
     return p
 

@@ -10,7 +10,7 @@ finite graph (:func:`build_graph`: breadth-first from the empty cell, one
 outgoing edge). Every infinite run of valid actions is an infinite walk in that
 graph, and a walk's long-run rate is at most the best ratio
 ``sum(products) / sum(seconds)`` of a cycle it can reach; a walk that ends in a
-deadlock has rate 0. Hence the optimum of SPEC section 5 is the **maximum cycle
+deadlock has rate 0. Hence the optimum of docs/spec.md section 5 is the **maximum cycle
 ratio** of the graph (every state is reachable from the start), and the optimal
 cycle with the path to it is a replayable ramp-up + cycle.
 

@@ -1,6 +1,6 @@
 """Several AGVs: a K-cyclic CP-SAT schedule of a fleet, and the route-following controller that replays it.
 
-:class:`FleetModel` is a *conservative* periodic model (issue 8): every loaded move is given to
+:class:`FleetModel` is a *conservative* periodic model: every loaded move is given to
 one AGV by a multi-vehicle routing constraint (``AddMultipleCircuit``: every route leaves and
 returns to a depot, at most ``n_agv`` routes, each route one AGV's cycle of one period); each
 operation chooses one of its machines (optional intervals). Per move: decision ``D``, arrival
@@ -301,7 +301,7 @@ class FleetModel:
 
 # ---------------------------------------------------------------------------------------------------
 class RouteController:
-    """Route following (SPEC section 7 protocol): at each request, the requesting AGV takes the next action of
+    """Route following (docs/spec.md section 7 protocol): at each request, the requesting AGV takes the next action of
     its own route.
 
     An empty AGV looks at its route from its position on (one lap): ``mode="ready"`` takes the first pickup
@@ -309,7 +309,7 @@ class RouteController:
     at the OB for a product in the slot); ``mode="order"`` takes the first valid one. Skipped items are
     passed over (the simulator has no idle action). It then drops where the route pairs the pickup with
     if valid, else at the product's first valid drop. An AGV with nothing valid on its route falls back to
-    the ``fifo`` rule (:mod:`baselines.rules`); with ``mode`` ``"ready/first"`` or ``"order/first"`` (issue 8's
+    the ``fifo`` rule (:mod:`mpcbench.baselines.rules`); with ``mode`` ``"ready/first"`` or ``"order/first"`` (the
     heuristic routes) on the first valid action instead, a choice that depends on the cell's
     :meth:`~mpcbench.sim.Cell.state_key` only, so fewer states are told apart and long plays repeat sooner.
     Deterministic; its state is every AGV's position in its route and the drop it plans.
@@ -346,7 +346,7 @@ class RouteController:
         return (*own, tuple(rank[t] for t in times))
 
     def choose(self, g: int, mask: Sequence[int], view: Any) -> int:
-        from baselines.rules import choose_fifo
+        from mpcbench.baselines.rules import choose_fifo
 
         if view.agvs[g].load is not None:
             p = self.plan[g]

@@ -1,9 +1,9 @@
-"""Constructive primal heuristics: certified cyclic schedules where CP-SAT finds none in time (issue 8).
+"""Constructive primal heuristics: certified cyclic schedules where CP-SAT finds none in time.
 
 Two kinds of candidates, each certified exactly by state repetition in the simulator, so the
 reported rate is a true lower bound on the optimum whatever the heuristic got wrong:
 
-* **rule cycles** (:func:`rule_cycles`): every classical rule of :mod:`baselines.rules` runs on the
+* **rule cycles** (:func:`rule_cycles`): every classical rule of :mod:`mpcbench.baselines.rules` runs on the
   deterministic cell from the empty cell until the cell's :meth:`~mpcbench.sim.Cell.state_key`
   repeats at a decision; the actions before the first visit are the ramp-up, those between the two
   visits the cycle, certified by :func:`mpcbench.replay.cycle_rate` (a flat action sequence, played by
@@ -22,8 +22,8 @@ reported rate is a true lower bound on the optimum whatever the heuristic got wr
   the loaded travel allow) and hence a phase in the period per move; the moves are given to AGVs by
   a frame dispatch (each move, in phase order, to the AGV that can be there first) or by zones
   (the pickup locations along a nearest-neighbour tour, cut into ``n_agv`` pieces of equal work);
-  each AGV's route is its moves in phase order. :class:`~baselines.optimum.fleet.RouteController`
-  plays the routes and :func:`~baselines.optimum.fleet.route_rate` certifies the rate. Every AGV
+  each AGV's route is its moves in phase order. :class:`~mpcbench.baselines.optimum.fleet.RouteController`
+  plays the routes and :func:`~mpcbench.baselines.optimum.fleet.route_rate` certifies the rate. Every AGV
   has a route, so the dynamics stay rigid (the fleet model's serial hint leaves three AGVs on the
   ``fifo`` fallback, whose play does not repeat).
 """
@@ -74,7 +74,12 @@ class HeuristicSchedule:
 
 # -- rule cycles -----------------------------------------------------------------------------------------
 def _rules(sc: Scenario) -> list[tuple[str, Callable[[Any, Sequence[int]], int]]]:
-    from baselines.rules import BottleneckFirstController, FifoController, LongestQueueController, NearestController
+    from mpcbench.baselines.rules import (
+        BottleneckFirstController,
+        FifoController,
+        LongestQueueController,
+        NearestController,
+    )
 
     return [
         (c.name, c(sc).choose)
@@ -141,7 +146,7 @@ def _certified(sc: Scenario, source: str, acts: list[int], i: int, j: int, t0: f
 def long_route_rate(
     sc: Scenario, controller: RouteController, max_steps: int = 400_000, time_limit: float | None = None
 ) -> RouteRate:
-    """:func:`~baselines.optimum.fleet.route_rate` for long periods: the same exact rate, with the memory of
+    """:func:`~mpcbench.baselines.optimum.fleet.route_rate` for long periods: the same exact rate, with the memory of
     a hash per visited state instead of the state. A hash match at decisions ``i < j`` is confirmed by
     running the deterministic play again to decision ``i`` and comparing the full states (a collision
     is passed over), so the rate is exact."""

@@ -1,4 +1,4 @@
-"""The CP-SAT model of a K-cyclic one-AGV schedule (issue 4; written out in ``docs/optimum.md``).
+"""The CP-SAT model of a K-cyclic one-AGV schedule(written out in ``docs/optimum.md``).
 
 A *K-cyclic schedule* repeats every ``T`` seconds and finishes ``K`` products per
 period. Products are numbered in release order; product ``c*K + i`` is the copy of
@@ -31,7 +31,7 @@ is allowed only when every action is invalid one second before it.
 
 Scope: one AGV, alternative machines (a choice literal per operation and machine), any
 number of product types in a release sequence (``K`` a multiple of its length).
-Several AGVs: :mod:`baselines.optimum.fleet`.
+Several AGVs: :mod:`mpcbench.baselines.optimum.fleet`.
 """
 
 from __future__ import annotations

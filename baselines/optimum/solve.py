@@ -1,14 +1,14 @@
-"""The optimum of a scenario: the best K-cyclic CP-SAT schedule, certified by replay (issue 4, SPEC section 5).
+"""The optimum of a scenario: the best K-cyclic CP-SAT schedule, certified by replay (docs/spec.md section 5).
 
 :func:`solve` searches ``K = 1 .. k_max`` release cycles per period with the model
-of :mod:`baselines.optimum.model`, minimising the period ``T`` for each ``K``
+of :mod:`mpcbench.baselines.optimum.model`, minimising the period ``T`` for each ``K``
 (warm-started with the best smaller schedule repeated, fixed seed and workers,
 one time limit per ``K``). The best schedule becomes actions (a ramp-up from the
 empty cell, then the cycle) and is replayed with :func:`mpcbench.replay.cycle_rate`;
 only a replayed rate that equals the model's ``3600 K / T`` counts. The value is
 called *proven* (status ``optimal``) only when a valid upper bound meets it: one
 of the simple bounds of :mod:`mpcbench.bounds` or the exact maximum cycle ratio of
-:mod:`baselines.optimum.exact` (run on small cells). Otherwise it is "the best
+:mod:`mpcbench.baselines.optimum.exact` (run on small cells). Otherwise it is "the best
 K-cyclic schedule for K <= k_max", reported with the gap to the best upper bound.
 
 Results are cached as JSON, keyed by the scenario's content hash and the solver
@@ -31,39 +31,20 @@ from typing import Any
 from ortools.sat.python import cp_model
 
 from mpcbench.atomic import write_json_atomic
+from mpcbench.bounds import availability_bounds, simple_bounds
 from mpcbench.replay import SequenceError, cycle_rate
+from mpcbench.resources import bundled_cache_dir, user_cache_dir
 from mpcbench.scenario import Scenario, resolve_scenario
 from mpcbench.sim import Cell
 
+from .exact import exact_optimum
 from .fleet import FleetModel, FleetSchedule, RouteController, route_rate
 from .heuristic import HeuristicSchedule, best_heuristic
 from .model import CyclicModel, Schedule, model_scope, serial_period, serial_schedule
 
-try:
-    from mpcbench.bounds import simple_bounds
-except ImportError:  # pragma: no cover - the bounds module lands with issue 4's other half
-    simple_bounds = None  # type: ignore[assignment]
-try:
-    from .exact import exact_optimum
-except ImportError:  # pragma: no cover
-    exact_optimum = None  # type: ignore[assignment]
-
-__all__ = ["DEFAULT_CACHE_DIR", "MODEL_VERSION", "KResult", "OptimumResult", "ReplayMismatch", "solve"]
+__all__ = ["MODEL_VERSION", "KResult", "OptimumResult", "ReplayMismatch", "solve"]
 
 
-def _default_cache_dir() -> Path:
-    """``$MPCBENCH_OPTIMUM_CACHE``; else the checkout's ``results/optimum-cache`` (committed, so
-    ``--quick`` can reuse it) when the package runs from a checkout; else the user's cache folder."""
-    env = os.environ.get("MPCBENCH_OPTIMUM_CACHE")
-    if env:
-        return Path(env)
-    checkout = Path(__file__).resolve().parents[2]
-    if (checkout / "pyproject.toml").is_file() and (checkout / "results").is_dir():
-        return checkout / "results" / "optimum-cache"
-    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "mpcbench" / "optimum"
-
-
-DEFAULT_CACHE_DIR = _default_cache_dir()
 MODEL_VERSION = 6  # bump when the model or the result format changes (invalidates the cache)
 _REL = 1e-9  # tolerance when a float bound is compared with an exact rate
 
@@ -319,14 +300,7 @@ def _cache_path(cache_dir: Path, content_hash: str, settings: dict[str, Any]) ->
 
 def _bounds(sc: Scenario) -> dict[str, float]:
     """The simple bounds; on a stochastic scenario the availability-adjusted ones (long-run expected PPH)."""
-    if simple_bounds is None:
-        return {}
-    if not sc.deterministic:
-        from mpcbench.bounds import availability_bounds
-
-        b = availability_bounds(sc)
-    else:
-        b = simple_bounds(sc)
+    b = simple_bounds(sc) if sc.deterministic else availability_bounds(sc)
     return {"machine": b.machine, "agv": b.agv, "wpc": b.wpc}
 
 
@@ -355,23 +329,36 @@ def solve(
     ``time_limit`` is per K (seconds), ``workers`` and ``seed`` are CP-SAT's. The exact
     certificate runs when no simple bound meets the value and the cell has at most
     ``exact_states`` decision states (0: never). ``cache`` reads and writes
-    ``cache_dir`` (default ``results/optimum-cache/``).
+    ``cache_dir``; by default it reads the user's cache (:func:`mpcbench.resources.user_cache_dir`),
+    then the bundled one, and writes the user's.
     """
     sc = resolve_scenario(scenario)
     settings = _settings(k_max, time_limit, workers, seed, exact_states)
-    cdir = Path(cache_dir) if cache_dir is not None else DEFAULT_CACHE_DIR
-    path = _cache_path(cdir, sc.content_hash, settings)
-    if cache and path.is_file():
-        try:
-            res = OptimumResult.from_dict(json.loads(path.read_text(encoding="utf-8")))
-            if res.content_hash == sc.content_hash:
-                return _renamed(res, sc.name)
-        except (ValueError, TypeError, KeyError):
-            pass  # a corrupt or outdated file: solve again
+    write_dir, read_dirs = _cache_dirs(cache_dir)
+    if cache:
+        for cdir in read_dirs:
+            path = _cache_path(cdir, sc.content_hash, settings)
+            if not path.is_file():
+                continue
+            try:
+                res = OptimumResult.from_dict(json.loads(path.read_text(encoding="utf-8")))
+                if res.content_hash == sc.content_hash:
+                    return _renamed(res, sc.name)
+            except (ValueError, TypeError, KeyError):
+                pass  # a corrupt or outdated file: solve again
     res = _solve_uncached(sc, k_max, time_limit, workers, seed, exact_states, settings)
     if cache:
-        write_json_atomic(path, res.to_dict())
+        write_json_atomic(_cache_path(write_dir, sc.content_hash, settings), res.to_dict())
     return res
+
+
+def _cache_dirs(cache_dir: str | os.PathLike[str] | None) -> tuple[Path, list[Path]]:
+    """The folder results are written to, and the folders read, in order: an explicit ``cache_dir``
+    alone, else the user's cache and then the bundled, read-only one."""
+    if cache_dir is not None:
+        return Path(cache_dir), [Path(cache_dir)]
+    user = user_cache_dir()
+    return user, [user, bundled_cache_dir()]
 
 
 def cached_optimum(scenario: Scenario | str, cache_dir: str | os.PathLike[str] | None = None) -> OptimumResult | None:
@@ -380,9 +367,9 @@ def cached_optimum(scenario: Scenario | str, cache_dir: str | os.PathLike[str] |
     With several cached settings, the proven result first, then the highest PPH.
     """
     sc = resolve_scenario(scenario)
-    cdir = Path(cache_dir) if cache_dir is not None else DEFAULT_CACHE_DIR
     found = []
-    for path in sorted(cdir.glob(f"{sc.content_hash}-*.json")):
+    paths = [p for cdir in _cache_dirs(cache_dir)[1] for p in sorted(cdir.glob(f"{sc.content_hash}-*.json"))]
+    for path in paths:
         try:
             res = OptimumResult.from_dict(json.loads(path.read_text(encoding="utf-8")))
         except (OSError, ValueError, TypeError, KeyError):
@@ -509,7 +496,7 @@ def _solve_uncached(
     exact_pph = None
     n_states = None
     exact_cycle: tuple[list[int], list[int], int, int] | None = None  # ramp-up, cycle, period, products
-    if exact_optimum is not None and exact_states > 0 and not (chosen and _meets(pph, best_bound)):
+    if exact_states > 0 and not (chosen and _meets(pph, best_bound)):
         ex = exact_optimum(sc, max_states=exact_states)
         if ex is not None:
             exact_pph, n_states = ex.pph, ex.states
@@ -621,8 +608,8 @@ def _solve_fleet(
     bounds: dict[str, float],
     t_start: float,
 ) -> OptimumResult:
-    """Several AGVs: the constructive heuristics (:mod:`baselines.optimum.heuristic`) first, then the fleet
-    model per K (:mod:`baselines.optimum.fleet`), every kept solution replayed by route following in both
+    """Several AGVs: the constructive heuristics (:mod:`mpcbench.baselines.optimum.heuristic`) first, then the fleet
+    model per K (:mod:`mpcbench.baselines.optimum.fleet`), every kept solution replayed by route following in both
     modes; the best certified rate (state repetition) is the value, CP-SAT's on a tie.
 
     The heuristics get ``min(max(5, time_limit / 2), 60)`` seconds and the first K's CP-SAT time is cut by

@@ -5,7 +5,7 @@
 fresh environments from ``make_env`` for ``budget`` environment steps (all
 sub-environments together), and ``act(observation, info)`` answers greedily:
 the most probable action among the valid ones (``info["action_mask"]``), as
-SPEC section 4 asks of a learned agent. Masks reach the policy during training
+docs/spec.md section 4 asks of a learned agent. Masks reach the policy during training
 through :meth:`mpcbench.env.ModularProductionEnv.action_masks`, the method that
 sb3-contrib looks for, so no wrapper is needed.
 

@@ -85,7 +85,7 @@ def sample_gumbel(logits: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 class PolicyController:
-    """A trained policy as a controller of the suite (SPEC section 7).
+    """A trained policy as a controller of the suite (docs/spec.md section 7).
 
     Greedy (default): the most probable *valid* action (the mask from ``info["action_mask"]``). With
     ``greedy=False`` it samples from the policy restricted to the valid actions (``stochastic = True``, so
@@ -124,7 +124,7 @@ class PolicyController:
 
 
 def greedy_pph(policy: NumpyPolicy, scenario: Scenario, env_kwargs: dict[str, Any] | None = None) -> float:
-    """PPH of the greedy policy from the empty cell (SPEC section 4, via :func:`mpcbench.bench.evaluate`)."""
+    """PPH of the greedy policy from the empty cell (docs/spec.md section 4, via :func:`mpcbench.bench.evaluate`)."""
     from ..bench import evaluate
 
     return float(evaluate(PolicyController(policy, greedy=True, env_kwargs=env_kwargs), scenario).pph)

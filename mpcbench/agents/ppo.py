@@ -62,7 +62,7 @@ KIND = "ppo"
 # The defaults before the harder cells were solved (the paper's observation and bonus, CleanRL's clip): an
 # ablation, train(..., **PAPER_OBSERVATION) or `--set extra_features=false --set route_features=false ...`
 PAPER_OBSERVATION: dict[str, Any] = {"extra_features": False, "route_features": False, "r_bonus": 30.0, "clip": 0.2}
-# Large cells with several AGVs (issue 8): a step there lasts a few simulated seconds, so gamma = 0.99 per action
+# Large cells with several AGVs: a step there lasts a few simulated seconds, so gamma = 0.99 per action
 # looks ~100 decisions (~150 s on line-20-seed0) ahead, far less than a product's time in the cell; discounting
 # by simulated seconds keeps the horizon at ~1000 s whatever the fleet. And the env's narrowed masks, as every
 # rule chooses: an empty AGV gets only the ready pickups when there are any, a loaded one only the least loaded

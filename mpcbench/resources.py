@@ -1,0 +1,40 @@
+"""Where the package's data lives: the bundled scenarios, the bundled optimum cache, the user's cache.
+
+The scenarios and the committed optimum cache ship inside the installed package (the build maps
+the repository's ``scenarios/`` and ``results/optimum-cache/`` to ``mpcbench.scenarios`` and
+``mpcbench.optimum_cache``), so they are found the same way from a checkout, an editable install
+or a wheel. The bundled cache is read-only: results that a user's runs compute are written to the
+user's cache folder (:func:`user_cache_dir`), never into the installed package.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+import os
+from pathlib import Path
+
+__all__ = ["bundled_cache_dir", "bundled_scenario_dir", "user_cache_dir"]
+
+
+def _package_dir(package: str) -> Path:
+    return Path(str(importlib.resources.files(package)))
+
+
+def bundled_scenario_dir() -> Path:
+    """The folder of the bundled scenario files: ``$MPCBENCH_SCENARIOS`` if set, else the package data."""
+    env = os.environ.get("MPCBENCH_SCENARIOS")
+    return Path(env) if env else _package_dir("mpcbench.scenarios")
+
+
+def bundled_cache_dir() -> Path:
+    """The committed optimum cache, shipped read-only with the package."""
+    return _package_dir("mpcbench.optimum_cache")
+
+
+def user_cache_dir() -> Path:
+    """The writable optimum cache: ``$MPCBENCH_OPTIMUM_CACHE``, else ``$XDG_CACHE_HOME/mpcbench/optimum``
+    (``~/.cache/mpcbench/optimum`` when ``XDG_CACHE_HOME`` is unset)."""
+    env = os.environ.get("MPCBENCH_OPTIMUM_CACHE")
+    if env:
+        return Path(env)
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "mpcbench" / "optimum"

@@ -1,0 +1,1 @@
+"""The bundled scenario files (TOML), installed as package data of ``mpcbench.scenarios``."""
