@@ -32,10 +32,8 @@ acting), 2 for a usage error (an unknown scenario or agent, no optimum solver).
 
 from __future__ import annotations
 
-import argparse
 import json
 import re
-import sys
 import time as _time
 import traceback
 import xml.etree.ElementTree as ET
@@ -44,6 +42,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .errors import CheckError
 from .scenario import Scenario, ScenarioError, bundled_names, resolve_scenario
 
 __all__ = [
@@ -58,7 +57,6 @@ __all__ = [
     "default_scenarios",
     "learns",
     "passes",
-    "register",
     "solve_optimum",
     "train_agent",
 ]
@@ -67,10 +65,6 @@ DEFAULT_MIN_RATIO = 0.98
 DEFAULT_BUDGET = 50_000
 WINDOW_STEP_PPH = 0.1  # one product in the 10-hour window (docs/spec.md section 4)
 _EPS = 1e-9
-
-
-class CheckError(ValueError):
-    """A usage error of :func:`check`: an unknown scenario or agent, no optimum solver, a bad threshold."""
 
 
 @dataclass(frozen=True)
@@ -545,62 +539,3 @@ def _error_row(
         error=error,
         error_source=source,
     )
-
-
-# -- the command line ----------------------------------------------------------------
-def _cmd_check(args: argparse.Namespace) -> int:
-    from .cli import UserError
-
-    progress = None if args.json or args.quiet else (lambda msg: print(f"  ... {msg}", file=sys.stderr, flush=True))
-    try:
-        report = check(
-            args.agent,
-            args.scenarios,
-            min_ratio=args.min_ratio,
-            seeds=args.seeds,
-            budget=args.budget,
-            seed=args.seed,
-            progress=progress,
-        )
-    except CheckError as e:
-        raise UserError(str(e)) from None
-    if args.junit:
-        report.write_junit(args.junit)
-    if args.json:
-        print(json.dumps(report.to_dict(), default=str))
-    else:
-        print(report.table())
-        for r in report.results:
-            if r.error and r.error_source == "agent":
-                print(f"\n{r.scenario}: the agent raised:\n{r.error.rstrip()}", file=sys.stderr)
-    return report.exit_code
-
-
-def register(sub: argparse._SubParsersAction) -> None:
-    """Add ``check`` to the ``mpcbench`` command line."""
-    p = sub.add_parser(
-        "check",
-        help="regression test: an agent against the optimum (exit 1 when below --min-ratio)",
-        description=(
-            "Train the agent if it learns, evaluate it on each scenario (docs/spec.md section 4), compare the mean PPH with "
-            "the optimum and exit 1 when any scenario falls below --min-ratio (0 all pass, 2 usage errors)."
-        ),
-    )
-    p.add_argument(
-        "--agent",
-        required=True,
-        help="package.module:callable (a factory called with the scenario), a built-in controller "
-        "(fifo, bottleneck-first, nearest, longest-queue, random, cyclic-optimum), ppo or ppo-paper "
-        "(the suite's agents, trained for --budget steps) or ppo:PATH (a trained checkpoint)",
-    )
-    p.add_argument(
-        "--scenarios", nargs="+", default=None, help="bundled names or .toml paths (default: the paper sets)"
-    )
-    p.add_argument("--min-ratio", type=float, default=DEFAULT_MIN_RATIO, help="pass threshold, PPH / optimum (0.98)")
-    p.add_argument("--seeds", type=int, default=None, help="evaluation seeds (default: 1 if deterministic, else 10)")
-    p.add_argument("--budget", type=int, default=DEFAULT_BUDGET, help="env steps for learn() (default 50000; 0: skip)")
-    p.add_argument("--seed", type=int, default=0, help="training seed passed to learn() (default 0)")
-    p.add_argument("--json", action="store_true", help="print the report as JSON instead of the table")
-    p.add_argument("--junit", metavar="FILE", default=None, help="also write JUnit XML, one test case per scenario")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
-    p.set_defaults(func=_cmd_check)

@@ -26,6 +26,8 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
+from .errors import ExecutorUnavailable
+
 if TYPE_CHECKING:
     from .sweep import Job
 
@@ -35,10 +37,6 @@ Finished = Callable[["Job", str, Any], None]
 
 # what a worker needs: one thread for torch and BLAS (the sweep's parallelism is the jobs)
 _ONE_THREAD = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
-
-
-class ExecutorUnavailable(RuntimeError):
-    """The executor asked for cannot run here (its package is not installed, its cluster not reachable)."""
 
 
 class Executor(Protocol):

@@ -39,19 +39,16 @@ shops, also ``n_wpc <= 2 min_k t_k - 1`` (:func:`wpc_cap`).
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
-import sys
 from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
 
-from .atomic import write_atomic
 from .scenario import Scenario
 
-__all__ = ["FAMILIES", "FamilySpec", "generate", "register", "wpc_cap"]
+__all__ = ["FAMILIES", "FamilySpec", "generate", "wpc_cap"]
 
 
 @dataclass(frozen=True)
@@ -231,42 +228,3 @@ def generate(family: str, seed: int, *, n_agv: int | None = None) -> str:
             out.append(f"  {{ machine = {m_txt}, time = {t} }},")
         out.append("]")
     return "\n".join(out) + "\n"
-
-
-# -- command line -------------------------------------------------------------------------
-
-
-def _error(msg: str) -> int:
-    """A user error in the format of :func:`mpcbench.cli.main`: one line, exit status 2."""
-    print(f"mpcbench: error: {msg}", file=sys.stderr)
-    return 2
-
-
-def _cmd_generate(args: argparse.Namespace) -> int:
-    try:
-        text = generate(args.family, args.seed)
-    except ValueError as e:
-        return _error(str(e))
-    if args.out is None:
-        sys.stdout.write(text)
-        return 0
-    try:
-        write_atomic(args.out, text)
-    except OSError as e:
-        return _error(f"{args.out}: cannot write ({e.strerror or e})")
-    print(f"wrote {args.out} ({args.family}, seed {args.seed})", file=sys.stderr)
-    return 0
-
-
-def register(sub: argparse._SubParsersAction) -> None:
-    """Add ``generate FAMILY --seed N [--out FILE]`` to the ``mpcbench`` command line."""
-    p = sub.add_parser(
-        "generate",
-        help="generate a scenario of a family (flow lines and job shops of 6, 12, 20 stations)",
-        description="Print (or write, with --out) a scenario file drawn from a family with a seed. "
-        "The same family and seed always give the same file.",
-    )
-    p.add_argument("family", choices=list(FAMILIES), help="scenario family")
-    p.add_argument("--seed", type=int, default=0, help="random seed (integer >= 0; default 0)")
-    p.add_argument("--out", default=None, help="write the scenario to this file (atomically) instead of stdout")
-    p.set_defaults(func=_cmd_generate)

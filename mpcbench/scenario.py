@@ -22,6 +22,7 @@ from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
+from .errors import ScenarioError
 from .resources import bundled_scenario_dir
 
 __all__ = [
@@ -40,17 +41,6 @@ __all__ = [
 ]
 
 BUNDLED_DIR = bundled_scenario_dir()
-
-
-class ScenarioError(ValueError):
-    """A scenario file is wrong: names the file, the field and what was expected."""
-
-    def __init__(self, file: str, field: str, expected: str, got: Any = None, *, has_got: bool = True):
-        self.file, self.field, self.expected = file, field, expected
-        msg = f"{file}: {field}: expected {expected}"
-        if has_got:
-            msg += f", got {got!r}"
-        super().__init__(msg)
 
 
 @dataclass(frozen=True)

@@ -9,14 +9,14 @@ few thousand steps without deadlock; the command line prints or writes the file.
 
 from __future__ import annotations
 
-import argparse
 import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from mpcbench.families import FAMILIES, generate, register, wpc_cap
+from mpcbench.cli import main
+from mpcbench.families import FAMILIES, generate, wpc_cap
 from mpcbench.scenario import BUNDLED_DIR, Scenario, bundled_names, load_scenario
 from mpcbench.sim import Cell
 
@@ -106,10 +106,7 @@ def test_n_agv_override_and_errors():
 
 
 def _cli(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="mpcbench")
-    register(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    return args.func(args)
+    return main(argv)
 
 
 def test_cli_prints_and_writes(tmp_path: Path, capsys: pytest.CaptureFixture[str]):

@@ -1,40 +1,17 @@
-"""The ``mpcbench`` command line.
-
-Each subcommand lives beside what it runs: a module in ``COMMAND_MODULES`` has
-``register(subparsers)``, which adds its parser and sets ``func`` to a handler
-``func(args) -> int``. Errors a user can fix (a bad scenario file, an unknown
-controller, an invalid action in a sequence) are printed as one line, without a
-traceback, with exit status 2.
-"""
+"""``mpcbench list``, ``show``, ``replay`` and ``generate``: the bundled cells, one cell, an action sequence, a family draw."""
 
 from __future__ import annotations
 
 import argparse
-import importlib
-import json
 import sys
-from typing import Any
 
-from .scenario import ScenarioError, bundled_names, resolve_scenario
+from ..atomic import write_atomic
+from ..errors import UserError
+from ..families import FAMILIES, generate
+from ..scenario import bundled_names, resolve_scenario
+from .common import print_json
 
-__all__ = ["main"]
-
-COMMAND_MODULES = (
-    "mpcbench.cli",  # list, show, replay, evaluate
-    "mpcbench.baselines.optimum.cli",  # solve
-    "mpcbench.agents.cli",  # train
-    "mpcbench.sweep",  # run, report
-    "mpcbench.check",  # check
-    "mpcbench.families",  # generate
-)
-
-
-class UserError(Exception):
-    """An error the user can fix; printed as one line, exit status 2."""
-
-
-def _print_json(obj: Any) -> None:
-    print(json.dumps(obj, indent=None, default=str))
+__all__ = ["register"]
 
 
 # -- list / show --------------------------------------------------------------------
@@ -47,7 +24,7 @@ def _cmd_list(args: argparse.Namespace) -> int:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
-    from .bounds import availability, availability_bounds, simple_bounds
+    from ..bounds import availability, availability_bounds, simple_bounds
 
     sc = resolve_scenario(args.scenario)
     b = simple_bounds(sc)
@@ -58,7 +35,7 @@ def _cmd_show(args: argparse.Namespace) -> int:
         d["bounds"] = b.to_dict()
         if not sc.deterministic:
             d["availability_bounds"] = availability_bounds(sc).to_dict()
-        _print_json(d)
+        print_json(d)
         return 0
     locs = sc.locations
     print(f"{sc.name}  ({sc.content_hash})")
@@ -102,8 +79,8 @@ def _cmd_show(args: argparse.Namespace) -> int:
 
 # -- replay -------------------------------------------------------------------------
 def _cmd_replay(args: argparse.Namespace) -> int:
-    from .bench import evaluate
-    from .replay import SequenceController, SequenceError, cycle_rate, parse_actions
+    from ..bench import evaluate
+    from ..replay import SequenceController, SequenceError, cycle_rate, parse_actions
 
     sc = resolve_scenario(args.scenario)
     try:
@@ -129,7 +106,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         "deadlock": res.deadlock,
     }
     if args.json:
-        _print_json(out)
+        print_json(out)
     else:
         print(f"{sc.name}: {res.pph:.1f} PPH in the window 3600 <= t < 39600 ({out['products']} products)")
         print(
@@ -139,46 +116,21 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
-# -- evaluate -----------------------------------------------------------------------
-def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from .bench import evaluate
-    from .controllers import make_controller
-
-    sc = resolve_scenario(args.scenario)
+# -- generate ---------------------------------------------------------------------
+def _cmd_generate(args: argparse.Namespace) -> int:
     try:
-        ctrl = make_controller(args.controller, sc)
-    except (ValueError, FileNotFoundError) as e:
+        text = generate(args.family, args.seed)
+    except ValueError as e:
         raise UserError(str(e)) from None
-    res = evaluate(ctrl, sc, seeds=args.seeds, name=args.controller)
-    optimum = _known_optimum(sc)
-    out = res.to_dict()
-    out["optimum_pph"] = optimum
-    out["pct_of_optimum"] = round(100 * res.pph / optimum, 2) if optimum else None
-    if args.json:
-        out.pop("runs")
-        _print_json(out)
+    if args.out is None:
+        sys.stdout.write(text)
         return 0
-    ci = f" [{res.pph_ci95[0]:.2f}, {res.pph_ci95[1]:.2f}] 95% CI" if res.pph_ci95 else ""
-    print(f"{args.controller} on {sc.name}: {res.pph:.2f} PPH{ci} over {len(res.seeds)} run(s)")
-    if optimum:
-        print(f"  optimum {optimum:.2f} PPH -> {out['pct_of_optimum']:.1f}% of it")
-    print(f"  products in window {res.products:.1f}, simulated {res.sim_time:.0f} s, {res.wall_s:.2f} s wall")
-    if res.deadlock:
-        print(f"  DEADLOCK in {len(res.deadlock_times)} run(s), at t = {', '.join(map(str, res.deadlock_times))} s")
-    inv = sum(r.invalid_actions for r in res.runs)
-    if inv:
-        print(f"  {inv} invalid action(s)" + (", stopped (too many in a row)" if out["stopped_invalid"] else ""))
-    return 0
-
-
-def _known_optimum(sc: Any) -> float | None:
-    """The cached optimum of the scenario, when one has been solved (never solves here)."""
     try:
-        from mpcbench.baselines.optimum import cached_optimum
-    except ImportError:
-        return None
-    res = cached_optimum(sc)
-    return None if res is None else res.pph
+        write_atomic(args.out, text)
+    except OSError as e:
+        raise UserError(f"{args.out}: cannot write ({e.strerror or e})") from None
+    print(f"wrote {args.out} ({args.family}, seed {args.seed})", file=sys.stderr)
+    return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -194,45 +146,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--cycle", required=True, help="comma-separated location names, repeated")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_replay)
-    p = sub.add_parser("evaluate", help="score a controller on a scenario (docs/spec.md section 4)")
-    p.add_argument("--controller", required=True, help="built-in name, ppo:PATH, ppo-paper:PATH or pkg.mod:callable")
-    p.add_argument("--scenario", required=True)
-    p.add_argument("--seeds", type=int, default=None, help="evaluation seeds (default: 1 if deterministic, else 10)")
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(func=_cmd_evaluate)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="mpcbench", description="Benchmark suite for modular production control.")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in COMMAND_MODULES:
-        module = sys.modules[__name__] if name == __name__ else _import_command_module(name)
-        if module is not None:
-            module.register(sub)
-    return parser
-
-
-def _import_command_module(name: str):
-    try:
-        return importlib.import_module(name)
-    except ModuleNotFoundError as e:
-        if e.name == name or name.startswith(str(e.name) + "."):
-            return None  # that part of the suite is not installed
-        raise
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except (ScenarioError, UserError) as e:
-        print(f"mpcbench: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("mpcbench: interrupted", file=sys.stderr)
-        return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    p = sub.add_parser(
+        "generate",
+        help="generate a scenario of a family (flow lines and job shops of 6, 12, 20 stations)",
+        description="Print (or write, with --out) a scenario file drawn from a family with a seed. "
+        "The same family and seed always give the same file.",
+    )
+    p.add_argument("family", choices=list(FAMILIES), help="scenario family")
+    p.add_argument("--seed", type=int, default=0, help="random seed (integer >= 0; default 0)")
+    p.add_argument("--out", default=None, help="write the scenario to this file (atomically) instead of stdout")
+    p.set_defaults(func=_cmd_generate)

@@ -1,4 +1,4 @@
-"""``mpcbench solve SCENARIO``: the optimum of a scenario; registered by :mod:`mpcbench.cli`."""
+"""``mpcbench solve SCENARIO``: the optimum of a scenario (:func:`mpcbench.baselines.optimum.solve`)."""
 
 from __future__ import annotations
 
@@ -6,10 +6,10 @@ import argparse
 import json
 from typing import Any
 
-__all__ = ["add_solve_parser", "register", "solve_main"]
+__all__ = ["register"]
 
 
-def add_solve_parser(subparsers: Any) -> argparse.ArgumentParser:
+def register(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``solve`` subcommand; its handler is :func:`solve_main`."""
     p = subparsers.add_parser("solve", help="the optimum: a CP-SAT K-cyclic schedule, replayed and certified")
     p.add_argument("scenario", help="a bundled scenario name or a path to a TOML file")
@@ -29,14 +29,10 @@ def add_solve_parser(subparsers: Any) -> argparse.ArgumentParser:
     return p
 
 
-register = add_solve_parser
-
-
 def solve_main(args: argparse.Namespace) -> int:
     """Solve, print (text or ``--json``); exit status 0 when replay-certified, 1 on a replay mismatch."""
-    from mpcbench.scenario import resolve_scenario
-
-    from .solve import solve
+    from ..baselines.optimum.solve import solve
+    from ..scenario import resolve_scenario
 
     sc = resolve_scenario(args.scenario)
     res = solve(

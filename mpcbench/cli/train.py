@@ -17,14 +17,14 @@ import typing
 from pathlib import Path
 from typing import Any
 
+from ..errors import UserError
+
 __all__ = ["register"]
 
 
 def _parse_value(cls: type, key: str, text: str) -> Any:
     fields = {f.name: f for f in dataclasses.fields(cls)}
     if key not in fields:
-        from ..cli import UserError
-
         raise UserError(f"--set {key}: not a field of {cls.__module__}.Config ({', '.join(fields)})")
     hints = typing.get_type_hints(cls)
     t = hints[key]
@@ -43,9 +43,8 @@ def _parse_value(cls: type, key: str, text: str) -> Any:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from ..cli import UserError
+    from ..agents import config_class, train
     from ..scenario import resolve_scenario
-    from . import config_class, train
 
     sc = resolve_scenario(args.scenario)
     cls = config_class(args.agent)

@@ -1,0 +1,216 @@
+"""``mpcbench run`` and ``mpcbench report``: the whole comparison into a results store, and its report."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any
+
+from ..errors import ExecutorUnavailable, UserError
+from ..executors import EXECUTORS, make_executor
+from ..scenario import bundled_names, resolve_scenario
+from ..sweep import DEFAULT_OUT, QUICK_OUT, SweepConfig, available, default_controllers, plan_jobs, run_sweep
+
+__all__ = ["register"]
+
+
+def _command_line(args: argparse.Namespace) -> str:
+    """The ``mpcbench run`` command line that reproduces this sweep (for the report)."""
+    parts = ["mpcbench", "run"]
+    parts += ["--all"] if args.all else list(args.scenarios)
+    for flag in ("quick", "no_curves"):
+        if getattr(args, flag):
+            parts.append("--" + flag.replace("_", "-"))
+    if args.controllers:
+        parts += ["--controllers", *args.controllers]
+    for flag in ("seeds", "episodes", "learned_on", "time_limit", "jobs", "out"):
+        v = getattr(args, flag)
+        if v is not None:
+            parts += ["--" + flag.replace("_", "-"), str(v)]
+    if args.optimum != "solve":
+        parts += ["--optimum", args.optimum]
+    if args.executor != "local":
+        parts += ["--executor", args.executor]
+    if args.address:
+        parts += ["--address", args.address]
+    return " ".join(parts)
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    if args.all and args.scenarios:
+        raise UserError("run: give scenario names or --all, not both")
+    scenarios = bundled_names() if args.all else list(args.scenarios)
+    if not scenarios:
+        raise UserError("run: name at least one scenario, or --all for every bundled one")
+    for s in scenarios:
+        resolve_scenario(s)  # a bad file stops here, with its one-line message
+    over: dict[str, Any] = {}
+    if args.seeds is not None:
+        if args.seeds < 1:
+            raise UserError("--seeds: expected at least 1")
+        over["seeds"] = over["curve_seeds"] = args.seeds
+    if args.episodes is not None:
+        over["episodes"] = args.episodes
+        over["episodes_scale"] = 1.0
+    if args.learned_on:
+        over["learned_on"] = args.learned_on
+    if args.no_curves:
+        over["curves"] = False
+    over["optimum"] = args.optimum
+    if args.time_limit is not None:
+        over["solve_time_limit"] = args.time_limit
+    if args.budget is not None:
+        over["budget"] = args.budget
+    cfg = SweepConfig.quick_config(**over) if args.quick else replace(SweepConfig(), **over)
+    out = Path(args.out) if args.out else (QUICK_OUT if args.quick else DEFAULT_OUT)
+
+    first = resolve_scenario(scenarios[0])
+    if args.controllers:
+        controllers = list(dict.fromkeys(args.controllers))
+        for c in controllers:
+            why = available(c, first)
+            if why:
+                raise UserError(f"--controllers {c}: {why}")
+    else:
+        controllers = []
+        for c in default_controllers():
+            why = available(c, first)
+            if why:
+                print(f"mpcbench run: leaving out {c}: {why}", file=sys.stderr)
+            else:
+                controllers.append(c)
+    n_jobs = args.jobs or os.cpu_count() or 1
+    try:
+        executor = make_executor(args.executor, jobs=n_jobs, address=args.address)
+    except ExecutorUnavailable as e:
+        raise UserError(str(e)) from None
+    try:
+        jobs = plan_jobs(scenarios, controllers, cfg)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    manifest = {
+        "command": _command_line(args),
+        "scenarios": scenarios,
+        "controllers": controllers,
+        "config": asdict(cfg),
+        "jobs": n_jobs,
+        "executor": args.executor if not args.address else f"{args.executor} at {args.address}",
+        "cpus": os.cpu_count(),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "plan": [[j.scenario_name, j.label, j.seed, j.kind, j.scenario_hash, j.config_hash] for j in jobs],
+    }
+    print(
+        f"mpcbench run: {len(scenarios)} scenario(s), {len(controllers)} controller(s), {len(jobs)} jobs "
+        + (f"on the Ray cluster at {args.address} " if args.address else f"on {n_jobs} worker(s) ")
+        + (f"({args.executor}) " if args.executor != "local" else "")
+        + f"into {out}/"
+        + (" (--quick)" if cfg.quick else ""),
+        flush=True,
+    )
+    try:
+        outcome = run_sweep(jobs, out, n_jobs, progress=not args.no_progress, manifest=manifest, executor=executor)
+    except RuntimeError as e:  # the store is locked by another run; Ray could not start or join its cluster
+        raise UserError(str(e)) from None
+    print(
+        f"mpcbench run: {outcome.done} record(s) made, {outcome.skipped} already there, "
+        f"{len(outcome.unavailable)} skipped (not installed), {len(outcome.failed)} failed, "
+        f"{outcome.wall_s:.1f} s",
+        flush=True,
+    )
+    if not args.no_report:
+        from ..report import write_report
+
+        written = write_report(out, figures=not args.no_figures)
+        print(f"mpcbench report: {', '.join(str(p) for p in written[:4])}{' ...' if len(written) > 4 else ''}")
+    return 1 if outcome.failed else 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from ..report import write_report
+
+    out = Path(args.out)
+    if not (out / "records").is_dir():
+        raise UserError(f"report: no records under {out}/records (run `mpcbench run` first)")
+    written = write_report(out, figures=not args.no_figures)
+    for p in written:
+        print(p)
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "run",
+        help="the whole comparison: optimum, classical controllers, learned agents; then the report",
+        description="Run every controller on every scenario over N seeds (resumable), then write the report.",
+    )
+    p.add_argument("scenarios", nargs="*", help="bundled names or .toml paths")
+    p.add_argument("--all", action="store_true", help="every bundled scenario")
+    p.add_argument(
+        "--controllers",
+        nargs="+",
+        metavar="C",
+        help="controllers and agents (default: every classical rule, ppo-paper and ppo); "
+        "e.g. fifo random ppo-paper ppo:PATH pkg.mod:callable or an external agent kind",
+    )
+    p.add_argument("--seeds", type=int, default=None, help="seeds per controller (default 10, --quick 3)")
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help="training episodes of every learned agent (default: each agent's own)",
+    )
+    p.add_argument(
+        "--learned-on",
+        choices=("paper", "all"),
+        default=None,
+        help="train the learned agents on every scenario (default) or on the paper's sets only (--quick's default)",
+    )
+    p.add_argument(
+        "--jobs",
+        "-j",
+        type=int,
+        default=None,
+        help="worker processes, or a local Ray instance's CPUs (default: all cores)",
+    )
+    p.add_argument(
+        "--executor",
+        choices=EXECUTORS,
+        default="local",
+        help="where the jobs run: a local process pool (default) or Ray tasks (needs mpcbench[ray])",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        metavar="ADDR",
+        help="--executor ray: the cluster to join (auto, HOST:PORT, ray://HOST:PORT; default: a new local instance)",
+    )
+    p.add_argument("--out", default=None, help=f"results store (default {DEFAULT_OUT}/, --quick {QUICK_OUT}/)")
+    p.add_argument("--quick", action="store_true", help="fewer seeds and episodes (a few minutes)")
+    p.add_argument(
+        "--optimum",
+        choices=("solve", "cache", "none"),
+        default="solve",
+        help="solve the optimum (cached by content hash; default), use only a cached one, or none",
+    )
+    p.add_argument(
+        "--time-limit",
+        type=float,
+        default=None,
+        help="CP-SAT seconds per K (default: the solver's, which the committed cache is keyed on)",
+    )
+    p.add_argument("--no-curves", action="store_true", help="leave out the Fig. 5 runs with 2 and 6 environments")
+    p.add_argument(
+        "--budget", type=int, default=None, help="environment steps for a user agent that learns (default 50000)"
+    )
+    p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
+    p.add_argument("--no-figures", action="store_true", help="tables only")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (the per-cell lines stay)")
+    p.set_defaults(func=_cmd_run)
+    p = sub.add_parser("report", help="Table 4 and the figures from a results store")
+    p.add_argument("--out", default=str(DEFAULT_OUT), help=f"results store (default {DEFAULT_OUT}/)")
+    p.add_argument("--no-figures", action="store_true", help="tables only")
+    p.set_defaults(func=_cmd_report)
