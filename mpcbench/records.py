@@ -1,0 +1,361 @@
+"""The typed results a sweep stores and everything downstream reads (the ``result`` of a store record).
+
+* :class:`OptimumRecord`: the optimum row of a scenario (what :func:`mpcbench.baselines.optimum.solve`
+  found, plus what the sweep adds: the cycle as read from the sink, its trace, and on a stochastic
+  cell the deterministic twin's optimum and the availability-adjusted bound);
+* :class:`RunRecord`: one evaluation or training run of a controller on one seed;
+* :func:`within_tolerance` and :data:`WITHIN`: the one definition of "came within 1% of the reference".
+
+Why a module of its own: the store writes these records as JSON and the report, the figures, the
+checks and the console summary read them back. Each record's ``from_dict`` reads every record already
+in a store (older formats included), ``to_dict`` writes the JSON the sweep has always written, so the
+records' checksums and the store's resumption do not depend on this module. It imports nothing of the
+suite (a leaf): the optimum solver uses its status types too.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+__all__ = [
+    "ROUTE_MARKER",
+    "WITHIN",
+    "DeterministicTwin",
+    "KResult",
+    "KStatus",
+    "OptimumRecord",
+    "OptimumStatus",
+    "Reference",
+    "RouteSchedule",
+    "RunRecord",
+    "TrainInfo",
+    "within_tolerance",
+]
+
+WITHIN = 0.01  # "came within 1% of the optimum" (docs/spec.md section 9)
+_SLACK = 1e-9  # a float PPH equal to the reference up to rounding counts as within
+ROUTE_MARKER = "@route:"  # the older format: a fleet schedule's route mode as the only ramp-up entry
+
+
+def within_tolerance(pph: float, reference: float) -> bool:
+    """Whether ``pph`` came within :data:`WITHIN` (1%) of ``reference`` (the optimum or a bound)."""
+    return pph >= (1 - WITHIN) * reference - _SLACK
+
+
+class OptimumStatus(enum.StrEnum):
+    """What the optimum search of a scenario ended with (a ``str``: its JSON and its f-string are the value)."""
+
+    OPTIMAL = "optimal"  # a valid upper bound meets the certified value
+    FEASIBLE = "feasible"  # a certified schedule, its gap to the best upper bound reported
+    INFEASIBLE = "infeasible"  # no K-cyclic schedule at all for any K searched
+    NOT_SOLVED = "not solved"  # nothing certified (stochastic dynamics, time limit)
+
+
+class KStatus(enum.StrEnum):
+    """CP-SAT's outcome for one ``K`` (release cycles per period) of the optimum search."""
+
+    OPTIMAL = "optimal"  # T minimal for this K
+    FEASIBLE = "feasible"  # time limit, a schedule found
+    DOMINATED = "dominated"  # proven not to beat the schedule of a smaller K
+    INFEASIBLE = "infeasible"  # no K-cyclic schedule at all
+    UNKNOWN = "unknown"  # time limit, nothing found
+    SKIPPED = "skipped"  # a simple bound was already met
+
+
+def _json(value: Any) -> Any:
+    """Plain JSON values: tuples as lists, enums as their strings, records as dicts."""
+    if isinstance(value, enum.Enum):
+        return value.value
+    if isinstance(value, (list, tuple)):
+        return [_json(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _json(v) for k, v in value.items()}
+    if hasattr(value, "to_dict"):
+        return value.to_dict()
+    return value
+
+
+@dataclass(frozen=True)
+class KResult:
+    """One ``K`` of the optimum search: CP-SAT's status, its best schedule's PPH and its bound on K-cyclic PPH."""
+
+    k: int
+    status: KStatus
+    pph: float | None
+    period_s: int | None
+    bound_pph: float | None
+    solve_s: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "status", KStatus(self.status))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: _json(getattr(self, f.name)) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> KResult:
+        return cls(**d)
+
+
+@dataclass(frozen=True)
+class RouteSchedule:
+    """A fleet schedule (several AGVs): each AGV's moves as ``"g:location"`` entries (AGV ``g``, in its
+    route's order; :func:`mpcbench.baselines.optimum.solve.parse_routes` reads them) and the
+    route-following mode that plays them (``ready`` or ``order``)."""
+
+    mode: str
+    moves: tuple[str, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"mode": self.mode, "moves": list(self.moves)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> RouteSchedule:
+        return cls(str(d["mode"]), tuple(str(m) for m in d["moves"]))
+
+
+@dataclass(frozen=True)
+class DeterministicTwin:
+    """The optimum of a stochastic cell's deterministic twin (same cell, no dynamics): no bound on the
+    stochastic cell, shown for comparison."""
+
+    pph: float | None
+    proven: bool | None
+    status: OptimumStatus | None
+    upper_bound_pph: float | None
+    content_hash: str | None
+    period_s: int | None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: _json(getattr(self, f.name)) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> DeterministicTwin:
+        status = d.get("status")
+        return cls(
+            pph=d.get("pph"),
+            proven=d.get("proven"),
+            status=None if status is None else OptimumStatus(status),
+            upper_bound_pph=d.get("upper_bound_pph"),
+            content_hash=d.get("content_hash"),
+            period_s=d.get("period_s"),
+        )
+
+
+@dataclass(frozen=True)
+class Reference:
+    """What a cell's PPH is compared with: the optimum, or on a stochastic cell its availability bound."""
+
+    pph: float
+    kind: str  # "optimum" | "bound"
+
+    @property
+    def is_bound(self) -> bool:
+        return self.kind == "bound"
+
+
+@dataclass(frozen=True)
+class OptimumRecord:
+    """The optimum row of a scenario, as the store holds it.
+
+    The fields up to ``source`` are :class:`mpcbench.baselines.optimum.OptimumResult`'s; the sweep adds
+    ``display_cycle`` (the same cycle read from a drop at the sink, as in the paper), ``trace`` (one
+    period of it, :func:`mpcbench.cycles.trace_cycle`, for the figures) or ``trace_error``, and on a
+    stochastic cell ``deterministic`` and the availability-adjusted bounds. A fleet schedule is
+    ``routes`` (its ``cycle`` and ``ramp_up`` are then empty); older records that hid it in ``cycle``
+    with a ``"@route:<mode>"`` ramp-up are read into ``routes``.
+    """
+
+    scenario: str = ""
+    content_hash: str = ""
+    pph: float = 0.0  # best certified value (0 when none)
+    cpsat_pph: float | None = None
+    exact_pph: float | None = None
+    period_s: int | None = None
+    products_per_cycle: int | None = None
+    status: OptimumStatus = OptimumStatus.NOT_SOLVED
+    proven: bool = False
+    upper_bound_pph: float | None = None
+    bounds: dict[str, float] = field(default_factory=dict)  # simple bounds: machine, agv, wpc
+    cycle: tuple[str, ...] = ()  # location names, one per action
+    ramp_up: tuple[str, ...] = ()
+    routes: RouteSchedule | None = None  # the fleet schedule, when several AGVs follow routes
+    replay_pph: float | None = None
+    replay_ok: bool = False
+    per_k: tuple[KResult, ...] = ()
+    solve_s: float = 0.0
+    message: str = ""
+    exact_states: int | None = None
+    settings: dict[str, Any] = field(default_factory=dict)
+    source: str = ""
+    # added by the sweep
+    display_cycle: tuple[str, ...] | None = None
+    trace: dict[str, Any] | None = None  # plain lists, as trace_cycle returns them
+    trace_error: str | None = None
+    deterministic: DeterministicTwin | None = None
+    availability_bounds: dict[str, float | None] | None = None  # machine, agv, wpc, best; stochastic cells only
+    availability_bound_pph: float | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "status", OptimumStatus(self.status))
+
+    @property
+    def stochastic(self) -> bool:
+        """Whether this is the row of a stochastic cell (availability-adjusted bounds, no schedule)."""
+        return self.availability_bounds is not None
+
+    @property
+    def reference(self) -> Reference | None:
+        """What the cell's controllers are compared with; None when there is nothing to compare with."""
+        if self.availability_bound_pph is not None:
+            return Reference(float(self.availability_bound_pph), "bound")
+        return Reference(float(self.pph), "optimum") if self.pph else None
+
+    _SWEEP = ("display_cycle", "trace", "trace_error", "deterministic")
+    _STOCHASTIC = ("availability_bounds", "availability_bound_pph")
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON the store holds: the solver's fields always, the sweep's only where they were made."""
+        d: dict[str, Any] = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name in self._SWEEP or f.name == "routes":
+                if v is None:
+                    continue
+            elif f.name in self._STOCHASTIC and not self.stochastic:
+                continue
+            d[f.name] = _json(v)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> OptimumRecord:
+        """Read an optimum row of any store or cache file (unknown keys ignored, missing ones defaulted)."""
+        known = {f.name for f in fields(cls)}
+        kw: dict[str, Any] = {k: v for k, v in d.items() if k in known}
+        cycle = tuple(str(a) for a in kw.get("cycle") or ())
+        ramp = tuple(str(a) for a in kw.get("ramp_up") or ())
+        routes = kw.get("routes")
+        kw["routes"] = RouteSchedule.from_dict(routes) if isinstance(routes, dict) else None
+        if ramp and ramp[0].startswith(ROUTE_MARKER):
+            kw["routes"] = RouteSchedule(ramp[0][len(ROUTE_MARKER) :], cycle)
+            cycle, ramp = (), ()
+        kw["cycle"], kw["ramp_up"] = cycle, ramp
+        kw["per_k"] = tuple(KResult.from_dict(k) for k in kw.get("per_k") or ())
+        if kw.get("display_cycle") is not None:
+            kw["display_cycle"] = tuple(str(a) for a in kw["display_cycle"])
+        if kw.get("deterministic") is not None:
+            kw["deterministic"] = DeterministicTwin.from_dict(kw["deterministic"])
+        if kw.get("status") is None:
+            kw.pop("status", None)
+        for name in ("bounds", "settings", "message", "source"):
+            if kw.get(name) is None:
+                kw.pop(name, None)
+        return cls(**kw)
+
+
+@dataclass(frozen=True)
+class TrainInfo:
+    """What a training run reported (:class:`mpcbench.agents.TrainResult` without its evaluations);
+    ``extra`` keeps fields this module does not know (a newer agent), so that they are written back."""
+
+    kind: str = ""
+    scenario: str = ""
+    seed: int = 0
+    checkpoint: str | None = None  # as the agent wrote it (the record's ``checkpoint`` is relative to the store)
+    pph: float = 0.0
+    actions: int = 0
+    episodes: int = 0
+    wall_s: float = 0.0
+    train_s: float = 0.0
+    cpu_s: float = 0.0
+    converged: bool = False
+    invalid_rate: float = 0.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = {f.name: _json(getattr(self, f.name)) for f in fields(self) if f.name != "extra"}
+        return {**d, **_json(self.extra)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TrainInfo:
+        known = {f.name for f in fields(cls)} - {"extra"}
+        return cls(**{k: v for k, v in d.items() if k in known}, extra={k: v for k, v in d.items() if k not in known})
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """One run of a controller on one evaluation seed: its score, and for a learned agent its training.
+
+    The first block is :class:`mpcbench.bench.RunResult`'s (greedy run from the empty cell); ``train_wall_s``
+    is there for every agent that learned first; the rest only for a training job of the sweep: the
+    training run's report, the action cycle its policy repeats (``strategy``, the paper's Figs. 6 and 7)
+    and the paths, relative to the store, of its checkpoint and learning curves (Fig. 5).
+    """
+
+    pph: float
+    products: int
+    total_products: int
+    sim_time: int
+    actions: int
+    invalid_actions: int
+    deadlock: bool
+    deadlock_time: int | None
+    stopped_invalid: bool
+    eval_wall_s: float
+    train_wall_s: float | None = None
+    # training jobs only (``checkpoint`` is set exactly for them)
+    checkpoint: str | None = None
+    curves: tuple[str, ...] = ()
+    strategy: dict[str, Any] | None = None  # mpcbench.cycles.policy_cycle, or {"found": False, "error": ...}
+    train: TrainInfo | None = None
+    train_actions: int | None = None
+    train_greedy_pph: float | None = None
+    episodes: int | None = None
+    envs: int | None = None
+
+    _EVALUATE = (
+        "pph",
+        "products",
+        "total_products",
+        "sim_time",
+        "actions",
+        "invalid_actions",
+        "deadlock",
+        "deadlock_time",
+        "stopped_invalid",
+        "eval_wall_s",
+    )
+
+    @property
+    def trained(self) -> bool:
+        """Whether this is a training job's record (checkpoint, curves, strategy)."""
+        return self.checkpoint is not None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON the store holds (the training keys only on a training job's record)."""
+        d = {name: _json(getattr(self, name)) for name in self._EVALUATE}
+        if self.train_wall_s is not None:
+            d["train_wall_s"] = self.train_wall_s
+        if self.trained:
+            d["checkpoint"] = self.checkpoint
+            d["curves"] = list(self.curves)
+            d["strategy"] = self.strategy
+            if self.train is not None:
+                d["train"] = self.train.to_dict()
+            d["train_actions"] = self.train_actions
+            d["train_greedy_pph"] = self.train_greedy_pph
+            d["episodes"] = self.episodes
+            d["envs"] = self.envs
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> RunRecord:
+        """Read the result of an evaluation or training record of any store."""
+        known = {f.name for f in fields(cls)}
+        kw = {k: v for k, v in d.items() if k in known}
+        kw["curves"] = tuple(str(c) for c in kw.get("curves") or ())
+        if isinstance(kw.get("train"), dict):
+            kw["train"] = TrainInfo.from_dict(kw["train"])
+        return cls(**kw)
