@@ -342,7 +342,7 @@ def solve_optimum(scenario: Scenario) -> OptimumRef:
     res = solve(scenario)
     ub = getattr(res, "upper_bound_pph", None)
     proven = bool(getattr(res, "proven", False))
-    if not proven and (res.pph is None or res.pph <= 0 or not getattr(res, "cycle", True)):
+    if not proven and (res.pph is None or res.pph <= 0 or not res.has_schedule):
         # no certified schedule (a cell outside the model's scope, or nothing found): no value to compare with
         why = getattr(res, "message", "") or getattr(res, "status", "not solved")
         bound = f"; upper bound {ub:.2f} PPH" if ub is not None else ""

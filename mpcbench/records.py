@@ -217,11 +217,12 @@ class OptimumRecord:
     _STOCHASTIC = ("availability_bounds", "availability_bound_pph")
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON the store holds: the solver's fields always, the sweep's only where they were made."""
+        """The JSON the store holds: the solver's fields always (``routes`` None without a fleet schedule),
+        the sweep's only where they were made."""
         d: dict[str, Any] = {}
         for f in fields(self):
             v = getattr(self, f.name)
-            if f.name in self._SWEEP or f.name == "routes":
+            if f.name in self._SWEEP:
                 if v is None:
                     continue
             elif f.name in self._STOCHASTIC and not self.stochastic:

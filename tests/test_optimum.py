@@ -204,9 +204,11 @@ def test_two_agv_schedule_is_certified_and_beats_the_rules(name: str, tmp_path) 
 
     sc = _two_agv(name)
     res = solve(sc, cache_dir=tmp_path, time_limit=10)
-    assert res.cycle and res.ramp_up[0].startswith("@route:")
-    routes = parse_routes(sc, res.cycle)
-    rr = route_rate(sc, RouteController(routes, sc.n_agv, res.ramp_up[0].split(":", 1)[1]))
+    assert res.routes is not None and res.routes.moves and not res.cycle and not res.ramp_up
+    assert res.routes.mode in ("ready", "order") and res.has_schedule
+    assert OptimumResult.from_dict(res.to_dict()) == res
+    routes = parse_routes(sc, res.routes.moves)
+    rr = route_rate(sc, RouteController(routes, sc.n_agv, res.routes.mode))
     assert rr.rate is not None and not rr.deadlock
     assert rr.pph == pytest.approx(res.pph, abs=1e-9)  # the reported value is the certified replay
     assert Fraction(res.products_per_cycle, res.period_s) == rr.rate
@@ -324,3 +326,26 @@ def test_controller_plays_the_optimum(cache_dir) -> None:
     ctrl = CyclicOptimumController(sc, cache_dir=cache_dir)
     ev = evaluate(ctrl, sc)
     assert ev.pph == pytest.approx(72.0, abs=0.1 + 1e-9)
+
+
+def test_committed_cache_reads_fleet_schedules_as_routes() -> None:
+    """Cache files of the older format (routes in ``cycle`` behind a ``"@route:<mode>"`` ramp-up) read into
+    ``routes``; every status is an OptimumStatus whose JSON is today's string."""
+    from mpcbench.baselines.optimum import OptimumStatus
+
+    from mpcbench.resources import bundled_cache_dir
+
+    fleets = 0
+    for path in sorted(bundled_cache_dir().glob("*.json")):
+        raw = json.loads(path.read_text())
+        res = OptimumResult.from_dict(raw)
+        assert isinstance(res.status, OptimumStatus) and res.to_dict()["status"] == raw["status"]
+        assert all(not a.startswith("@route:") for a in res.ramp_up)
+        if res.routes is not None:
+            fleets += 1
+            assert raw["ramp_up"] == [f"@route:{res.routes.mode}"] and list(res.routes.moves) == raw["cycle"]
+            assert res.has_schedule and not res.cycle
+        else:
+            d = res.to_dict()
+            assert d.pop("routes") is None and d == raw  # the other results keep their JSON
+    assert fleets >= 1

@@ -50,7 +50,7 @@ def test_heuristic_schedule_is_reported_and_played(tmp_path) -> None:
     assert res.source.startswith("heuristic: ") and res.status in ("feasible", "optimal")
     assert 0 < res.pph <= res.upper_bound_pph * (1 + 1e-9)
     assert res.source[len("heuristic: ") :] in res.message
-    if res.ramp_up and res.ramp_up[0].startswith("@route:"):
+    if res.routes is not None:
         pytest.skip("a route schedule: covered by the fleet tests")
     cr = cycle_rate(sc, parse_actions(sc, res.ramp_up), parse_actions(sc, res.cycle))
     assert cr.pph == pytest.approx(res.pph, abs=1e-9)

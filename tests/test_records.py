@@ -46,7 +46,7 @@ def test_every_committed_record_reads_and_writes_back_its_values():
             rec = RunRecord.from_dict(result)
             assert rec.trained == (kind == "train")
             back = rec.to_dict()
-            assert set(back) == set(result)
+            assert set(back) == set(result)  # the training keys exactly on training records
             assert RunRecord.from_dict(back) == rec
         assert {k: back[k] for k in result} == result, path
     assert fleets >= 1
@@ -64,7 +64,7 @@ def test_cache_files_read_with_their_status_and_routes():
 def test_stochastic_row_keys_and_reference():
     det = OptimumRecord(pph=72.0, proven=True, status="optimal")
     assert det.reference is not None and det.reference.kind == "optimum" and det.reference.pph == 72.0
-    assert "availability_bound_pph" not in det.to_dict() and "routes" not in det.to_dict()
+    assert "availability_bound_pph" not in det.to_dict() and det.to_dict()["routes"] is None
     sto = OptimumRecord(availability_bounds={"machine": 60.0, "best": None}, availability_bound_pph=None)
     assert sto.stochastic and sto.reference is None
     assert sto.to_dict()["availability_bound_pph"] is None  # the key is there on a stochastic row

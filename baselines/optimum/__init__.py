@@ -16,14 +16,25 @@ from mpcbench.replay import SequenceController, parse_actions
 from mpcbench.scenario import Scenario, resolve_scenario
 
 from .fleet import RouteController, route_rate
-from .solve import KResult, OptimumResult, ReplayMismatch, cached_optimum, parse_routes, solve
+from .solve import (
+    KResult,
+    OptimumResult,
+    OptimumStatus,
+    ReplayMismatch,
+    RouteSchedule,
+    cached_optimum,
+    parse_routes,
+    solve,
+)
 
 __all__ = [
     "CyclicOptimumController",
     "KResult",
     "OptimumResult",
+    "OptimumStatus",
     "ReplayMismatch",
     "RouteController",
+    "RouteSchedule",
     "cached_optimum",
     "route_rate",
     "solve",
@@ -41,15 +52,16 @@ class CyclicOptimumController(SequenceController):
     def __init__(self, scenario: Scenario | str, **solve_kwargs: Any) -> None:
         sc = resolve_scenario(scenario)
         self.result = solve(sc, **solve_kwargs)
-        if not self.result.cycle:
+        if not self.result.has_schedule:
             raise ValueError(f"no certified cyclic schedule for {sc.name}: {self.result.message or self.result.status}")
         self._route: RouteController | None = None
-        ramp = self.result.ramp_up
-        if ramp and ramp[0].startswith("@route:"):  # several AGVs: route following (cycle = "g:location" entries)
-            self._route = RouteController(parse_routes(sc, self.result.cycle), sc.n_agv, ramp[0].split(":", 1)[1])
+        routes = self.result.routes
+        if routes is not None:  # several AGVs: route following
+            self._route = RouteController(parse_routes(sc, routes.moves), sc.n_agv, routes.mode)
             self.ramp_up, self.cycle, self.name = [], [], "cyclic-optimum"
             return
-        super().__init__(parse_actions(sc, ramp), parse_actions(sc, self.result.cycle), name="cyclic-optimum")
+        res = self.result
+        super().__init__(parse_actions(sc, res.ramp_up), parse_actions(sc, res.cycle), name="cyclic-optimum")
 
     def reset(self, seed: int | None = None) -> None:
         if self._route is not None:

@@ -32,6 +32,7 @@ from ortools.sat.python import cp_model
 
 from mpcbench.atomic import write_json_atomic
 from mpcbench.bounds import availability_bounds, simple_bounds
+from mpcbench.records import ROUTE_MARKER, KResult, KStatus, OptimumStatus, RouteSchedule
 from mpcbench.replay import SequenceError, cycle_rate
 from mpcbench.resources import bundled_cache_dir, user_cache_dir
 from mpcbench.scenario import Scenario, resolve_scenario
@@ -42,7 +43,16 @@ from .fleet import FleetModel, FleetSchedule, RouteController, route_rate
 from .heuristic import HeuristicSchedule, best_heuristic
 from .model import CyclicModel, Schedule, model_scope, serial_period, serial_schedule
 
-__all__ = ["MODEL_VERSION", "KResult", "OptimumResult", "ReplayMismatch", "solve"]
+__all__ = [
+    "MODEL_VERSION",
+    "KResult",
+    "KStatus",
+    "OptimumResult",
+    "OptimumStatus",
+    "ReplayMismatch",
+    "RouteSchedule",
+    "solve",
+]
 
 
 MODEL_VERSION = 6  # bump when the model or the result format changes (invalidates the cache)
@@ -51,26 +61,6 @@ _REL = 1e-9  # tolerance when a float bound is compared with an exact rate
 
 class ReplayMismatch(UserWarning):
     """The replayed rate of a CP-SAT schedule differs from the model's value (a model bug)."""
-
-
-@dataclass(frozen=True)
-class KResult:
-    """One ``K`` of the search: CP-SAT's status, its best schedule's PPH and its bound on K-cyclic PPH.
-
-    ``status``: ``optimal`` (T minimal for this K), ``feasible`` (time limit), ``dominated`` (proven not
-    to beat the schedule of a smaller K: infeasible with T capped there), ``infeasible`` (no K-cyclic
-    schedule at all), ``unknown`` (time limit, nothing found), ``skipped`` (a simple bound was met).
-    """
-
-    k: int
-    status: str
-    pph: float | None
-    period_s: int | None
-    bound_pph: float | None
-    solve_s: float
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
 
 
 @dataclass(frozen=True)
@@ -84,11 +74,11 @@ class OptimumResult:
     exact_pph: float | None  # exact maximum cycle ratio (None where not run or too large)
     period_s: int | None
     products_per_cycle: int | None
-    status: str  # optimal / feasible / infeasible / not solved
+    status: OptimumStatus
     proven: bool
     upper_bound_pph: float | None  # the best valid upper bound on any controller's PPH
     bounds: dict[str, float]  # simple bounds: machine, agv, wpc
-    cycle: tuple[str, ...]  # location names, one per action
+    cycle: tuple[str, ...]  # location names, one per action (empty for a fleet schedule)
     ramp_up: tuple[str, ...]
     replay_pph: float | None  # exact steady rate of the replayed best CP-SAT schedule
     replay_ok: bool
@@ -98,6 +88,15 @@ class OptimumResult:
     exact_states: int | None = None
     settings: dict[str, Any] = field(default_factory=dict)
     source: str = ""  # what gave ``pph``: "cp-sat", "exact", or a heuristic (e.g. "heuristic: the fifo rule's ...")
+    routes: RouteSchedule | None = None  # several AGVs: the certified fleet schedule (route following)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "status", OptimumStatus(self.status))
+
+    @property
+    def has_schedule(self) -> bool:
+        """Whether a certified schedule comes with the value (a cycle to replay, or a fleet's routes)."""
+        return bool(self.cycle) or self.routes is not None
 
     # PyJobShop-style names
     @property
@@ -113,28 +112,38 @@ class OptimumResult:
         return self.solve_s
 
     def to_dict(self) -> dict[str, Any]:
+        """Plain JSON values (``routes`` is None unless several AGVs follow routes)."""
         d = asdict(self)
+        d["status"] = self.status.value
         d["cycle"] = list(self.cycle)
         d["ramp_up"] = list(self.ramp_up)
         d["per_k"] = [k.to_dict() for k in self.per_k]
+        d["routes"] = None if self.routes is None else self.routes.to_dict()
         return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> OptimumResult:
+        """Read a cached result; one of an older format (a fleet schedule in ``cycle`` behind a
+        ``"@route:<mode>"`` ramp-up) is read into ``routes``."""
         d = dict(d)
         d["cycle"] = tuple(d["cycle"])
         d["ramp_up"] = tuple(d["ramp_up"])
-        d["per_k"] = tuple(KResult(**k) for k in d["per_k"])
+        d["per_k"] = tuple(KResult.from_dict(k) for k in d["per_k"])
+        routes = d.get("routes")
+        d["routes"] = None if routes is None else RouteSchedule.from_dict(routes)
+        if d["ramp_up"] and d["ramp_up"][0].startswith(ROUTE_MARKER):
+            d["routes"] = RouteSchedule(d["ramp_up"][0][len(ROUTE_MARKER) :], d["cycle"])
+            d["cycle"], d["ramp_up"] = (), ()
         return cls(**d)
 
 
 # ---------------------------------------------------------------------------------------------------
-def _status_name(code: int) -> str:
+def _status_name(code: int) -> KStatus:
     return {
-        cp_model.OPTIMAL: "optimal",
-        cp_model.FEASIBLE: "feasible",
-        cp_model.INFEASIBLE: "infeasible",
-    }.get(code, "unknown")
+        cp_model.OPTIMAL: KStatus.OPTIMAL,
+        cp_model.FEASIBLE: KStatus.FEASIBLE,
+        cp_model.INFEASIBLE: KStatus.INFEASIBLE,
+    }.get(code, KStatus.UNKNOWN)
 
 
 def _solve_k(
@@ -408,7 +417,7 @@ def _solve_uncached(
             exact_pph=None,
             period_s=None,
             products_per_cycle=None,
-            status="not solved",
+            status=OptimumStatus.NOT_SOLVED,
             proven=False,
             upper_bound_pph=best_bound if math.isfinite(best_bound) else None,
             bounds=bounds,
@@ -432,7 +441,7 @@ def _solve_uncached(
     for rep in range(1, k_max + 1):
         k = rep * n_rel
         if best is not None and _meets(3600 * float(_rate(best)), best_bound):
-            per_k.append(KResult(k, "skipped", None, None, None, 0.0))
+            per_k.append(KResult(k, KStatus.SKIPPED, None, None, None, 0.0))
             continue
         t_lb = _period_lb(k, best_bound)
         t_ub = rep * serial
@@ -447,12 +456,12 @@ def _solve_uncached(
             if cap < t_ub:
                 t_ub, cut = cap, True
         if t_ub < t_lb:
-            per_k.append(KResult(k, "dominated" if cut else "infeasible", None, None, 3600 * k / t_lb, 0.0))
+            per_k.append(KResult(k, KStatus.DOMINATED if cut else KStatus.INFEASIBLE, None, None, 3600 * k / t_lb, 0.0))
             continue
         hint = next((s for s in sorted(scheds, key=_rate, reverse=True) if k % s.k == 0), first_hint)
         status, sched, lb, secs = _solve_k(sc, k, t_lb, t_ub, hint, time_limit, workers, seed)
-        if status == "infeasible" and cut:
-            status = "dominated"
+        if status is KStatus.INFEASIBLE and cut:
+            status = KStatus.DOMINATED
         bound_pph = None if lb is None else 3600 * k / lb
         if sched is not None:
             scheds.append(sched)
@@ -524,14 +533,14 @@ def _solve_uncached(
     if chosen is None and exact_pph == 0.0:
         proven = True  # every run deadlocks: 0 is the optimum
     if proven:
-        status = "optimal"
+        status = OptimumStatus.OPTIMAL
         upper = pph
     elif chosen is not None:
-        status = "feasible"
-    elif per_k and all(k.status == "infeasible" for k in per_k):
-        status = "infeasible"
+        status = OptimumStatus.FEASIBLE
+    elif per_k and all(k.status is KStatus.INFEASIBLE for k in per_k):
+        status = OptimumStatus.INFEASIBLE
     else:
-        status = "not solved"
+        status = OptimumStatus.NOT_SOLVED
     if not proven and chosen is not None:
         gap = f", gap {100 * (1 - pph / upper):.2f}% to the upper bound {upper:.4f}" if upper else ""
         msgs.append(f"best K-cyclic schedule for K <= {k_max * n_rel}: {pph:.4f} PPH{gap}")
@@ -570,15 +579,15 @@ ROUTE_MODES = ("ready", "order")
 
 
 def route_tokens(routes: tuple[tuple[tuple[int, int], ...], ...], names: tuple[str, ...]) -> tuple[str, ...]:
-    """A fleet schedule's routes as ``cycle`` entries ``"g:location"`` (AGV ``g``, in its route's order)."""
+    """A fleet schedule's routes as ``"g:location"`` entries (AGV ``g``, in its route's order): ``RouteSchedule.moves``."""
     return tuple(f"{g}:{names[a]}" for g, r in enumerate(routes) for mv in r for a in mv)
 
 
-def parse_routes(sc: Scenario, cycle: tuple[str, ...]) -> list[list[tuple[int, int]]]:
+def parse_routes(sc: Scenario, moves: tuple[str, ...]) -> list[list[tuple[int, int]]]:
     """The inverse of :func:`route_tokens`: per AGV, its (pickup, drop) moves."""
     routes: list[list[tuple[int, int]]] = [[] for _ in range(sc.n_agv)]
     flat: list[list[int]] = [[] for _ in range(sc.n_agv)]
-    for tok in cycle:
+    for tok in moves:
         g, name = tok.split(":", 1)
         flat[int(g)].append(sc.location_index(name))
     for g, acts in enumerate(flat):
@@ -627,7 +636,7 @@ def _solve_fleet(
     for rep in range(1, k_max + 1):
         k = rep * n_rel
         if best_model is not None and _meets(3600 * float(_frate(best_model)), best_bound):
-            per_k.append(KResult(k, "skipped", None, None, None, 0.0))
+            per_k.append(KResult(k, KStatus.SKIPPED, None, None, None, 0.0))
             continue
         t0 = time.perf_counter()
         t_lb = _period_lb(k, best_bound)
@@ -635,7 +644,7 @@ def _solve_fleet(
         if best_model is not None:
             t_ub = min(t_ub, math.ceil(Fraction(k * best_model.period, best_model.k)) - 1)
         if t_ub < t_lb:
-            per_k.append(KResult(k, "dominated", None, None, 3600 * k / t_lb, 0.0))
+            per_k.append(KResult(k, KStatus.DOMINATED, None, None, 3600 * k / t_lb, 0.0))
             continue
         fm = FleetModel(sc, k, t_lb, t_ub)
         if best_model is None:
@@ -648,8 +657,8 @@ def _solve_fleet(
         pool = _Pool(fm)
         code = solver.Solve(fm.model, pool)
         status = _status_name(code)
-        if status == "infeasible" and best_model is not None:
-            status = "dominated"
+        if status is KStatus.INFEASIBLE and best_model is not None:
+            status = KStatus.DOMINATED
         lb = None
         if code in (cp_model.OPTIMAL, cp_model.FEASIBLE):
             lb = max(t_lb, math.ceil(solver.BestObjectiveBound() - 1e-6))
@@ -712,31 +721,32 @@ def _solve_fleet(
         f"{sum(k.solve_s for k in per_k):.0f} s) did not improve it"
     )
     if proven:
-        status, upper = "optimal", pph
+        status, upper = OptimumStatus.OPTIMAL, pph
         if use_heur and heur is not None:
             msgs.append(f"the heuristic schedule meets a simple bound: {heur.source}")
     elif final is not None:
-        status = "feasible"
+        status = OptimumStatus.FEASIBLE
         gap = f", gap {100 * (1 - pph / upper):.2f}% to the upper bound {upper:.4f}" if upper else ""
         if use_heur and heur is not None:
             msgs.append(f"best cyclic schedule found: {heur.source}, {pph:.4f} PPH{gap}; {cp_words}")
         else:
             msgs.append(f"best replayed fleet schedule for K <= {k_max * n_rel}: {pph:.4f} PPH{gap}")
     elif cpsat_rate is not None:
-        status = "not solved"
+        status = OptimumStatus.NOT_SOLVED
         msgs.append(
             f"not solved: the CP-SAT fleet schedule ({3600 * float(cpsat_rate):.4f} PPH) was not certified: its "
             "route-following replay did not reach a repeating state within the replay budget, and no heuristic "
             f"schedule was certified within {h_budget:.0f} s"
         )
     else:
-        status = "not solved"
+        status = OptimumStatus.NOT_SOLVED
         msgs.append("not solved: no fleet schedule found within the time limit; only the simple bounds are reported")
     names = sc.locations
+    routes: RouteSchedule | None = None
     if use_heur and heur is not None:
-        cycle, ramp_up, period_s, products, source = _heur_actions(heur, names)
+        cycle, ramp_up, routes, period_s, products, source = _heur_actions(heur, names)
     elif chosen is not None:
-        cycle, ramp_up = route_tokens(chosen[1].routes, names), (f"@route:{chosen[2]}",)
+        cycle, ramp_up, routes = (), (), RouteSchedule(chosen[2], route_tokens(chosen[1].routes, names))
         period_s, products, source = chosen[3].period_s, chosen[3].products, "cp-sat"
     else:
         cycle, ramp_up, period_s, products, source = (), (), None, None, ""
@@ -761,18 +771,20 @@ def _solve_fleet(
         message="; ".join(msgs),
         settings=settings,
         source=source,
+        routes=routes,
     )
 
 
 def _heur_actions(
     h: HeuristicSchedule, names: tuple[str, ...]
-) -> tuple[tuple[str, ...], tuple[str, ...], int, int, str]:
-    """A heuristic schedule as result fields: (cycle, ramp_up, period, products, source). Fleet routes are
-    ``"g:location"`` entries with the ``"@route:<mode>"`` marker; a rule cycle is plain location names."""
+) -> tuple[tuple[str, ...], tuple[str, ...], RouteSchedule | None, int, int, str]:
+    """A heuristic schedule as result fields: (cycle, ramp_up, routes, period, products, source). Fleet routes
+    are a :class:`RouteSchedule` (cycle and ramp-up empty); a rule cycle is plain location names."""
+    source = f"heuristic: {h.source}"
     if h.routes:
-        return route_tokens(h.routes, names), (f"@route:{h.mode}",), h.period_s, h.products, f"heuristic: {h.source}"
+        return (), (), RouteSchedule(h.mode, route_tokens(h.routes, names)), h.period_s, h.products, source
     cycle = tuple(names[a] for a in h.cycle)
-    return cycle, tuple(names[a] for a in h.ramp_up), h.period_s, h.products, f"heuristic: {h.source}"
+    return cycle, tuple(names[a] for a in h.ramp_up), None, h.period_s, h.products, source
 
 
 def _frate(s: FleetSchedule) -> Fraction:

@@ -72,6 +72,8 @@ def _text(res: Any) -> str:
     if res.cycle:
         lines.append(f"  cycle ({len(res.cycle)} actions): {', '.join(res.cycle)}")
         lines.append(f"  ramp-up: {len(res.ramp_up)} actions")
+    if res.routes is not None:
+        lines.append(f"  routes ({res.routes.mode}, {len(res.routes.moves)} actions): {', '.join(res.routes.moves)}")
     if res.message:
         lines.append(f"  {res.message}")
     lines.append(f"  {res.solve_s:.2f} s")
