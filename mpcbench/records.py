@@ -207,6 +207,16 @@ class OptimumRecord:
         return self.availability_bounds is not None
 
     @property
+    def has_schedule(self) -> bool:
+        """Whether a certified schedule comes with the value (a cycle to replay, or a fleet's routes)."""
+        return bool(self.cycle) or self.routes is not None
+
+    @property
+    def schedule_moves(self) -> tuple[str, ...]:
+        """The schedule's actions as listed: the cycle, or a fleet's ``"g:location"`` moves (empty when none)."""
+        return self.routes.moves if self.routes is not None else self.cycle
+
+    @property
     def reference(self) -> Reference | None:
         """What the cell's controllers are compared with; None when there is nothing to compare with."""
         if self.availability_bound_pph is not None:
