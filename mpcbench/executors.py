@@ -1,7 +1,7 @@
 """Where the jobs of a sweep run: a local process pool (the default) or a Ray cluster.
 
 An executor gets the jobs that still have to run (the sweep has already skipped those whose records
-are valid), runs :func:`mpcbench.sweep.execute` on each, and hands every ``(status, payload)`` back
+are valid), runs :func:`mpcbench.worker.execute` on each, and hands every ``(status, payload)`` back
 to the sweep's ``finished`` callback as jobs complete. The job function writes its own record to the
 store (atomically), so a killed sweep resumes the same way whichever executor made the records.
 
@@ -18,33 +18,28 @@ import logging
 import multiprocessing
 import os
 import socket
-import threading
-import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 from .errors import ExecutorUnavailable
-
-if TYPE_CHECKING:
-    from .sweep import Job
+from .store import record_path
+from .worker import Task, execute, init_worker, limit_threads, watch_parent
 
 __all__ = ["EXECUTORS", "Executor", "ExecutorUnavailable", "LocalPoolExecutor", "RayExecutor", "make_executor"]
 
-Finished = Callable[["Job", str, Any], None]
-
-# what a worker needs: one thread for torch and BLAS (the sweep's parallelism is the jobs)
-_ONE_THREAD = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+T = TypeVar("T", bound=Task)
+Finished = Callable[[T, str, Any], None]
 
 
 class Executor(Protocol):
-    """Runs ``sweep.execute(job, out, versions)`` for every job of ``todo``; reports each through ``finished``."""
+    """Runs ``worker.execute(job, out, versions)`` for every job of ``todo``; reports each through ``finished``."""
 
     name: str
 
-    def run(self, todo: list[Job], out: Path, vers: dict[str, Any], finished: Finished) -> None: ...
+    def run(self, todo: list[T], out: Path, vers: dict[str, Any], finished: Finished[T]) -> None: ...
 
 
 class LocalPoolExecutor:
@@ -55,9 +50,7 @@ class LocalPoolExecutor:
     def __init__(self, jobs: int = 1) -> None:
         self.jobs = max(1, int(jobs))
 
-    def run(self, todo: list[Job], out: Path, vers: dict[str, Any], finished: Finished) -> None:
-        from .sweep import _worker_init, execute
-
+    def run(self, todo: list[T], out: Path, vers: dict[str, Any], finished: Finished[T]) -> None:
         if self.jobs <= 1 or len(todo) <= 1:
             for j in todo:
                 finished(j, *execute(j, str(out), vers))
@@ -67,10 +60,8 @@ class LocalPoolExecutor:
         if ctx.get_start_method() == "forkserver":
             ctx.set_forkserver_preload(["mpcbench.sweep"])
         n = min(self.jobs, len(todo))
-        with ProcessPoolExecutor(
-            max_workers=n, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),)
-        ) as ex:
-            futures: dict[Future, Job] = {ex.submit(execute, j, str(out), vers): j for j in todo}
+        with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=init_worker, initargs=(os.getpid(),)) as ex:
+            futures: dict[Future, T] = {ex.submit(execute, j, str(out), vers): j for j in todo}
             index = {j: i for i, j in enumerate(todo)}
             remaining = set(futures)
             try:
@@ -88,31 +79,16 @@ class LocalPoolExecutor:
                 raise
 
 
-_WATCHING: set[int] = set()
-
-
-def _ray_execute(job: Job, out: str, vers: dict[str, Any], driver_pid: int | None = None) -> tuple[str, Any]:
+def _ray_execute(job: Task, out: str, vers: dict[str, Any], driver_pid: int | None = None) -> tuple[str, Any]:
     """The job function in a Ray worker: one thread for torch and BLAS, as in the local pool.
 
     On a local instance that the sweep started (``driver_pid`` given), the worker also exits as soon as
     the sweep's main process is gone: Ray stops its own processes with the driver, but a worker would
     finish (and store) the job it is running first. On a cluster, Ray ends the tasks of a dead driver.
     """
-    for var, value in _ONE_THREAD.items():
-        os.environ.setdefault(var, value)
-    os.environ.setdefault("MPCBENCH_TORCH_THREADS", "1")
-    from .sweep import _alive, execute
-
-    if driver_pid is not None and driver_pid not in _WATCHING:
-        _WATCHING.add(driver_pid)
-
-        def watch() -> None:
-            while True:
-                time.sleep(0.5)
-                if not _alive(driver_pid):
-                    os._exit(1)
-
-        threading.Thread(target=watch, name="mpcbench-driver-watch", daemon=True).start()
+    limit_threads(force=False)
+    if driver_pid is not None:
+        watch_parent(driver_pid, name="mpcbench-driver-watch")
     return execute(job, out, vers)
 
 
@@ -159,12 +135,10 @@ class RayExecutor:
             raise ExecutorUnavailable(f"--executor ray: could not start or join {where}: {e}") from None
         return True
 
-    def run(self, todo: list[Job], out: Path, vers: dict[str, Any], finished: Finished) -> None:
+    def run(self, todo: list[T], out: Path, vers: dict[str, Any], finished: Finished[T]) -> None:
         if not todo:
             return
         ray = import_ray()
-        from .store import record_path
-
         started = self._init(ray)
         try:
             task = ray.remote(num_cpus=1)(_ray_execute)

@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 from mpcbench import sweep
+from mpcbench.agents.common import TrainResult
 from mpcbench.replay import SequenceController, parse_actions
 from mpcbench.scenario import BUNDLED_DIR, resolve_scenario
 from mpcbench.store import RecordKey, RecordStatus, iter_records, read_record, record_path
@@ -36,7 +37,7 @@ class FakeOptimum:
     def __init__(self, scenario):
         self.pph, self.proven, self.upper_bound_pph = 72.0, True, 72.0
         self.cycle, self.ramp_up = list(CYCLE_1), list(RAMP_1)
-        self.period_s, self.products_per_cycle, self.status = 50, 1, "OPTIMAL"
+        self.period_s, self.products_per_cycle, self.status = 50, 1, "optimal"
 
     def to_dict(self):
         return dict(vars(self))
@@ -46,8 +47,8 @@ def fake_solve(scenario, time_limit=None, cache=True, k_max=None):
     return FakeOptimum(scenario)
 
 
-def fake_train(kind, scenario, seed, episodes=10, envs=4, out=None, progress=True):
-    out = Path(out)
+def fake_train(kind, scenario, seed, episodes=10, n_envs=4, out=None, progress=True):
+    out, envs = Path(out), n_envs
     for e in range(envs):
         rows = ["episode,actions,reward"] + [
             f"{i},{100 * envs * (i + 1)},{-400 + 20 * i + 7 * e + seed}" for i in range(episodes)
@@ -55,7 +56,9 @@ def fake_train(kind, scenario, seed, episodes=10, envs=4, out=None, progress=Tru
         (out / f"curve_env{e}.csv").write_text("\n".join(rows) + "\n")
     ck = out / "checkpoint.pt"
     ck.write_text(json.dumps({"kind": kind, "seed": seed}))
-    return types.SimpleNamespace(checkpoint=str(ck), pph=72.0, actions=100 * envs * episodes, wall_s=0.01)
+    return TrainResult(
+        kind, str(scenario), seed, str(ck), 72.0, 100 * envs * episodes, episodes, 0.01, 0.01, 0.01, False, 0.0
+    )
 
 
 def fake_load_agent(path, scenario, kind="ppo-paper"):

@@ -1,0 +1,278 @@
+"""One job of a sweep and how it runs: a solve, an evaluation or a training, each giving one typed record.
+
+* ``solve``: the optimum of a scenario (:func:`mpcbench.baselines.optimum.solve`, or only a cached
+  value with ``--optimum cache``) as an :class:`~mpcbench.records.OptimumRecord`, with its cycle read
+  from the sink and traced for the figures; on a stochastic cell also the deterministic twin's optimum
+  and the availability-adjusted bound;
+* ``train``: train a learned agent (:func:`mpcbench.agents.train`), score it greedily
+  (:func:`mpcbench.bench.evaluate`) and find the action cycle its policy repeats, as a
+  :class:`~mpcbench.records.RunRecord` with the paths of its checkpoint and learning curves;
+* ``evaluate``: score a controller for one evaluation seed (a user's agent that learns learns first).
+
+:meth:`Job.run` (what a worker calls, :func:`mpcbench.worker.execute`) makes the record and writes it
+to the store. The optimum solver and the agents are optional parts of the suite: when one cannot be
+imported the job raises :class:`~mpcbench.worker.Unavailable` and is skipped, not recorded.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from ..records import DeterministicTwin, OptimumRecord, RunRecord, TrainInfo
+from ..scenario import Scenario, resolve_scenario
+from ..store import RecordKey, config_hash, make_record, run_dir, write_record
+from ..worker import JobError, Unavailable, limit_torch_threads
+
+__all__ = ["RUNNERS", "Job", "Unavailable", "scenario_info"]
+
+
+@dataclass(frozen=True)
+class Job:
+    """One unit of work: makes exactly one record of the store."""
+
+    kind: str  # "solve" | "train" | "evaluate"
+    scenario: str  # as given by the user: a bundled name or a path
+    scenario_name: str  # the scenario's own name (the store's folder)
+    scenario_hash: str
+    label: str  # the controller's name in the store and the tables
+    spec: str  # what to run: a controller spec, an agent kind, or "optimum"
+    seed: int | None
+    config_json: str  # canonical JSON of the config: part of the record's identity
+    cost: float = 1.0  # rough seconds, to start long jobs first
+    mode: str = "solve"  # solve jobs: "solve" or "cache" (how, not what: not part of the identity)
+
+    @property
+    def key(self) -> RecordKey:
+        return RecordKey(self.scenario_name, self.label, self.seed)
+
+    @property
+    def config(self) -> dict[str, Any]:
+        return json.loads(self.config_json)
+
+    @property
+    def config_hash(self) -> str:
+        return config_hash(self.config)
+
+    @property
+    def cell(self) -> tuple[str, str]:
+        return (self.scenario_name, self.label)
+
+    def run(self, out: Path, versions: dict[str, Any]) -> dict[str, Any]:
+        """Make this job's record and store it; returns the stored record.
+
+        The scenario is loaded again here and must still have the content hash the job was planned
+        with (a file edited during a sweep is not silently mixed in).
+        """
+        t0, c0 = time.perf_counter(), time.process_time()
+        sc = resolve_scenario(self.scenario)
+        if sc.content_hash != self.scenario_hash:
+            raise JobError(f"{self.scenario}: the scenario file changed during the sweep; run again")
+        cfg = self.config
+        result = RUNNERS[self.kind](self, sc, out, cfg)
+        rec = make_record(
+            self.kind,
+            self.key,
+            self.scenario_hash,
+            cfg,
+            versions,
+            time.perf_counter() - t0,
+            result.to_dict(),
+            scenario_ref=self.scenario,
+            scenario_info=scenario_info(sc),
+            cpu_s=round(time.process_time() - c0, 3),
+        )
+        write_record(out, rec)
+        return rec
+
+
+def scenario_info(sc: Scenario) -> dict[str, Any]:
+    """What the report prints about a scenario (so that tables are made from the store alone)."""
+    products = []
+    for p in sc.products:
+        ops = " → ".join(f"{'|'.join(sc.machines[k].name for k in op.machines)} {op.time} s" for op in p.ops)
+        products.append(f"{p.name}: {ops}" if len(sc.products) > 1 else ops)
+    return {
+        "name": sc.name,
+        "description": sc.description,
+        "content_hash": sc.content_hash,
+        "locations": list(sc.locations),
+        "machines": [m.name for m in sc.machines],
+        "n_machines": sc.n_machines,
+        "n_agv": sc.n_agv,
+        "n_wpc": sc.n_wpc,
+        "n_buf": [m.n_buf for m in sc.machines],
+        "n_dl": [m.n_dl for m in sc.machines],
+        "products": products,
+        "release_sequence": [sc.products[i].name for i in sc.release_sequence],
+        "deterministic": sc.deterministic,
+    }
+
+
+# -- solve --------------------------------------------------------------------------------------------------------------
+def _plain(d: dict[str, Any]) -> dict[str, Any]:
+    return json.loads(json.dumps(d, default=str))
+
+
+def run_solve(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> OptimumRecord:
+    """The optimum row of ``sc``: solved (cached by content hash), or with ``--optimum cache`` only a cached one."""
+    try:
+        from ..baselines.optimum import cached_optimum, solve
+    except ImportError as e:
+        raise Unavailable(
+            f"the optimum solver (mpcbench.baselines.optimum) is not installed ({e}); no optimum column"
+        ) from None
+    kw: dict[str, Any] = {}
+    if job.mode == "cache":
+        res = cached_optimum(sc)
+        if res is None:
+            raise Unavailable(f"{sc.name}: no cached optimum for content hash {sc.content_hash} (--optimum cache)")
+    else:
+        kw = {"cache": True}
+        if cfg.get("time_limit") is not None:
+            kw["time_limit"] = cfg["time_limit"]
+        if cfg.get("k_max") is not None:
+            kw["k_max"] = cfg["k_max"]
+        res = solve(sc, **kw)
+    rec = OptimumRecord.from_dict(_plain(res.to_dict()))
+    if not sc.deterministic:
+        twin = replace(sc, name=f"{sc.name} (deterministic)", dynamics=None)
+        det = cached_optimum(twin) if job.mode == "cache" else solve(twin, **kw)
+        rec = _stochastic(rec, None if det is None else OptimumRecord.from_dict(_plain(det.to_dict())))
+    if rec.cycle:
+        from ..cycles import rotate_to_sink, trace_cycle
+
+        try:
+            ramp_d, cycle_d = rotate_to_sink(list(rec.ramp_up), list(rec.cycle))
+            # the same cycle, read from a drop at the sink (as in the paper)
+            rec = replace(rec, display_cycle=tuple(cycle_d))
+            rec = replace(rec, trace=_plain(trace_cycle(sc, ramp_d, cycle_d)))
+        except Exception as e:  # the figure is lost, not the optimum
+            rec = replace(rec, trace_error=f"{type(e).__name__}: {e}")
+    return rec
+
+
+def _stochastic(rec: OptimumRecord, det: OptimumRecord | None) -> OptimumRecord:
+    """The optimum row of a stochastic scenario: the optimum of its deterministic twin (same cell, no
+    ``[dynamics]``) and the availability-adjusted bounds, which ``solve`` already reports as the bounds of
+    a stochastic scenario (:func:`mpcbench.bounds.availability_bounds`). Both are labelled as what they are:
+    the first is no bound on the stochastic cell, the second is one."""
+    bounds = {k: _finite(float(v)) for k, v in rec.bounds.items()}
+    twin = None
+    if det is not None:
+        twin = DeterministicTwin(det.pph, det.proven, det.status, det.upper_bound_pph, det.content_hash, det.period_s)
+    return replace(
+        rec,
+        availability_bounds={**bounds, "best": rec.upper_bound_pph},
+        availability_bound_pph=rec.upper_bound_pph,
+        deterministic=twin,
+    )
+
+
+def _finite(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
+
+
+# -- evaluate -----------------------------------------------------------------------------------------------------------
+def run_evaluate(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> RunRecord:
+    """Score the controller ``job.spec`` on seed ``job.seed`` (a user's agent that learns learns first)."""
+    from ..bench import evaluate
+    from ..check import train_agent
+    from ..controllers import make_controller
+
+    ctrl = make_controller(job.spec, sc)
+    train_s = train_agent(ctrl, sc, cfg.get("budget", 0), seed=job.seed or 0)  # a no-op for agents that do not learn
+    res = evaluate(ctrl, sc, seeds=[job.seed], name=job.label, warmup_s=cfg["warmup_s"], horizon_s=cfg["horizon_s"])
+    rec = _run_record(res)
+    return rec if train_s is None else replace(rec, train_wall_s=round(train_s, 3))
+
+
+def _run_record(res: Any) -> RunRecord:
+    """The record of the one run of an :class:`mpcbench.bench.EvalResult`."""
+    run = res.runs[0]
+    return RunRecord(
+        pph=float(run.pph),
+        products=run.products,
+        total_products=run.total_products,
+        sim_time=run.sim_time,
+        actions=run.actions,
+        invalid_actions=run.invalid_actions,
+        deadlock=bool(run.deadlock),
+        deadlock_time=run.deadlock_time,
+        stopped_invalid=bool(run.stopped_invalid),
+        eval_wall_s=round(res.wall_s, 4),
+    )
+
+
+# -- train --------------------------------------------------------------------------------------------------------------
+def _natural(p: Path) -> tuple:
+    """Sort ``curve_env10.csv`` after ``curve_env9.csv``."""
+    return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", p.name))
+
+
+def _rel(path: str | Path, out: Path) -> str:
+    p = Path(path).resolve()
+    try:
+        return p.relative_to(out.resolve()).as_posix()
+    except ValueError:
+        return str(p)
+
+
+def run_train(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> RunRecord:
+    """Train agent ``job.spec`` with seed ``job.seed``, score it greedily and find the cycle its policy repeats."""
+    try:
+        from ..agents import load_agent, train
+    except ImportError as e:
+        raise Unavailable(f"learned agents (mpcbench.agents: train, load_agent) are not installed ({e})") from None
+    limit_torch_threads()
+    from ..bench import evaluate
+    from ..cycles import policy_cycle
+
+    rdir = run_dir(out, job.key)
+    shutil.rmtree(rdir, ignore_errors=True)  # what a killed earlier try left behind
+    rdir.mkdir(parents=True)
+    t0 = time.perf_counter()
+    res = train(job.spec, sc, job.seed, out=rdir, progress=False, episodes=cfg["episodes"], n_envs=cfg["envs"])
+    train_wall = time.perf_counter() - t0
+    ckpt: str | Path | None = res.checkpoint
+    if ckpt is None:
+        found = sorted(p for p in rdir.rglob("*") if p.suffix in (".pt", ".pth", ".zip", ".ckpt"))
+        if not found:
+            raise RuntimeError(f"train({job.spec!r}) returned no checkpoint path and none is under {rdir}")
+        ckpt = found[0]
+    csvs = sorted(rdir.rglob("*.csv"), key=_natural)
+    curves = [c for c in csvs if "curve" in c.name] or csvs
+    agent = load_agent(str(ckpt), sc, kind=job.spec)
+    ev = evaluate(agent, sc, seeds=[job.seed], name=job.label, warmup_s=cfg["warmup_s"], horizon_s=cfg["horizon_s"])
+    try:
+        strategy = policy_cycle(agent, sc, seed=job.seed)
+    except Exception as e:  # the figure is lost, not the score
+        strategy = {"found": False, "error": f"{type(e).__name__}: {e}"}
+    info = {k: v for k, v in res.to_dict().items() if k != "evals"}
+    rec = replace(
+        _run_record(ev),
+        strategy=strategy,
+        train=TrainInfo.from_dict(info),
+        checkpoint=_rel(ckpt, out),
+        curves=tuple(_rel(c, out) for c in curves),
+        train_wall_s=round(float(res.wall_s or train_wall), 3),
+        train_actions=res.actions,
+        train_greedy_pph=float(res.pph),
+        episodes=cfg["episodes"],
+        envs=cfg["envs"],
+    )
+    return RunRecord.from_dict(_plain(rec.to_dict()))  # JSON values throughout, as the store reads them back
+
+
+RUNNERS: dict[str, Callable[[Job, Scenario, Path, dict[str, Any]], OptimumRecord | RunRecord]] = {
+    "solve": run_solve,
+    "evaluate": run_evaluate,
+    "train": run_train,
+}

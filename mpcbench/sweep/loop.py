@@ -1,0 +1,154 @@
+"""The sweep: run every planned job whose record is not already in the store, resumably, on an executor.
+
+The store is locked for the whole sweep (one writer per folder); temporary files of a killed earlier
+run are removed first, then every job whose record is complete and made for the same scenario and
+config is skipped. The rest go to an executor (:mod:`mpcbench.executors`), which hands each outcome
+back as it completes; a line is printed whenever all seeds of a (scenario, controller) cell are done
+(:mod:`.summary`), and the manifest (what was asked, the versions, whether it completed) is written
+at the start and at the end.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import sys
+import time
+from collections import defaultdict
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..executors import Executor, LocalPoolExecutor
+from ..records import Reference
+from ..store import RecordStatus, check_record, clean_temporary, write_json_atomic
+from .jobs import Job
+from .summary import cell_line, reference
+from .versions import versions
+
+__all__ = ["MANIFEST", "SweepOutcome", "run_sweep", "store_lock"]
+
+MANIFEST = "manifest.json"
+
+
+@dataclass
+class SweepOutcome:
+    """What a sweep did: records skipped (already there), made, unavailable, failed."""
+
+    planned: int = 0
+    skipped: int = 0
+    done: int = 0
+    unavailable: list[str] = field(default_factory=list)
+    failed: list[str] = field(default_factory=list)
+    wall_s: float = 0.0
+
+
+@contextmanager
+def store_lock(out: Path) -> Iterator[None]:
+    """Hold the store's lock file for the block; ``RuntimeError`` when another sweep writes there."""
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / ".lock", "w") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise RuntimeError(f"another mpcbench run is writing to {out}") from None
+        yield
+
+
+def run_sweep(
+    jobs: list[Job],
+    out: str | os.PathLike[str],
+    n_jobs: int = 1,
+    *,
+    progress: bool = True,
+    echo: Callable[[str], None] | None = None,
+    manifest: dict[str, Any] | None = None,
+    executor: Executor | None = None,
+) -> SweepOutcome:
+    """Run every job whose record is not already in the store; returns what happened.
+
+    ``executor`` runs the jobs (:mod:`mpcbench.executors`); by default the local one:
+    ``n_jobs == 1`` runs inline (no subprocess), more uses a process pool. One
+    progress bar counts every job of the sweep; a line is printed whenever all
+    seeds of a (scenario, controller) cell are done.
+    """
+    from tqdm import tqdm
+
+    outp = Path(out)
+    t_start = time.perf_counter()
+    with store_lock(outp):
+        clean_temporary(outp)
+        vers = versions()
+        if manifest is not None:
+            write_json_atomic(outp / MANIFEST, {**manifest, "versions": vers, "status": "running"})
+        outcome = SweepOutcome(planned=len(jobs))
+        cells: dict[tuple[str, str], list[Job]] = defaultdict(list)
+        for j in jobs:
+            cells[j.cell].append(j)
+        have: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+        optimum: dict[str, Reference | None] = {}
+        todo: list[Job] = []
+        for j in jobs:
+            status, rec = check_record(outp, j.key, j.scenario_hash, j.config_hash)
+            if status is RecordStatus.OK:
+                assert rec is not None
+                have[j.cell].append(rec)
+                outcome.skipped += 1
+                if j.kind == "solve":
+                    optimum[j.scenario_name] = reference(rec)
+            else:
+                todo.append(j)
+        pending: dict[tuple[str, str], int] = defaultdict(int)
+        for j in todo:
+            pending[j.cell] += 1
+        bar = tqdm(
+            total=len(jobs),
+            initial=outcome.skipped,
+            desc="mpcbench run",
+            unit="job",
+            file=sys.stderr,
+            disable=not progress or not sys.stderr.isatty(),
+            dynamic_ncols=True,
+        )
+        say = echo or (lambda s: tqdm.write(s, file=sys.stdout))
+        if outcome.skipped:
+            say(f"resuming: {outcome.skipped} of {len(jobs)} records already in {outp}, skipped")
+        warned: set[str] = set()
+        count = [outcome.skipped]
+
+        def finished(job: Job, status: str, payload: Any) -> None:
+            bar.update(1)
+            count[0] += 1
+            pending[job.cell] -= 1
+            if status == "ok":
+                outcome.done += 1
+                have[job.cell].append(payload)
+                if job.kind == "solve":
+                    optimum[job.scenario_name] = reference(payload)
+            elif status == "unavailable":
+                outcome.unavailable.append(f"{job.key}: {payload}")
+                if payload not in warned:
+                    warned.add(payload)
+                    say(f"skipped: {payload}")
+            else:
+                outcome.failed.append(f"{job.key}: {payload}")
+                say(f"FAILED {job.scenario_name} · {job.label} · seed {job.seed}:\n{payload}")
+            if pending[job.cell] == 0 and have[job.cell]:
+                recs = sorted(have[job.cell], key=lambda r: -1 if r["seed"] is None else r["seed"])
+                line = cell_line(job.cell, recs, optimum.get(job.scenario_name), len(cells[job.cell]))
+                say(f"[{count[0]}/{len(jobs)}] {line}")
+
+        try:
+            (executor or LocalPoolExecutor(n_jobs)).run(todo, outp, vers, finished)
+        finally:
+            bar.close()
+        outcome.wall_s = time.perf_counter() - t_start
+        if manifest is not None:
+            status = "complete" if not outcome.failed and not outcome.unavailable else "incomplete"
+            write_json_atomic(
+                outp / MANIFEST,
+                {**manifest, "versions": vers, "status": status, "outcome": asdict(outcome)},
+            )
+        return outcome

@@ -1,0 +1,127 @@
+"""What runs in a worker process of a sweep: the job call, the worker's set-up and the orphan watchdog.
+
+Both executors (:mod:`mpcbench.executors`: the local process pool and Ray) import this module and
+nothing else of the sweep: a job arrives as a :class:`Task` (the sweep's ``Job``) that knows how to run
+itself and store its record, so this module depends on no part of the suite above the store, and the
+sweep (:mod:`mpcbench.sweep`), which imports the executors, is never imported back from here.
+
+* :func:`execute` runs one task and turns its outcome into ``(status, payload)``;
+* :func:`init_worker` (the pool's initialiser) and :func:`watch_parent` (also used by the Ray tasks)
+  end a worker within half a second once the sweep's main process is gone: a SIGKILL of the main
+  process leaves its workers behind, and they would finish and store the job they were running.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import threading
+import time
+import traceback
+from pathlib import Path
+from typing import Any, Protocol
+
+from .store import RecordKey
+
+__all__ = [
+    "JobError",
+    "Task",
+    "Unavailable",
+    "alive",
+    "execute",
+    "init_worker",
+    "limit_threads",
+    "limit_torch_threads",
+    "watch_parent",
+]
+
+# one thread for torch and BLAS in a worker: the sweep's parallelism is the jobs
+_ONE_THREAD = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+
+
+class Unavailable(RuntimeError):
+    """A part of the suite that a job needs is not installed (the job is skipped, not recorded)."""
+
+
+class JobError(RuntimeError):
+    """A job that cannot run as planned (e.g. its scenario file changed); the message is the failure."""
+
+
+class Task(Protocol):
+    """One job of a sweep, as a worker sees it: its record's key, and the call that makes and stores it."""
+
+    @property
+    def key(self) -> RecordKey: ...
+
+    def run(self, out: Path, versions: dict[str, Any]) -> dict[str, Any]: ...
+
+
+def execute(task: Task, out: str, versions: dict[str, Any]) -> tuple[str, Any]:
+    """Run one task: ``("ok", record)``, ``("unavailable", message)`` or ``("error", text)``; never raises."""
+    try:
+        return "ok", task.run(Path(out), versions)
+    except Unavailable as e:
+        return "unavailable", str(e)
+    except JobError as e:
+        return "error", str(e)
+    except Exception:
+        return "error", traceback.format_exc(limit=8)
+
+
+def alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie, killed but not yet reaped, counts as dead)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            return f.read().rsplit(b")", 1)[-1].split()[0] != b"Z"
+    except OSError:
+        return True
+
+
+_WATCHING: set[int] = set()
+
+
+def watch_parent(pid: int, name: str = "mpcbench-parent-watch") -> None:
+    """End this process (exit status 1) within half a second once process ``pid`` is gone (once per pid)."""
+    if pid in _WATCHING:
+        return
+    _WATCHING.add(pid)
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.5)
+            if not alive(pid):
+                os._exit(1)
+
+    threading.Thread(target=watch, name=name, daemon=True).start()
+
+
+def limit_threads(force: bool) -> None:
+    """One thread for torch and BLAS in this process (``force``: also over values already set)."""
+    for var, value in _ONE_THREAD.items():
+        if force:
+            os.environ[var] = value
+        else:
+            os.environ.setdefault(var, value)
+    os.environ.setdefault("MPCBENCH_TORCH_THREADS", "1")
+
+
+def limit_torch_threads() -> None:
+    """Apply ``MPCBENCH_TORCH_THREADS`` to torch when it is in use (a training job in a worker)."""
+    if "torch" in sys.modules or os.environ.get("MPCBENCH_TORCH_THREADS"):
+        with contextlib.suppress(ImportError):
+            import torch
+
+            torch.set_num_threads(int(os.environ.get("MPCBENCH_TORCH_THREADS", "1")))
+
+
+def init_worker(main_pid: int) -> None:
+    """A pool worker: one thread for torch and BLAS; exit at once when the sweep's main process is gone."""
+    limit_threads(force=True)
+    watch_parent(main_pid)
