@@ -11,7 +11,8 @@ import pytest
 import torch
 
 from mpcbench.agents import load_agent, train
-from mpcbench.agents.common import VecEnv, load_checkpoint
+from mpcbench.agents.checkpoint import load_checkpoint
+from mpcbench.agents.common import VecEnv
 from mpcbench.agents.ppo_paper import Config as PaperConfig
 from mpcbench.agents.ppo_paper import converged, returns_to_go
 from mpcbench.bench import evaluate
@@ -88,23 +89,23 @@ def test_checkpoint_round_trip_gives_identical_actions(which, paper_run, ppo_run
     out, res = paper_run if which == "paper" else ppo_run
     kind = "ppo-paper" if which == "paper" else "ppo"
     ck = load_checkpoint(out / "checkpoint.pt")
-    assert ck["kind"] == kind and ck["scenario"]["hash"] == resolve_scenario(SET1).content_hash
-    assert {"torch", "mpcbench", "numpy"} <= set(ck["versions"])
+    assert ck.kind == kind and ck.scenario.hash == resolve_scenario(SET1).content_hash
+    assert {"torch", "mpcbench", "numpy"} <= set(ck.versions)
     # the controller's actions equal the torch network's greedy masked actions
     if kind == "ppo":
         from mpcbench.agents.ppo import Agent, Config
 
-        net = Agent(ck["scenario"]["n_obs"], ck["scenario"]["n_actions"], Config().hidden)
-        net.load_state_dict(ck["state_dict"])
-        scale = torch.from_numpy(ck["obs_scale"])
+        net = Agent(ck.scenario.n_obs, ck.scenario.n_actions, Config().hidden)
+        net.load_state_dict(ck.state_dict)
+        scale = torch.from_numpy(ck.obs_scale)
 
         def torch_logits(o):
             return net.actor(torch.from_numpy(o)[None] * scale)[0]
     else:
         from mpcbench.agents.ppo_paper import make_policy
 
-        net = make_policy(ck["scenario"]["n_obs"], ck["scenario"]["n_actions"], PaperConfig().hidden)
-        net.load_state_dict(ck["state_dict"])
+        net = make_policy(ck.scenario.n_obs, ck.scenario.n_actions, PaperConfig().hidden)
+        net.load_state_dict(ck.state_dict)
 
         def torch_logits(o):
             return net(torch.from_numpy(o)[None])[0]
@@ -112,7 +113,7 @@ def test_checkpoint_round_trip_gives_identical_actions(which, paper_run, ppo_run
     ctrl = load_agent(out / "checkpoint.pt", SET1, kind=kind)
     from mpcbench.env import ModularProductionEnv
 
-    env = ModularProductionEnv(SET1, **ck.get("env_kwargs", {}))  # the observation it was trained on
+    env = ModularProductionEnv(SET1, **ck.env_kwargs)  # the observation it was trained on
     obs, info = env.reset(seed=0)
     ctrl.reset(0)
     for _ in range(300):
@@ -141,12 +142,12 @@ def test_ppo_extra_features_checkpoint_is_self_describing(tmp_path):
     res = train("ppo", SET1, seed=0, out=tmp_path, progress=False, **kw)
     ck = load_checkpoint(res.checkpoint)
     env = ModularProductionEnv(SET1, extra_features=True)
-    assert ck["env_kwargs"] == {"extra_features": True}
+    assert ck.env_kwargs == {"extra_features": True}
     n_paper = ModularProductionEnv(SET1).observation_space.shape[0]
-    assert ck["scenario"]["n_obs"] == env.observation_space.shape[0] > n_paper
-    net = Agent(ck["scenario"]["n_obs"], ck["scenario"]["n_actions"], Config().hidden)
-    net.load_state_dict(ck["state_dict"])
-    scale = torch.from_numpy(ck["obs_scale"])
+    assert ck.scenario.n_obs == env.observation_space.shape[0] > n_paper
+    net = Agent(ck.scenario.n_obs, ck.scenario.n_actions, Config().hidden)
+    net.load_state_dict(ck.state_dict)
+    scale = torch.from_numpy(ck.obs_scale)
     ctrl = make_controller(f"ppo:{res.checkpoint}", resolve_scenario(SET1))
     assert ctrl.env_kwargs == {"extra_features": True}
     obs, info = env.reset(seed=0)
@@ -172,8 +173,8 @@ def test_same_seed_same_weights_and_resume_is_exact(kind, tmp_path):
     c = train(kind, SET1, seed=4, out=tmp_path / "c", progress=False, **kw)
     half = train(kind, SET1, seed=3, out=tmp_path / "d", progress=False, **{**kw, "episodes": 2})
     resumed = train(kind, SET1, out=tmp_path / "d", resume=half.checkpoint, progress=False, episodes=4)
-    sa, sb, sc_ = (load_checkpoint(r.checkpoint)["state_dict"] for r in (a, b, c))
-    sr = load_checkpoint(resumed.checkpoint)["state_dict"]
+    sa, sb, sc_ = (load_checkpoint(r.checkpoint).state_dict for r in (a, b, c))
+    sr = load_checkpoint(resumed.checkpoint).state_dict
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
     assert not all(torch.equal(sa[k], sc_[k]) for k in sa)
     assert resumed.actions == a.actions and resumed.episodes == 4
@@ -215,7 +216,7 @@ def test_cli_train_json(tmp_path, capsys):
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert {"checkpoint", "pph", "actions", "wall_s"} <= set(last)
     assert last["actions"] == 1200 and Path(last["checkpoint"]).exists()
-    assert load_checkpoint(last["checkpoint"])["config"]["lr"] == 1e-3
+    assert load_checkpoint(last["checkpoint"]).config["lr"] == 1e-3
     assert main(["evaluate", "--controller", f"ppo-paper:{last['checkpoint']}", "--scenario", SET1, "--json"]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["pph"] == last["pph"]
@@ -228,11 +229,11 @@ def test_ppo_route_features_checkpoint_records_both_options(tmp_path):
     kw = {"episodes": 2, "n_envs": 2, "rollout": 50, "eval_every": 0, "extra_features": True, "route_features": True}
     res = train("ppo", "reentrant-3m", seed=0, out=tmp_path, progress=False, **kw)
     ck = load_checkpoint(res.checkpoint)
-    assert ck["env_kwargs"] == {"extra_features": True, "route_features": True}
+    assert ck.env_kwargs == {"extra_features": True, "route_features": True}
     env = ModularProductionEnv("reentrant-3m", extra_features=True, route_features=True)
-    assert ck["scenario"]["n_obs"] == env.observation_space.shape[0]
+    assert ck.scenario.n_obs == env.observation_space.shape[0]
     ctrl = make_controller(f"ppo:{res.checkpoint}", resolve_scenario("reentrant-3m"))
-    assert ctrl.env_kwargs == ck["env_kwargs"]
+    assert ctrl.env_kwargs == ck.env_kwargs
     assert evaluate(ctrl, "reentrant-3m").pph == res.pph
 
 
@@ -269,14 +270,14 @@ def test_ppo_narrowed_masks_train_and_evaluate(tmp_path):
     kw = {"episodes": 2, "n_envs": 2, "rollout": 100, "eval_every": 0, "ready_first": True, "least_loaded_drops": True}
     res = train("ppo", name, seed=0, out=tmp_path, progress=False, **kw)
     ck = load_checkpoint(res.checkpoint)
-    assert ck["env_kwargs"] == {
+    assert ck.env_kwargs == {
         "extra_features": True,
         "route_features": True,
         "ready_first": True,
         "least_loaded_drops": True,
     }
     ctrl = make_controller(f"ppo:{res.checkpoint}", resolve_scenario(name))
-    assert ctrl.env_kwargs == ck["env_kwargs"]
+    assert ctrl.env_kwargs == ck.env_kwargs
     env = ModularProductionEnv(name, **ctrl.env_kwargs)
     obs, info = env.reset(seed=0)
     narrowed = 0

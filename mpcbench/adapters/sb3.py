@@ -106,7 +106,11 @@ class MaskablePPOAgent:
 
     @classmethod
     def load(cls, path: str | Path, scenario: Scenario | str | None = None, device: str = "cpu") -> MaskablePPOAgent:
-        """Load a model saved with :meth:`save` (or ``MaskablePPO.save``)."""
+        """Load a model saved with :meth:`save` (or ``MaskablePPO.save``).
+
+        Only for models you trust: stable-baselines3's zip format unpickles parts of the file (cloudpickle), which
+        can run code; the suite's own checkpoints (``ppo:PATH``) are data and safe to load from anyone.
+        """
         sb3_contrib = _require_sb3()
         return cls(scenario, model=sb3_contrib.MaskablePPO.load(str(path), device=device), device=device)
 

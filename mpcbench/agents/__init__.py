@@ -4,7 +4,10 @@
   and returns a :class:`~.common.TrainResult`.
 * :func:`load_agent` ``(path, scenario, kind=None, greedy=True)`` turns a checkpoint into a controller of
   the suite (``reset(seed)``, ``act(observation, info) -> int``); ``mpcbench evaluate --controller
-  ppo:PATH`` goes through it.
+  ppo:PATH`` goes through it. A checkpoint is data (tensors and JSON, :mod:`.checkpoint`): one that carries
+  code is refused with :class:`mpcbench.errors.CheckpointError` before any of it runs.
+* :func:`upgrade_checkpoint` ``(old, new)`` converts one's own checkpoint of the old format 1 (a pickle: only
+  for files you trust).
 """
 
 from __future__ import annotations
@@ -12,10 +15,21 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from ..errors import CheckpointError
 from ..scenario import Scenario
-from .common import NumpyPolicy, PolicyController, TrainResult, load_checkpoint, policy_from_checkpoint
+from .checkpoint import load_checkpoint, upgrade_checkpoint
+from .common import NumpyPolicy, PolicyController, TrainResult, policy_from_checkpoint
 
-__all__ = ["KINDS", "NumpyPolicy", "PolicyController", "TrainResult", "config_class", "load_agent", "train"]
+__all__ = [
+    "KINDS",
+    "NumpyPolicy",
+    "PolicyController",
+    "TrainResult",
+    "config_class",
+    "load_agent",
+    "train",
+    "upgrade_checkpoint",
+]
 
 KINDS = ("ppo", "ppo-paper")
 
@@ -58,7 +72,7 @@ def load_agent(
     greedy: bool = True,
     **kwargs: Any,
 ) -> PolicyController:
-    """A controller from a checkpoint (a file, or a training directory holding ``checkpoint.pt``).
+    """A controller from a checkpoint (a file, or a training directory holding ``checkpoint.pt``), read as data.
 
     ``kind``, when given, must match the checkpoint's. Greedy by default (the most probable valid action);
     ``greedy=False`` samples from the policy over the valid actions. A checkpoint trained with observation
@@ -66,8 +80,7 @@ def load_agent(
     :func:`mpcbench.bench.evaluate` builds its environment with them.
     """
     ck = load_checkpoint(path)
-    if kind is not None and ck["kind"] != kind:
-        raise ValueError(f"{path}: a {ck['kind']!r} checkpoint, not {kind!r}")
+    if kind is not None and ck.kind != kind:
+        raise CheckpointError(f"{path}: a {ck.kind!r} checkpoint, not {kind!r}")
     policy = policy_from_checkpoint(ck, scenario)
-    env_kwargs = ck.get("env_kwargs", {})
-    return PolicyController(policy, greedy=greedy, name=f"{ck['kind']}:{path}", env_kwargs=env_kwargs, **kwargs)
+    return PolicyController(policy, greedy=greedy, name=f"{ck.kind}:{path}", env_kwargs=ck.env_kwargs, **kwargs)

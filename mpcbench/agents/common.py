@@ -1,29 +1,16 @@
-"""What both PPO agents share: the checkpoint format, the policy controller, the in-process vector of
-environments, greedy evaluation and the training log (progress bar, per-environment learning curves).
+"""What both PPO agents share: the policy controller, the in-process vector of environments, greedy evaluation,
+the training log (progress bar, per-environment learning curves) and reading a run's config from a checkpoint.
 
 The algorithms themselves live, each readable top to bottom, in :mod:`mpcbench.agents.ppo_paper` and
-:mod:`mpcbench.agents.ppo`.
-
-Checkpoint (one ``torch.save`` file, written atomically: temp file + ``os.replace``)::
-
-    {"format": 1, "kind": "ppo" | "ppo-paper", "config": {...}, "policy": [W1, b1, W2, b2, ...] (numpy),
-     "activation": "relu" | "tanh", "obs_scale": numpy | None, "state_dict": {...}, "optimizer": {...},
-     "scenario": {"name", "hash", "n_obs", "n_actions"}, "versions": {...}, "progress": {...},
-     "rng": {...}, "envs": bytes | None, "env_kwargs": {...} (optional: observation options, e.g.
-     {"extra_features": True}; the evaluation env is built with them)}
-
-``policy`` is all the controller needs (numpy only, no torch at play time); ``state_dict``, ``optimizer``,
-``rng`` and ``envs`` (the pickled environments, in their last state) make a resumed run continue exactly
-where it stopped.
+:mod:`mpcbench.agents.ppo`; the checkpoint format (data only: tensors and JSON) and the separate training-resume
+file in :mod:`mpcbench.agents.checkpoint`.
 """
 
 from __future__ import annotations
 
 import csv
-import io
 import os
 import pickle
-import platform
 import sys
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
@@ -33,22 +20,21 @@ from typing import Any
 import numpy as np
 
 from ..env import ModularProductionEnv
+from ..errors import CheckpointError
 from ..scenario import Scenario, resolve_scenario
+from .checkpoint import Checkpoint, ResumeState, load_for_resume
 
 __all__ = [
-    "CHECKPOINT_FORMAT",
     "NumpyPolicy",
     "PolicyController",
     "TrainLog",
     "TrainResult",
     "VecEnv",
     "greedy_pph",
-    "load_checkpoint",
-    "save_checkpoint",
-    "versions",
+    "policy_from_checkpoint",
+    "resolve_config",
 ]
 
-CHECKPOINT_FORMAT = 1
 MASKED = -1e9  # logit of an invalid action when masking
 
 
@@ -197,80 +183,35 @@ class VecEnv:
         return rewards, term, valid, final, drops  # type: ignore[return-value]
 
     def state(self) -> bytes:
+        """The environments in their last state, pickled: the simulator's state is Python objects, not data, so
+        this goes only into the local training-resume file (:mod:`mpcbench.agents.checkpoint`), never a checkpoint."""
         return pickle.dumps((self.envs, self.obs, self.masks, self.since_reset))
 
     def restore(self, blob: bytes) -> None:
+        """Continue from :meth:`state` (unpickles: only a blob of one's own training run)."""
         self.envs, self.obs, self.masks, self.since_reset = pickle.loads(blob)
         self.n = len(self.envs)
         self.elapsed = np.zeros(self.n, dtype=np.float64)
 
 
-# -- checkpoints ------------------------------------------------------------------------------------------------------
-def versions() -> dict[str, str]:
-    import torch
-
-    from .. import __version__
-
-    return {
-        "mpcbench": __version__,
-        "torch": torch.__version__,
-        "numpy": np.__version__,
-        "python": sys.version.split()[0],
-        "platform": platform.platform(),
-    }
-
-
-def scenario_info(sc: Scenario, n_obs: int, n_actions: int) -> dict[str, Any]:
-    return {"name": sc.name, "hash": sc.content_hash, "n_obs": n_obs, "n_actions": n_actions}
-
-
-def save_checkpoint(path: str | os.PathLike[str], payload: dict[str, Any]) -> Path:
-    """Write ``payload`` with ``torch.save`` atomically (:func:`mpcbench.atomic.write_atomic`: a temporary file
-    in the same folder, fsync, then a rename; the results store sweeps away a temporary file a kill leaves)."""
-    import torch
-
-    from ..atomic import write_atomic
-
-    payload = {"format": CHECKPOINT_FORMAT, "versions": versions(), **payload}
-    buf = io.BytesIO()
-    torch.save(payload, buf)
-    return write_atomic(path, buf.getvalue())
-
-
-def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Read a checkpoint written by :func:`save_checkpoint` (a directory means its ``checkpoint.pt``)."""
-    import torch
-
-    p = Path(path)
-    if p.is_dir():
-        p = p / "checkpoint.pt"
-    if not p.exists():
-        raise FileNotFoundError(f"no checkpoint at {p}")
-    ck = torch.load(p, map_location="cpu", weights_only=False)
-    if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT or "policy" not in ck:
-        raise ValueError(f"{p}: not an mpcbench PPO checkpoint (format {CHECKPOINT_FORMAT})")
-    return ck
-
-
-def policy_from_checkpoint(
-    ck: dict[str, Any], scenario: Scenario | str | None = None, strict: bool = False
-) -> NumpyPolicy:
+def policy_from_checkpoint(ck: Checkpoint, scenario: Scenario | str | None = None, strict: bool = False) -> NumpyPolicy:
     """The numpy policy of a checkpoint; checks that it fits the scenario's observation and action sizes."""
     if scenario is not None:
         sc = resolve_scenario(scenario)
-        env = ModularProductionEnv(sc, **ck.get("env_kwargs", {}))
+        try:
+            env = ModularProductionEnv(sc, **ck.env_kwargs)
+        except TypeError as e:
+            raise CheckpointError(f"checkpoint env_kwargs {ck.env_kwargs!r} are not options of the env ({e})") from None
         n_obs, n_act = env.observation_space.shape[0], env.action_space.n
-        info = ck["scenario"]
-        if (info["n_obs"], info["n_actions"]) != (n_obs, n_act):
-            raise ValueError(
-                f"checkpoint trained on {info['name']} ({info['n_obs']} observations, {info['n_actions']} actions) "
+        on = ck.scenario
+        if (on.n_obs, on.n_actions) != (n_obs, n_act):
+            raise CheckpointError(
+                f"checkpoint trained on {on.name} ({on.n_obs} observations, {on.n_actions} actions) "
                 f"does not fit {sc.name} ({n_obs}, {n_act})"
             )
-        if strict and info["hash"] != sc.content_hash:
-            raise ValueError(
-                f"checkpoint trained on {info['name']} ({info['hash']}), not {sc.name} ({sc.content_hash})"
-            )
-    return NumpyPolicy(ck["policy"], ck.get("activation", "relu"), ck.get("obs_scale"))
+        if strict and on.hash != sc.content_hash:
+            raise CheckpointError(f"checkpoint trained on {on.name} ({on.hash}), not {sc.name} ({sc.content_hash})")
+    return NumpyPolicy(ck.policy_params(), ck.activation, ck.obs_scale)
 
 
 # -- training log: progress bar, per-environment learning curves, evaluations ----------------------------------------
@@ -385,15 +326,16 @@ class TrainLog:
 
 def resolve_config(
     cls: type, config: Any, resume: str | os.PathLike[str] | None, seed: int, overrides: dict[str, Any]
-) -> tuple[Any, dict[str, Any] | None, int]:
-    """A run's config, checkpoint and seed: a resumed run keeps its own config (overrides on top) and seed."""
-    ck = load_checkpoint(resume) if resume is not None else None
-    if ck is not None:
-        return config_from_dict(cls, {**ck["config"], **overrides}), ck, ck["progress"]["seed"]
+) -> tuple[Any, Checkpoint | None, ResumeState | None, int]:
+    """A run's config, checkpoint, training state and seed: a resumed run keeps its own config (overrides on top)
+    and seed, and reads the checkpoint with the training-resume file next to it (:func:`.checkpoint.load_for_resume`)."""
+    if resume is not None:
+        ck, state = load_for_resume(resume)
+        return config_from_dict(cls, {**ck.config, **overrides}), ck, state, ck.progress["seed"]
     cfg = config or cls()
     if overrides:
         cfg = config_from_dict(cls, {**asdict(cfg), **overrides})
-    return cfg, None, seed
+    return cfg, None, None, seed
 
 
 def config_from_dict(cls: type, d: dict[str, Any]) -> Any:

@@ -45,6 +45,7 @@ import torch.nn as nn
 
 from ..env import ModularProductionEnv
 from ..scenario import Scenario, resolve_scenario
+from .checkpoint import Checkpoint, ResumeState, save_checkpoint, scenario_info
 from .common import (
     MASKED,
     NumpyPolicy,
@@ -54,8 +55,6 @@ from .common import (
     greedy_pph,
     resolve_config,
     sample_gumbel,
-    save_checkpoint,
-    scenario_info,
 )
 
 KIND = "ppo"
@@ -156,11 +155,13 @@ def train(
     progress: bool = True,
     **overrides: Any,
 ) -> TrainResult:
-    """Train the actor-critic PPO on ``scenario``; write ``out/checkpoint.pt`` and the learning curves when ``out``."""
+    """Train the actor-critic PPO on ``scenario``; write ``out/checkpoint.pt`` (data: all that evaluating needs),
+    its training-resume file ``out/checkpoint.resume.pt`` and the learning curves when ``out``; ``resume``: a
+    checkpoint of one's own run, continued exactly with the resume file next to it."""
     t_start = time.perf_counter()
     c_start = time.process_time()
     torch.set_num_threads(1)
-    cfg, ck, seed = resolve_config(Config, config, resume, seed, overrides)
+    cfg, ck, state, seed = resolve_config(Config, config, resume, seed, overrides)
     sc = resolve_scenario(scenario)
     out_dir = Path(out) if out is not None else None
     deadlock_value = cfg.deadlock_value if cfg.deadlock_value is not None else cfg.r_punish / (1 - cfg.gamma)
@@ -181,13 +182,13 @@ def train(
     update = actions = 0
     evals: list[tuple[int, float, float]] = []
     eval_s = eval_cpu = 0.0
-    if ck is not None:  # resume exactly where the checkpoint stopped
-        agent.load_state_dict(ck["state_dict"])
-        optimizer.load_state_dict(ck["optimizer"])
-        rng.bit_generator.state = ck["rng"]["numpy"]
-        torch.set_rng_state(ck["rng"]["torch"])
-        envs.restore(ck["envs"])
-        p = ck["progress"]
+    if ck is not None and state is not None:  # resume exactly where the checkpoint stopped
+        agent.load_state_dict(ck.state_dict)
+        optimizer.load_state_dict(state.optimizer)
+        rng.bit_generator.state = state.rng_numpy
+        torch.set_rng_state(state.rng_torch)
+        envs.restore(state.envs)
+        p = ck.progress
         update, actions, evals = p["episode"], p["actions"], [tuple(e) for e in p["evals"]]
         t_start -= p["wall_s"]
         c_start -= p.get("cpu_s", 0.0)
@@ -202,23 +203,23 @@ def train(
         if out_dir is None:
             return None
         wall = time.perf_counter() - t_start
-        payload = {
-            "kind": KIND,
-            "config": asdict(cfg),
-            "policy": [p.detach().numpy().copy() for p in agent.actor.parameters()],
-            "activation": "tanh",
-            "obs_scale": obs_scale,
-            "state_dict": agent.state_dict(),
-            "optimizer": optimizer.state_dict(),
-            "scenario": scenario_info(sc, n_obs, n_act),
-            "env_kwargs": env_kwargs,
-            "rng": {"numpy": rng.bit_generator.state, "torch": torch.get_rng_state()},
-            "envs": envs.state(),
-            "progress": {"seed": seed, "episode": update, "actions": actions, "evals": evals,
-                         "converged": False, "wall_s": wall, "train_s": wall - eval_s,
-                         "cpu_s": time.process_time() - c_start - eval_cpu},
-        }  # fmt: skip
-        return str(save_checkpoint(out_dir / "checkpoint.pt", payload))
+        record = Checkpoint(
+            kind=KIND,
+            config=asdict(cfg),
+            state_dict=agent.state_dict(),
+            policy_keys=[f"actor.{k}" for k, _ in agent.actor.named_parameters()],
+            activation="tanh",
+            obs_scale=obs_scale,
+            scenario=scenario_info(sc, n_obs, n_act),
+            env_kwargs=env_kwargs,
+            progress={"seed": seed, "episode": update, "actions": actions, "evals": evals,
+                      "converged": False, "wall_s": wall, "train_s": wall - eval_s,
+                      "cpu_s": time.process_time() - c_start - eval_cpu},
+        )  # fmt: skip
+        training = ResumeState(
+            update, actions, optimizer.state_dict(), rng.bit_generator.state, torch.get_rng_state(), envs.state()
+        )
+        return str(save_checkpoint(out_dir / "checkpoint.pt", record, training))
 
     T, N = cfg.rollout, cfg.n_envs
     batch = T * N

@@ -38,6 +38,7 @@ import torch.nn as nn
 
 from ..env import ModularProductionEnv
 from ..scenario import Scenario, resolve_scenario
+from .checkpoint import Checkpoint, ResumeState, save_checkpoint, scenario_info
 from .common import (
     NumpyPolicy,
     TrainLog,
@@ -46,8 +47,6 @@ from .common import (
     greedy_pph,
     resolve_config,
     sample_gumbel,
-    save_checkpoint,
-    scenario_info,
 )
 
 KIND = "ppo-paper"
@@ -127,11 +126,13 @@ def train(
     progress: bool = True,
     **overrides: Any,
 ) -> TrainResult:
-    """Train the paper's PPO on ``scenario``; write ``out/checkpoint.pt`` and the learning curves when ``out``."""
+    """Train the paper's PPO on ``scenario``; write ``out/checkpoint.pt`` (data: all that evaluating needs),
+    its training-resume file ``out/checkpoint.resume.pt`` and the learning curves when ``out``; ``resume``: a
+    checkpoint of one's own run, continued exactly with the resume file next to it."""
     t_start = time.perf_counter()
     c_start = time.process_time()
     torch.set_num_threads(1)
-    cfg, ck, seed = resolve_config(Config, config, resume, seed, overrides)
+    cfg, ck, state, seed = resolve_config(Config, config, resume, seed, overrides)
     sc = resolve_scenario(scenario)
     out_dir = Path(out) if out is not None else None
 
@@ -149,13 +150,13 @@ def train(
     evals: list[tuple[int, float, float]] = []
     eval_s = eval_cpu = 0.0
     is_converged = False
-    if ck is not None:  # resume exactly where the checkpoint stopped
-        net.load_state_dict(ck["state_dict"])
-        optimizer.load_state_dict(ck["optimizer"])
-        rng.bit_generator.state = ck["rng"]["numpy"]
-        torch.set_rng_state(ck["rng"]["torch"])
-        envs.restore(ck["envs"])
-        p = ck["progress"]
+    if ck is not None and state is not None:  # resume exactly where the checkpoint stopped
+        net.load_state_dict(ck.state_dict)
+        optimizer.load_state_dict(state.optimizer)
+        rng.bit_generator.state = state.rng_numpy
+        torch.set_rng_state(state.rng_torch)
+        envs.restore(state.envs)
+        p = ck.progress
         episode, actions, scores, evals = p["episode"], p["actions"], list(p["scores"]), [tuple(e) for e in p["evals"]]
         is_converged = p["converged"]
         t_start -= p["wall_s"]
@@ -171,22 +172,22 @@ def train(
         if out_dir is None:
             return None
         wall = time.perf_counter() - t_start
-        payload = {
-            "kind": KIND,
-            "config": asdict(cfg),
-            "policy": [p.detach().numpy().copy() for p in net.parameters()],
-            "activation": "relu",
-            "obs_scale": None,
-            "state_dict": net.state_dict(),
-            "optimizer": optimizer.state_dict(),
-            "scenario": scenario_info(sc, n_obs, n_act),
-            "rng": {"numpy": rng.bit_generator.state, "torch": torch.get_rng_state()},
-            "envs": envs.state(),
-            "progress": {"seed": seed, "episode": episode, "actions": actions, "scores": scores, "evals": evals,
-                         "converged": is_converged, "wall_s": wall, "train_s": wall - eval_s,
-                         "cpu_s": time.process_time() - c_start - eval_cpu},
-        }  # fmt: skip
-        return str(save_checkpoint(out_dir / "checkpoint.pt", payload))
+        record = Checkpoint(
+            kind=KIND,
+            config=asdict(cfg),
+            state_dict=net.state_dict(),
+            policy_keys=[k for k, _ in net.named_parameters()],
+            activation="relu",
+            obs_scale=None,
+            scenario=scenario_info(sc, n_obs, n_act),
+            progress={"seed": seed, "episode": episode, "actions": actions, "scores": scores, "evals": evals,
+                      "converged": is_converged, "wall_s": wall, "train_s": wall - eval_s,
+                      "cpu_s": time.process_time() - c_start - eval_cpu},
+        )  # fmt: skip
+        training = ResumeState(
+            episode, actions, optimizer.state_dict(), rng.bit_generator.state, torch.get_rng_state(), envs.state()
+        )
+        return str(save_checkpoint(out_dir / "checkpoint.pt", record, training))
 
     R, N = cfg.rollout, cfg.n_envs
     obs_buf = np.zeros((R, N, n_obs), dtype=np.float32)
