@@ -22,7 +22,9 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from ppo_targets import parse_seeds, parse_value, read_csv
+from ppo_targets import parse_seeds, read_csv
+
+from mpcbench.cli.common import ListOption
 
 RULES = ("fifo", "nearest", "bottleneck-first")
 REF_FIELDS = ("scenario", "machines", "agvs", "n_obs", "bound_machine", "bound_agv", "bound_wpc", "bound", "optimum",
@@ -61,18 +63,16 @@ def run_one(agent: str, path: str, seed: int, actions: int, eval_every: int, ref
     import torch
 
     from mpcbench.agents import train
+    from mpcbench.agents.overrides import parse_agent_spec, parse_overrides
     from mpcbench.agents.ppo import Config
 
     torch.set_num_threads(1)
     t0 = time.perf_counter()
-    base, _, extra = agent.partition("[")
+    base, items = parse_agent_spec(agent)
     if base != "ppo":
         raise SystemExit(f"only ppo agents here, got {agent}")
     kw: dict[str, Any] = {"eval_every": eval_every, "checkpoint_every": 0}
-    for item in extra.rstrip("]").split(";"):
-        if item:
-            key, _, val = item.partition("=")
-            kw[key] = parse_value(val)
+    kw.update(parse_overrides(Config, items))
     kw["episodes"] = actions // (kw.get("n_envs", Config().n_envs) * kw.get("rollout", Config().rollout))
     res = train("ppo", path, seed, progress=False, **kw)
     bound = float(ref["bound"])
@@ -128,9 +128,9 @@ def append(path: Path, fields: tuple[str, ...], rows: list[dict[str, Any]]) -> N
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--agents", default="ppo")
-    ap.add_argument("--scenarios", default="scenarios/families/line-6-seed0.toml")
-    ap.add_argument("--seeds", default="0-2")
+    ap.add_argument("--agents", nargs="+", action=ListOption, default=["ppo"])
+    ap.add_argument("--scenarios", nargs="+", action=ListOption, default=["scenarios/families/line-6-seed0.toml"])
+    ap.add_argument("--seeds", nargs="+", action=ListOption, default=["0-2"])
     ap.add_argument("--actions", type=int, default=400_000)
     ap.add_argument("--eval-every", type=int, default=40_000)
     ap.add_argument("--out", default="experiments/results/ppo_scale")
@@ -145,14 +145,14 @@ def main() -> None:
             if (out / "runs.csv").exists()
             else set()
         )
-        for path in args.scenarios.split(","):
+        for path in args.scenarios:
             name = Path(path).stem if path.endswith(".toml") else path
             if name not in refs:
                 refs[name] = references(path)
                 append(out / "refs.csv", REF_FIELDS, [refs[name]])
                 print(refs[name], flush=True)
             for seed in parse_seeds(args.seeds):
-                for agent in args.agents.split(","):
+                for agent in args.agents:
                     if (agent, name, seed) in done:
                         continue
                     rows, run = run_one(agent, path, seed, args.actions, args.eval_every, refs[name])

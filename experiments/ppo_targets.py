@@ -35,6 +35,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
+from mpcbench.cli.common import ListOption
+
 OPTIMA = {"paper-set-1": 72.0, "paper-set-2": 72.0, "paper-set-3": 36.0, "paper-set-4": 36.0, "paper-set-5": 72.0}
 # harder bundled cells (few WPCs, one-place buffers, a re-entrant route), optimum below the bottleneck bound;
 # target >= 97% there. Their optima come from mpcbench.baselines.optimum (the cache, else solved), not typed in.
@@ -80,13 +82,8 @@ def run_one(agent: str, scenario: str, seed: int, actions: int, eval_every: int)
     else:
         from mpcbench.agents import train
 
-        base, _, extra = agent.partition("[")
-        kind = "ppo" if base.startswith("ppo") and not base.startswith("ppo-paper") else "ppo-paper"
-        kw: dict[str, Any] = {"eval_every": eval_every, "checkpoint_every": 0}
-        for item in extra.rstrip("]").split(";"):
-            if item:
-                key, _, val = item.partition("=")
-                kw[key] = parse_value(val)
+        kind, base, overrides = agent_overrides(agent)
+        kw: dict[str, Any] = {"eval_every": eval_every, "checkpoint_every": 0, **overrides}
         if kind == "ppo":
             from mpcbench.agents.ppo import Config
 
@@ -124,16 +121,14 @@ def run_one(agent: str, scenario: str, seed: int, actions: int, eval_every: int)
     return rows, run
 
 
-def parse_value(val: str) -> Any:
-    """A ``key=value`` value: true/false, none, ``64x64`` (a tuple, for ``hidden``), an int or a float."""
-    low = val.lower()
-    if low in ("true", "false"):
-        return low == "true"
-    if low == "none":
-        return None
-    if "x" in low:
-        return tuple(int(v) for v in low.split("x"))
-    return float(val) if any(c in val for c in ".eE") else int(val)
+def agent_overrides(agent: str) -> tuple[str, str, dict[str, Any]]:
+    """``(kind, base name, Config overrides)`` of an agent spec ``AGENT[KEY=VALUE;...]`` (mpcbench.agents.overrides)."""
+    from mpcbench.agents import config_class
+    from mpcbench.agents.overrides import parse_agent_spec, parse_overrides
+
+    base, items = parse_agent_spec(agent)
+    kind = "ppo" if base.startswith("ppo") and not base.startswith("ppo-paper") else "ppo-paper"
+    return kind, base, parse_overrides(config_class(kind), items)
 
 
 def run_maskable(
@@ -178,9 +173,10 @@ def run_maskable(
     return evals, time.process_time() - c_start - eval_cpu[0]
 
 
-def parse_seeds(text: str) -> list[int]:
+def parse_seeds(items: list[str]) -> list[int]:
+    """Seeds from list items, each a seed or an inclusive range ``A-B`` (``["0-2", "7"]`` -> 0, 1, 2, 7)."""
     out: list[int] = []
-    for part in text.split(","):
+    for part in items:
         if "-" in part:
             a, b = part.split("-")
             out += list(range(int(a), int(b) + 1))
@@ -247,9 +243,9 @@ def summarize(out: Path) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--agents", default="ppo,ppo-paper,maskable")
-    ap.add_argument("--scenarios", default=",".join(OPTIMA))
-    ap.add_argument("--seeds", default="0-9")
+    ap.add_argument("--agents", nargs="+", action=ListOption, default=["ppo", "ppo-paper", "maskable"])
+    ap.add_argument("--scenarios", nargs="+", action=ListOption, default=list(OPTIMA))
+    ap.add_argument("--seeds", nargs="+", action=ListOption, default=["0-9"])
     ap.add_argument("--actions", type=int, default=400_000)
     ap.add_argument("--eval-every", type=int, default=20_000)
     ap.add_argument("--jobs", type=int, default=max(1, (os.cpu_count() or 2) - 0))
@@ -264,12 +260,18 @@ def main() -> None:
             with open(p, "w", newline="") as f:
                 csv.writer(f).writerow(fields)
     if not args.summary_only:
+        for a in args.agents:
+            if a != "maskable":
+                try:
+                    agent_overrides(a)  # a bad spec stops here, not in a worker hours later
+                except ValueError as e:
+                    raise SystemExit(f"--agents {a}: {e}") from None
         done = {(r["agent"], r["scenario"], int(r["seed"])) for r in read_csv(run_path)}
         jobs = [
             (a, s, seed)
             for seed in parse_seeds(args.seeds)
-            for s in args.scenarios.split(",")
-            for a in args.agents.split(",")
+            for s in args.scenarios
+            for a in args.agents
             if (a, s, seed) not in done
         ]
         print(f"{len(jobs)} runs, {args.jobs} in parallel")

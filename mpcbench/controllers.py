@@ -17,6 +17,7 @@ import inspect
 from collections.abc import Callable
 from typing import Any
 
+from .errors import did_you_mean
 from .scenario import Scenario
 
 __all__ = ["BUILTIN", "CLASSICAL", "LEARNED", "load_factory", "make_controller"]
@@ -83,5 +84,6 @@ def make_controller(spec: str, scenario: Scenario, **kwargs: Any) -> Any:
                 raise ValueError(f"{spec!r} returned {type(controller).__name__}, which has no {method}() method")
         return controller
     raise ValueError(
-        f"unknown controller {spec!r}: expected one of {', '.join(BUILTIN)}, ppo:PATH, ppo-paper:PATH or package.module:callable"
+        f"unknown controller {spec!r}: expected one of {', '.join(BUILTIN)}, ppo:PATH, ppo-paper:PATH or "
+        f"package.module:callable{did_you_mean(spec, [*BUILTIN, *LEARNED])}"
     )

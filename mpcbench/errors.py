@@ -7,9 +7,17 @@ line catches :class:`UserError`, their common base.
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Iterable
 from typing import Any
 
-__all__ = ["CheckError", "CheckpointError", "ExecutorUnavailable", "ScenarioError", "UserError"]
+__all__ = ["CheckError", "CheckpointError", "ExecutorUnavailable", "ScenarioError", "UserError", "did_you_mean"]
+
+
+def did_you_mean(word: str, names: Iterable[str]) -> str:
+    """``"; did you mean 'x'?"`` naming the closest of ``names`` (:func:`difflib.get_close_matches`), or ``""``."""
+    close = difflib.get_close_matches(word, [n for n in names if n != word], n=3)
+    return f"; did you mean {' or '.join(map(repr, close))}?" if close else ""
 
 
 class UserError(Exception):

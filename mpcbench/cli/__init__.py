@@ -4,12 +4,18 @@ Each subcommand is a module of this package with ``register(subparsers)``, which
 its parser and sets ``func`` to a handler ``func(args) -> int``; the library modules it
 calls take typed arguments and know nothing of argparse. Errors a user can fix
 (:class:`mpcbench.errors.UserError`: a bad scenario file, an unknown controller, an invalid
-action in a sequence) are printed as one line, without a traceback, with exit status 2.
+action in a sequence) are printed as one line, without a traceback, with exit status 2, like
+argparse's own usage errors (a bad number, an unknown option), which :func:`main` returns too.
+
+Output into a closed pipe (``mpcbench list | head``) ends quietly: no traceback, exit status 141,
+the status a shell reports for a process that SIGPIPE ended (``set -o pipefail`` scripts see what
+they would see from ``cat``).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from ..errors import UserError
@@ -18,6 +24,7 @@ from . import cell, check, evaluate, run, solve, train
 __all__ = ["build_parser", "main"]
 
 COMMANDS = (cell, evaluate, solve, train, run, check)
+CLOSED_PIPE = 141  # 128 + SIGPIPE
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -31,10 +38,25 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one ``mpcbench`` command; returns its exit status."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        return _run(argv)
+    except BrokenPipeError:
+        # the Python docs' recipe: stdout onto devnull, so that the flush at exit cannot raise again
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return CLOSED_PIPE
+
+
+def _run(argv: list[str] | None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # --help (0) or a usage error (2), already printed by argparse
+        return e.code if isinstance(e.code, int) else int(e.code is not None)
+    try:
+        status = int(args.func(args) or 0)
+        sys.stdout.flush()
+        return status
     except UserError as e:
         print(f"mpcbench: error: {e}", file=sys.stderr)
         return 2

@@ -9,7 +9,7 @@ from ..atomic import write_atomic
 from ..errors import UserError
 from ..families import FAMILIES, generate
 from ..scenario import bundled_names, resolve_scenario
-from .common import print_json
+from .common import ListOption, nonnegative_int, one_of, print_json
 
 __all__ = ["register"]
 
@@ -84,7 +84,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 
     sc = resolve_scenario(args.scenario)
     try:
-        ramp = parse_actions(sc, args.ramp_up or "")
+        ramp = parse_actions(sc, args.ramp_up)
         cycle = parse_actions(sc, args.cycle)
     except KeyError as e:
         raise UserError(str(e.args[0])) from None
@@ -142,8 +142,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_show)
     p = sub.add_parser("replay", help="replay an action sequence (ramp-up once, then the cycle repeated)")
     p.add_argument("scenario")
-    p.add_argument("--ramp-up", default="", help="comma-separated location names, played once")
-    p.add_argument("--cycle", required=True, help="comma-separated location names, repeated")
+    p.add_argument(
+        "--ramp-up", nargs="*", action=ListOption, default=[], help="location names (spaces or commas), played once"
+    )
+    p.add_argument(
+        "--cycle", nargs="+", action=ListOption, required=True, help="location names (spaces or commas), repeated"
+    )
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_replay)
     p = sub.add_parser(
@@ -152,7 +156,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Print (or write, with --out) a scenario file drawn from a family with a seed. "
         "The same family and seed always give the same file.",
     )
-    p.add_argument("family", choices=list(FAMILIES), help="scenario family")
-    p.add_argument("--seed", type=int, default=0, help="random seed (integer >= 0; default 0)")
+    p.add_argument(
+        "family", type=one_of(FAMILIES, "family"), metavar="FAMILY", help=f"scenario family: {', '.join(FAMILIES)}"
+    )
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (integer >= 0; default 0)")
     p.add_argument("--out", default=None, help="write the scenario to this file (atomically) instead of stdout")
     p.set_defaults(func=_cmd_generate)

@@ -8,6 +8,7 @@ import sys
 
 from ..check import DEFAULT_BUDGET, DEFAULT_MIN_RATIO, check
 from ..errors import CheckError, UserError
+from .common import ListOption, min_ratio, nonnegative_int, positive_int
 
 __all__ = ["register"]
 
@@ -56,12 +57,22 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(the suite's agents, trained for --budget steps) or ppo:PATH (a trained checkpoint)",
     )
     p.add_argument(
-        "--scenarios", nargs="+", default=None, help="bundled names or .toml paths (default: the paper sets)"
+        "--scenarios",
+        nargs="+",
+        action=ListOption,
+        default=None,
+        help="bundled names or .toml paths, separated by spaces or commas (default: the paper sets)",
     )
-    p.add_argument("--min-ratio", type=float, default=DEFAULT_MIN_RATIO, help="pass threshold, PPH / optimum (0.98)")
-    p.add_argument("--seeds", type=int, default=None, help="evaluation seeds (default: 1 if deterministic, else 10)")
-    p.add_argument("--budget", type=int, default=DEFAULT_BUDGET, help="env steps for learn() (default 50000; 0: skip)")
-    p.add_argument("--seed", type=int, default=0, help="training seed passed to learn() (default 0)")
+    p.add_argument(
+        "--min-ratio", type=min_ratio, default=DEFAULT_MIN_RATIO, help="pass threshold, PPH / optimum in (0, 1] (0.98)"
+    )
+    p.add_argument(
+        "--seeds", type=positive_int, default=None, help="evaluation seeds (default: 1 if deterministic, else 10)"
+    )
+    p.add_argument(
+        "--budget", type=nonnegative_int, default=DEFAULT_BUDGET, help="env steps for learn() (default 50000; 0: skip)"
+    )
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="training seed passed to learn() (default 0)")
     p.add_argument("--json", action="store_true", help="print the report as JSON instead of the table")
     p.add_argument("--junit", metavar="FILE", default=None, help="also write JUnit XML, one test case per scenario")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")

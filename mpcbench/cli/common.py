@@ -1,13 +1,118 @@
-"""What every subcommand shares: printing JSON."""
+"""What every subcommand shares: list options, checked numbers and names, printing JSON.
+
+* :class:`ListOption`, the action of every option (and positional) that takes a list: values separated by
+  spaces, commas or both (``--controllers fifo,nearest random``), never split inside brackets, so that an
+  agent spec ``ppo[hidden=64,64;lr=1e-3]`` stays one value (:func:`split_list`).
+* ``type=`` functions that refuse a nonsensical number before anything runs, with argparse's one-line
+  message naming the option and exit status 2: :func:`positive_int`, :func:`nonnegative_int`,
+  :func:`positive_float`, :func:`min_ratio`; and :func:`one_of` for a name from a fixed set, which
+  suggests the closest names when one is misspelled.
+"""
 
 from __future__ import annotations
 
+import argparse
 import json
+import math
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
-__all__ = ["print_json"]
+from ..errors import did_you_mean
+
+__all__ = [
+    "ListOption",
+    "min_ratio",
+    "nonnegative_int",
+    "one_of",
+    "positive_float",
+    "positive_int",
+    "print_json",
+    "split_list",
+]
 
 
 def print_json(obj: Any) -> None:
     """One JSON object on one line (``default=str`` for paths and enums)."""
     print(json.dumps(obj, indent=None, default=str))
+
+
+# -- lists ----------------------------------------------------------------------------
+def split_list(values: str | Iterable[str]) -> list[str]:
+    """The items of a list option: each value split at the commas outside brackets, blanks dropped.
+
+    ``["fifo,nearest", "random"]`` -> ``["fifo", "nearest", "random"]``;
+    ``["ppo[hidden=64,64;lr=1e-3],fifo"]`` -> ``["ppo[hidden=64,64;lr=1e-3]", "fifo"]``.
+    """
+    items: list[str] = []
+    for value in [values] if isinstance(values, str) else values:
+        depth, start = 0, 0
+        for i, ch in enumerate(value):
+            if ch == "[":
+                depth += 1
+            elif ch == "]":
+                depth = max(0, depth - 1)
+            elif ch == "," and depth == 0:
+                items.append(value[start:i])
+                start = i + 1
+        items.append(value[start:])
+    return [s.strip() for s in items if s.strip()]
+
+
+class ListOption(argparse.Action):
+    """Store the values of a ``nargs="+"``/``"*"`` option as one list (:func:`split_list`)."""
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: str | Sequence[Any] | None,
+        option_string: str | None = None,
+    ) -> None:
+        setattr(namespace, self.dest, split_list([] if values is None else values))
+
+
+# -- numbers ----------------------------------------------------------------------------
+def _number(text: str, kind: Callable[[str], Any], ok: Callable[[Any], bool], expected: str) -> Any:
+    try:
+        value = kind(text)
+    except ValueError:
+        value = None
+    if value is None or (isinstance(value, float) and not math.isfinite(value)) or not ok(value):
+        raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1 (seeds, episodes, environments, workers, K)."""
+    return _number(text, int, lambda v: v >= 1, "an integer >= 1")
+
+
+def nonnegative_int(text: str) -> int:
+    """An integer >= 0 (a random seed, a step count where 0 means off)."""
+    return _number(text, int, lambda v: v >= 0, "an integer >= 0")
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0 (a time limit in seconds)."""
+    return _number(text, float, lambda v: v > 0, "a number > 0")
+
+
+def min_ratio(text: str) -> float:
+    """``check --min-ratio``: PPH / optimum in (0, 1]; above 1 no agent can pass on a proven optimum."""
+    return _number(text, float, lambda v: 0 < v <= 1, "min_ratio in (0, 1] (PPH / optimum)")
+
+
+# -- names ------------------------------------------------------------------------------
+def one_of(names: Iterable[str], what: str) -> Callable[[str], str]:
+    """A ``type=`` function accepting one of ``names``; a misspelled one gets "did you mean" (difflib)."""
+    allowed = tuple(names)
+
+    def check(text: str) -> str:
+        if text in allowed:
+            return text
+        raise argparse.ArgumentTypeError(
+            f"unknown {what} {text!r}{did_you_mean(text, allowed)} (expected one of {', '.join(allowed)})"
+        )
+
+    check.__name__ = what
+    return check

@@ -7,7 +7,7 @@ from typing import Any
 
 from ..errors import UserError
 from ..scenario import resolve_scenario
-from .common import print_json
+from .common import positive_int, print_json
 
 __all__ = ["register"]
 
@@ -58,6 +58,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("evaluate", help="score a controller on a scenario (docs/spec.md section 4)")
     p.add_argument("--controller", required=True, help="built-in name, ppo:PATH, ppo-paper:PATH or pkg.mod:callable")
     p.add_argument("--scenario", required=True)
-    p.add_argument("--seeds", type=int, default=None, help="evaluation seeds (default: 1 if deterministic, else 10)")
+    p.add_argument(
+        "--seeds", type=positive_int, default=None, help="evaluation seeds (default: 1 if deterministic, else 10)"
+    )
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_evaluate)

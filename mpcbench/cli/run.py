@@ -10,10 +10,12 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
-from ..errors import ExecutorUnavailable, UserError
+from ..controllers import BUILTIN, LEARNED
+from ..errors import ExecutorUnavailable, UserError, did_you_mean
 from ..executors import EXECUTORS, make_executor
 from ..scenario import bundled_names, resolve_scenario
 from ..sweep import DEFAULT_OUT, QUICK_OUT, SweepConfig, available, default_controllers, plan_jobs, run_sweep
+from .common import ListOption, nonnegative_int, positive_float, positive_int
 
 __all__ = ["register"]
 
@@ -50,8 +52,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
         resolve_scenario(s)  # a bad file stops here, with its one-line message
     over: dict[str, Any] = {}
     if args.seeds is not None:
-        if args.seeds < 1:
-            raise UserError("--seeds: expected at least 1")
         over["seeds"] = over["curve_seeds"] = args.seeds
     if args.episodes is not None:
         over["episodes"] = args.episodes
@@ -74,7 +74,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         for c in controllers:
             why = available(c, first)
             if why:
-                raise UserError(f"--controllers {c}: {why}")
+                raise UserError(f"--controllers {c}: {why}{did_you_mean(c, [*BUILTIN, *LEARNED])}")
     else:
         controllers = []
         for c in default_controllers():
@@ -147,19 +147,22 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the whole comparison: optimum, classical controllers, learned agents; then the report",
         description="Run every controller on every scenario over N seeds (resumable), then write the report.",
     )
-    p.add_argument("scenarios", nargs="*", help="bundled names or .toml paths")
+    p.add_argument(
+        "scenarios", nargs="*", action=ListOption, help="bundled names or .toml paths (spaces or commas between)"
+    )
     p.add_argument("--all", action="store_true", help="every bundled scenario")
     p.add_argument(
         "--controllers",
         nargs="+",
+        action=ListOption,
         metavar="C",
-        help="controllers and agents (default: every classical rule, ppo-paper and ppo); "
-        "e.g. fifo random ppo-paper ppo:PATH pkg.mod:callable or an external agent kind",
+        help="controllers and agents, separated by spaces or commas (default: every classical rule, ppo-paper and "
+        "ppo); e.g. fifo random ppo-paper ppo:PATH pkg.mod:callable or an external agent kind",
     )
-    p.add_argument("--seeds", type=int, default=None, help="seeds per controller (default 10, --quick 3)")
+    p.add_argument("--seeds", type=positive_int, default=None, help="seeds per controller (default 10, --quick 3)")
     p.add_argument(
         "--episodes",
-        type=int,
+        type=positive_int,
         default=None,
         help="training episodes of every learned agent (default: each agent's own)",
     )
@@ -172,7 +175,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--jobs",
         "-j",
-        type=int,
+        type=positive_int,
         default=None,
         help="worker processes, or a local Ray instance's CPUs (default: all cores)",
     )
@@ -198,13 +201,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--time-limit",
-        type=float,
+        type=positive_float,
         default=None,
         help="CP-SAT seconds per K (default: the solver's, which the committed cache is keyed on)",
     )
     p.add_argument("--no-curves", action="store_true", help="leave out the Fig. 5 runs with 2 and 6 environments")
     p.add_argument(
-        "--budget", type=int, default=None, help="environment steps for a user agent that learns (default 50000)"
+        "--budget",
+        type=nonnegative_int,
+        default=None,
+        help="environment steps for a user agent that learns (default 50000)",
     )
     p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
     p.add_argument("--no-figures", action="store_true", help="tables only")

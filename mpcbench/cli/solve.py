@@ -6,6 +6,8 @@ import argparse
 import json
 from typing import Any
 
+from .common import nonnegative_int, positive_float, positive_int
+
 __all__ = ["register"]
 
 
@@ -14,11 +16,17 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p = subparsers.add_parser("solve", help="the optimum: a CP-SAT K-cyclic schedule, replayed and certified")
     p.add_argument("scenario", help="a bundled scenario name or a path to a TOML file")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
-    p.add_argument("--k-max", type=int, default=3, help="largest number of release cycles per period (default 3)")
-    p.add_argument("--time-limit", type=float, default=15.0, help="CP-SAT seconds per K (default 15)")
-    p.add_argument("--workers", type=int, default=1, help="CP-SAT workers (default 1: best on these small models)")
-    p.add_argument("--seed", type=int, default=0, help="CP-SAT random seed (default 0)")
-    p.add_argument("--exact-states", type=int, default=100_000, help="largest state graph for the exact check (0: off)")
+    p.add_argument(
+        "--k-max", type=positive_int, default=3, help="largest number of release cycles per period (default 3)"
+    )
+    p.add_argument("--time-limit", type=positive_float, default=15.0, help="CP-SAT seconds per K (default 15)")
+    p.add_argument(
+        "--workers", type=positive_int, default=1, help="CP-SAT workers (default 1: best on these small models)"
+    )
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="CP-SAT random seed (default 0)")
+    p.add_argument(
+        "--exact-states", type=nonnegative_int, default=100_000, help="largest state graph for the exact check (0: off)"
+    )
     p.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
     p.add_argument(
         "--cache-dir",

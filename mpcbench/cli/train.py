@@ -5,7 +5,9 @@
     mpcbench train --agent ppo --scenario paper-set-1 --resume runs/ppo-set2-s0 --episodes 300
     mpcbench evaluate --controller ppo:runs/ppo-set2-s0/checkpoint.pt --scenario paper-set-2
 
-``--set key=value`` sets any field of the agent's ``Config`` (``--set lr=3e-4 --set hidden=64,64``).
+``--set KEY=VALUE`` sets any field of the agent's ``Config`` (``--set lr=3e-4 --set hidden=64,64``), in
+the grammar of :mod:`mpcbench.agents.overrides`; ``mpcbench train --help`` lists the fields with their docs
+(``--agent ppo --help``: that agent's only).
 """
 
 from __future__ import annotations
@@ -13,37 +15,20 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import typing
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from ..controllers import LEARNED
 from ..errors import UserError
+from .common import nonnegative_int, one_of, positive_int
 
 __all__ = ["register"]
 
 
-def _parse_value(cls: type, key: str, text: str) -> Any:
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    if key not in fields:
-        raise UserError(f"--set {key}: not a field of {cls.__module__}.Config ({', '.join(fields)})")
-    hints = typing.get_type_hints(cls)
-    t = hints[key]
-    s = str(t)
-    if text.lower() in ("none", "null") and "None" in s:
-        return None
-    if t is bool:
-        return text.lower() in ("1", "true", "yes", "on")
-    if "tuple" in s:
-        return tuple(int(x) for x in text.split(",") if x)
-    if t is int:
-        return int(float(text))
-    if "float" in s:
-        return float(text)
-    return text
-
-
 def _cmd_train(args: argparse.Namespace) -> int:
     from ..agents import config_class, train
+    from ..agents.overrides import parse_overrides
     from ..scenario import resolve_scenario
 
     sc = resolve_scenario(args.scenario)
@@ -57,11 +42,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         overrides["reset_every"] = args.reset_every
     if args.eval_every is not None:
         overrides["eval_every"] = args.eval_every
-    for item in args.set or []:
-        key, sep, val = item.partition("=")
-        if not sep:
-            raise UserError(f"--set {item!r}: expected key=value")
-        overrides[key.strip().replace("-", "_")] = _parse_value(cls, key.strip().replace("-", "_"), val.strip())
+    overrides.update(parse_overrides(cls, args.set or []))
     if args.resume is not None:
         rp = Path(args.resume)
         out = Path(args.out) if args.out else (rp if rp.is_dir() else rp.parent)
@@ -83,16 +64,57 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _config_fields_help(kinds: Sequence[str]) -> str:
+    """The help section listing every ``Config`` field of each agent kind: name, type, default, doc."""
+    from ..agents import config_class
+    from ..agents.overrides import field_docs, type_name
+
+    parts = []
+    for kind in kinds:
+        cls = config_class(kind)
+        docs, defaults = field_docs(cls), cls()
+        lines = [f"Config fields of --agent {kind} (--set KEY=VALUE):"]
+        for f in dataclasses.fields(cls):
+            lines.append(f"  {f.name} = {getattr(defaults, f.name)!r}  [{type_name(cls, f.name)}]")
+            lines.append(f"      {docs[f.name]}")
+        parts.append("\n".join(lines))
+    return "\n\n".join(parts)
+
+
+class _HelpWithConfigs(argparse.Action):
+    """``-h/--help``: the usual help, then the Config fields (imported only now: the agents need torch)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str = argparse.SUPPRESS, **kwargs: Any):
+        super().__init__(option_strings, dest=dest, default=argparse.SUPPRESS, nargs=0, **kwargs)
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, *_: Any) -> None:
+        kind = getattr(namespace, "agent", None)
+        parser.epilog = _config_fields_help([kind] if kind else LEARNED)
+        parser.print_help()
+        parser.exit()
+
+
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("train", help="train a PPO agent (ppo or ppo-paper) on a scenario")
-    p.add_argument("--agent", required=True, choices=("ppo", "ppo-paper"))
+    p = sub.add_parser(
+        "train",
+        help="train a PPO agent (ppo or ppo-paper) on a scenario",
+        description="Train a PPO agent; --set changes any field of its Config (listed below).",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        add_help=False,
+    )
+    p.add_argument("-h", "--help", action=_HelpWithConfigs, help="show this help and the Config fields, then exit")
+    p.add_argument("--agent", required=True, type=one_of(LEARNED, "agent"), metavar="{" + ",".join(LEARNED) + "}")
     p.add_argument("--scenario", required=True, help="bundled name or path to a .toml file")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--episodes", type=int, default=None, help="updates (paper: 1000 x 4 envs x 100 actions)")
-    p.add_argument("--envs", type=int, default=None, help="parallel environments")
-    p.add_argument("--reset-every", type=int, default=None, help="restart each env from the empty cell every K steps")
-    p.add_argument("--eval-every", type=int, default=None, help="greedy PPH every this many actions (0: at the end)")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="any Config field (repeatable)")
+    p.add_argument("--seed", type=nonnegative_int, default=0)
+    p.add_argument("--episodes", type=positive_int, default=None, help="updates (paper: 1000 x 4 envs x 100 actions)")
+    p.add_argument("--envs", type=positive_int, default=None, help="parallel environments")
+    p.add_argument(
+        "--reset-every", type=nonnegative_int, default=None, help="restart each env from the empty cell every K steps"
+    )
+    p.add_argument(
+        "--eval-every", type=nonnegative_int, default=None, help="greedy PPH every this many actions (0: at the end)"
+    )
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="any Config field (repeatable; listed below)")
     p.add_argument("--out", default=None, help="output folder (default runs/AGENT-SCENARIO-sSEED)")
     p.add_argument("--resume", default=None, help="continue from a checkpoint (file or folder)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
