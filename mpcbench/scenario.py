@@ -22,7 +22,7 @@ from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
-from .errors import ScenarioError
+from .errors import ScenarioError, did_you_mean
 from .resources import bundled_scenario_dir
 
 __all__ = [
@@ -473,9 +473,9 @@ def resolve_scenario(name_or_path: str | os.PathLike[str] | Scenario) -> Scenari
     p = Path(s)
     if p.is_file():
         return load_scenario(p)
-    raise ScenarioError(
-        s,
-        "(scenario)",
-        f"a bundled scenario name ({', '.join(bundled_names())}) or a path to a .toml file",
-        has_got=False,
-    )
+    if s.endswith(".toml") or p.parent != Path("."):
+        why = "is not a file" if p.exists() else "does not exist"
+        raise ScenarioError(s, "(scenario)", f"a scenario file, but this path {why}", has_got=False)
+    names = bundled_names()
+    expected = f"a bundled scenario name ({', '.join(names)}) or a path to a .toml file{did_you_mean(s, names)}"
+    raise ScenarioError(s, "(scenario)", expected, has_got=False)
