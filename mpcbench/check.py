@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import CheckError
+from .records import OptimumRecord
 from .scenario import Scenario, ScenarioError, bundled_names, resolve_scenario
 
 __all__ = [
@@ -79,6 +80,19 @@ class OptimumRef:
     proven: bool
     upper_bound_pph: float | None = None
     source: str = "mpcbench.baselines.optimum"
+
+    @classmethod
+    def from_record(cls, rec: OptimumRecord) -> OptimumRef:
+        """The reference an optimum row gives: its value when proven optimal, else when it is a best
+        known value with a certified schedule. Raises RuntimeError when there is none to compare with
+        (a cell outside the model's scope, a stochastic cell, nothing found); a row missing fields
+        reads with :meth:`OptimumRecord.from_dict`'s defaults (pph 0, not proven), so it has none."""
+        ub = rec.upper_bound_pph
+        if not rec.proven and (not rec.pph or rec.pph <= 0 or not rec.has_schedule):
+            why = rec.message or rec.status.value
+            bound = f"; upper bound {ub:.2f} PPH" if ub is not None else ""
+            raise RuntimeError(f"no certified optimum ({why}{bound})")
+        return cls(pph=float(rec.pph), proven=rec.proven, upper_bound_pph=None if ub is None else float(ub))
 
     @property
     def label(self) -> str:
@@ -334,24 +348,13 @@ class CheckReport:
 
 # -- the optimum ---------------------------------------------------------------------
 def solve_optimum(scenario: Scenario) -> OptimumRef:
-    """The optimum of :func:`mpcbench.baselines.optimum.solve` (cached there by content hash) as an :class:`OptimumRef`."""
+    """The optimum of :func:`mpcbench.baselines.optimum.solve` (cached there by content hash), read as an
+    :class:`~mpcbench.records.OptimumRecord` and made an :class:`OptimumRef` (:meth:`OptimumRef.from_record`)."""
     try:
         from mpcbench.baselines.optimum import solve
     except ImportError as e:
         raise CheckError(f"the optimum solver (mpcbench.baselines.optimum) cannot be imported: {e}") from None
-    res = solve(scenario)
-    ub = getattr(res, "upper_bound_pph", None)
-    proven = bool(getattr(res, "proven", False))
-    if not proven and (res.pph is None or res.pph <= 0 or not res.has_schedule):
-        # no certified schedule (a cell outside the model's scope, or nothing found): no value to compare with
-        why = getattr(res, "message", "") or getattr(res, "status", "not solved")
-        bound = f"; upper bound {ub:.2f} PPH" if ub is not None else ""
-        raise RuntimeError(f"no certified optimum ({why}{bound})")
-    return OptimumRef(
-        pph=float(res.pph),
-        proven=proven,
-        upper_bound_pph=None if ub is None else float(ub),
-    )
+    return OptimumRef.from_record(OptimumRecord.from_dict(solve(scenario).to_dict()))
 
 
 def default_scenarios() -> list[str]:

@@ -6,17 +6,24 @@
 * ``strategy-<scenario>``: paper Figs. 6 and 7: the cell with its locations, the
   state at the start of the repeating cycle, and the cycle as numbered arrows,
   for the learned policy and for the optimum;
-* ``throughput``: every controller's PPH as % of the optimum per scenario, with
-  its 95% interval;
+* ``throughput``: one panel per scenario (three across), one horizontal bar per
+  controller: its PPH as % of the scenario's reference (the table's: the
+  optimum, or the availability bound of a stochastic scenario), with its 95%
+  interval; PPH where there is no optimum (cells outside the model's scope);
 * ``gantt-<scenario>``: one period of the optimal cycle: AGV moves and waits,
   machine processing and blocking, buffer levels.
 
-Each figure is written as PNG and PDF. A figure that cannot be drawn (no data,
-no curves) is left out with a reason; it never stops the report.
+Each figure is written as PNG and PDF, at most :data:`MAX_WIDTH_IN` wide, so a
+PNG reads on a 1600 px screen: wide content grows downwards (panels in rows, a
+long cell's strategy panels one under the other). A figure that cannot be
+drawn (no data, no curves) is left out with a reason; it never stops the
+report. The data come from :mod:`mpcbench.report_data`; :mod:`mpcbench.report`
+calls :func:`draw_all`, never the other way round.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -28,18 +35,29 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from .report import StoreData, cell_stats, primary_learned, read_curves  # noqa: E402
+from .records import OptimumRecord  # noqa: E402
+from .report_data import (  # noqa: E402
+    StoreData,
+    StoredRun,
+    cell_stats,
+    primary_learned,
+    read_curves,
+    reference_pph,
+)
 
 __all__ = ["draw_all", "draw_gantt", "draw_learning_curves", "draw_strategy", "draw_throughput"]
 
 plt.rcParams.update({"font.size": 9, "axes.titlesize": 10, "figure.dpi": 100, "svg.hashsalt": "mpcbench"})
 _PDF_META = {"CreationDate": None, "Producer": None}
+DPI = 150  # of the PNGs
+MAX_WIDTH_IN = 10.4  # every figure at most this wide: 1560 px at DPI, readable on a 1600 px screen
+THROUGHPUT_COLUMNS = 3  # panels across in the throughput figure
 
 
 def _save(fig: Any, stem: Path) -> list[Path]:
     stem.parent.mkdir(parents=True, exist_ok=True)
     png, pdf = stem.with_suffix(".png"), stem.with_suffix(".pdf")
-    fig.savefig(png, dpi=150, bbox_inches="tight", metadata={"Software": None})
+    fig.savefig(png, dpi=DPI, bbox_inches="tight", metadata={"Software": None})
     fig.savefig(pdf, bbox_inches="tight", metadata=_PDF_META)
     plt.close(fig)
     return [png, pdf]
@@ -53,7 +71,9 @@ def _save(fig: Any, stem: Path) -> list[Path]:
 def draw_learning_curves(groups: dict[int, list[list[pd.DataFrame]]], stem: Path, title: str) -> list[Path]:
     """``groups``: number of environments -> per training seed the curve frames (episode, env, reward)."""
     keys = sorted(groups)
-    fig, axes = plt.subplots(1, len(keys), figsize=(3.6 * len(keys), 3.0), sharey=True, squeeze=False)
+    fig, axes = plt.subplots(
+        1, len(keys), figsize=(min(MAX_WIDTH_IN, 3.4 * len(keys)), 3.0), sharey=True, squeeze=False
+    )
     colours = plt.get_cmap("tab10")
     for ax, n, tag in zip(axes[0], keys, "abcdefgh", strict=False):
         runs = groups[n]
@@ -145,8 +165,13 @@ def _draw_cell(ax: Any, info: dict[str, Any], state: dict[str, Any] | None) -> d
 
 def draw_strategy(info: dict[str, Any], panels: list[tuple[str, dict[str, Any]]], stem: Path, title: str) -> list[Path]:
     """``panels``: (title, {"cycle": [location names], "state": cell state at the cycle start}) per panel."""
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 3.2), squeeze=False)
-    for ax, (ptitle, strat) in zip(axes[0], panels, strict=True):
+    n_machines = sum(loc.endswith(".IB") for loc in info["locations"])
+    if n_machines >= 4:  # a long cell: one full-width panel under the other
+        height = MAX_WIDTH_IN * 3.35 / (2.6 * n_machines + 1.8) + 1.0
+        fig, axes = plt.subplots(len(panels), 1, figsize=(MAX_WIDTH_IN, height * len(panels)), squeeze=False)
+    else:
+        fig, axes = plt.subplots(1, len(panels), figsize=(min(MAX_WIDTH_IN, 5.2 * len(panels)), 3.2), squeeze=False)
+    for ax, (ptitle, strat) in zip(axes.flat, panels, strict=True):
         pos = _draw_cell(ax, info, strat.get("state"))
         cycle = [c for c in strat.get("cycle") or [] if c in pos]
         n_draw = min(len(cycle), 24)
@@ -208,45 +233,75 @@ def draw_strategy(info: dict[str, Any], panels: list[tuple[str, dict[str, Any]]]
 # ----------------------------------------------------------------------------------
 
 
+def _reference_name(o: OptimumRecord | None) -> str:
+    """How a panel names what its % is of: the availability bound, the optimum, or the best known value."""
+    ref = None if o is None else o.reference
+    if ref is not None and ref.is_bound:
+        return "availability bound"
+    return "optimum" if o is not None and o.proven else "best known"
+
+
 def draw_throughput(data: StoreData, stem: Path) -> list[Path]:
-    cols = [c for c in data.controllers if not data.is_curve_run(c)]
-    scen = data.scenarios
-    have_opt = all(data.optimum.get(s, {}).get("pph") for s in scen)
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.1 * len(scen) * max(1, len(cols)) * 0.35 + 2), 3.4))
-    w = 0.8 / max(1, len(cols))
+    """One panel per scenario (``THROUGHPUT_COLUMNS`` across), one horizontal bar per controller: its mean
+    PPH over seeds as % of the scenario's reference (the optimum, or on a stochastic scenario the
+    availability bound: the table's % column), with its 95% interval; plain PPH where there is no
+    reference. Every scenario of the store that has a run gets a panel, the scale cells included."""
+    cols = data.columns
+    scen = [s for s in data.scenarios if any(data.runs.get((s, c)) for c in cols)]
+    if not scen or not cols:
+        raise ValueError("no controller runs to draw")
+    ncol = min(THROUGHPUT_COLUMNS, len(scen))
+    nrow = math.ceil(len(scen) / ncol)
+    panel_h = 0.75 + 0.24 * len(cols)
+    fig, axes = plt.subplots(
+        nrow, ncol, figsize=(MAX_WIDTH_IN, panel_h * nrow + 0.4), squeeze=False, sharey=True, layout="constrained"
+    )
     colours = plt.get_cmap("tab10")
-    for j, c in enumerate(cols):
-        xs, ys, lo, hi, dls = [], [], [], [], []
-        for i, s in enumerate(scen):
-            recs = data.runs.get((s, c))
-            if not recs:
+    ys = list(range(len(cols)))
+    for k, s in enumerate(scen):
+        ax = axes[k // ncol][k % ncol]
+        o = data.optimum.get(s)
+        ref = reference_pph(o)
+        stats = {c: cell_stats(data.runs[(s, c)], ref) for c in cols if data.runs.get((s, c))}
+        bars = {c: (st.pct, st.pct_lo, st.pct_hi) if ref else (st.pph, st.ci_lo, st.ci_hi) for c, st in stats.items()}
+        xmax = 135.0 if ref else 1.3 * max([1.0] + [max(v, hi) for v, _, hi in bars.values()])
+        for j, c in enumerate(cols):
+            if c not in stats:
+                ax.text(0.01 * xmax, j, "no run", va="center", ha="left", fontsize=7, color="#777")
                 continue
-            opt = data.optimum.get(s, {}).get("pph")
-            st = cell_stats(recs, float(opt) if (opt and have_opt) else None)
-            y, yl, yh = (st["pct"], st["pct_lo"], st["pct_hi"]) if have_opt else (st["pph"], st["ci_lo"], st["ci_hi"])
-            xs.append(i - 0.4 + w * (j + 0.5))
-            ys.append(y)
-            lo.append(max(0.0, y - yl))
-            hi.append(max(0.0, yh - y))
-            dls.append(st["deadlocks"])
-        if not xs:
-            continue
-        ax.bar(xs, ys, w * 0.92, color=colours(j % 10), label=c, yerr=[lo, hi], capsize=2, error_kw={"lw": 0.8})
-        for x, y, d in zip(xs, ys, dls, strict=True):
-            if d:
-                ax.text(x, y + 2, "DL", ha="center", va="bottom", fontsize=6, color="#a00", rotation=90)
-    if have_opt:
-        ax.axhline(100, color="black", lw=0.8, ls="--")
-        ax.set_ylabel("throughput, % of the optimum")
-        ax.set_ylim(0, 118)
-    else:
-        ax.set_ylabel("throughput (PPH)")
-    ax.set_xticks(range(len(scen)))
-    ax.set_xticklabels(scen, rotation=0)
-    ax.legend(fontsize=7, ncol=min(4, max(1, len(cols))), loc="upper center", bbox_to_anchor=(0.5, -0.12))
-    ax.set_title("Every controller's throughput (mean over seeds, 95% interval; DL: deadlocks)")
-    ax.grid(axis="y", alpha=0.3)
-    fig.tight_layout()
+            v, lo, hi = bars[c]
+            err = [[max(0.0, v - lo)], [max(0.0, hi - v)]]
+            ax.barh(j, v, 0.7, color=colours(j % 10), xerr=err, capsize=2, error_kw={"lw": 0.8})
+            label = f"{v:.1f}%" if ref else f"{v:.1f}"
+            dls = stats[c].deadlocks
+            if dls:
+                label += f"  {dls} DL"
+            colour = "#a00" if dls else "#222"
+            ax.text(
+                max(hi, v) + 0.012 * xmax,
+                j,
+                label,
+                va="center",
+                ha="left",
+                fontsize=7,
+                color=colour,
+                bbox={"fc": "white", "ec": "none", "pad": 0.6, "alpha": 0.85},
+            )
+        ax.set_xlim(0, xmax)
+        if ref:
+            ax.axvline(100, color="black", lw=0.8, ls="--")
+            ax.set_xlabel(f"% of {_reference_name(o)} ({ref:.4g} PPH)", fontsize=8)
+        else:
+            ax.set_xlabel("PPH (no optimum)", fontsize=8)
+        ax.set_title(s, fontsize=9, weight="bold")
+        ax.grid(axis="x", alpha=0.3)
+        ax.tick_params(labelsize=8)
+    for k in range(len(scen), nrow * ncol):
+        axes[k // ncol][k % ncol].axis("off")
+    axes[0][0].set_yticks(ys)
+    axes[0][0].set_yticklabels(cols)
+    axes[0][0].invert_yaxis()
+    fig.suptitle("Every controller's throughput (mean over seeds, 95% interval; DL: runs that deadlocked)")
     return _save(fig, stem)
 
 
@@ -329,7 +384,7 @@ def draw_gantt(trace: dict[str, Any], stem: Path, title: str) -> list[Path]:
     bx.set_ylabel("products in buffer")
     bx.set_ylim(-0.1, max([p[2][k][j] for p in pts for k in range(len(machines)) for j in (0, 1)] + [1]) + 0.5)
     bx.set_xlabel(f"time in the cycle (s), from t = {t0} s")
-    bx.legend(fontsize=7, ncol=2 * len(machines) + 1, loc="upper center", bbox_to_anchor=(0.5, -0.35))
+    bx.legend(fontsize=7, ncol=min(7, 2 * len(machines) + 1), loc="upper center", bbox_to_anchor=(0.5, -0.35))
     bx.grid(alpha=0.3)
     bx.set_xlim(0, t1 - t0)
     rep = trace.get("repetitions", 1)
@@ -355,20 +410,21 @@ def _curve_groups(data: StoreData, out: Path) -> tuple[dict[int, list[list[pd.Da
         if s != scen or not (label == agent or label.startswith(agent + "-envs")):
             continue
         for r in recs:
-            n = int(r["config"].get("envs", 0))
+            n = int(r.config.get("envs", 0))
             frames = read_curves(out, r)
             if frames:
                 groups.setdefault(n, []).append(frames)
     return groups, scen, agent
 
 
-def _best_strategy(recs: list[dict[str, Any]]) -> dict[str, Any] | None:
-    found = [r for r in recs if (r["result"].get("strategy") or {}).get("found")]
+def _best_strategy(runs: list[StoredRun]) -> dict[str, Any] | None:
+    """The action cycle of the best-scoring seed whose policy repeats one (its seed added), if any."""
+    found = [r for r in runs if (r.result.strategy or {}).get("found")]
     if not found:
         return None
-    best = max(found, key=lambda r: (float(r["result"]["pph"]), -int(r["seed"])))
-    st = dict(best["result"]["strategy"])
-    st["seed"] = best["seed"]
+    best = max(found, key=lambda r: (float(r.result.pph), -int(r.seed)))
+    st = dict(best.result.strategy or {})
+    st["seed"] = best.seed
     return st
 
 
@@ -408,11 +464,11 @@ def draw_all(data: StoreData, figdir: Path, out: Path) -> tuple[list[Path], list
             if st:
                 panels.append((f"learned ({agent}, seed {st['seed']})", st))
         o = data.optimum.get(s)
-        if o and o.get("cycle"):
-            tr = o.get("trace") or {}
-            tag = "optimum" if o.get("proven") else "best known"
-            cyc = o.get("display_cycle") or o["cycle"]
-            panels.append((tag, {"cycle": list(map(str, cyc)), "state": tr.get("state"), "pph": o.get("pph")}))
+        if o is not None and o.schedule_moves:
+            tr = o.trace or {}
+            tag = "optimum" if o.proven else "best known"
+            cyc = o.display_cycle or o.schedule_moves
+            panels.append((tag, {"cycle": list(cyc), "state": tr.get("state"), "pph": o.pph}))
             if tr:
                 attempt(f"gantt-{s}", draw_gantt, tr, figdir / f"gantt-{s}", f"{s}: {tag} cycle")
         if panels:

@@ -318,3 +318,49 @@ def test_train_agent_helper() -> None:
     a = L()
     assert train_agent(a, sc, 5, seed=3) >= 0
     assert a.args == (5, 3) and a.envs[0] is not a.envs[1] and a.envs[0].scenario == sc
+
+
+def test_the_check_reads_the_optimum_as_a_typed_record(monkeypatch: pytest.MonkeyPatch) -> None:
+    """solve_optimum reads what the solver returns through OptimumRecord: a proven value, a best known one
+    with its schedule (a fleet's routes count), and no value where the record has none to compare with."""
+    import mpcbench.baselines.optimum as optimum_pkg
+
+    from mpcbench.check import solve_optimum
+    from mpcbench.records import OptimumRecord, OptimumStatus, RouteSchedule
+
+    rows = {
+        "paper-set-1": OptimumRecord(pph=72.0, proven=True, status=OptimumStatus.OPTIMAL, cycle=("M1.IB",)),
+        "paper-set-2": OptimumRecord(
+            pph=70.0,
+            status=OptimumStatus.FEASIBLE,
+            upper_bound_pph=72.0,
+            routes=RouteSchedule("ready", ("0:M1.IB", "1:sink")),
+        ),
+        "paper-set-3": OptimumRecord(pph=30.0, status=OptimumStatus.FEASIBLE, upper_bound_pph=36.0),  # no schedule
+    }
+
+    class Solved:
+        def __init__(self, rec: OptimumRecord) -> None:
+            self.rec = rec
+
+        def to_dict(self) -> dict:
+            return self.rec.to_dict()
+
+    monkeypatch.setattr(optimum_pkg, "solve", lambda sc: Solved(rows[sc.name]))
+    assert solve_optimum(resolve_scenario("paper-set-1")) == OptimumRef(72.0, True, None)
+    best = solve_optimum(resolve_scenario("paper-set-2"))
+    assert best == OptimumRef(70.0, False, 72.0) and best.label == "best known, bound 72.00"
+    with pytest.raises(RuntimeError, match=r"no certified optimum \(feasible; upper bound 36.00 PPH\)"):
+        solve_optimum(resolve_scenario("paper-set-3"))
+
+
+def test_an_optimum_row_missing_fields_has_no_value_to_compare_with() -> None:
+    """A row that lacks its value reads with the documented defaults (pph 0, not proven, not solved)."""
+    from mpcbench.records import OptimumRecord
+
+    rec = OptimumRecord.from_dict({"scenario": "paper-set-1"})
+    with pytest.raises(RuntimeError, match=r"no certified optimum \(not solved\)"):
+        OptimumRef.from_record(rec)
+    stochastic = json.loads((REPO / "results/records/paper-set-1-breakdowns/optimum/solve.json").read_text())
+    with pytest.raises(RuntimeError, match="stochastic dynamics.*upper bound 67.50 PPH"):
+        OptimumRef.from_record(OptimumRecord.from_dict(stochastic["result"]))

@@ -84,3 +84,132 @@ def test_readme_results_table_is_the_reference_runs_summary():
     assert readme[start : start + len(summary)] == summary
     fresh = report.to_markdown(report.summary_table(report.load_store(root / "results"))).strip().splitlines()
     assert fresh == summary  # and the file is what the report makes of the records
+
+
+def _png_size(path: Path) -> tuple[int, int]:
+    from PIL import Image
+
+    with Image.open(path) as im:
+        return im.size
+
+
+def test_the_report_reads_typed_records(store):
+    from mpcbench.records import OptimumRecord, OptimumStatus, RunRecord
+
+    data = report.load_store(store)
+    opt = data.optimum["hard-cell"]
+    assert isinstance(opt, OptimumRecord) and opt.status is OptimumStatus.FEASIBLE and not opt.proven
+    run = data.runs[("paper-set-3", "fifo")][0]
+    assert isinstance(run.result, RunRecord) and run.result.deadlock and run.seed == 0 and not run.learned
+    assert data.runs[("paper-set-1", "ppo-paper")][0].learned
+
+
+def test_a_record_missing_a_field_is_a_clear_error(store, capsys):
+    from mpcbench.report_data import RecordFormatError
+
+    bad = make_record(
+        "evaluate", RecordKey("paper-set-1", "fifo", 0), "hash-paper-set-1", {"seed": 0}, {}, 0.1, {"pph": 58.1}
+    )
+    path = write_record(store, bad)
+    (store / "manifest.json").unlink()  # every complete record counts
+    with pytest.raises(RecordFormatError, match=r"seed-0\.json: its result is not a RunRecord .*products"):
+        report.load_store(store)
+    assert main(["report", "--out", str(store), "--no-figures"]) == 2
+    err = capsys.readouterr().err
+    assert str(path) in err and "Traceback" not in err
+
+
+def test_within_one_percent_is_the_records_definition(store):
+    from mpcbench.records import within_tolerance
+    from mpcbench.report_data import cell_stats
+
+    data = report.load_store(store)
+    runs = data.runs[("paper-set-1", "ppo-paper")]  # 72.0, 71.5, 37.9 against 72
+    assert cell_stats(runs, 72.0).within_1pct == sum(within_tolerance(r.result.pph, 72.0) for r in runs) == 2
+    assert cell_stats(runs, 72.0 / 0.99).within_1pct == 1  # exactly at the 1% edge counts
+    assert cell_stats(runs, None).within_1pct is None and cell_stats(runs, None).pct is None
+
+
+def test_every_figure_of_the_report_is_at_most_1600_px_wide(store, tmp_path):
+    """Every kind of figure, on screen at 1600 px: the throughput of the fixed store, the strategy and
+    Gantt figures of committed optimum records (a short cell and a long one) and Fig. 5's three panels."""
+    import json
+
+    import pandas as pd
+
+    from mpcbench import figures
+    from mpcbench.records import OptimumRecord
+
+    pngs = [p for p in report.write_report(store) if p.suffix == ".png"]
+    assert pngs == [store / "figures" / "throughput.png"]
+    root = Path(__file__).resolve().parent.parent / "results" / "records"
+    for name in ("paper-set-1", "line-4m-2agv"):
+        rec = json.loads((root / name / "optimum" / "solve.json").read_text())
+        o = OptimumRecord.from_dict(rec["result"])
+        trace = o.trace or {}
+        panel = {"cycle": list(o.display_cycle or o.schedule_moves), "state": trace.get("state"), "pph": o.pph}
+        pngs += figures.draw_strategy(
+            rec["scenario_info"], [("learned", panel), ("optimum", panel)], tmp_path / name, name
+        )
+        if trace:
+            pngs += figures.draw_gantt(trace, tmp_path / f"gantt-{name}", name)
+    curve = pd.DataFrame({"episode": range(50), "env": 0, "reward": range(50)})
+    groups = {n: [[curve.assign(env=e) for e in range(n)]] for n in (2, 4, 6)}
+    pngs += figures.draw_learning_curves(groups, tmp_path / "learning-curves", "Fig. 5")
+    pngs = [p for p in pngs if p.suffix == ".png"]
+    assert len(pngs) == 5  # throughput, two strategy figures, one Gantt chart, Fig. 5
+    for p in pngs:
+        width, height = _png_size(p)
+        assert width <= 1600, (p.name, width, height)
+
+
+def _write_run(out: Path, scenario: str, controller: str, seed: int, pph: float) -> None:
+    from mpcbench.records import RunRecord
+
+    res = RunRecord(pph, round(10 * pph), round(10 * pph), 39600, 100, 0, False, None, False, 0.1).to_dict()
+    info = {"name": scenario, "n_machines": 20, "n_agv": 2, "n_buf": 2, "n_wpc": 40, "n_dl": 3, "products": []}
+    rec = make_record(
+        "evaluate",
+        RecordKey(scenario, controller, seed),
+        f"hash-{scenario}",
+        {"seed": seed},
+        {},
+        0.1,
+        res,
+        scenario_info=info,
+    )
+    write_record(out, rec)
+
+
+def test_throughput_figure_has_a_panel_per_scenario_and_stays_readable(store, monkeypatch):
+    """Many scenarios (scale cells without an optimum among them): one panel each, a few across, so the
+    PNG keeps its width; a scenario without an optimum is drawn in PPH."""
+    import matplotlib.figure
+
+    from mpcbench.figures import draw_throughput
+
+    (store / "manifest.json").unlink()
+    scale = [f"line-20-seed{i}" for i in range(12)]
+    for s in scale:
+        for c in ("fifo", "random"):
+            for seed in range(2):
+                _write_run(store, s, c, seed, 40.0 + seed)
+    titles: list[str] = []
+    labels: list[str] = []
+    save = matplotlib.figure.Figure.savefig
+
+    def spy(fig, fname, *args, **kwargs):
+        if str(fname).endswith(".png"):
+            titles.extend(ax.get_title() for ax in fig.axes if ax.get_title())
+            labels.extend(ax.get_xlabel() for ax in fig.axes if ax.get_title())
+        return save(fig, fname, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", spy)
+    data = report.load_store(store)
+    png = draw_throughput(data, store / "figures" / "throughput")[0]
+    assert sorted(titles) == sorted(data.scenarios) and len(titles) == 15
+    by = dict(zip(titles, labels, strict=True))
+    assert by["line-20-seed0"] == "PPH (no optimum)" and by["paper-set-1"] == "% of optimum (72 PPH)"
+    assert by["hard-cell"] == "% of best known (43.2 PPH)"
+    width, height = _png_size(png)
+    assert width <= 1600 and height > 1000  # five rows of three panels, not one long row

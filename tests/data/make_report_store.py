@@ -2,7 +2,8 @@
 
     python tests/data/make_report_store.py
 
-Writes ``tests/data/report_store/`` (records and a manifest) and the expected tables beside it in
+Writes ``tests/data/report_store/`` (records whose results are :mod:`mpcbench.records`' ``to_dict``, and a
+manifest) and the expected tables beside it in
 ``tests/data/report_expected/``. Check the expected tables by eye before committing them: they are
 the reference the report is tested against.
 """
@@ -12,6 +13,7 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+from mpcbench.records import OptimumRecord, OptimumStatus, RunRecord
 from mpcbench.report import write_tables
 from mpcbench.store import RecordKey, make_record, write_json_atomic, write_record
 
@@ -64,9 +66,11 @@ def main() -> None:
     shutil.rmtree(STORE, ignore_errors=True)
     plan = []
     for name, (inf, opt) in SCENARIOS.items():
+        status = OptimumStatus.OPTIMAL if opt["proven"] else OptimumStatus.FEASIBLE
         cfg = {"kind": "solve", "time_limit": None, "k_max": None}
+        res = OptimumRecord(scenario=name, content_hash=inf["content_hash"], status=status, **opt).to_dict()
         rec = make_record(
-            "solve", RecordKey(name, "optimum", None), inf["content_hash"], cfg, VERSIONS, 1.0, opt, scenario_info=inf
+            "solve", RecordKey(name, "optimum", None), inf["content_hash"], cfg, VERSIONS, 1.0, res, scenario_info=inf
         )
         write_record(STORE, rec)
         plan.append([name, "optimum", None, "solve", rec["scenario_hash"], rec["config_hash"]])
@@ -76,7 +80,18 @@ def main() -> None:
             cfg = {"kind": kind, "controller": ctrl, "seed": seed}
             if kind == "train":
                 cfg.update(agent=ctrl, episodes=1000, envs=4)
-            res = {"pph": pph, "deadlock": dl, "deadlock_time": 500 if dl else None, "stopped_invalid": False}
+            res = RunRecord(
+                pph=pph,
+                products=round(10 * pph),
+                total_products=round(10 * pph) + 50,
+                sim_time=500 if dl else 39600,
+                actions=4000,
+                invalid_actions=0,
+                deadlock=dl,
+                deadlock_time=500 if dl else None,
+                stopped_invalid=False,
+                eval_wall_s=0.1,
+            ).to_dict()
             rec = make_record(
                 kind, RecordKey(name, ctrl, seed), inf["content_hash"], cfg, VERSIONS, 0.1, res, scenario_info=inf
             )

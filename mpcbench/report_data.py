@@ -1,0 +1,267 @@
+"""What a report is made of: the records of one run read from a results store, grouped, and their numbers.
+
+The tables (:mod:`mpcbench.report`) and the figures (:mod:`mpcbench.figures`)
+both draw on this module and on nothing else of each other: data flows store ->
+report data -> tables and figures. Everything here is read from the store alone
+(:mod:`mpcbench.store`): no simulation, no training. When the store has a
+manifest (written by ``mpcbench run``), only the records of that run's plan
+count, with the scenario and config they were planned with; otherwise every
+complete record does.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from .bench import confidence_interval
+from .errors import UserError
+from .records import OptimumRecord, RunRecord, within_tolerance
+from .store import RecordStatus, iter_records
+
+__all__ = [
+    "CellStats",
+    "RecordFormatError",
+    "StoreData",
+    "StoredRun",
+    "cell_stats",
+    "load_store",
+    "optimum_pph",
+    "primary_learned",
+    "read_curves",
+    "reference_pph",
+    "round_or_none",
+]
+
+_CURVE_LABEL = re.compile(r"-envs\d+$")
+
+
+class RecordFormatError(UserError, ValueError):
+    """A record of the store passed its checksum but its result is not one :mod:`mpcbench.records` reads
+    (a field missing or of the wrong kind): names the file and what is wrong."""
+
+
+@dataclass(frozen=True)
+class StoredRun:
+    """One evaluation or training record of the store: its key, its job's config and its typed result."""
+
+    scenario: str
+    controller: str
+    seed: int
+    kind: str  # "evaluate" or "train" (the store's job kinds)
+    config: dict[str, Any]  # the job's config, as hashed into the record's key
+    result: RunRecord
+
+    @property
+    def learned(self) -> bool:
+        """Whether the run is a training job's (the controller learned on the scenario)."""
+        return self.kind == "train"
+
+
+@dataclass
+class StoreData:
+    """The records of one run, grouped: per scenario its info and optimum, per (scenario, controller) its seeds."""
+
+    scenarios: list[str]
+    info: dict[str, dict[str, Any]]
+    optimum: dict[str, OptimumRecord]
+    runs: dict[tuple[str, str], list[StoredRun]]
+    controllers: list[str]
+    manifest: dict[str, Any] | None = None
+    ignored: dict[str, int] = field(default_factory=dict)
+
+    def is_curve_run(self, label: str) -> bool:
+        """A Fig. 5 run with a non-default number of environments (not a column of the table)."""
+        return bool(_CURVE_LABEL.search(label))
+
+    @property
+    def learned(self) -> list[str]:
+        """The controllers that were trained (records of kind ``train``), in column order."""
+        return [c for c in self.controllers if any(r.learned for r in self._runs_of(c))]
+
+    @property
+    def columns(self) -> list[str]:
+        """The controllers of the table's columns: every one but the Fig. 5 runs."""
+        return [c for c in self.controllers if not self.is_curve_run(c)]
+
+    def _runs_of(self, label: str) -> list[StoredRun]:
+        return [r for (s, c), recs in self.runs.items() if c == label for r in recs]
+
+
+def _typed(path: Path, rec: dict[str, Any], kind: type[OptimumRecord] | type[RunRecord]) -> Any:
+    try:
+        return kind.from_dict(rec["result"])
+    except (TypeError, ValueError, KeyError, AttributeError) as e:
+        raise RecordFormatError(
+            f"{path}: its result is not a {kind.__name__} ({e}); delete the record and run `mpcbench run` "
+            "again to remake it"
+        ) from None
+
+
+def load_store(out: str | Path) -> StoreData:
+    """Read every valid record under ``out`` (those of the manifest's plan when there is one).
+
+    Raises :class:`RecordFormatError` for a record whose result cannot be read as an
+    :class:`~mpcbench.records.OptimumRecord` or :class:`~mpcbench.records.RunRecord`.
+    """
+    outp = Path(out)
+    manifest = None
+    mpath = outp / "manifest.json"
+    if mpath.is_file():
+        try:
+            manifest = json.loads(mpath.read_text())
+        except ValueError:
+            manifest = None
+    planned: set[tuple] | None = None
+    if manifest and manifest.get("plan"):
+        planned = {(s, c, seed, sh, ch) for s, c, seed, _, sh, ch in manifest["plan"]}
+    info: dict[str, dict[str, Any]] = {}
+    optimum: dict[str, OptimumRecord] = {}
+    runs: dict[tuple[str, str], list[StoredRun]] = defaultdict(list)
+    ignored: dict[str, int] = defaultdict(int)
+    for path, status, rec in iter_records(outp):
+        if status is not RecordStatus.OK or rec is None:
+            ignored[status.value] += 1
+            continue
+        ident = (rec["scenario"], rec["controller"], rec["seed"], rec["scenario_hash"], rec["config_hash"])
+        if planned is not None and ident not in planned:
+            ignored["not in the plan"] += 1
+            continue
+        info.setdefault(rec["scenario"], rec.get("scenario_info") or {"name": rec["scenario"]})
+        if rec["kind"] == "solve":
+            optimum[rec["scenario"]] = _typed(path, rec, OptimumRecord)
+        else:
+            run = StoredRun(
+                rec["scenario"],
+                rec["controller"],
+                rec["seed"],
+                rec["kind"],
+                rec["config"],
+                _typed(path, rec, RunRecord),
+            )
+            runs[(run.scenario, run.controller)].append(run)
+    for recs in runs.values():
+        recs.sort(key=lambda r: r.seed)
+    names = sorted(info)
+    if manifest and manifest.get("plan"):
+        order = list(dict.fromkeys(p[0] for p in manifest["plan"]))
+        names = [n for n in order if n in info] + [n for n in names if n not in order]
+    labels = list(dict.fromkeys(c for (_, c) in runs))
+    if manifest and manifest.get("controllers"):
+        pref = [c for c in manifest["controllers"] if c in labels]
+        labels = pref + [c for c in labels if c not in pref]
+    else:
+        labels.sort(key=_default_rank)
+    return StoreData(names, info, optimum, dict(runs), labels, manifest, dict(ignored))
+
+
+def _default_rank(label: str) -> tuple[int, str]:
+    from .controllers import CLASSICAL, LEARNED
+
+    if label in CLASSICAL:
+        return (0, f"{CLASSICAL.index(label):02d}")
+    if label in LEARNED:
+        return (1, label)
+    return (2, label)
+
+
+def primary_learned(data: StoreData) -> str | None:
+    """The agent of the "learned PPH" column: the paper's PPO when it ran, else the first learned agent."""
+    learned = [c for c in data.learned if not data.is_curve_run(c)]
+    if "ppo-paper" in learned:
+        return "ppo-paper"
+    return learned[0] if learned else None
+
+
+def read_curves(out: Path, run: StoredRun) -> list[pd.DataFrame]:
+    """The learning-curve CSVs of a training run (paths relative to the store), one frame each."""
+    frames = []
+    for i, rel in enumerate(run.result.curves):
+        p = Path(rel) if Path(rel).is_absolute() else out / rel
+        try:
+            df = pd.read_csv(p)
+        except (OSError, ValueError):
+            continue
+        if "env" not in df.columns:
+            m = re.search(r"env(\d+)", Path(rel).name)
+            df["env"] = int(m.group(1)) if m else i
+        frames.append(df)
+    return frames
+
+
+# ----------------------------------------------------------------------------------
+# Numbers
+# ----------------------------------------------------------------------------------
+
+
+def round_or_none(x: float | None, nd: int = 4) -> float | None:
+    """``x`` rounded to ``nd`` decimals; None for None and NaN (an empty cell of a table)."""
+    return None if x is None or (isinstance(x, float) and math.isnan(x)) else round(float(x), nd)
+
+
+@dataclass(frozen=True)
+class CellStats:
+    """The numbers of one (scenario, controller) cell over its seeds; the ``pct*`` and ``within_1pct``
+    fields are None when there is no reference to compare with. Field order is the column order of
+    ``results.csv``."""
+
+    seeds: int
+    pph: float | None
+    ci_lo: float | None
+    ci_hi: float | None
+    pct: float | None
+    pct_lo: float | None
+    pct_hi: float | None
+    within_1pct: int | None
+    deadlocks: int
+    stopped_invalid: int
+    per_seed: str
+
+
+def cell_stats(runs: list[StoredRun], optimum: float | None) -> CellStats:
+    """Mean PPH over seeds, its 95% interval, % of ``optimum`` (the reference), seeds within 1% of it
+    (:func:`mpcbench.records.within_tolerance`), deadlocks; no % without a reference."""
+    vals = [float(r.result.pph) for r in runs]
+    mean = sum(vals) / len(vals)
+    lo, hi = confidence_interval(vals)
+    pct = pct_lo = pct_hi = None
+    within = None
+    if optimum:
+        pct, pct_lo, pct_hi = (
+            round_or_none(100 * mean / optimum, 2),
+            round_or_none(100 * lo / optimum, 2),
+            round_or_none(100 * hi / optimum, 2),
+        )
+        within = sum(within_tolerance(v, optimum) for v in vals)
+    return CellStats(
+        seeds=len(vals),
+        pph=round_or_none(mean),
+        ci_lo=round_or_none(lo),
+        ci_hi=round_or_none(hi),
+        pct=pct,
+        pct_lo=pct_lo,
+        pct_hi=pct_hi,
+        within_1pct=within,
+        deadlocks=sum(bool(r.result.deadlock) for r in runs),
+        stopped_invalid=sum(bool(r.result.stopped_invalid) for r in runs),
+        per_seed=" ".join(f"{v:g}" for v in vals),
+    )
+
+
+def optimum_pph(o: OptimumRecord | None) -> float | None:
+    """The optimal (or best known) PPH; None when there is no row or the solver certified no value (pph 0)."""
+    return float(o.pph) if o is not None and o.pph else None
+
+
+def reference_pph(o: OptimumRecord | None) -> float | None:
+    """What a controller's PPH is a percentage of (:attr:`OptimumRecord.reference`): the availability
+    bound of a stochastic scenario, else the optimum (or best known value); None when there is neither."""
+    ref = None if o is None else o.reference
+    return None if ref is None else ref.pph
