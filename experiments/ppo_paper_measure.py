@@ -14,7 +14,7 @@ Written to ``--out``: ``runs.csv`` (one row per run; runs already there are skip
 ``summary.md``.
 
     python experiments/ppo_paper_measure.py --seeds 0-4 --jobs 2 \\
-        --out experiments/results/ppo_paper_measure
+        --out experiments/results/paper-sets-ppo-paper-training-throughput
 """
 
 from __future__ import annotations
@@ -87,7 +87,7 @@ def main() -> None:
     ap.add_argument("--scenarios", default=",".join(PAPER))
     ap.add_argument("--seeds", default="0-4", help="a range A-B or a comma list")
     ap.add_argument("--jobs", type=int, default=1)
-    ap.add_argument("--out", default="experiments/results/ppo_paper_measure")
+    ap.add_argument("--out", required=True, help="result folder, named by the question it answers")
     args = ap.parse_args()
     a, _, b = args.seeds.partition("-")
     seeds = list(range(int(a), int(b) + 1)) if b else [int(x) for x in args.seeds.split(",")]

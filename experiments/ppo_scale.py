@@ -3,7 +3,7 @@ the optimum where it is cached, and the classical rules.
 
     python experiments/ppo_scale.py --agents "ppo,ppo[extra_features=true;r_bonus=100]" \\
         --scenarios scenarios/families/line-6-seed0.toml,scenarios/families/jobshop-6-seed0.toml \\
-        --seeds 0-2 --out experiments/results/ppo_scale
+        --seeds 0-2 --out experiments/results/generated-cells-400k-actions
 
 Agents as in ``experiments/ppo_targets.py`` (``ppo`` or ``ppo[key=value;...]``, ``Config`` fields; the number of
 updates follows ``n_envs`` x ``rollout``). Every run evaluates the greedy policy from the empty cell (docs/spec.md section
@@ -133,7 +133,7 @@ def main() -> None:
     ap.add_argument("--seeds", nargs="+", action=ListOption, default=["0-2"])
     ap.add_argument("--actions", type=int, default=400_000)
     ap.add_argument("--eval-every", type=int, default=40_000)
-    ap.add_argument("--out", default="experiments/results/ppo_scale")
+    ap.add_argument("--out", required=True, help="result folder, named by the question it answers")
     ap.add_argument("--summary-only", action="store_true")
     args = ap.parse_args()
     out = Path(args.out)

@@ -8,7 +8,7 @@ Agents (``--agents``, comma-separated):
   stops, its later evaluations repeat the last one: the policy no longer changes);
 * ``ppo-paper-reset``: the paper's agent with resets to the empty cell every 500 steps;
 * ``AGENT[key=value;key=value]``: any of the above with ``Config`` fields changed (``ppo[gamma=0.999]``,
-  ``ppo[extra_features=true;hidden=128x128]``; the number of updates follows ``n_envs`` x ``rollout``);
+  ``ppo[extra_features=true;hidden=128,128]``; the number of updates follows ``n_envs`` x ``rollout``);
 * ``maskable``: sb3-contrib's MaskablePPO with default settings on the same environment.
 
 Every run evaluates the greedy policy from the empty cell (docs/spec.md section 4, ``mpcbench.bench.evaluate``) every
@@ -17,8 +17,8 @@ Every run evaluates the greedy policy from the empty cell (docs/spec.md section 
 train_cpu_s), ``runs.csv`` (one row per run) and ``summary.md``. Runs already in ``evals.csv`` are skipped,
 so an interrupted experiment resumes.
 
-    python experiments/ppo_targets.py --agents ppo,ppo-paper,maskable --seeds 0-9 --jobs 2
-    python experiments/ppo_targets.py --summary-only --out experiments/results/ppo_targets
+    python experiments/ppo_targets.py --agents ppo,ppo-paper,maskable --seeds 0-9 --jobs 2 --out experiments/results/QUESTION
+    python experiments/ppo_targets.py --summary-only --out experiments/results/paper-sets-maskable-ppo-shared-machine
 
 Target: 99% of the optimum on the paper sets, 97% on the harder cells (``HARD``). ``ppo`` >= 99% of the optimum on all five paper sets in >= 9 of 10 seeds within 400,000 actions and
 every evaluation from 200,000 to 400,000 actions >= 99%; <= 30 s per 400,000-action run on one core.
@@ -249,7 +249,7 @@ def main() -> None:
     ap.add_argument("--actions", type=int, default=400_000)
     ap.add_argument("--eval-every", type=int, default=20_000)
     ap.add_argument("--jobs", type=int, default=max(1, (os.cpu_count() or 2) - 0))
-    ap.add_argument("--out", default="experiments/results/ppo_targets")
+    ap.add_argument("--out", required=True, help="result folder, named by the question it answers")
     ap.add_argument("--summary-only", action="store_true")
     args = ap.parse_args()
     out = Path(args.out)

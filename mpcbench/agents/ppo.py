@@ -10,7 +10,7 @@ Every detail is here, top to bottom:
   actions get a logit of -1e9, so they are never sampled (masked logits, the mask is stored with the step).
 * Ramp-up: by default every environment restarts from the empty cell every ``reset_every = 500`` of its
   steps (staggered), so the policy keeps seeing the ramp-up; without it, long training forgets how to fill
-  the empty cell (the paper's observation; measured in docs/agents-ppo.md).
+  the empty cell (the paper's observation; measured in experiments/README.md).
 * Bootstrapping in a continuing task: the end of a rollout is not an end (GAE bootstraps from V(next obs));
   a periodic reset to the empty cell (``reset_every``) is a *truncation*: the step's reward gets
   ``gamma * V(final obs)`` and GAE stops there; a deadlocked cell is a *termination* whose value is
