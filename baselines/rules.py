@@ -95,14 +95,6 @@ __all__ = [
 ]
 
 
-def _ib(k: int) -> int:
-    return 1 + 2 * k
-
-
-def _ob(k: int) -> int:
-    return 2 + 2 * k
-
-
 def _valid(mask: Sequence[int]) -> list[int]:
     return [i for i, v in enumerate(mask) if v]
 
@@ -124,18 +116,19 @@ def pickups(view: CellView, mask: Sequence[int], machines: tuple[MachineView, ..
     out: list[Pickup] = []
     if machines is None:
         machines = view.machines
-    if mask[0]:
+    if mask[sc.source]:
         src = view.source
         claims = view.source_claims
         wpc = src[min(claims, len(src) - 1)]  # the first unclaimed WPC (claims take the oldest)
-        ptype = sc.products[next_release(view, machines)]
-        out.append(Pickup(0, True, float(wpc.returned), len(src) - claims, ptype.ops[0].machines))
+        ptype = sc.products[view.next_release()]
+        out.append(Pickup(sc.source, True, float(wpc.returned), len(src) - claims, ptype.ops[0].machines))
     for k, m in enumerate(machines):
-        if not mask[_ob(k)]:
+        ob = sc.ob(k)
+        if not mask[ob]:
             continue
-        if m.ob_claims < len(m.ob):
-            p = m.ob[m.ob_claims]
-            out.append(Pickup(_ob(k), True, float(p.ready), len(m.ob) - m.ob_claims, p.next_machines))
+        if view.ready(k):
+            p = m.ob[m.ob_claims]  # the first unclaimed product (claims take the OB in order)
+            out.append(Pickup(ob, True, float(p.ready), len(m.ob) - m.ob_claims, p.next_machines))
         elif m.slot is not None:
             if m.blocked:
                 t = float(view.time)
@@ -143,22 +136,14 @@ def pickups(view: CellView, mask: Sequence[int], machines: tuple[MachineView, ..
                 t = float(m.finish)
             else:
                 t = math.inf  # down: the operation is suspended until the repair
-            out.append(Pickup(_ob(k), False, t, 0, m.slot.next_machines))
+            out.append(Pickup(ob, False, t, 0, m.slot.next_machines))
     return out
 
 
-def next_release(view: CellView, machines: tuple[MachineView, ...] | None = None) -> int:
-    """Index of the product type that the next pickup at the source gets (docs/spec.md: no skipping).
-
-    Releases so far = products created (finished + in the cell) + source claims not yet
-    picked up; the next one is that entry of the release sequence.
-    """
-    if machines is None:
-        machines = view.machines
-    wip = sum(len(m.ib) + (m.slot is not None) + len(m.ob) for m in machines)
-    wip += sum(a.load is not None for a in view.agvs)
-    seq = view.scenario.release_sequence
-    return seq[(view.finished + wip + view.source_claims) % len(seq)]
+def next_release(view: CellView) -> int:
+    """Index of the product type that the next pickup at the source gets (the cell's answer,
+    :meth:`~mpcbench.sim.Cell.next_release`; docs/spec.md section 2: no skipping)."""
+    return view.next_release()
 
 
 def _wait_or_first(cands: list[Pickup], mask: Sequence[int]) -> int:
@@ -169,19 +154,19 @@ def _wait_or_first(cands: list[Pickup], mask: Sequence[int]) -> int:
     return _valid(mask)[0]
 
 
-def choose_drop(view: CellView, mask: Sequence[int], machines: tuple[MachineView, ...] | None = None) -> int:
-    """The loaded AGV's drop: ``sink`` if valid, else the valid IB of the machine with the fewest products."""
-    sink = len(mask) - 1
-    if mask[sink]:
-        return sink
-    if machines is None:
-        machines = view.machines
+def choose_drop(view: CellView, mask: Sequence[int]) -> int:
+    """The loaded AGV's drop: ``sink`` if valid, else the valid IB of the least loaded machine
+    (:meth:`~mpcbench.sim.Cell.load`: products there plus IB places promised), ties in scenario order."""
+    sc = view.scenario
+    if mask[sc.sink]:
+        return sc.sink
     best: tuple[int, int] | None = None
-    for k, m in enumerate(machines):
-        if mask[_ib(k)]:
-            n = len(m.ib) + (m.slot is not None) + len(m.ob) + m.ib_claims
+    for k in range(sc.n_machines):
+        ib = sc.ib(k)
+        if mask[ib]:
+            n = view.load(k)
             if best is None or n < best[0]:
-                best = (n, _ib(k))
+                best = (n, ib)
     return best[1] if best is not None else _valid(mask)[0]
 
 
@@ -192,10 +177,9 @@ def _is_loaded(view: CellView) -> bool:
 
 def _by_key(view: CellView, mask: Sequence[int], key: Callable[[Pickup], tuple]) -> int:
     """The common frame: loaded -> drop; ready pickups -> min by ``key``; else wait, else first valid."""
-    machines = view.machines
     if _is_loaded(view):
-        return choose_drop(view, mask, machines)
-    cands = pickups(view, mask, machines)
+        return choose_drop(view, mask)
+    cands = pickups(view, mask)
     ready = [c for c in cands if c.ready]
     if ready:
         return min(ready, key=key).action
@@ -233,17 +217,18 @@ def choose_bottleneck_first(view: CellView, mask: Sequence[int], b: int | None =
     """``bottleneck-first`` (module docstring): feed the dry bottleneck, unblock it, else ``fifo``."""
     if b is None:
         b = bottleneck(view.scenario)
-    machines = view.machines
     if _is_loaded(view):
-        return choose_drop(view, mask, machines)
+        return choose_drop(view, mask)
+    machines = view.machines
     cands = pickups(view, mask, machines)
     mb = machines[b]
     if len(mb.ib) + mb.ib_claims == 0:
         feeders = [c for c in cands if c.ready and b in c.next_machines]
         if feeders:
             return min(feeders, key=_fifo_key).action
-    if (mb.blocked or len(mb.ob) >= mb.n_buf) and mask[_ob(b)]:
-        return _ob(b)
+    ob = view.scenario.ob(b)
+    if (mb.blocked or len(mb.ob) >= mb.n_buf) and mask[ob]:
+        return ob
     ready = [c for c in cands if c.ready]
     if ready:
         return min(ready, key=_fifo_key).action

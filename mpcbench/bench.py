@@ -24,6 +24,7 @@ from scipy import stats
 
 from .env import ModularProductionEnv
 from .scenario import Scenario, resolve_scenario
+from .sim import DropTimes
 
 __all__ = [
     "Controller",
@@ -146,7 +147,8 @@ def run_once(
     controller.reset(seed)
     obs, info = env.reset(seed=seed)
     cell = env.cell
-    cell.record_drops = True
+    drops = DropTimes()
+    cell.add_observer(drops)
     actions = invalid = in_a_row = 0
     stopped = False
     steps: list[tuple[int, int, int]] = []
@@ -166,9 +168,8 @@ def run_once(
                 break
         if terminated:
             break
-    drops = cell.drop_times
-    in_window = sum(1 for t in drops if warmup_s <= t < horizon_s)
-    cell.record_drops = False
+    cell.remove_observer(drops)
+    in_window = sum(1 for t in drops.times if warmup_s <= t < horizon_s)
     return RunResult(
         seed=seed,
         pph=round(in_window / ((horizon_s - warmup_s) / 3600), 6),

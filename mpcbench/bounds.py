@@ -86,14 +86,6 @@ class Bounds:
         return d
 
 
-def _ib(k: int) -> int:
-    return 1 + 2 * k
-
-
-def _ob(k: int) -> int:
-    return 2 + 2 * k
-
-
 def _has_alternatives(sc: Scenario) -> bool:
     return any(len(op.machines) > 1 for pidx in sc.release_sequence for op in sc.products[pidx].ops)
 
@@ -142,10 +134,10 @@ def machine_cycle_load(sc: Scenario, times: OpTimes | None = None, capacity: Seq
 # -- AGV workload ------------------------------------------------------------------
 def _moves(sc: Scenario, pidx: int) -> list[tuple[int, int]]:
     """Loaded moves (pickup, drop) of one product type, without alternatives."""
-    locs = [0]
+    locs = [sc.source]
     for op in sc.products[pidx].ops:
         k = op.machines[0]
-        locs += [_ib(k), _ob(k)]
+        locs += [sc.ib(k), sc.ob(k)]
     locs.append(sc.sink)
     return [(locs[i], locs[i + 1]) for i in range(0, len(locs), 2)]
 
@@ -184,10 +176,10 @@ def _agv_lp(sc: Scenario) -> float:
         layers: list[tuple[int, ...]] = [(-1,)] + [op.machines for op in sc.products[pidx].ops] + [(-2,)]
 
         def pick(k: int) -> int:
-            return 0 if k == -1 else _ob(k)
+            return sc.source if k == -1 else sc.ob(k)
 
         def drop(k: int) -> int:
-            return sc.sink if k == -2 else _ib(k)
+            return sc.sink if k == -2 else sc.ib(k)
 
         zs: list[dict[tuple[int, int], int]] = []
         for i in range(len(layers) - 1):
@@ -244,13 +236,13 @@ def min_sojourn(sc: Scenario, pidx: int, times: OpTimes | None = None) -> float:
     """Least seconds from a product's pickup at the source to its drop at the sink (no waiting);
     ``times`` as in :func:`machine_cycle_load`."""
     hand = sc.load_time + sc.unload_time
-    best: dict[int, float] = {0: 0}  # pickup location -> least time to be there, loaded
+    best: dict[int, float] = {sc.source: 0}  # pickup location -> least time to be there, loaded
     for i, op in enumerate(sc.products[pidx].ops):
         t_op = op.time if times is None else times(pidx, i)
         nxt: dict[int, float] = {}
         for k in op.machines:
-            t = min(v + hand + sc.travel[loc][_ib(k)] for loc, v in best.items()) + t_op
-            nxt[_ob(k)] = min(nxt.get(_ob(k), t), t)
+            t = min(v + hand + sc.travel[loc][sc.ib(k)] for loc, v in best.items()) + t_op
+            nxt[sc.ob(k)] = min(nxt.get(sc.ob(k), t), t)
         best = nxt
     return min(v + hand + sc.travel[loc][sc.sink] for loc, v in best.items())
 

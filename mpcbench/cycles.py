@@ -17,7 +17,7 @@ from __future__ import annotations
 from typing import Any
 
 from .scenario import Scenario
-from .sim import _ARRIVE, PARKED, Cell
+from .sim import Cell, CellObserver
 
 __all__ = ["cell_state", "policy_cycle", "rotate_to_sink", "trace_cycle"]
 
@@ -104,54 +104,39 @@ def policy_cycle(controller: Any, scenario: Scenario, seed: int | None = 0, max_
     return {"found": False, "deadlock": bool(cell.deadlock), "ramp_up": [], "steps": len(actions)}
 
 
-class _TracingCell(Cell):
-    """A :class:`Cell` that logs what happens between two requests (for the Gantt chart only)."""
+class _Tracer(CellObserver):
+    """Logs what happens in a cell between requests, in the order it happens (for the Gantt chart only)."""
 
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(self, cell: Cell) -> None:
+        self.cell = cell
         self.log: list[tuple] = []
-        super().__init__(scenario)
 
-    def _levels(self) -> None:
-        lv = (self.time, self.source_free, tuple((len(m.ib), len(m.ob)) for m in self.machines))
-        if not self.log or self.log[-1] != ("levels", *lv):
-            self.log.append(("levels", *lv))
+    def departed(self, time: int, agv: int, origin: int, destination: int, loaded: bool) -> None:
+        self.log.append(("depart", time, agv, origin, destination, loaded))
 
-    def _depart(self, a: int, dest: int) -> None:
-        agv = self.agvs[a]
-        start, loaded = agv.loc, agv.load is not None
-        super()._depart(a, dest)
-        self.log.append(("depart", self.time, a, start, dest, loaded))
+    def arrived(self, time: int, agv: int) -> None:
+        self.log.append(("arrive", time, agv))
 
-    def _agv_event(self, a: int, kind: int) -> None:
-        if kind == _ARRIVE:
-            self.log.append(("arrive", self.time, a))
-        super()._agv_event(a, kind)
-        if kind == _ARRIVE and self.agvs[a].state == PARKED:
-            self.log.append(("parked", self.time, a))
-        self._levels()
+    def parked(self, time: int, agv: int) -> None:
+        self.log.append(("parked", time, agv))
 
-    def _picked(self, a: int, agv: Any) -> None:
-        super()._picked(a, agv)
-        self.log.append(("picked", self.time, a))
+    def picked(self, time: int, agv: int) -> None:
+        self.log.append(("picked", time, agv))
 
-    def _start(self, k: int, m: Any) -> None:
-        busy = m.slot is not None
-        super()._start(k, m)
-        if not busy and m.slot is not None:
-            self.log.append(("op", self.time, k, m.finish))
+    def op_started(self, time: int, machine: int, finish: int) -> None:
+        self.log.append(("op", time, machine, finish))
 
-    def _finish(self, k: int) -> None:
-        super()._finish(k)
-        if self.machines[k].blocked:
-            self.log.append(("blocked", self.time, k))
-        self._levels()
+    def blocked(self, time: int, machine: int) -> None:
+        self.log.append(("blocked", time, machine))
 
-    def _serve(self, k: int, m: Any) -> None:
-        was = m.blocked
-        super()._serve(k, m)
-        if was and not m.blocked:
-            self.log.append(("unblocked", self.time, k))
-        self._levels()
+    def unblocked(self, time: int, machine: int) -> None:
+        self.log.append(("unblocked", time, machine))
+
+    def handled(self, time: int) -> None:
+        cell = self.cell
+        lv = ("levels", time, cell.source_free, tuple((len(m.ib), len(m.ob)) for m in cell.machines))
+        if not self.log or self.log[-1] != lv:
+            self.log.append(lv)
 
 
 def trace_cycle(
@@ -164,7 +149,10 @@ def trace_cycle(
     levels (step functions), all as plain lists.
     """
     idx = [scenario.location_index(n) for n in ramp_up], [scenario.location_index(n) for n in cycle]
-    cell = _TracingCell(scenario)
+    cell = Cell(scenario)
+    tracer = _Tracer(cell)
+    cell.add_observer(tracer)
+    cell.reset()  # watched from the empty cell on
     for a in idx[0]:
         cell.step(a)
     seen: dict[Any, tuple[int, int, int, dict[str, Any]]] = {}
@@ -187,7 +175,7 @@ def trace_cycle(
     open_move: dict[int, list[Any]] = {}
     parked: dict[int, int] = {}
     block_start: dict[int, int] = {}
-    for ev in cell.log:
+    for ev in tracer.log:
         kind, t = ev[0], ev[1]
         if kind == "depart":
             _, _, a, src, dst, loaded = ev

@@ -190,11 +190,10 @@ class ModularProductionEnv(gym.Env):
 
     def _option_values(self) -> list:
         cell = self.cell
+        n_machines = self.scenario.n_machines
         vals = []
-        if self.extra_features:
-            t = cell.time
-            left = cell._remaining  # operations suspended by a breakdown: the work they have left
-            vals += [m.finish - t if m.finish >= 0 else left.get(k, 0) for k, m in enumerate(cell.machines)]
+        if self.extra_features:  # running or suspended by a breakdown: the work left; 0 when none
+            vals += [cell.remaining(k) or 0 for k in range(n_machines)]
             vals += [0 if a.load is None else a.load.done + 1 for a in cell.agvs]
         if self.route_features:  # Product.done is the next operation's index outside an IB
             for m in cell.machines:
@@ -250,13 +249,14 @@ class ModularProductionEnv(gym.Env):
         if g is None:
             return obs
         mask = self._mask_arr
+        sc = self.scenario
         keep: list[int] = []
         if cell.agvs[g].load is None:
             if self.ready_first:
-                keep = [0] if mask[0] else []
-                keep += [2 + 2 * k for k, m in enumerate(cell.machines) if mask[2 + 2 * k] and m.ready]
+                keep = [sc.source] if mask[sc.source] else []
+                keep += [sc.ob(k) for k in range(sc.n_machines) if mask[sc.ob(k)] and cell.ready(k)]
         elif self.least_loaded_drops:  # products at the machine plus the IB places promised to other AGVs
-            drops = [(m.count + m.ib_claims, 1 + 2 * k) for k, m in enumerate(cell.machines) if mask[1 + 2 * k]]
+            drops = [(cell.load(k), sc.ib(k)) for k in range(sc.n_machines) if mask[sc.ib(k)]]
             if len(drops) > 1:
                 fewest = min(n for n, _ in drops)
                 keep = [a for n, a in drops if n == fewest]

@@ -22,9 +22,9 @@ class EventQueue:
 
     __slots__ = ("heap", "_seq")
 
-    def __init__(self) -> None:
-        self.heap: list[tuple[int, int, int, int, Any]] = []
-        self._seq = 0
+    def __init__(self, heap: list[tuple[int, int, int, int, Any]] | None = None, seq: int = 0) -> None:
+        self.heap: list[tuple[int, int, int, int, Any]] = [] if heap is None else heap
+        self._seq = seq
 
     def push(self, time: int, priority: int, key: int, payload: Any) -> None:
         self._seq += 1
@@ -48,7 +48,4 @@ class EventQueue:
         return [(t, p, k, x) for t, p, k, _, x in sorted(self.heap)]
 
     def copy(self) -> EventQueue:
-        q = EventQueue.__new__(EventQueue)
-        q.heap = list(self.heap)
-        q._seq = self._seq
-        return q
+        return EventQueue(list(self.heap), self._seq)

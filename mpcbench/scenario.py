@@ -119,7 +119,7 @@ class Scenario:
     path: str | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
-        n_loc = 2 * len(self.machines) + 2
+        n_loc = self.n_locations
         if len(self.travel) != n_loc or any(len(r) != n_loc for r in self.travel):
             raise ValueError("travel matrix must be square over the locations")
         if self.n_wpc < 1 or self.n_agv < 1:
@@ -146,8 +146,43 @@ class Scenario:
         return (*names, "sink")
 
     @property
+    def source(self) -> int:
+        """Location index of the source (always 0)."""
+        return 0
+
+    @property
     def sink(self) -> int:
-        return self.n_locations - 1
+        """Location index of the sink (the last location)."""
+        return 2 * len(self.machines) + 1
+
+    # The location encoding lives here and nowhere else: source, then M1.IB, M1.OB, M2.IB, ..., then sink.
+    def ib(self, k: int) -> int:
+        """Location index of machine ``k``'s inbound buffer (``Mk.IB``)."""
+        return 1 + 2 * k
+
+    def ob(self, k: int) -> int:
+        """Location index of machine ``k``'s outbound buffer (``Mk.OB``)."""
+        return 2 + 2 * k
+
+    def machine_of(self, a: int) -> int | None:
+        """The machine whose IB or OB location ``a`` is; None for the source and the sink.
+
+        Raises :class:`IndexError` for an index that is not a location.
+        """
+        sink = 2 * len(self.machines) + 1
+        if 0 < a < sink:
+            return (a - 1) >> 1
+        if a == 0 or a == sink:
+            return None
+        raise IndexError(f"location index {a} out of range 0..{sink}")
+
+    def is_ib(self, a: int) -> bool:
+        """Is location ``a`` an inbound buffer (a drop of a product that has operations left)?"""
+        return 0 < a < 2 * len(self.machines) + 1 and a % 2 == 1
+
+    def is_ob(self, a: int) -> bool:
+        """Is location ``a`` an outbound buffer (a pickup of a processed product)?"""
+        return 0 < a < 2 * len(self.machines) + 1 and a % 2 == 0
 
     def location_index(self, name: str) -> int:
         """Index of a location name (``source``, ``M1.IB``, ``M1.OB``, ``sink``)."""

@@ -26,6 +26,12 @@ Semantics, in brief (docs/spec.md is binding; this is the reading the code follo
   product at once and the AGV asks ``load_time`` later.
 * When no AGV can be asked and no event is pending, the cell is deadlocked.
 
+Questions about the cell's state that controllers and the environment ask
+(:meth:`Cell.ready`, :meth:`Cell.load`, :meth:`Cell.remaining`,
+:meth:`Cell.next_release`, the same on :class:`CellView`) are answered here and
+only here; what happens between requests can be followed with an observer
+(:class:`CellObserver`, :meth:`Cell.add_observer`).
+
 Every time is a whole second. The simulator imports neither gymnasium nor torch;
 all randomness (stochastic dynamics only) comes from the generator it is given.
 """
@@ -35,14 +41,24 @@ from __future__ import annotations
 import copy
 from collections import deque
 from heapq import heappop
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
 from .events import EventQueue
 from .scenario import Scenario
 
-__all__ = ["AgvView", "Cell", "CellView", "InvalidActionError", "MachineView", "ProductView", "WpcView"]
+__all__ = [
+    "AgvView",
+    "Cell",
+    "CellObserver",
+    "CellView",
+    "DropTimes",
+    "InvalidActionError",
+    "MachineView",
+    "ProductView",
+    "WpcView",
+]
 
 # AGV states
 IDLE, MOVING, PARKED, HANDLING, DOWN = 0, 1, 2, 3, 4
@@ -75,7 +91,20 @@ class Product:
 
 
 class _Machine:
-    __slots__ = ("ib", "slot", "finish", "blocked", "ob", "ib_claims", "ob_claimants", "count", "n_buf", "n_dl", "up")
+    __slots__ = (
+        "ib",
+        "slot",
+        "finish",
+        "blocked",
+        "ob",
+        "ib_claims",
+        "ob_claimants",
+        "count",
+        "n_buf",
+        "n_dl",
+        "up",
+        "suspended",
+    )
 
     def __init__(self, n_buf: int, n_dl: int) -> None:
         self.ib: deque[Product] = deque()
@@ -89,11 +118,7 @@ class _Machine:
         self.n_buf = n_buf
         self.n_dl = n_dl
         self.up = True
-
-    @property
-    def ready(self) -> bool:
-        """An OB product no AGV has claimed yet waits for pickup (claims beyond the OB are on the slot)."""
-        return len(self.ob) > len(self.ob_claimants)
+        self.suspended = -1  # work left on the slot's operation while a breakdown suspends it; -1 when none
 
 
 class _Agv:
@@ -106,6 +131,60 @@ class _Agv:
         self.state = IDLE
         self.claim_type = -1  # product type claimed at the source
         self.since = 0  # time of the last departure or arrival
+
+
+# ----------------------------------------------------------------------------------
+# Observers: what happens between two requests
+# ----------------------------------------------------------------------------------
+
+
+class CellObserver(Protocol):
+    """Callbacks from a :class:`Cell` about what happens between requests (attach with :meth:`Cell.add_observer`).
+
+    Every callback is a no-op here; an observer subclasses this class and overrides the ones it needs,
+    and the cell calls only those (so a recorder of sink drops adds no call to the other happenings).
+    ``time`` is the cell's present time; AGVs and machines are indices, locations location indices.
+    Observers only watch: changing the cell from a callback is not supported.
+    """
+
+    def departed(self, time: int, agv: int, origin: int, destination: int, loaded: bool) -> None:
+        """An AGV has been sent from ``origin`` to ``destination`` (its claims are made)."""
+
+    def arrived(self, time: int, agv: int) -> None:
+        """An AGV's arrival event (for a drop, ``unload_time`` after it reached the place), before the drop
+        or the pickup happens."""
+
+    def parked(self, time: int, agv: int) -> None:
+        """An AGV that arrived at an OB waits at its parking for its product."""
+
+    def picked(self, time: int, agv: int) -> None:
+        """An AGV has taken its product (at the source or an OB)."""
+
+    def reached_sink(self, time: int, agv: int) -> None:
+        """An AGV has dropped a finished product at the sink."""
+
+    def op_started(self, time: int, machine: int, finish: int) -> None:
+        """A machine has started an operation that ends at ``finish`` (unless a breakdown suspends it)."""
+
+    def blocked(self, time: int, machine: int) -> None:
+        """A machine's finished product stays in its slot: the OB is full."""
+
+    def unblocked(self, time: int, machine: int) -> None:
+        """A machine's blocked product has moved on to the OB (told after the OB's hand-over that freed it)."""
+
+    def handled(self, time: int) -> None:
+        """The cell has handled an AGV event, an end of operation or an OB's hand-over: buffer levels may
+        have changed."""
+
+
+class DropTimes(CellObserver):
+    """Records when products reach the sink (the evaluation counts the drops within its window)."""
+
+    def __init__(self) -> None:
+        self.times: list[int] = []
+
+    def reached_sink(self, time: int, agv: int) -> None:
+        self.times.append(time)
 
 
 # ----------------------------------------------------------------------------------
@@ -195,7 +274,7 @@ class CellView:
     def machines(self) -> tuple[MachineView, ...]:
         c = self._c
         out = []
-        for k, (spec, m) in enumerate(zip(c.scenario.machines, c.machines, strict=True)):
+        for spec, m in zip(c.scenario.machines, c.machines, strict=True):
             out.append(
                 MachineView(
                     spec.name,
@@ -209,7 +288,7 @@ class CellView:
                     m.n_buf,
                     m.n_dl,
                     m.up,
-                    c._remaining.get(k),
+                    m.suspended if m.suspended >= 0 else None,
                 )
             )
         return tuple(out)
@@ -239,7 +318,7 @@ class CellView:
         c = self._c
         sc = c.scenario
         seq = sc.release_sequence
-        first = c.release_idx - c.source_claims  # the claimed WPCs are the first ones
+        first = c.release_idx - c.source_claims  # releases so far, less those claimed (the first WPCs)
         return tuple(WpcView(t, sc.products[seq[(first + i) % len(seq)]].name) for i, t in enumerate(c.source_times))
 
     @property
@@ -249,6 +328,22 @@ class CellView:
     @property
     def finished(self) -> int:
         return self._c.finished
+
+    def ready(self, k: int) -> bool:
+        """:meth:`Cell.ready`."""
+        return self._c.ready(k)
+
+    def load(self, k: int) -> int:
+        """:meth:`Cell.load`."""
+        return self._c.load(k)
+
+    def remaining(self, k: int) -> int | None:
+        """:meth:`Cell.remaining`."""
+        return self._c.remaining(k)
+
+    def next_release(self) -> int:
+        """:meth:`Cell.next_release`."""
+        return self._c.next_release()
 
 
 # ----------------------------------------------------------------------------------
@@ -270,7 +365,7 @@ class Cell:
         self.n_machines = scenario.n_machines
         self.n_agv = scenario.n_agv
         self.n_loc = scenario.n_locations
-        self.sink = self.n_loc - 1
+        self.sink = scenario.sink
         self.travel = scenario.travel
         self.load_time = scenario.load_time
         self.unload_time = scenario.unload_time
@@ -282,12 +377,16 @@ class Cell:
         for prod in scenario.products:
             self._targets.append([op.machines for op in prod.ops] + [None])
             self._op_time.append([op.time for op in prod.ops])
+        # the location encoding as tables (hot path), built from the scenario's answers
+        self._ib_loc = [scenario.ib(k) for k in range(self.n_machines)]
+        self._ob_loc = [scenario.ob(k) for k in range(self.n_machines)]
+        self._loc_machine = [scenario.machine_of(a) for a in range(self.n_loc)]
+        self._loc_is_ib = [scenario.is_ib(a) for a in range(self.n_loc)]
         dyn = scenario.dynamics
         self._noise_cv = dyn.processing_cv if dyn is not None else 0.0
         self._breakdowns = dyn.breakdowns if dyn is not None else None
-        self.record_drops = False
-        self.drop_times: list[int] = []
         self.view = CellView(self)
+        self.clear_observers()
         self.reset()
 
     # -- set-up ----------------------------------------------------------------
@@ -311,11 +410,88 @@ class Cell:
         self.requesting: int | None = None
         self.mask: list[int] = [0] * self.n_loc
         self._round = 0
-        self.drop_times = []
-        self._remaining: dict[int, int] = {}  # suspended operations' remaining time
         if self._breakdowns is not None:
             self._schedule_failures()
         self._next_request()
+
+    # -- observers -------------------------------------------------------------
+    def add_observer(self, observer: CellObserver) -> None:
+        """Have ``observer`` told what happens from now on (it stays attached across :meth:`reset`).
+
+        A cell without observers pays nothing for the hook: while some observer wants more than the sink
+        drops, the cell runs as its observed subclass, which tells them around the plain cell's steps."""
+        self._observers = (*self._observers, observer)
+        self._bind_observers()
+
+    def remove_observer(self, observer: CellObserver) -> None:
+        """Stop telling ``observer``."""
+        self._observers = tuple(o for o in self._observers if o is not observer)
+        self._bind_observers()
+
+    def clear_observers(self) -> None:
+        """Detach every observer."""
+        self._observers: tuple[CellObserver, ...] = ()
+        self._bind_observers()
+
+    def _bind_observers(self) -> None:
+        """Per callback, the bound methods of the observers that define it (tested at each happening)."""
+
+        def bound(name: str) -> tuple:
+            base = getattr(CellObserver, name)
+            return tuple(getattr(o, name) for o in self._observers if getattr(type(o), name, base) is not base)
+
+        self._on_departed = bound("departed")
+        self._on_arrived = bound("arrived")
+        self._on_parked = bound("parked")
+        self._on_picked = bound("picked")
+        self._on_sink = bound("reached_sink")
+        self._on_op = bound("op_started")
+        self._on_blocked = bound("blocked")
+        self._on_unblocked = bound("unblocked")
+        self._on_handled = bound("handled")
+        watched = (
+            self._on_departed,
+            self._on_arrived,
+            self._on_parked,
+            self._on_picked,
+            self._on_op,
+            self._on_blocked,
+            self._on_unblocked,
+            self._on_handled,
+        )
+        if any(watched) and type(self) is Cell:
+            self.__class__ = _ObservedCell
+        elif not any(watched) and type(self) is _ObservedCell:
+            self.__class__ = Cell
+        elif any(watched) and type(self) is not _ObservedCell:
+            raise TypeError(f"observers of more than the sink drops need a plain Cell, not a {type(self).__name__}")
+
+    # -- questions about the present state ---------------------------------------
+    def ready(self, k: int) -> bool:
+        """Does machine ``k``'s OB hold a product no AGV has claimed (a pickup there takes it at once)?
+
+        Claims beyond the OB's products are on the product in the slot."""
+        m = self.machines[k]
+        return len(m.ob) > len(m.ob_claimants)
+
+    def load(self, k: int) -> int:
+        """Products at machine ``k`` (IB + slot + OB) plus the IB places promised to AGVs on their way."""
+        m = self.machines[k]
+        return m.count + m.ib_claims
+
+    def remaining(self, k: int) -> int | None:
+        """Seconds of work left on machine ``k``'s operation: until its finish while it runs, what is left
+        while a breakdown suspends it; None when no operation is in progress (idle, finished or blocked)."""
+        m = self.machines[k]
+        if m.finish >= 0:
+            return m.finish - self.time
+        return m.suspended if m.suspended >= 0 else None
+
+    def next_release(self) -> int:
+        """Index of the product type the next pickup at the source gets (docs/spec.md section 2: the
+        release sequence in order, no skipping)."""
+        seq = self.release_seq
+        return seq[self.release_idx % len(seq)]
 
     # -- validity --------------------------------------------------------------
     def _drop_ok(self, ptype: int, nxt: int) -> bool:
@@ -336,9 +512,10 @@ class Cell:
         machines = self.machines
         if p is None:
             if self.source_free - self.source_claims >= 1:
-                seq = self.release_seq
+                seq = self.release_seq  # next_release(), inline on the hot path
                 if self._drop_ok(seq[self.release_idx % len(seq)], 0):
                     mask[0] = 1
+            ob_loc = self._ob_loc
             for k, m in enumerate(machines):
                 c = len(m.ob_claimants)
                 n_ob = len(m.ob)
@@ -349,17 +526,18 @@ class Cell:
                 else:
                     continue
                 if self._drop_ok(q.type, q.done):
-                    mask[2 + 2 * k] = 1
+                    mask[ob_loc[k]] = 1
         else:
             targets = self._targets[p.type][p.done]
             if targets is None:
                 mask[self.sink] = 1
             else:
+                ib_loc = self._ib_loc
                 for k in targets:
                     m = machines[k]
                     c = m.ib_claims
                     if len(m.ib) + c < m.n_buf and m.count + c < m.n_dl:
-                        mask[1 + 2 * k] = 1
+                        mask[ib_loc[k]] = 1
         return mask
 
     # -- the decision ----------------------------------------------------------
@@ -389,17 +567,17 @@ class Cell:
         t = self.time
         if dest == 0:
             self.source_claims += 1
-            seq = self.release_seq
+            seq = self.release_seq  # next_release(), inline on the hot path
             agv.claim_type = seq[self.release_idx % len(seq)]
             self.release_idx += 1
             arrive = t + self.travel[agv.loc][0]
         elif dest == self.sink:
             arrive = t + self.travel[agv.loc][dest] + self.unload_time
-        elif dest & 1:  # Mk.IB
-            self.machines[(dest - 1) >> 1].ib_claims += 1
+        elif self._loc_is_ib[dest]:
+            self.machines[self._loc_machine[dest]].ib_claims += 1
             arrive = t + self.travel[agv.loc][dest] + self.unload_time
         else:  # Mk.OB
-            self.machines[(dest - 2) >> 1].ob_claimants.append(a)
+            self.machines[self._loc_machine[dest]].ob_claimants.append(a)
             arrive = t + self.travel[agv.loc][dest]
         self.want[a] = False
         agv.prev = agv.loc
@@ -517,14 +695,15 @@ class Cell:
         elif dest == self.sink:
             agv.load = None
             self.finished += 1
-            if self.record_drops:
-                self.drop_times.append(t)
             self.source_free += 1
             self.source_times.append(t)
             agv.state = IDLE
             self.want[a] = True
-        elif dest & 1:
-            k = (dest - 1) >> 1
+            if self._on_sink:
+                for f in self._on_sink:
+                    f(t, a)
+        elif self._loc_is_ib[dest]:
+            k = self._loc_machine[dest]
             m = self.machines[k]
             m.ib_claims -= 1
             m.ib.append(agv.load)
@@ -534,7 +713,7 @@ class Cell:
             agv.state = IDLE
             self.want[a] = True
         else:
-            k = (dest - 2) >> 1
+            k = self._loc_machine[dest]
             agv.state = PARKED
             self._serve(k, self.machines[k])
 
@@ -547,7 +726,7 @@ class Cell:
                 return True
             if kind == _REPAIR:
                 m = self.machines[k]
-                if k in self._remaining or (m.slot is None and m.ib):
+                if m.suspended >= 0 or (m.slot is None and m.ib):
                     return True
         return False
 
@@ -574,15 +753,16 @@ class Cell:
             self._finish(k)  # an operation ending this very second completes before the failure
         m.up = False
         if m.finish >= 0:
-            self._remaining[k] = m.finish - self.time
+            m.suspended = m.finish - self.time
             m.finish = -1  # the pending finish event is now stale
         self.events.push(self.time + self._draw(self._breakdowns.mttr), _MACHINE, k, _REPAIR)
 
     def _repair(self, k: int) -> None:
         m = self.machines[k]
         m.up = True
-        if k in self._remaining:
-            m.finish = self.time + self._remaining.pop(k)
+        if m.suspended >= 0:
+            m.finish = self.time + m.suspended
+            m.suspended = -1
             self.events.push(m.finish, _MACHINE, k, _FINISH)
         else:
             self._start(k, m)
@@ -590,9 +770,11 @@ class Cell:
 
     # -- copies and keys (exact methods, property tests) ---------------------------
     def clone(self) -> Cell:
-        """An independent copy of the present state (on stochastic cells the RNG is copied too)."""
+        """An independent copy of the present state, without observers (on stochastic cells the RNG is
+        copied too)."""
         c = Cell.__new__(Cell)
         c.__dict__.update(self.__dict__)
+        c.clear_observers()
         pmap: dict[int, Product] = {}
 
         def cp(p: Product | None) -> Product | None:
@@ -624,11 +806,9 @@ class Cell:
         c.source_times = deque(self.source_times)
         c.events = self.events.copy()
         c.mask = list(self.mask)
-        c.drop_times = list(self.drop_times)
         # a deterministic cell never draws, so the copy may share the generator (fresh ones are costly)
         c.rng = self.rng if self.scenario.deterministic else copy.deepcopy(self.rng)
         c.view = CellView(c)
-        c._remaining = dict(self._remaining)
         return c
 
     def state_key(self) -> tuple:
@@ -669,3 +849,56 @@ class Cell:
             self.source_claims,
             self.release_idx % len(self.release_seq),
         )
+
+
+class _ObservedCell(Cell):
+    """A :class:`Cell` with observers of more than the sink drops (:meth:`Cell.add_observer` switches a cell
+    to it and back): it tells them what happens around the plain cell's steps."""
+
+    def _depart(self, a: int, dest: int) -> None:
+        super()._depart(a, dest)
+        agv = self.agvs[a]
+        for f in self._on_departed:
+            f(self.time, a, agv.prev, dest, agv.load is not None)
+
+    def _agv_event(self, a: int, kind: int) -> None:
+        if kind == _ARRIVE:
+            for f in self._on_arrived:
+                f(self.time, a)
+        super()._agv_event(a, kind)
+        if kind == _ARRIVE and self.agvs[a].state == PARKED:
+            for f in self._on_parked:
+                f(self.time, a)
+        for f in self._on_handled:
+            f(self.time)
+
+    def _picked(self, a: int, agv: _Agv) -> None:
+        super()._picked(a, agv)
+        for f in self._on_picked:
+            f(self.time, a)
+
+    def _start(self, k: int, m: _Machine) -> None:
+        idle = m.slot is None
+        super()._start(k, m)
+        if idle and m.slot is not None:
+            for f in self._on_op:
+                f(self.time, k, m.finish)
+
+    def _finish(self, k: int) -> None:
+        m = self.machines[k]
+        was = m.blocked
+        super()._finish(k)
+        if m.blocked and not was:
+            for f in self._on_blocked:
+                f(self.time, k)
+        for f in self._on_handled:
+            f(self.time)
+
+    def _serve(self, k: int, m: _Machine) -> None:
+        was = m.blocked
+        super()._serve(k, m)
+        if was and not m.blocked:
+            for f in self._on_unblocked:
+                f(self.time, k)
+        for f in self._on_handled:
+            f(self.time)

@@ -38,7 +38,7 @@ from ortools.sat.python import cp_model
 from mpcbench.scenario import Scenario
 from mpcbench.sim import Cell
 
-from .model import Move, _ib, _ob, build_moves, concrete_moves, enforcement, machine_choice
+from .model import Move, build_moves, concrete_moves, enforcement, machine_choice
 
 __all__ = ["FleetModel", "FleetSchedule", "RouteController", "RouteRate", "route_rate"]
 
@@ -79,14 +79,14 @@ class FleetModel:
         def picks(x: int) -> list[tuple[Any, int]]:
             mv = moves[x]
             if mv.pick_op is None:
-                return [(True, 0)]
-            return [(self.choice[mv.pick_op][q], _ob(q)) for q in ops[mv.pick_op].alts]
+                return [(True, sc.source)]
+            return [(self.choice[mv.pick_op][q], sc.ob(q)) for q in ops[mv.pick_op].alts]
 
         def drops(x: int) -> list[tuple[Any, int]]:
             mv = moves[x]
             if mv.drop_op is None:
                 return [(True, sc.sink)]
-            return [(self.choice[mv.drop_op][q], _ib(q)) for q in ops[mv.drop_op].alts]
+            return [(self.choice[mv.drop_op][q], sc.ib(q)) for q in ops[mv.drop_op].alts]
 
         def enforce(ct, *cs) -> None:
             e = enforcement(*cs)
@@ -356,14 +356,15 @@ class RouteController:
             return choose_fifo(view, mask)
         route = self.routes[g]
         n = len(route)
-        machines = view.machines if self.mode == "ready" else None
+        sc = view.scenario
+        ready_only = self.mode == "ready"
         first_valid = None
         for j in range(n):
             i = (self.pos[g] + j) % n
             pick = route[i][0]
             if not mask[pick]:
                 continue
-            if machines is None or pick == 0 or machines[(pick - 2) // 2].ob_claims < len(machines[(pick - 2) // 2].ob):
+            if not ready_only or pick == sc.source or view.ready(sc.machine_of(pick)):
                 first_valid = i
                 break
             if first_valid is None:

@@ -33,7 +33,7 @@ from __future__ import annotations
 import random
 import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from fractions import Fraction
 from typing import Any
 
@@ -201,30 +201,30 @@ class PriorityRule:
 
     plan: tuple[tuple[int, ...], ...]  # per product type (scenario order), per operation: its machine
     order: tuple[int, ...]  # the pickup locations (0 and every Mk.OB), most preferred first
-    _drops: tuple[tuple[int, ...], ...] = field(init=False, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "_drops", tuple(tuple(1 + 2 * q for q in ops) for ops in self.plan))
 
     def choose(self, cell: Cell) -> int:
+        """The rule's action for the requesting AGV of ``cell``."""
         mask = cell.mask
         agv = cell.agvs[cell.requesting]
         p = agv.load
+        sc = cell.scenario
         if p is not None:
-            drops = self._drops[p.type]
-            if p.done < len(drops) and mask[drops[p.done]]:
-                return drops[p.done]
+            ops = self.plan[p.type]
+            if p.done < len(ops) and mask[sc.ib(ops[p.done])]:
+                return sc.ib(ops[p.done])
             return mask.index(1)
         wait: tuple[int, int] | None = None
         for a in self.order:
             if not mask[a]:
                 continue
-            if a == 0:
-                return 0
-            m = cell.machines[(a - 2) >> 1]  # the simulator's machine record, read only
-            if m.ready:
+            if a == sc.source:
                 return a
-            left = m.finish - cell.time if m.finish >= 0 else 1 << 30
+            k = sc.machine_of(a)
+            if cell.ready(k):
+                return a
+            left = cell.remaining(k) if cell.machines[k].up else None  # suspended by a breakdown: not soon
+            if left is None:
+                left = 1 << 30
             if wait is None or left < wait[0]:
                 wait = (left, a)
         return wait[1] if wait is not None else mask.index(1)
@@ -303,7 +303,7 @@ def rule_search(
     t_end = t0 + time_limit
     rng = random.Random(seed)
     choices = [(t, j) for t, prod in enumerate(sc.products) for j, op in enumerate(prod.ops) if len(op.machines) > 1]
-    pickups = [0, *(2 + 2 * k for k in range(sc.n_machines))]
+    pickups = [sc.source, *(sc.ob(k) for k in range(sc.n_machines))]
     # starting points: the balanced plan, and every operation on its first machine (an unbalanced plan whose
     # busiest machine paces the cell, so that its play tends to repeat)
     starts = [_balanced_plan(sc), [[op.machines[0] for op in prod.ops] for prod in sc.products]]
@@ -407,9 +407,10 @@ def _zones(sc: Scenario, moves: list[Move], phase: list[float], period: float) -
     load: dict[int, float] = {}
     for mv in moves:
         load[mv.pick] = load.get(mv.pick, 0.0) + tr[mv.pick][mv.drop] + hand
-    left = set(load) - {0}
-    tour = [0] if 0 in load else []
-    cur = 0
+    src = sc.source
+    left = set(load) - {src}
+    tour = [src] if src in load else []
+    cur = src
     while left:
         cur = min(left, key=lambda p: (tr[cur][p], p))
         tour.append(cur)

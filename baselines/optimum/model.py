@@ -158,14 +158,6 @@ def serial_schedule(sc: Scenario, k: int) -> Schedule | None:
     return Schedule(k, period, tuple(range(len(moves))), (0,) * len(moves), tuple(moves), tuple(starts[1]))
 
 
-def _ib(k: int) -> int:
-    return 1 + 2 * k
-
-
-def _ob(k: int) -> int:
-    return 2 + 2 * k
-
-
 def build_moves(sc: Scenario, k: int) -> tuple[list[Move], list[Op]]:
     """Moves and ops of ``k`` product slots (slot ``i`` has type ``release_sequence[i mod len]``)."""
     moves: list[Move] = []
@@ -185,8 +177,8 @@ def build_moves(sc: Scenario, k: int) -> tuple[list[Move], list[Op]]:
                 Move(
                     slot=i,
                     stage=j,
-                    pick=0 if pick_m is None else _ob(pick_m),
-                    drop=sc.sink if drop_m is None else _ib(drop_m),
+                    pick=sc.source if pick_m is None else sc.ob(pick_m),
+                    drop=sc.sink if drop_m is None else sc.ib(drop_m),
                     pick_op=first_op + j - 1 if j > 0 else None,
                     drop_op=first_op + j if j < n else None,
                     pick_machine=pick_m,
@@ -219,8 +211,8 @@ def concrete_moves(sc: Scenario, moves: list[Move], machine_of_op: list[int]) ->
             Move(
                 mv.slot,
                 mv.stage,
-                0 if pm is None else _ob(pm),
-                sc.sink if dm is None else _ib(dm),
+                sc.source if pm is None else sc.ob(pm),
+                sc.sink if dm is None else sc.ib(dm),
                 mv.pick_op,
                 mv.drop_op,
                 pm,
@@ -313,14 +305,14 @@ class CyclicModel:
         def picks(x: int) -> list[tuple[int | None, object, int]]:
             mv = moves[x]
             if mv.pick_op is None:
-                return [(None, True, 0)]
-            return [(q, on(mv.pick_op, q), _ob(q)) for q in ops[mv.pick_op].alts]
+                return [(None, True, sc.source)]
+            return [(q, on(mv.pick_op, q), sc.ob(q)) for q in ops[mv.pick_op].alts]
 
         def drops(x: int) -> list[tuple[int | None, object, int]]:
             mv = moves[x]
             if mv.drop_op is None:
                 return [(None, True, sc.sink)]
-            return [(q, on(mv.drop_op, q), _ib(q)) for q in ops[mv.drop_op].alts]
+            return [(q, on(mv.drop_op, q), sc.ib(q)) for q in ops[mv.drop_op].alts]
 
         # -- state seen at each decision (before the move) -----------------------------------------------
         ins = [m.NewIntVar(0, W - 1 if mv.pick_op is None else W, f"ins{x}") for x, mv in enumerate(moves)]
