@@ -107,6 +107,11 @@ class ModularProductionEnv(gym.Env):
     (int8), ``deadlock``, ``requesting_agv`` (-1 after a deadlock, so vector envs
     can stack it), ``view`` (a read-only
     :class:`~mpcbench.sim.CellView` of the cell, for rule-based controllers).
+    The view is live and shared, not copied: ``copy.copy`` and ``copy.deepcopy``
+    of ``info`` (SB3's ``DummyVecEnv`` deep-copies the infos at every step) keep
+    the same view, which goes on showing the cell's present state, and copy no
+    state of the cell (docs/spec.md section 7). Everything else in ``info`` is a
+    number or the small mask array.
     """
 
     metadata = {"render_modes": ["ansi"], "render_fps": 4}

@@ -231,12 +231,26 @@ class WpcView(NamedTuple):
 
 
 class CellView:
-    """A read-only window on a :class:`Cell`: always shows the cell's present state."""
+    """A read-only window on a :class:`Cell`: always shows the cell's present state.
+
+    A copy of a view is the same view: ``copy.copy`` and ``copy.deepcopy`` return it. It holds no state of
+    its own, and vector envs copy ``info`` at every step (SB3's ``DummyVecEnv`` deep-copies it), which would
+    otherwise copy the whole cell each time and hand back a frozen snapshot instead of a live view. Only a
+    deep copy that copies the cell too (of the cell, or of the env holding it) gives the copy's view to the
+    copied cell, as :meth:`Cell.clone` and pickling do.
+    """
 
     __slots__ = ("_c",)
 
     def __init__(self, cell: Cell) -> None:
         self._c = cell
+
+    def __copy__(self) -> CellView:
+        return self
+
+    def __deepcopy__(self, memo: dict[int, object]) -> CellView:
+        cell = memo.get(id(self._c))  # set when this deep copy copies the cell as well
+        return self if cell is None else CellView(cell)
 
     @property
     def scenario(self) -> Scenario:
