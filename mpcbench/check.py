@@ -13,9 +13,12 @@ optimum. :func:`check` does that for one agent on several scenarios:
    then the window ``3600 <= t < 39600``; one run for deterministic agents on
    deterministic scenarios, else several seeds, with a 95% interval);
 4. compare the mean PPH with the optimum of :func:`mpcbench.baselines.optimum.solve`
-   (cached by the scenario's content hash). Where the solver did not prove its
-   value optimal, the comparison is with the best known value, and the table
-   says so together with the solver's upper bound.
+   (cached by the scenario's content hash): the cell's reference
+   (:attr:`mpcbench.records.OptimumRecord.reference`, worded as ``evaluate``, the sweep and
+   the report word it). Where the solver did not prove its value optimal, the comparison
+   is with the best known value, and the table says so together with the solver's upper
+   bound. A stochastic cell's reference is an availability bound, not a value a schedule
+   reaches: such a scenario is an ``error`` row naming it.
 
 A scenario **passes** when ``mean PPH / optimum >= min_ratio``, less one product
 in the window: a windowed PPH moves in steps of 0.1 (docs/spec.md section 4), so an agent
@@ -43,7 +46,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import CheckError
-from .records import OptimumRecord
+from .records import OptimumRecord, Reference, ReferenceKind, reference_fields, reference_text
 from .scenario import Scenario, ScenarioError, bundled_names, resolve_scenario
 
 __all__ = [
@@ -57,6 +60,7 @@ __all__ = [
     "check",
     "default_scenarios",
     "learns",
+    "optimum_record",
     "passes",
     "solve_optimum",
     "train_agent",
@@ -80,6 +84,13 @@ class OptimumRef:
     proven: bool
     upper_bound_pph: float | None = None
     source: str = "mpcbench.baselines.optimum"
+    kind: ReferenceKind | None = None  # None: proven or cyclic, as ``proven`` says
+
+    @property
+    def reference(self) -> Reference:
+        """The reference this is (:class:`mpcbench.records.Reference`: its kind, value, bound and wording)."""
+        kind = self.kind or (ReferenceKind.PROVEN if self.proven else ReferenceKind.CYCLIC)
+        return Reference(self.pph, kind, upper_bound_pph=self.upper_bound_pph)
 
     @classmethod
     def from_record(cls, rec: OptimumRecord) -> OptimumRef:
@@ -88,19 +99,24 @@ class OptimumRef:
         (a cell outside the model's scope, a stochastic cell, nothing found); a row missing fields
         reads with :meth:`OptimumRecord.from_dict`'s defaults (pph 0, not proven), so it has none."""
         ub = rec.upper_bound_pph
-        if not rec.proven and (not rec.pph or rec.pph <= 0 or not rec.has_schedule):
+        ref = rec.reference
+        certified = ref is not None and (ref.proven or ref.kind is ReferenceKind.WINDOWED or rec.has_schedule)
+        if ref is None or ref.is_bound or not certified:
             why = rec.message or rec.status.value
-            bound = f"; upper bound {ub:.2f} PPH" if ub is not None else ""
-            raise RuntimeError(f"no certified optimum ({why}{bound})")
-        return cls(pph=float(rec.pph), proven=rec.proven, upper_bound_pph=None if ub is None else float(ub))
+            bound = f"; upper bound {reference_text(ub)} PPH" if ub is not None else ""
+            what = f": the cell's reference is the {ref.describe()}, not a value to check against" if ref else ""
+            raise RuntimeError(f"no certified optimum ({why}{bound}){what}")
+        return cls(
+            pph=ref.pph,
+            proven=ref.proven,
+            upper_bound_pph=None if ub is None else float(ub),
+            kind=ReferenceKind.WINDOWED if ref.kind is ReferenceKind.WINDOWED else None,
+        )
 
     @property
     def label(self) -> str:
-        """How the table names the value: ``optimal`` or ``best known (bound X)``."""
-        if self.proven:
-            return "optimal"
-        ub = f", bound {self.upper_bound_pph:.2f}" if self.upper_bound_pph is not None else ""
-        return f"best known{ub}"
+        """How the table's notes name the value: :meth:`mpcbench.records.Reference.describe`."""
+        return self.reference.describe()
 
 
 @dataclass(frozen=True)
@@ -151,9 +167,8 @@ class ScenarioCheck:
         opt = self.optimum
         assert opt is not None and self.pph is not None and self.ratio is not None
         cmp = ">=" if self.passed else "<"
-        kind = "optimum" if opt.proven else "best known"
         line = (
-            f"{self.scenario}: {self.pph:.2f} PPH{ci} over {self.n_runs} run(s), {kind} {opt.pph:.2f} PPH"
+            f"{self.scenario}: {self.pph:.2f} PPH{ci} over {self.n_runs} run(s), {opt.label}"
             f" -> ratio {self.ratio:.3f} {cmp} threshold {self.min_ratio:g}: {self.status.upper()}"
         )
         if self.deadlock_runs:
@@ -169,6 +184,8 @@ class ScenarioCheck:
             "pph": self.pph,
             "pph_ci95": list(self.pph_ci95) if self.pph_ci95 is not None else None,
             "runs": self.n_runs,
+            **reference_fields(None if opt is None else opt.reference, self.pph),
+            # deprecated aliases of reference_pph and of the kind, upper_bound_pph (the JUnit properties keep them)
             "optimum_pph": opt.pph if opt else None,
             "optimum_proven": opt.proven if opt else None,
             "optimum_upper_bound_pph": opt.upper_bound_pph if opt else None,
@@ -349,12 +366,34 @@ class CheckReport:
 # -- the optimum ---------------------------------------------------------------------
 def solve_optimum(scenario: Scenario) -> OptimumRef:
     """The optimum of :func:`mpcbench.baselines.optimum.solve` (cached there by content hash), read as an
-    :class:`~mpcbench.records.OptimumRecord` and made an :class:`OptimumRef` (:meth:`OptimumRef.from_record`)."""
+    :class:`~mpcbench.records.OptimumRecord` (:func:`optimum_record`) and made an :class:`OptimumRef`
+    (:meth:`OptimumRef.from_record`)."""
+    rec = optimum_record(scenario)
+    assert rec is not None  # solve always returns a row
+    return OptimumRef.from_record(rec)
+
+
+def optimum_record(scenario: Scenario, *, cached_only: bool = False) -> OptimumRecord | None:
+    """The optimum row of ``scenario`` as the sweep stores it: :func:`mpcbench.baselines.optimum.solve`'s
+    result (``cached_only``: only :func:`~mpcbench.baselines.optimum.cached_optimum`'s, None when there is
+    none), and on a stochastic cell its deterministic twin's optimum beside the availability bound
+    (:meth:`~mpcbench.records.OptimumRecord.with_twin`). Its :attr:`~mpcbench.records.OptimumRecord.reference`
+    is what ``evaluate`` and ``check`` compare with. Raises :class:`CheckError` when the solver is not installed."""
+    from dataclasses import replace
+
     try:
-        from mpcbench.baselines.optimum import solve
+        from mpcbench.baselines import optimum as solver
     except ImportError as e:
         raise CheckError(f"the optimum solver (mpcbench.baselines.optimum) cannot be imported: {e}") from None
-    return OptimumRef.from_record(OptimumRecord.from_dict(solve(scenario).to_dict()))
+
+    def row(sc: Scenario) -> OptimumRecord | None:
+        res = solver.cached_optimum(sc) if cached_only else solver.solve(sc)
+        return None if res is None else OptimumRecord.from_dict(json.loads(json.dumps(res.to_dict(), default=str)))
+
+    rec = row(scenario)
+    if rec is None or scenario.deterministic:
+        return rec
+    return rec.with_twin(row(replace(scenario, name=f"{scenario.name} (deterministic)", dynamics=None)))
 
 
 def default_scenarios() -> list[str]:

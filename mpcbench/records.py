@@ -4,6 +4,10 @@
   found, plus what the sweep adds: the cycle as read from the sink, its trace, and on a stochastic
   cell the deterministic twin's optimum and the availability-adjusted bound);
 * :class:`RunRecord`: one evaluation or training run of a controller on one seed;
+* :class:`Reference` (:attr:`OptimumRecord.reference`): the one reference of a cell, its kind (``proven``,
+  ``cyclic``, ``windowed``, ``availability``), value and bound, and its one wording (:meth:`Reference.describe`);
+  :func:`reference_fields` its JSON; :func:`pph_text` and :func:`reference_text` how PPH (0.1) and
+  references (two decimals) are printed;
 * :func:`within_tolerance` and :data:`WITHIN`: the one definition of "came within 1% of the reference".
 
 Why a module of its own: the store writes these records as JSON and the report, the figures, the
@@ -16,7 +20,8 @@ suite (a leaf): the optimum solver uses its status types too.
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass, field, fields
+import math
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 __all__ = [
@@ -28,9 +33,13 @@ __all__ = [
     "OptimumRecord",
     "OptimumStatus",
     "Reference",
+    "ReferenceKind",
     "RouteSchedule",
     "RunRecord",
     "TrainInfo",
+    "pph_text",
+    "reference_fields",
+    "reference_text",
     "within_tolerance",
 ]
 
@@ -144,16 +153,100 @@ class DeterministicTwin:
         )
 
 
+class ReferenceKind(enum.StrEnum):
+    """What a cell's reference is (docs/spec.md section 5): a ``str``, so its JSON is the value."""
+
+    PROVEN = "proven"  # a certified value that meets a valid upper bound: the optimum
+    CYCLIC = "cyclic"  # best known: the steady rate of a certified cycle, below the long-run bound
+    WINDOWED = "windowed"  # best known: the windowed PPH of a stored replayable play, below the window bound
+    AVAILABILITY = "availability"  # a stochastic cell: the availability-adjusted upper bound
+
+
+def pph_text(pph: float) -> str:
+    """A measured PPH as every human-readable line prints it: to 0.1 (a windowed count moves in steps of 0.1)."""
+    return f"{pph:.1f}"
+
+
+def reference_text(pph: float) -> str:
+    """An optimum, best known value or bound as every human-readable line prints it: to two decimals."""
+    return f"{pph:.2f}"
+
+
 @dataclass(frozen=True)
 class Reference:
-    """What a cell's PPH is compared with: the optimum, or on a stochastic cell its availability bound."""
+    """What a cell's PPH is compared with: its kind, its value and its bound (docs/spec.md section 5).
+
+    ``pph`` is the value a controller's PPH is a percentage of: the optimum (``proven``), the best known
+    value (``cyclic``, ``windowed``) or on a stochastic cell the availability-adjusted upper bound
+    (``availability``). ``upper_bound_pph`` is the valid upper bound that goes with it (the bound itself
+    on a stochastic cell); ``deterministic_pph`` on a stochastic cell the optimum of its deterministic
+    twin (shown for comparison: no bound on the stochastic cell). :meth:`describe` is the one wording
+    every command and the report use.
+    """
 
     pph: float
-    kind: str  # "optimum" | "bound"
+    kind: ReferenceKind
+    upper_bound_pph: float | None = None
+    deterministic_pph: float | None = None
+    deterministic_proven: bool | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "kind", ReferenceKind(self.kind))
 
     @property
     def is_bound(self) -> bool:
-        return self.kind == "bound"
+        """Whether the value is an upper bound (a stochastic cell), not a value a schedule reaches."""
+        return self.kind is ReferenceKind.AVAILABILITY
+
+    @property
+    def proven(self) -> bool:
+        return self.kind is ReferenceKind.PROVEN
+
+    @property
+    def best_known(self) -> bool:
+        """A best known value, not proven optimal (marked ``*`` in the tables)."""
+        return self.kind in (ReferenceKind.CYCLIC, ReferenceKind.WINDOWED)
+
+    @property
+    def name(self) -> str:
+        """What the value is called in a sentence: ``optimum``, ``best known`` or ``availability bound``."""
+        if self.proven:
+            return "optimum"
+        return "availability bound" if self.is_bound else "best known"
+
+    def describe(self) -> str:
+        """The one wording of the reference, e.g. ``optimum 72.00 (proven)``, ``best known 85.71 (cyclic;
+        bound 90.00)``, ``availability bound 67.50 (stochastic cell; deterministic twin 72.00)``."""
+        value = f"{self.name} {reference_text(self.pph)}"
+        if self.proven:
+            return f"{value} (proven)"
+        if self.is_bound:
+            twin = ""
+            if self.deterministic_pph:
+                star = "" if self.deterministic_proven else " best known"
+                twin = f"; deterministic twin{star} {reference_text(self.deterministic_pph)}"
+            return f"{value} (stochastic cell{twin})"
+        bound = "" if self.upper_bound_pph is None else f"; bound {reference_text(self.upper_bound_pph)}"
+        return f"{value} ({self.kind.value}{bound})"
+
+    def pct(self, pph: float) -> float:
+        """``pph`` as a percentage of the reference (rounded to 0.01)."""
+        return round(100 * pph / self.pph, 2)
+
+    def compare(self, pph: float) -> str:
+        """``pph`` against the reference, as one phrase: ``93.8% of the availability bound 67.50 (...)``."""
+        return f"{self.pct(pph):.1f}% of the {self.describe()}"
+
+
+def reference_fields(ref: Reference | None, pph: float | None = None) -> dict[str, Any]:
+    """The reference of a result as JSON (``evaluate --json``, ``check --json``): ``reference`` (the kind),
+    ``reference_pph``, ``upper_bound_pph`` and ``pct_of_reference`` (of ``pph``); null where missing."""
+    return {
+        "reference": None if ref is None else ref.kind.value,
+        "reference_pph": None if ref is None else ref.pph,
+        "upper_bound_pph": None if ref is None else ref.upper_bound_pph,
+        "pct_of_reference": None if ref is None or pph is None else ref.pct(pph),
+    }
 
 
 @dataclass(frozen=True)
@@ -218,10 +311,49 @@ class OptimumRecord:
 
     @property
     def reference(self) -> Reference | None:
-        """What the cell's controllers are compared with; None when there is nothing to compare with."""
-        if self.availability_bound_pph is not None:
-            return Reference(float(self.availability_bound_pph), "bound")
-        return Reference(float(self.pph), "optimum") if self.pph else None
+        """What the cell's controllers are compared with (:class:`Reference`, the one place that decides it);
+        None when there is nothing to compare with.
+
+        A stochastic row: its availability-adjusted bound, with the deterministic twin's optimum beside it;
+        a proven value: the optimum; any other certified value (``pph`` above 0): best known, ``windowed``
+        when it is a stored play's (``source`` ``windowed...``), else ``cyclic``.
+        """
+        if self.stochastic or self.availability_bound_pph is not None:
+            if self.availability_bound_pph is None:
+                return None
+            twin = self.deterministic
+            bound = float(self.availability_bound_pph)
+            return Reference(
+                bound,
+                ReferenceKind.AVAILABILITY,
+                upper_bound_pph=bound,
+                deterministic_pph=None if twin is None or not twin.pph else float(twin.pph),
+                deterministic_proven=None if twin is None else twin.proven,
+            )
+        if not self.pph:
+            return None
+        ub = None if self.upper_bound_pph is None else float(self.upper_bound_pph)
+        if self.proven:
+            return Reference(float(self.pph), ReferenceKind.PROVEN, upper_bound_pph=ub)
+        kind = ReferenceKind.WINDOWED if self.source.startswith("windowed") else ReferenceKind.CYCLIC
+        return Reference(float(self.pph), kind, upper_bound_pph=ub)
+
+    def with_twin(self, twin: OptimumRecord | None) -> OptimumRecord:
+        """The row of a stochastic cell: this row (the solver's, whose bounds on a stochastic cell are the
+        availability-adjusted ones, :func:`mpcbench.bounds.availability_bounds`) with the availability
+        bounds and the deterministic twin's optimum (``twin``: the same cell solved without its dynamics)."""
+        bounds = {k: (float(v) if math.isfinite(float(v)) else None) for k, v in self.bounds.items()}
+        det = None
+        if twin is not None:
+            det = DeterministicTwin(
+                twin.pph, twin.proven, twin.status, twin.upper_bound_pph, twin.content_hash, twin.period_s
+            )
+        return replace(
+            self,
+            availability_bounds={**bounds, "best": self.upper_bound_pph},
+            availability_bound_pph=self.upper_bound_pph,
+            deterministic=det,
+        )
 
     _SWEEP = ("display_cycle", "trace", "trace_error", "deterministic")
     _STOCHASTIC = ("availability_bounds", "availability_bound_pph")

@@ -14,7 +14,9 @@ Outputs, under the store's root:
   a point when every seed scores the same), % of the optimum, how many seeds
   came within 1% of it, and deadlocks;
 * ``results.csv``: the same numbers in long form, one row per (scenario, controller);
-* ``report.md``: the command line, the versions, the tables and the figures;
+* ``report.md``: the command line, the versions, the tables (with the footnotes of :func:`footnotes`:
+  only the symbols a table uses) and the figures; never rewritten poorer than it is
+  (:func:`write_report`, :class:`ReportWouldDegrade`);
 * ``figures/``: PNG and PDF (see :mod:`mpcbench.figures`).
 """
 
@@ -22,12 +24,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import re
+import tempfile
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
-from .records import OptimumRecord
+from .errors import UserError
+from .records import OptimumRecord, pph_text, reference_text
 from .report_data import (
     CellStats,
     StoreData,
@@ -41,8 +47,11 @@ from .report_data import (
 
 __all__ = [
     "LEGEND",
+    "WINDOW_NOTE",
+    "ReportWouldDegrade",
     "StoreData",
     "controller_table",
+    "footnotes",
     "load_store",
     "summary_table",
     "table4",
@@ -187,15 +196,79 @@ def table4(data: StoreData) -> tuple[pd.DataFrame, pd.DataFrame]:
 
 
 LEGEND = (
-    "Optimal PPH: the optimum of the cyclic CP-SAT model, replayed in the simulator; `*`: best known value, "
-    "not proven optimal, with its upper bound. Controller columns: mean PPH over seeds [95% bootstrap interval] "
-    "· % of the optimum · seeds within 1% of the optimum / seeds; `DL`: runs that deadlocked the cell. "
-    "Learned PPH: the greedy policy of the agent in the Agent column, mean over training seeds. "
-    "Stochastic scenarios (breakdowns, noise): `det.` is the optimum of the same cell without its dynamics "
-    "(a reference, not a bound), `≤ … (avail.)` the availability-adjusted upper bound on the long-run "
-    "expected PPH (machine availability and expected processing times, `mpcbench.bounds.availability_bounds`); "
-    "their controller columns give % of that bound."
+    "Optimal PPH: the optimum of the cyclic CP-SAT model, replayed in the simulator. Controller columns: mean PPH "
+    "over seeds [95% bootstrap interval] · % of the optimum · seeds within 1% of the optimum / seeds. "
+    "Learned PPH: the greedy policy of the agent in the Agent column, mean over training seeds."
+)  # what every Table 4 says; the symbols it uses are explained by :func:`footnotes`
+
+WINDOW_NOTE = (
+    "a windowed PPH counts the products dropped in the 10-hour window, so it moves in steps of 0.1 and can exceed "
+    "the long-run optimum by a step or so, because the window holds products whose work began before it opened"
 )
+
+
+def footnotes(text: pd.DataFrame, num: pd.DataFrame) -> list[str]:
+    """One note per symbol the table uses (``text`` and ``num`` as :func:`table4` returns them): ``*``, ``—``,
+    ``DL``, ``det.``/``avail.``, and the values above 100% of a proven optimum (with why). A symbol that
+    does not appear gets no note."""
+    cells = [str(v) for col in text.columns for v in text[col]]
+    optimal = [str(v) for v in text["Optimal PPH"]] if "Optimal PPH" in text else []
+    controllers = [c for c in text.columns if c not in _DESCRIPTIVE]
+    notes = []
+    if any("*" in v for v in optimal):
+        notes.append(
+            "`*`: best known value, not proven optimal (the steady rate of a certified cycle), with its upper bound "
+            "`(≤ …)`; the % columns of its row are of the best known value."
+        )
+    empty = []
+    if any(v.startswith("—") for v in optimal):
+        empty.append("under Optimal PPH, the scenario has no reference (no optimum solved, or none with a value)")
+    if any(str(v) == "—" for c in ("Agent", "Learned PPH", *controllers) if c in text for v in text[c]):
+        empty.append("elsewhere, that agent or controller was not run on the scenario (no record)")
+    if empty:
+        notes.append("`—`: no value: " + "; ".join(empty) + ".")
+    if any(" DL" in v for v in cells):
+        notes.append("`DL`: runs that deadlocked the cell (each scores what it finished in the window).")
+    if any("det." in v for v in optimal):
+        notes.append(
+            "Stochastic scenarios (breakdowns, noise): `det.` is the optimum of the same cell without its dynamics "
+            "(a reference, not a bound), `≤ … (avail.)` the availability-adjusted upper bound on the long-run "
+            "expected PPH (machine availability and expected processing times, "
+            "`mpcbench.bounds.availability_bounds`); their controller columns give % of that bound."
+        )
+    above = _above_proven(text, num, controllers)
+    if above:
+        notes.append(f"Above a proven optimum ({'; '.join(above)}): {WINDOW_NOTE}.")
+    return notes
+
+
+_DESCRIPTIVE = ("Set", "Environment", "Product", "Agent", "Optimal PPH", "Learned PPH")
+
+
+def _above_proven(text: pd.DataFrame, num: pd.DataFrame, controllers: list[str]) -> list[str]:
+    """The cells of ``text`` whose % is above 100 of a proven optimum: ``set, controller PPH > optimum``."""
+    out = []
+    for (_, t), (_, n) in zip(text.iterrows(), num.iterrows(), strict=True):
+        if _missing(n.get("optimal_proven")) or not bool(n["optimal_proven"]):
+            continue
+        if not _missing(n.get("availability_bound_pph")):
+            continue
+        for c in controllers:
+            pct = n.get(f"{c}_pct")
+            if not _missing(pct) and pct > 100:
+                out.append(f"{t['Set']}, {c} {pph_text(n[f'{c}_pph'])} > {reference_text(n['optimal_pph'])}")
+    return out
+
+
+def _missing(v: Any) -> bool:
+    """An empty cell of a numeric table: None or NaN."""
+    return v is None or (isinstance(v, float) and math.isnan(v))
+
+
+def _notes_md(text: pd.DataFrame, num: pd.DataFrame) -> str:
+    """The legend and the footnotes under a Markdown Table 4."""
+    notes = footnotes(text, num)
+    return LEGEND + "\n" + ("\n" + "\n".join(f"- {n}" for n in notes) + "\n" if notes else "")
 
 
 # ----------------------------------------------------------------------------------
@@ -233,6 +306,7 @@ _TEX = {
     "≥": r"$\geq$",
     "·": r"\textperiodcentered{}",
     "—": "---",
+    "…": r"\dots{}",
 }
 
 
@@ -241,8 +315,9 @@ def _tex(v: Any) -> str:
     return "".join(_TEX.get(ch, ch) for ch in s)
 
 
-def to_latex(df: pd.DataFrame, caption: str, label: str) -> str:
-    """A booktabs LaTeX table (needs ``booktabs`` and ``graphicx``), scaled to the text width."""
+def to_latex(df: pd.DataFrame, caption: str, label: str, notes: list[str] | tuple[str, ...] = ()) -> str:
+    """A booktabs LaTeX table (needs ``booktabs`` and ``graphicx``), scaled to the text width; ``notes``
+    (the footnotes) in small type under it, one paragraph each."""
     cols = list(df.columns)
     out = [
         r"\begin{table}[ht]",
@@ -257,7 +332,10 @@ def to_latex(df: pd.DataFrame, caption: str, label: str) -> str:
     ]
     for _, row in df.iterrows():
         out.append(" & ".join(_tex(row[c]) for c in cols) + r" \\")
-    out += [r"\bottomrule", r"\end{tabular}}", r"\end{table}"]
+    out += [r"\bottomrule", r"\end{tabular}}"]
+    if notes:
+        out += [r"\par\smallskip\footnotesize"] + [_tex(n.replace("`", "")) + r"\par" for n in notes]
+    out += [r"\end{table}"]
     return "\n".join(out) + "\n"
 
 
@@ -275,13 +353,14 @@ def write_tables(out: str | Path, data: StoreData | None = None) -> list[Path]:
     longdf = controller_table(data)
     paths = [outp / "table4.md", outp / "table4.csv", outp / "table4.tex", outp / "results.csv", outp / "summary.md"]
     paths[4].write_text(to_markdown(summary_table(data)) + "\n", encoding="utf-8")
-    paths[0].write_text(to_markdown(text) + "\n" + LEGEND + "\n", encoding="utf-8")
+    paths[0].write_text(to_markdown(text) + "\n" + _notes_md(text, num), encoding="utf-8")
     num.to_csv(paths[1], index=False, float_format="%.4g", lineterminator="\n")
     paths[2].write_text(
         to_latex(
             text,
             "Table 4 of Mayer et al. (2021) regenerated: optimal and learned PPH, and every controller",
             "tab:mpcbench",
+            [LEGEND, *footnotes(text, num)],
         ),
         encoding="utf-8",
     )
@@ -289,27 +368,74 @@ def write_tables(out: str | Path, data: StoreData | None = None) -> list[Path]:
     return paths
 
 
-def write_report(out: str | Path, *, figures: bool = True) -> list[Path]:
-    """Tables, figures and ``report.md`` from the store at ``out``; returns the files written."""
+class ReportWouldDegrade(UserError):
+    """``report.md`` exists and shows something (a figure) that the store can no longer make: rewriting it
+    would lose it. Names what, and how to proceed (another ``--out``, or ``allow_partial``)."""
+
+
+def write_report(out: str | Path, *, figures: bool = True, allow_partial: bool = False) -> list[Path]:
+    """Tables, figures and ``report.md`` from the store at ``out``; returns the files written.
+
+    An existing ``report.md`` is never silently made poorer: when it shows a figure that this report
+    would leave out (the learning curves of a store whose ``runs/`` folder is not there, or every figure
+    with ``figures=False``), nothing is written and :class:`ReportWouldDegrade` says what and why, unless
+    ``allow_partial``. The figures are drawn into a scratch folder first and moved into ``figures/``
+    only when the report is written.
+    """
     outp = Path(out)
     data = load_store(outp)
-    written = write_tables(outp, data)
-    figs: list[Path] = []
-    fig_errors: list[str] = []
-    if figures:
-        from .figures import draw_all
+    with tempfile.TemporaryDirectory(prefix=".report-", dir=outp) as scratch:
+        drawn: list[Path] = []
+        fig_errors: list[str] = []
+        if figures:
+            from .figures import draw_all
 
-        figs, fig_errors = draw_all(data, outp / "figures", outp)
-        written += figs
-    md = _report_md(data, outp, figs, fig_errors)
+            drawn, fig_errors = draw_all(data, Path(scratch) / "figures", outp)
+        figs = [outp / "figures" / p.name for p in drawn]
+        md = _report_md(data, outp, figs, fig_errors)
+        lost = _figures_lost(outp / "report.md", md)
+        if lost and not allow_partial:
+            raise ReportWouldDegrade(_degrade_message(outp, lost, fig_errors, figures))
+        written = write_tables(outp, data)
+        if drawn:
+            figs[0].parent.mkdir(parents=True, exist_ok=True)
+        for src, dst in zip(drawn, figs, strict=True):
+            os.replace(src, dst)
+    written += figs
     (outp / "report.md").write_text(md, encoding="utf-8")
     written.append(outp / "report.md")
     return written
 
 
+_IMAGE = re.compile(r"!\[([^\]]*)\]\(([^)]+)\)")
+
+
+def _figures_lost(existing: Path, new_md: str) -> list[str]:
+    """The figures (their names) that ``existing`` (a report.md, if there is one) shows and ``new_md`` does not."""
+    try:
+        old = existing.read_text(encoding="utf-8")
+    except OSError:
+        return []
+    have = {m.group(1) for m in _IMAGE.finditer(new_md)}
+    return [name for name in dict.fromkeys(m.group(1) for m in _IMAGE.finditer(old)) if name not in have]
+
+
+def _degrade_message(out: Path, lost: list[str], errors: list[str], figures: bool) -> str:
+    why = {e.split(":", 1)[0]: e.split(":", 1)[1].strip() for e in errors if ":" in e}
+    what = "; ".join(f"{n} ({why[n]})" if n in why else n for n in lost)
+    if not figures:
+        what += " (--no-figures)"
+    return (
+        f"report: {out / 'report.md'} shows figures this store cannot make now: {what}. Nothing was written. "
+        f"Write the report elsewhere (`mpcbench report --out ELSEWHERE` on a copy of the store), restore what is "
+        f"missing (e.g. the training runs' curves under {out / 'runs'}), or pass --allow-partial to rewrite it "
+        "without them."
+    )
+
+
 def _report_md(data: StoreData, out: Path, figs: list[Path], errors: list[str]) -> str:
     m = data.manifest or {}
-    text, _ = table4(data)
+    text, num = table4(data)
     lines = ["# mpcbench results", ""]
     if m.get("command"):
         lines += ["Made by", "", "```", m["command"], "```", ""]
@@ -326,12 +452,13 @@ def _report_md(data: StoreData, out: Path, figs: list[Path], errors: list[str]) 
         lines.append("")
     if m.get("versions"):
         lines += ["Versions: " + ", ".join(f"{k} {v}" for k, v in m["versions"].items()), ""]
-    lines += ["## Table 4, regenerated", "", to_markdown(text), LEGEND, ""]
+    lines += ["## Table 4, regenerated", "", to_markdown(text), _notes_md(text, num)]
     for s in data.scenarios:
         o = data.optimum.get(s)
-        if o is not None and o.schedule_moves:
+        ref = None if o is None else o.reference
+        if o is not None and ref is not None and o.schedule_moves:
             lines.append(
-                f"- {s}: optimum {_optimal_text(o)} PPH ({o.status}), cycle "
+                f"- {s}: {ref.describe()}, cycle "
                 f"{' → '.join(o.schedule_moves)} ({o.products_per_cycle} product(s) per {o.period_s} s)"
             )
     lines.append("")

@@ -251,7 +251,7 @@ def test_not_proven_optimum_is_named_best_known() -> None:
     rep = check("fifo", ["paper-set-1", "paper-set-2"], optimum=_fake_optimum)
     table = rep.table()
     row1, row2 = table_row(table, "paper-set-1"), table_row(table, "paper-set-2")
-    assert row2["optimum"] == "72.00*" and row2["notes"] == "best known, bound 75.00"
+    assert row2["optimum"] == "72.00*" and row2["notes"] == "best known 72.00 (cyclic; bound 75.00)"
     assert row1["optimum"] == "72.00" and row1["notes"] == ""
     assert "not proven optimal" in table
     assert rep["paper-set-2"].to_dict()["optimum_proven"] is False
@@ -349,7 +349,7 @@ def test_the_check_reads_the_optimum_as_a_typed_record(monkeypatch: pytest.Monke
     monkeypatch.setattr(optimum_pkg, "solve", lambda sc: Solved(rows[sc.name]))
     assert solve_optimum(resolve_scenario("paper-set-1")) == OptimumRef(72.0, True, None)
     best = solve_optimum(resolve_scenario("paper-set-2"))
-    assert best == OptimumRef(70.0, False, 72.0) and best.label == "best known, bound 72.00"
+    assert best == OptimumRef(70.0, False, 72.0) and best.label == "best known 70.00 (cyclic; bound 72.00)"
     with pytest.raises(RuntimeError, match=r"no certified optimum \(feasible; upper bound 36.00 PPH\)"):
         solve_optimum(resolve_scenario("paper-set-3"))
 

@@ -57,7 +57,7 @@ def test_failing_agent_reads_well(user_suite: pytest.Pytester) -> None:
     result.stdout.fnmatch_lines(
         [
             "*mpcbench check: agent 'my_agent:make_agent' falls below 0.98 x optimum on 1 of 1 scenario(s):",
-            "*paper-set-1: * PPH over 1 run(s), optimum 72.00 PPH -> ratio 0.* < threshold 0.98: FAIL",
+            "*paper-set-1: * PPH over 1 run(s), optimum 72.00 (proven) -> ratio 0.* < threshold 0.98: FAIL",
         ]
     )
     assert "Traceback" not in text and "def run_check" not in text  # the message, not the plugin's code

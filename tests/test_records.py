@@ -63,7 +63,7 @@ def test_cache_files_read_with_their_status_and_routes():
 
 def test_stochastic_row_keys_and_reference():
     det = OptimumRecord(pph=72.0, proven=True, status="optimal")
-    assert det.reference is not None and det.reference.kind == "optimum" and det.reference.pph == 72.0
+    assert det.reference is not None and det.reference.kind == "proven" and det.reference.pph == 72.0
     assert "availability_bound_pph" not in det.to_dict() and det.to_dict()["routes"] is None
     sto = OptimumRecord(availability_bounds={"machine": 60.0, "best": None}, availability_bound_pph=None)
     assert sto.stochastic and sto.reference is None

@@ -133,7 +133,7 @@ def test_sweep_resumes_redoes_truncated_and_writes_report(tmp_path, fakes, monke
     out = sweep.run_sweep(jobs, tmp_path, 1, progress=False, echo=lines.append)
     assert (out.done, out.skipped, out.failed) == (len(jobs), 0, [])
     assert fakes == {"solve": 1, "train": 4} and ev["evaluate"] == 2
-    assert any("nearest: 72.0 PPH" in s and "100.0% of 72" in s and "2/2 within 1%" in s for s in lines)
+    assert any("nearest: 72.0 PPH" in s and "100.0% of the optimum 72.00 (proven), 2/2 within 1%" in s for s in lines)
     # everything is there: nothing is run again
     again = sweep.run_sweep(jobs, tmp_path, 1, progress=False, echo=lines.append)
     assert (again.done, again.skipped) == (0, len(jobs)) and ev["evaluate"] == 2 and fakes["train"] == 4
@@ -171,8 +171,9 @@ def test_stochastic_row_shows_the_deterministic_optimum_and_the_availability_bou
     lines: list[str] = []
     out = sweep.run_sweep(jobs, tmp_path, 1, progress=False, echo=lines.append)
     assert out.failed == []
-    assert any("deterministic optimum 72.0 PPH, availability-adjusted bound 67.5 PPH" in s for s in lines)
-    assert any("nearest:" in s and "of the bound 67.5" in s and "10/10 seeds" in s for s in lines)
+    ref = "availability bound 67.50 (stochastic cell; deterministic twin 72.00)"  # Reference.describe()
+    assert any(f"paper-set-1-breakdowns · {ref}" in s for s in lines)
+    assert any("nearest:" in s and f"% of the {ref}" in s and "10/10 seeds" in s for s in lines)
     _, rec = read_record(record_path(tmp_path, RecordKey("paper-set-1-breakdowns", "optimum", None)))
     r = rec["result"]
     assert r["deterministic"]["pph"] == 72.0 and r["deterministic"]["proven"]

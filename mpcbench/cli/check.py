@@ -3,18 +3,18 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 from ..check import DEFAULT_BUDGET, DEFAULT_MIN_RATIO, check
 from ..errors import CheckError, UserError
-from .common import ListOption, min_ratio, nonnegative_int, positive_int
+from .common import ListOption, min_ratio, nonnegative_int, positive_int, print_json
+from .progress import ScenarioProgress
 
 __all__ = ["register"]
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    progress = None if args.json or args.quiet else (lambda msg: print(f"  ... {msg}", file=sys.stderr, flush=True))
+    progress = None if args.json or args.quiet else ScenarioProgress("mpcbench check", args.scenarios)
     try:
         report = check(
             args.agent,
@@ -30,7 +30,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
     if args.junit:
         report.write_junit(args.junit)
     if args.json:
-        print(json.dumps(report.to_dict(), default=str))
+        print_json(report.to_dict())
     else:
         print(report.table())
         for r in report.results:
@@ -46,7 +46,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="regression test: an agent against the optimum (exit 1 when below --min-ratio)",
         description=(
             "Train the agent if it learns, evaluate it on each scenario (docs/spec.md section 4), compare the mean PPH with "
-            "the optimum and exit 1 when any scenario falls below --min-ratio (0 all pass, 2 usage errors)."
+            "the optimum and exit 1 when any scenario falls below --min-ratio (0 all pass, 2 usage errors; docs/agents.md, "
+            "Exit codes)."
         ),
     )
     p.add_argument(

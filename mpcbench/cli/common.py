@@ -7,6 +7,7 @@
   message naming the option and exit status 2: :func:`positive_int`, :func:`nonnegative_int`,
   :func:`positive_float`, :func:`min_ratio`; and :func:`one_of` for a name from a fixed set, which
   suggests the closest names when one is misspelled.
+* :func:`print_json`: every command's JSON, one object on one line with its ``schema_version``.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from typing import Any
 from ..errors import did_you_mean
 
 __all__ = [
+    "SCHEMA_VERSION",
     "ListOption",
     "min_ratio",
     "nonnegative_int",
@@ -31,8 +33,14 @@ __all__ = [
 ]
 
 
+SCHEMA_VERSION = 2  # of every command's JSON; 2: ``reference``, ``reference_pph``, ``pct_of_reference``, ...
+
+
 def print_json(obj: Any) -> None:
-    """One JSON object on one line (``default=str`` for paths and enums)."""
+    """One JSON object on one line (``default=str`` for paths and enums), with the ``schema_version`` of
+    every command's JSON (:data:`SCHEMA_VERSION`) first; a list is printed as it is."""
+    if isinstance(obj, dict):
+        obj = {"schema_version": SCHEMA_VERSION, **obj}
     print(json.dumps(obj, indent=None, default=str))
 
 

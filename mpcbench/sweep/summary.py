@@ -1,9 +1,11 @@
 """The console line a sweep prints when every seed of a (scenario, controller) cell is done.
 
-The optimum row's line says what the value is (proven optimal, best known with its bound, or on a
-stochastic cell the deterministic twin's optimum and the availability-adjusted bound); a controller's
-line gives its mean PPH with a 95% interval, the share of the reference and how many seeds came within
-1% of it (:func:`mpcbench.records.within_tolerance`, the report's definition), and deadlocks.
+The optimum row's line is the cell's reference as every command words it (:attr:`mpcbench.records.
+OptimumRecord.reference`, :meth:`~mpcbench.records.Reference.describe`: proven optimal, best known with
+its kind and bound, or on a stochastic cell the availability-adjusted bound and the deterministic twin's
+optimum); a controller's line gives its mean PPH with a 95% interval (to 0.1), the share of the reference
+and how many seeds came within 1% of it (:func:`mpcbench.records.within_tolerance`, the report's
+definition), and deadlocks.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ from __future__ import annotations
 from typing import Any
 
 from ..bench import confidence_interval
-from ..records import OptimumRecord, Reference, RunRecord, within_tolerance
+from ..records import OptimumRecord, Reference, RunRecord, pph_text, reference_text, within_tolerance
 
 __all__ = ["cell_line", "optimum_line", "reference"]
 
@@ -22,17 +24,15 @@ def reference(solve_record: dict[str, Any]) -> Reference | None:
 
 
 def optimum_line(scenario: str, solve_record: dict[str, Any]) -> str:
-    """The line of a scenario's optimum row."""
+    """The line of a scenario's optimum row: its reference as every command words it
+    (:meth:`mpcbench.records.Reference.describe`), or why there is none."""
     r = OptimumRecord.from_dict(solve_record["result"])
     wall = solve_record["wall_s"]
-    if r.availability_bound_pph is not None:
-        det = r.deterministic.pph if r.deterministic is not None else None
-        return (
-            f"{scenario} · stochastic: deterministic optimum {det} PPH, availability-adjusted "
-            f"bound {r.availability_bound_pph:.4g} PPH, {wall:.1f} s"
-        )
-    tag = "optimal" if r.proven else f"best known (bound {r.upper_bound_pph})"
-    return f"{scenario} · optimum: {r.pph} PPH, {tag}, {wall:.1f} s"
+    ref = r.reference
+    if ref is not None:
+        return f"{scenario} · {ref.describe()}, {wall:.1f} s"
+    bound = "" if r.upper_bound_pph is None else f"; upper bound {reference_text(r.upper_bound_pph)}"
+    return f"{scenario} · no reference ({r.message or r.status.value}{bound}), {wall:.1f} s"
 
 
 def cell_line(cell: tuple[str, str], records: list[dict[str, Any]], ref: Reference | None, total: int) -> str:
@@ -46,12 +46,11 @@ def cell_line(cell: tuple[str, str], records: list[dict[str, Any]], ref: Referen
         return f"{sname} · {label}: no record"
     mean = sum(vals) / len(vals)
     lo, hi = confidence_interval(vals)
-    s = f"{sname} · {label}: {mean:.1f} PPH [{lo:.1f}, {hi:.1f}]"
-    if ref is not None and ref.is_bound:
-        s += f", {100 * mean / ref.pph:.1f}% of the bound {ref.pph:.4g}"
-    elif ref is not None:
-        within = sum(within_tolerance(v, ref.pph) for v in vals)
-        s += f", {100 * mean / ref.pph:.1f}% of {ref.pph:g} ({within}/{len(vals)} within 1%)"
+    s = f"{sname} · {label}: {pph_text(mean)} PPH [{pph_text(lo)}, {pph_text(hi)}]"
+    if ref is not None:
+        s += f", {ref.compare(mean)}"
+        if not ref.is_bound:
+            s += f", {sum(within_tolerance(v, ref.pph) for v in vals)}/{len(vals)} within 1%"
     dl = sum(r.deadlock for r in runs)
     if dl:
         s += f", DEADLOCK in {dl}/{len(vals)}"
