@@ -7,14 +7,18 @@ protocol (``reset(seed)``, ``act(observation, info) -> int``) for one scenario:
   ``random``, ``cyclic-optimum``;
 * ``ppo:PATH`` or ``ppo-paper:PATH``: a trained checkpoint;
 * ``package.module:callable``: a user's factory, called as ``callable(scenario)``
-  (or with no argument when it takes none).
+  (or with no argument when it takes none); the module is found from the current folder
+  first, as ``python -m`` finds it (:func:`load_factory`).
 """
 
 from __future__ import annotations
 
 import importlib
 import inspect
-from collections.abc import Callable
+import os
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 from .errors import did_you_mean
@@ -35,13 +39,39 @@ CLASSICAL = ("fifo", "bottleneck-first", "nearest", "longest-queue", "random")
 LEARNED = ("ppo", "ppo-paper")
 
 
+@contextmanager
+def _cwd_first_on_path() -> Iterator[None]:
+    """The current folder first on ``sys.path`` for the block, as ``python -m`` has it; then as before.
+
+    The ``mpcbench`` script's ``sys.path`` starts with the script's own folder, not the current one, so
+    ``examples.greedy_agent:make_agent`` would not be found from a clone. Only while the factory's module
+    is imported: a process pool started later must not find a folder of the current directory first."""
+    cwd = os.getcwd()
+    sys.path.insert(0, cwd)
+    importlib.invalidate_caches()  # a module written since the last import (a test, a notebook) is found
+    try:
+        yield
+    finally:
+        if sys.path and sys.path[0] == cwd:
+            del sys.path[0]
+        elif cwd in sys.path:
+            sys.path.remove(cwd)
+
+
 def load_factory(ref: str) -> Callable[..., Any]:
-    """Import ``package.module:callable``; a clear error when it is not there."""
+    """Import ``package.module:callable``; a clear error when it is not there.
+
+    A user's module is looked for in the current folder first (as ``python -m`` does), then on the
+    usual path; the suite's own modules (``mpcbench.…``) are imported as they are."""
     if ":" not in ref:
         raise ValueError(f"{ref!r}: expected a built-in controller ({', '.join(BUILTIN)}) or package.module:callable")
     mod, _, attr = ref.partition(":")
     try:
-        module = importlib.import_module(mod)
+        if mod == "mpcbench" or mod.startswith("mpcbench."):
+            module = importlib.import_module(mod)
+        else:
+            with _cwd_first_on_path():
+                module = importlib.import_module(mod)
     except ImportError as e:
         raise ValueError(f"{ref!r}: cannot import module {mod!r} ({e})") from None
     obj = module

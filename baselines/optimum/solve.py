@@ -23,6 +23,7 @@ import math
 import os
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from fractions import Fraction
 from pathlib import Path
@@ -332,6 +333,8 @@ def solve(
     cache: bool = True,
     cache_dir: str | os.PathLike[str] | None = None,
     exact_states: int = 100_000,
+    *,
+    progress: Callable[[str], None] | None = None,
 ) -> OptimumResult:
     """The best K-cyclic schedule for ``K <= k_max`` release cycles per period, replayed and, where possible, proven.
 
@@ -339,8 +342,11 @@ def solve(
     certificate runs when no simple bound meets the value and the cell has at most
     ``exact_states`` decision states (0: never). ``cache`` reads and writes
     ``cache_dir``; by default it reads the user's cache (:func:`mpcbench.resources.user_cache_dir`),
-    then the bundled one, and writes the user's.
+    then the bundled one, and writes the user's. ``progress``, when given, is called with a short
+    message as each stage starts (the cache read, the bounds, each K, the heuristics, the replay, the
+    exact certificate); it changes nothing else (neither the result nor the cache key).
     """
+    say = progress or _quiet
     sc = resolve_scenario(scenario)
     settings = _settings(k_max, time_limit, workers, seed, exact_states)
     write_dir, read_dirs = _cache_dirs(cache_dir)
@@ -352,10 +358,11 @@ def solve(
             try:
                 res = OptimumResult.from_dict(json.loads(path.read_text(encoding="utf-8")))
                 if res.content_hash == sc.content_hash:
+                    say(f"read from the cache ({path})")
                     return _renamed(res, sc.name)
             except (ValueError, TypeError, KeyError):
                 pass  # a corrupt or outdated file: solve again
-    res = _solve_uncached(sc, k_max, time_limit, workers, seed, exact_states, settings)
+    res = _solve_uncached(sc, k_max, time_limit, workers, seed, exact_states, settings, say)
     if cache:
         write_json_atomic(_cache_path(write_dir, sc.content_hash, settings), res.to_dict())
     return res
@@ -398,16 +405,28 @@ def _renamed(res: OptimumResult, name: str) -> OptimumResult:
     return OptimumResult.from_dict(d)
 
 
+def _quiet(_message: str) -> None:
+    pass
+
+
 def _solve_uncached(
-    sc: Scenario, k_max: int, time_limit: float, workers: int, seed: int, exact_states: int, settings: dict[str, Any]
+    sc: Scenario,
+    k_max: int,
+    time_limit: float,
+    workers: int,
+    seed: int,
+    exact_states: int,
+    settings: dict[str, Any],
+    say: Callable[[str], None] = _quiet,
 ) -> OptimumResult:
     t_start = time.perf_counter()
+    say("simple bounds")
     bounds = _bounds(sc)
     best_bound = min(bounds.values()) if bounds else math.inf
     names = sc.locations
     scope = model_scope(sc)
     if scope is not None and sc.deterministic and sc.n_agv > 1:
-        return _solve_fleet(sc, k_max, time_limit, workers, seed, settings, bounds, t_start)
+        return _solve_fleet(sc, k_max, time_limit, workers, seed, settings, bounds, t_start, say)
     if scope is not None:
         return OptimumResult(
             scenario=sc.name,
@@ -459,6 +478,7 @@ def _solve_uncached(
             per_k.append(KResult(k, KStatus.DOMINATED if cut else KStatus.INFEASIBLE, None, None, 3600 * k / t_lb, 0.0))
             continue
         hint = next((s for s in sorted(scheds, key=_rate, reverse=True) if k % s.k == 0), first_hint)
+        say(f"K={k} of {k_max * n_rel}: CP-SAT, at most {time_limit:g} s")
         status, sched, lb, secs = _solve_k(sc, k, t_lb, t_ub, hint, time_limit, workers, seed)
         if status is KStatus.INFEASIBLE and cut:
             status = KStatus.DOMINATED
@@ -484,6 +504,8 @@ def _solve_uncached(
     replay_ok = False
     chosen: tuple[Schedule, list[int], list[int]] | None = None
     msgs: list[str] = []
+    if scheds:
+        say("replay of the best schedule in the simulator")
     for i, s in enumerate(sorted(scheds, key=_rate, reverse=True)):
         rate, ramp, cyc, why = _replay(sc, s)
         if i == 0:
@@ -506,6 +528,7 @@ def _solve_uncached(
     n_states = None
     exact_cycle: tuple[list[int], list[int], int, int] | None = None  # ramp-up, cycle, period, products
     if exact_states > 0 and not (chosen and _meets(pph, best_bound)):
+        say(f"exact certificate (at most {exact_states} states)")
         ex = exact_optimum(sc, max_states=exact_states)
         if ex is not None:
             exact_pph, n_states = ex.pph, ex.states
@@ -616,6 +639,7 @@ def _solve_fleet(
     settings: dict[str, Any],
     bounds: dict[str, float],
     t_start: float,
+    say: Callable[[str], None] = _quiet,
 ) -> OptimumResult:
     """Several AGVs: the constructive heuristics (:mod:`mpcbench.baselines.optimum.heuristic`) first, then the fleet
     model per K (:mod:`mpcbench.baselines.optimum.fleet`), every kept solution replayed by route following in both
@@ -627,6 +651,7 @@ def _solve_fleet(
     n_rel = len(sc.release_sequence)
     h_budget = min(max(5.0, time_limit / 2), 60.0)
     t_h = time.perf_counter()
+    say(f"constructive heuristics, at most {h_budget:g} s")
     heur, _ = best_heuristic(sc, best_bound if math.isfinite(best_bound) else None, time_limit=h_budget, seed=seed)
     h_secs = time.perf_counter() - t_h
     serial = serial_period(sc)
@@ -652,6 +677,7 @@ def _solve_fleet(
         solver = cp_model.CpSolver()
         p = solver.parameters
         p.max_time_in_seconds = max(1.0, time_limit - h_secs) if rep == 1 else time_limit
+        say(f"K={k} of {k_max * n_rel}: CP-SAT fleet model, at most {p.max_time_in_seconds:g} s")
         p.num_workers = workers
         p.random_seed = seed
         pool = _Pool(fm)
@@ -684,6 +710,8 @@ def _solve_fleet(
     chosen: tuple[Fraction, FleetSchedule, str, Any] | None = None
     best_model_replay: Fraction | None = None
     replay_end = time.perf_counter() + max(10.0, time_limit / 4)  # one replay budget for all replays
+    if cands:
+        say("replay of the fleet schedules by route following")
     for fs in sorted(cands, key=_frate, reverse=True)[:2]:  # the two best kept solutions
         if heur is not None and _frate(fs) < heur.rate:
             continue  # below the certified heuristic value: its replay budget is not worth spending

@@ -11,7 +11,6 @@ from __future__ import annotations
 import csv
 import os
 import pickle
-import sys
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -21,6 +20,7 @@ import numpy as np
 
 from ..env import ModularProductionEnv
 from ..errors import CheckpointError
+from ..progress import Progress
 from ..scenario import Scenario, resolve_scenario
 from .checkpoint import Checkpoint, ResumeState, load_for_resume
 
@@ -240,7 +240,11 @@ class TrainResult:
 
 
 class TrainLog:
-    """A tqdm progress bar, one learning-curve CSV per environment and an evaluations CSV under ``out``.
+    """A progress display, one learning-curve CSV per environment and an evaluations CSV under ``out``.
+
+    The display (with ``progress``) counts updates on stderr: a tqdm bar on a terminal, else a plain line
+    every 10 s (:class:`mpcbench.progress.Progress`), with the mean reward, the invalid-action share and
+    the last greedy PPH.
 
     Per environment (``curve_env{i}.csv``), one row per update: episode, actions (all environments so far),
     the trajectory's reward, its invalid actions, products dropped, deadlocks and simulated seconds (so
@@ -252,7 +256,14 @@ class TrainLog:
     CURVE_FIELDS = ("episode", "actions", "reward", "steps", "invalid", "products", "deadlocks", "sim_s")
 
     def __init__(
-        self, out: Path | None, n_envs: int, total: int, progress: bool, resume: bool = False, initial: int = 0
+        self,
+        out: Path | None,
+        n_envs: int,
+        total: int,
+        progress: bool,
+        resume: bool = False,
+        initial: int = 0,
+        desc: str = "mpcbench train",
     ):
         self.out = out
         self.files: list[Any] = []
@@ -279,13 +290,7 @@ class TrainLog:
             self.stats_new = not (resume and p.exists())
             self.stats_file = open(p, "w" if self.stats_new else "a", newline="")  # noqa: SIM115
             self.stats_writer: Any = None
-        self.bar = None
-        if progress:
-            from tqdm import tqdm
-
-            self.bar = tqdm(
-                total=total, initial=initial, unit="ep", dynamic_ncols=True, disable=not sys.stderr.isatty()
-            )
+        self.bar = Progress(total, desc, "ep", initial=initial, enabled=progress) if progress else None
         self.pph: float | None = None
 
     def curve(self, episode: int, actions: int, rows: Sequence[Sequence[float]]) -> None:
@@ -310,9 +315,8 @@ class TrainLog:
 
     def tick(self, n: int, mean_reward: float, invalid_rate: float) -> None:
         if self.bar is not None:
-            self.bar.update(n)
             pph = "-" if self.pph is None else f"{self.pph:.1f}"
-            self.bar.set_postfix_str(f"reward {mean_reward:.1f}  invalid {100 * invalid_rate:.1f}%  greedy PPH {pph}")
+            self.bar.update(n, f"reward {mean_reward:.1f}, invalid {100 * invalid_rate:.1f}%, greedy PPH {pph}")
 
     def close(self) -> None:
         for f in self.files:

@@ -110,7 +110,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     else:
         print(f"{sc.name}: {res.pph:.1f} PPH in the window 3600 <= t < 39600 ({out['products']} products)")
         print(
-            f"steady rate: {rate.pph:.4g} PPH = {rate.products} products per {rate.period_s} s "
+            f"steady rate: {rate.pph:.2f} PPH = {rate.products} products per {rate.period_s} s "
             f"({rate.repetitions} cycle repetition(s) per period)"
         )
     return 0

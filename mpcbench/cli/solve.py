@@ -1,4 +1,9 @@
-"""``mpcbench solve SCENARIO``: the optimum of a scenario (:func:`mpcbench.baselines.optimum.solve`)."""
+"""``mpcbench solve SCENARIO``: the optimum of a scenario (:func:`mpcbench.baselines.optimum.solve`).
+
+The text output rounds PPH to two decimals and summarises a long cycle (its length, period, products and
+first actions); ``--json`` prints every field, ``--cycle-out FILE`` writes the whole ramp-up and cycle.
+While it solves, the stage it is in is shown on stderr (:class:`mpcbench.progress.Progress`).
+"""
 
 from __future__ import annotations
 
@@ -6,9 +11,12 @@ import argparse
 import json
 from typing import Any
 
+from ..errors import UserError
 from .common import nonnegative_int, positive_float, positive_int
 
 __all__ = ["register"]
+
+SHOWN_ACTIONS = 12  # actions of a cycle the text output shows; the rest: --json or --cycle-out
 
 
 def register(subparsers: Any) -> argparse.ArgumentParser:
@@ -27,6 +35,13 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument(
         "--exact-states", type=nonnegative_int, default=100_000, help="largest state graph for the exact check (0: off)"
     )
+    p.add_argument(
+        "--cycle-out",
+        metavar="FILE",
+        default=None,
+        help="write the whole ramp-up and cycle (location names, as mpcbench replay takes them) to FILE as JSON",
+    )
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
     p.add_argument(
         "--cache-dir",
@@ -40,19 +55,33 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
 def solve_main(args: argparse.Namespace) -> int:
     """Solve, print (text or ``--json``); exit status 0 when replay-certified, 1 on a replay mismatch."""
     from ..baselines.optimum.solve import solve
+    from ..progress import Progress
     from ..scenario import resolve_scenario
 
     sc = resolve_scenario(args.scenario)
-    res = solve(
-        sc,
-        k_max=args.k_max,
-        time_limit=args.time_limit,
-        workers=args.workers,
-        seed=args.seed,
-        cache=not args.no_cache,
-        cache_dir=args.cache_dir,
-        exact_states=args.exact_states,
-    )
+    # stages: the bounds, each K, the replay and the certificate (or the fleet's heuristics)
+    bar = Progress(args.k_max + 3, f"mpcbench solve {sc.name}", "stages", enabled=not (args.json or args.quiet))
+    seen = [0]
+
+    def stage(message: str) -> None:
+        bar.stage(message, advance=1 if seen[0] else 0)
+        seen[0] += 1
+
+    with bar:
+        res = solve(
+            sc,
+            k_max=args.k_max,
+            time_limit=args.time_limit,
+            workers=args.workers,
+            seed=args.seed,
+            cache=not args.no_cache,
+            cache_dir=args.cache_dir,
+            exact_states=args.exact_states,
+            progress=stage,
+        )
+        bar.finish()
+    if args.cycle_out:
+        _write_cycle(args.cycle_out, res)
     if args.json:
         print(json.dumps(res.to_dict(), default=str))
     else:
@@ -60,28 +89,65 @@ def solve_main(args: argparse.Namespace) -> int:
     return 1 if res.cpsat_pph is not None and not res.replay_ok else 0
 
 
+def _write_cycle(path: str, res: Any) -> None:
+    """The certified schedule's actions, whole, as JSON (atomically): the ramp-up, the cycle, or a fleet's routes."""
+    from ..atomic import write_json_atomic
+
+    routes = res.routes
+    data = {
+        "scenario": res.scenario,
+        "content_hash": res.content_hash,
+        "pph": res.pph,
+        "period_s": res.period_s,
+        "products_per_cycle": res.products_per_cycle,
+        "ramp_up": list(res.ramp_up),
+        "cycle": list(res.cycle),
+        "routes": None if routes is None else {"mode": routes.mode, "moves": list(routes.moves)},
+    }
+    try:
+        write_json_atomic(path, data)
+    except OSError as e:
+        raise UserError(f"--cycle-out {path}: cannot write ({e.strerror or e})") from None
+
+
 def _fmt(v: float | None) -> str:
-    return "-" if v is None else f"{v:.4g}"
+    """A PPH value, two decimals ("-": none)."""
+    return "-" if v is None else f"{v:.2f}"
+
+
+def actions_text(actions: tuple[str, ...] | list[str], shown: int = SHOWN_ACTIONS) -> str:
+    """The first ``shown`` actions, comma-separated, then "..." when there are more."""
+    head = ", ".join(actions[:shown])
+    return head + (", ..." if len(actions) > shown else "")
 
 
 def _text(res: Any) -> str:
-    lines = [f"{res.scenario}: {res.pph:.4f} PPH ({res.status}{', proven' if res.proven else ''})"]
-    if res.period_s:
-        lines.append(f"  period {res.period_s} s, {res.products_per_cycle} product(s) per cycle")
+    lines = [f"{res.scenario}: {res.pph:.2f} PPH ({res.status}{', proven' if res.proven else ''})"]
+    period = f"period {res.period_s} s, {res.products_per_cycle} product(s)" if res.period_s else ""
+    if period and not res.has_schedule:
+        lines.append(f"  {period} per cycle")
     replay = "" if res.cpsat_pph is None else f" ({'ok' if res.replay_ok else 'MISMATCH'})"
     lines.append(
         f"  CP-SAT {_fmt(res.cpsat_pph)}, replay {_fmt(res.replay_pph)}{replay}, "
         f"exact {_fmt(res.exact_pph)}, upper bound {_fmt(res.upper_bound_pph)}"
     )
     if res.bounds:
-        lines.append("  simple bounds: " + ", ".join(f"{k} {v:.4g}" for k, v in res.bounds.items()))
+        lines.append("  simple bounds: " + ", ".join(f"{k} {v:.2f}" for k, v in res.bounds.items()))
     for k in res.per_k:
         lines.append(f"  K={k.k}: {k.status}, {_fmt(k.pph)} PPH, bound {_fmt(k.bound_pph)}, {k.solve_s:.2f} s")
+    long = False
     if res.cycle:
-        lines.append(f"  cycle ({len(res.cycle)} actions): {', '.join(res.cycle)}")
+        lines.append(f"  cycle: {len(res.cycle)} actions{', ' + period if period else ''}: {actions_text(res.cycle)}")
         lines.append(f"  ramp-up: {len(res.ramp_up)} actions")
+        long = len(res.cycle) > SHOWN_ACTIONS or len(res.ramp_up) > 0
     if res.routes is not None:
-        lines.append(f"  routes ({res.routes.mode}, {len(res.routes.moves)} actions): {', '.join(res.routes.moves)}")
+        moves = res.routes.moves
+        lines.append(
+            f"  routes ({res.routes.mode}): {len(moves)} actions{', ' + period if period else ''}: {actions_text(moves)}"
+        )
+        long = long or len(moves) > SHOWN_ACTIONS
+    if long:
+        lines.append("  (every action: --json, or --cycle-out FILE)")
     if res.message:
         lines.append(f"  {res.message}")
     lines.append(f"  {res.solve_s:.2f} s")

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import fcntl
 import os
-import sys
 import time
 from collections import defaultdict
 from collections.abc import Callable, Iterator
@@ -22,13 +21,15 @@ from pathlib import Path
 from typing import Any
 
 from ..executors import Executor, LocalPoolExecutor
+from ..progress import Progress
 from ..records import Reference
 from ..store import RecordStatus, check_record, clean_temporary, write_json_atomic
 from .jobs import Job
+from .plan import label_text
 from .summary import cell_line, reference
 from .versions import versions
 
-__all__ = ["MANIFEST", "SweepOutcome", "run_sweep", "store_lock"]
+__all__ = ["MANIFEST", "SweepInterrupted", "SweepOutcome", "run_sweep", "store_lock"]
 
 MANIFEST = "manifest.json"
 
@@ -43,6 +44,18 @@ class SweepOutcome:
     unavailable: list[str] = field(default_factory=list)
     failed: list[str] = field(default_factory=list)
     wall_s: float = 0.0
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a sweep; ``outcome`` counts the records stored until then (made and already there)."""
+
+    def __init__(self, outcome: SweepOutcome) -> None:
+        super().__init__("interrupted")
+        self.outcome = outcome
+
+    @property
+    def stored(self) -> int:
+        return self.outcome.skipped + self.outcome.done
 
 
 @contextmanager
@@ -66,16 +79,18 @@ def run_sweep(
     echo: Callable[[str], None] | None = None,
     manifest: dict[str, Any] | None = None,
     executor: Executor | None = None,
+    progress_every_s: float = 10.0,
 ) -> SweepOutcome:
     """Run every job whose record is not already in the store; returns what happened.
 
     ``executor`` runs the jobs (:mod:`mpcbench.executors`); by default the local one:
-    ``n_jobs == 1`` runs inline (no subprocess), more uses a process pool. One
-    progress bar counts every job of the sweep; a line is printed whenever all
-    seeds of a (scenario, controller) cell are done.
+    ``n_jobs == 1`` runs inline (no subprocess), more uses a process pool. With ``progress``,
+    one display on stderr counts every job of the sweep (:class:`mpcbench.progress.Progress`: a
+    bar on a terminal, else a plain line at most every ``progress_every_s`` seconds); a line is
+    printed (``echo``, default stdout) whenever all seeds of a (scenario, controller) cell are
+    done, a Fig. 5 run's label in words (:func:`.plan.label_text`). Ctrl-C raises
+    :class:`SweepInterrupted`, which carries what was stored until then.
     """
-    from tqdm import tqdm
-
     outp = Path(out)
     t_start = time.perf_counter()
     with store_lock(outp):
@@ -103,23 +118,16 @@ def run_sweep(
         pending: dict[tuple[str, str], int] = defaultdict(int)
         for j in todo:
             pending[j.cell] += 1
-        bar = tqdm(
-            total=len(jobs),
-            initial=outcome.skipped,
-            desc="mpcbench run",
-            unit="job",
-            file=sys.stderr,
-            disable=not progress or not sys.stderr.isatty(),
-            dynamic_ncols=True,
+        bar = Progress(
+            len(jobs), "mpcbench run", "jobs", initial=outcome.skipped, enabled=progress, every_s=progress_every_s
         )
-        say = echo or (lambda s: tqdm.write(s, file=sys.stdout))
+        say = echo or bar.write
         if outcome.skipped:
             say(f"resuming: {outcome.skipped} of {len(jobs)} records already in {outp}, skipped")
         warned: set[str] = set()
         count = [outcome.skipped]
 
         def finished(job: Job, status: str, payload: Any) -> None:
-            bar.update(1)
             count[0] += 1
             pending[job.cell] -= 1
             if status == "ok":
@@ -137,11 +145,16 @@ def run_sweep(
                 say(f"FAILED {job.scenario_name} · {job.label} · seed {job.seed}:\n{payload}")
             if pending[job.cell] == 0 and have[job.cell]:
                 recs = sorted(have[job.cell], key=lambda r: -1 if r["seed"] is None else r["seed"])
-                line = cell_line(job.cell, recs, optimum.get(job.scenario_name), len(cells[job.cell]))
+                shown = (job.scenario_name, label_text(job.label))
+                line = cell_line(shown, recs, optimum.get(job.scenario_name), len(cells[job.cell]))
                 say(f"[{count[0]}/{len(jobs)}] {line}")
+            bar.update(1)
 
         try:
             (executor or LocalPoolExecutor(n_jobs)).run(todo, outp, vers, finished)
+        except KeyboardInterrupt:
+            outcome.wall_s = time.perf_counter() - t_start
+            raise SweepInterrupted(outcome) from None
         finally:
             bar.close()
         outcome.wall_s = time.perf_counter() - t_start

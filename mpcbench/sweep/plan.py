@@ -29,6 +29,7 @@ __all__ = [
     "available",
     "default_controllers",
     "is_learned",
+    "label_text",
     "learned_label",
     "plan_jobs",
     "trains_on",
@@ -116,6 +117,15 @@ def agent_config_hash(kind: str) -> str | None:
 def learned_label(kind: str, envs: int, default_envs: int) -> str:
     """The store's label of a training run: the agent's kind, with ``-envsN`` when not its default count."""
     return kind if envs == default_envs else f"{kind}-envs{envs}"
+
+
+def label_text(label: str) -> str:
+    """A store label in words for the console: ``ppo-paper-envs6`` (a Fig. 5 run, in no table) is
+    "ppo-paper with 6 environments (Fig. 5 curves)"; every other label is itself."""
+    kind, sep, n = label.rpartition("-envs")
+    if sep and kind and n.isdigit():
+        return f"{kind} with {n} environments (Fig. 5 curves)"
+    return label
 
 
 def trains_on(cfg: SweepConfig, sc: Scenario) -> bool:
