@@ -136,6 +136,23 @@ def summary(rows: list[dict[str, object]], command: str) -> str:
         )
     lines += [
         "",
+        "**Gap by what binds at the fluid optimum** (WPC time used >= 99.9% of all WPC time, or not):",
+        "",
+        "| family | WPC-bound cells | their median gap | their max gap | other cells | their median gap | "
+        "their max gap |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for g in fams:
+        rs = [r for r in rand if r["group"] == g]
+        w = [float(r["gap_rule_window"]) for r in rs if float(r["fluid_wpc_util"]) >= 0.999]
+        o = [float(r["gap_rule_window"]) for r in rs if float(r["fluid_wpc_util"]) < 0.999]
+
+        def cells(xs: list[float]) -> str:
+            return f"{len(xs)} | " + (f"{statistics.median(xs):.1%} | {max(xs):.1%}" if xs else "- | -")
+
+        lines.append(f"| {g} | {cells(w)} | {cells(o)} |")
+    lines += [
+        "",
         "**Table cells** (PPH; gap = (window bound - best rule) / window bound):",
         "",
         "| cell | AGVs | WPCs | best rule | best rule PPH | simple bound (binding) | fluid bound | window bound "
