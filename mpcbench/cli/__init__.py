@@ -2,7 +2,11 @@
 
 Each subcommand is a module of this package with ``register(subparsers)``, which adds
 its parser and sets ``func`` to a handler ``func(args) -> int``; the library modules it
-calls take typed arguments and know nothing of argparse. Errors a user can fix
+calls take typed arguments and know nothing of argparse. Every command module is imported
+to build the parser (so that ``--help`` is complete), so a command module imports at its top
+only what its argument definitions need; the heavy parts (the sweep and its scoring protocol,
+torch, OR-Tools, pandas, matplotlib) are imported inside the handlers: ``mpcbench list``
+loads none of them (tests/test_cli_output.py). Errors a user can fix
 (:class:`mpcbench.errors.UserError`: a bad scenario file, an unknown controller, an invalid
 action in a sequence) are printed as one line, without a traceback, with exit status 2, like
 argparse's own usage errors (a bad number, an unknown option), which :func:`main` returns too.
@@ -10,6 +14,20 @@ argparse's own usage errors (a bad number, an unknown option), which :func:`main
 Output into a closed pipe (``mpcbench list | head``) ends quietly: no traceback, exit status 141,
 the status a shell reports for a process that SIGPIPE ended (``set -o pipefail`` scripts see what
 they would see from ``cat``).
+
+Exit codes (docs/agents.md, "Exit codes"):
+
+=====  ==================================================================================
+0      done (``check``: every scenario passed)
+1      a check failed (``check`` below ``--min-ratio`` or in error; ``run`` a failed job;
+       ``solve`` a replay mismatch)
+2      bad input: a usage error or a :class:`~mpcbench.errors.UserError`, one line on stderr
+130    interrupted (``KeyboardInterrupt``)
+141    the output pipe was closed (:data:`CLOSED_PIPE`)
+=====  ==================================================================================
+
+Every ``--json`` output printed through :func:`mpcbench.cli.common.print_json` carries an integer
+``schema_version`` (:data:`mpcbench.cli.common.SCHEMA_VERSION`).
 """
 
 from __future__ import annotations

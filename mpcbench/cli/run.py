@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
@@ -14,10 +16,24 @@ from ..controllers import BUILTIN, LEARNED
 from ..errors import ExecutorUnavailable, UserError, did_you_mean
 from ..executors import EXECUTORS, make_executor
 from ..scenario import bundled_names, resolve_scenario
-from ..sweep import DEFAULT_OUT, QUICK_OUT, SweepConfig, available, default_controllers, plan_jobs, run_sweep
 from .common import ListOption, nonnegative_int, positive_float, positive_int
 
-__all__ = ["register"]
+__all__ = ["closing_lines", "interrupted_lines", "register"]
+
+# mpcbench.sweep.plan's DEFAULT_OUT and QUICK_OUT (a test keeps them equal): named here so that building
+# the parser does not import the sweep (~2 s: the scoring protocol, scipy); the handler imports it
+DEFAULT_OUT = Path("results")
+QUICK_OUT = DEFAULT_OUT / "quick"
+
+# what the files of a results store hold, in the order the end of a run lists them
+STORE_FILES = {
+    "report.md": "open this first: Table 4, the per-controller table, the figures, how the run was made",
+    "summary.md": "the per-controller table (the README's)",
+    "table4.md": "Table 4 of the paper, regenerated (Markdown)",
+    "table4.csv": "Table 4 (CSV)",
+    "table4.tex": "Table 4 (LaTeX)",
+    "results.csv": "every (scenario, controller): mean PPH, interval, % of the reference",
+}
 
 
 def _command_line(args: argparse.Namespace) -> str:
@@ -29,7 +45,7 @@ def _command_line(args: argparse.Namespace) -> str:
             parts.append("--" + flag.replace("_", "-"))
     if args.controllers:
         parts += ["--controllers", *args.controllers]
-    for flag in ("seeds", "episodes", "learned_on", "time_limit", "jobs", "out"):
+    for flag in ("seeds", "episodes", "learned_on", "time_limit", "budget", "jobs", "out"):
         v = getattr(args, flag)
         if v is not None:
             parts += ["--" + flag.replace("_", "-"), str(v)]
@@ -39,7 +55,39 @@ def _command_line(args: argparse.Namespace) -> str:
         parts += ["--executor", args.executor]
     if args.address:
         parts += ["--address", args.address]
-    return " ".join(parts)
+    return shlex.join(parts)
+
+
+def closing_lines(out: Path, written: Sequence[Path], stored: int, command: str, figures: bool = True) -> list[str]:
+    """The end of a run: every file it wrote, one per line (the figures as their folder), which to open
+    first, and the commands that resume the run and redraw the report."""
+    tops = {Path(p).name: Path(p) for p in written if Path(p).parent == out}
+    figs = [Path(p) for p in written if Path(p).parent != out]
+    rows: list[tuple[str, str]] = [(str(tops.pop(n)), what) for n, what in STORE_FILES.items() if n in tops]
+    rows += [(str(p), "") for p in tops.values()]
+    if figs:
+        kinds = ", ".join(sorted({p.suffix.lstrip(".").upper() for p in figs}))
+        rows.append((f"{out / 'figures'}/", f"{len(figs)} figures ({kinds})"))
+    rows.append((f"{out / 'records'}/", f"the store: {stored} record(s), and {out / 'manifest.json'}"))
+    width = max(len(path) for path, _ in rows) + 2
+    lines = [f"mpcbench run: wrote into {out}/"]
+    lines += [f"  {path:<{width}}{what}".rstrip() for path, what in rows]
+    redraw = f"mpcbench report --out {shlex.quote(str(out))}"
+    if written and not figures:
+        lines.append(f"  (no figures: --no-figures; `{redraw}` draws them)")
+    if written:
+        lines.append(f"open first: {out / 'report.md'}")
+    lines.append(f"resume or extend: {command}  (the same arguments; stored records are kept)")
+    lines.append(f"redraw the report: {redraw}")
+    return lines
+
+
+def interrupted_lines(out: Path, stored: int, planned: int, command: str) -> list[str]:
+    """What an interrupted run (Ctrl-C) prints: how much is stored, and that re-running resumes."""
+    return [
+        f"mpcbench run: interrupted; {stored} of {planned} records are stored in {out}/",
+        f"mpcbench run: re-running the same command resumes from there: {command}",
+    ]
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -65,6 +113,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         over["solve_time_limit"] = args.time_limit
     if args.budget is not None:
         over["budget"] = args.budget
+    from ..sweep import SweepConfig, available, default_controllers, plan_jobs, run_sweep
+    from ..sweep.loop import SweepInterrupted
+
     cfg = SweepConfig.quick_config(**over) if args.quick else replace(SweepConfig(), **over)
     out = Path(args.out) if args.out else (QUICK_OUT if args.quick else DEFAULT_OUT)
 
@@ -92,8 +143,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         jobs = plan_jobs(scenarios, controllers, cfg)
     except ValueError as e:
         raise UserError(str(e)) from None
+    command = _command_line(args)
     manifest = {
-        "command": _command_line(args),
+        "command": command,
         "scenarios": scenarios,
         "controllers": controllers,
         "config": asdict(cfg),
@@ -115,17 +167,24 @@ def _cmd_run(args: argparse.Namespace) -> int:
         outcome = run_sweep(jobs, out, n_jobs, progress=not args.no_progress, manifest=manifest, executor=executor)
     except RuntimeError as e:  # the store is locked by another run; Ray could not start or join its cluster
         raise UserError(str(e)) from None
+    except SweepInterrupted as e:
+        sys.stdout.flush()
+        for line in interrupted_lines(out, e.stored, len(jobs), command):
+            print(line, file=sys.stderr, flush=True)
+        return 130
     print(
         f"mpcbench run: {outcome.done} record(s) made, {outcome.skipped} already there, "
         f"{len(outcome.unavailable)} skipped (not installed), {len(outcome.failed)} failed, "
         f"{outcome.wall_s:.1f} s",
         flush=True,
     )
+    written: list[Path] = []
     if not args.no_report:
         from ..report import write_report
 
         written = write_report(out, figures=not args.no_figures)
-        print(f"mpcbench report: {', '.join(str(p) for p in written[:4])}{' ...' if len(written) > 4 else ''}")
+    for line in closing_lines(out, written, outcome.done + outcome.skipped, command, figures=not args.no_figures):
+        print(line)
     return 1 if outcome.failed else 0
 
 
@@ -135,7 +194,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if not (out / "records").is_dir():
         raise UserError(f"report: no records under {out}/records (run `mpcbench run` first)")
-    written = write_report(out, figures=not args.no_figures)
+    written = write_report(out, figures=not args.no_figures, allow_partial=args.allow_partial)
     for p in written:
         print(p)
     return 0
@@ -192,7 +251,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="--executor ray: the cluster to join (auto, HOST:PORT, ray://HOST:PORT; default: a new local instance)",
     )
     p.add_argument("--out", default=None, help=f"results store (default {DEFAULT_OUT}/, --quick {QUICK_OUT}/)")
-    p.add_argument("--quick", action="store_true", help="fewer seeds and episodes (a few minutes)")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"3 seeds, a tenth of the training episodes, learned agents on the paper sets only, into {QUICK_OUT}/ "
+        "(a few minutes)",
+    )
     p.add_argument(
         "--optimum",
         choices=("solve", "cache", "none"),
@@ -214,9 +278,24 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
     p.add_argument("--no-figures", action="store_true", help="tables only")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar (the per-cell lines stay)")
+    p.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress display on stderr (a bar on a terminal, else a line every 10 s); the per-cell lines stay",
+    )
     p.set_defaults(func=_cmd_run)
-    p = sub.add_parser("report", help="Table 4 and the figures from a results store")
+    p = sub.add_parser(
+        "report",
+        help="Table 4 and the figures from a results store",
+        description="Write the tables, figures and report.md of a results store. An existing report.md is never "
+        "rewritten poorer: when it shows a figure the store cannot make now (learning curves whose runs/ folder "
+        "is missing), nothing is written and the exit status is 2, unless --allow-partial (docs/sweep.md).",
+    )
     p.add_argument("--out", default=str(DEFAULT_OUT), help=f"results store (default {DEFAULT_OUT}/)")
     p.add_argument("--no-figures", action="store_true", help="tables only")
+    p.add_argument(
+        "--allow-partial",
+        action="store_true",
+        help="rewrite report.md even when it loses figures the store cannot make now (e.g. no runs/ curves)",
+    )
     p.set_defaults(func=_cmd_report)
