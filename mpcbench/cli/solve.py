@@ -8,11 +8,10 @@ While it solves, the stage it is in is shown on stderr (:class:`mpcbench.progres
 from __future__ import annotations
 
 import argparse
-import json
 from typing import Any
 
 from ..errors import UserError
-from .common import nonnegative_int, positive_float, positive_int
+from .common import nonnegative_int, positive_float, positive_int, print_json
 
 __all__ = ["register"]
 
@@ -83,7 +82,7 @@ def solve_main(args: argparse.Namespace) -> int:
     if args.cycle_out:
         _write_cycle(args.cycle_out, res)
     if args.json:
-        print(json.dumps(res.to_dict(), default=str))
+        print_json(res.to_dict())
     else:
         print(_text(res))
     return 1 if res.cpsat_pph is not None and not res.replay_ok else 0

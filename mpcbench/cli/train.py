@@ -14,14 +14,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from ..controllers import LEARNED
 from ..errors import UserError
-from .common import nonnegative_int, one_of, positive_int
+from .common import nonnegative_int, one_of, positive_int, print_json
 
 __all__ = ["register"]
 
@@ -53,7 +52,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     except (FileNotFoundError, ValueError) as e:
         raise UserError(str(e)) from None
     if args.json:
-        print(json.dumps(res.to_dict()))
+        print_json(res.to_dict())
     else:
         print(
             f"{res.kind} on {res.scenario}, seed {res.seed}: greedy {res.pph:.1f} PPH from the empty cell after "
