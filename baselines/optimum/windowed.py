@@ -1,0 +1,673 @@
+"""A *windowed* best-known reference (docs/spec.md section 5, "Cells too large to prove").
+
+Where no certified cycle meets a valid bound, the suite may report the section-4 PPH of a stored,
+replayable play from the empty cell: the deterministic simulator makes the play (the action sequence)
+its own certificate. :func:`windowed_search` looks for such a play; :func:`replay_actions` recomputes the
+windowed PPH of a stored play through :func:`mpcbench.bench.evaluate` (the same protocol every controller
+is scored by); :func:`save_play` / :func:`load_play` keep one in a small JSON file.
+
+The search (deterministic: its budget counts simulated decisions, never wall time)
+-------------------------------------------------------------------------------
+1. **The classical rules** (fifo, bottleneck-first, nearest, longest-queue) are played; their plays are
+   candidates, so the reference is never below any of them.
+2. **Linear dispatching policies** (:class:`LinearPolicy`): a state-only (clock-free) score ``w . f`` over
+   features of each valid action (pickups: ready or not, request age or wait, travel, queue, the
+   bottleneck's feed and unblocking, the product's remaining work, its next machine's load and backlog,
+   ...; drops: the machine's load, backlog, travel, ...), the valid action with the largest score taken
+   (ties in location order). Weight vectors that reproduce each classical rule exactly (lexicographic
+   weights, :func:`rule_weights`) seed a (1+lambda) evolution strategy over the weights (a weight is
+   ``sign * 10**level``: mutations move levels, flip or switch off signs, switch features on), each
+   candidate scored by its windowed PPH.
+3. **Play improvement** on top of the best play: at a random decision, take another valid action, or
+   switch from there to another policy of a pool (the rules, the best linear policies), continue with the
+   policy in force to the end of the window, and keep the new play when its windowed PPH is not lower.
+   States along the best play are check-pointed (:meth:`~mpcbench.sim.Cell.clone`), so a try simulates
+   only the suffix from its decision.
+
+``budget`` is in *play equivalents*: the search simulates at most ``budget`` times the number of
+decisions of the fifo play (decisions replayed from a checkpoint included), so the result depends on
+the scenario, the budget and the seed only.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import random
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from mpcbench.baselines import rules as R
+
+from mpcbench.atomic import write_json_atomic
+from mpcbench.bench import HORIZON_S, WARMUP_S, evaluate
+from mpcbench.scenario import Scenario, resolve_scenario
+from mpcbench.sim import Cell, CellObserver, CellView
+
+__all__ = [
+    "DEFAULT_BUDGET",
+    "DROP_FEATURES",
+    "PICK_FEATURES",
+    "InvalidPlayError",
+    "LinearPolicy",
+    "StoredPlay",
+    "WindowedResult",
+    "load_play",
+    "replay_actions",
+    "rule_weights",
+    "save_play",
+    "windowed_search",
+]
+
+DEFAULT_BUDGET = 80  # play equivalents (see the module docstring)
+PLAY_FORMAT = 1
+WINDOW_H = (HORIZON_S - WARMUP_S) / 3600
+_CKPT_EVERY = 250  # decisions between two checkpoints of the best play
+_FAR = 1e6  # a wait with no known end (a machine down): far away
+
+Policy = Callable[[CellView, Sequence[int]], int]  # called only when more than one action is valid
+
+
+class InvalidPlayError(ValueError):
+    """A stored play does not replay: an action is not valid where it is played, or it ends too early."""
+
+
+# --------------------------------------------------------------------------------------------------
+# Results and stored plays
+# --------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class WindowedResult:
+    """The best play found: its windowed PPH, the whole play from the empty cell, where it came from."""
+
+    scenario: str
+    pph: float
+    actions: tuple[int, ...]  # every decision from the empty cell until t >= 39600 (or a deadlock)
+    source: str  # which policy / search produced it
+    evaluations: int  # plays and play suffixes simulated
+    decisions: int  # simulated decisions, replays from checkpoints included (the budget's unit)
+    runtime_s: float  # CPU seconds of the search (informative only; the result does not depend on it)
+    budget: int = DEFAULT_BUDGET
+    seed: int = 0
+    rule_pph: tuple[tuple[str, float], ...] = ()  # the classical rules' windowed PPH
+    linear_pph: float = 0.0  # the best linear policy's windowed PPH (before play improvement)
+
+    @property
+    def best_rule(self) -> tuple[str, float]:
+        return max(self.rule_pph, key=lambda x: x[1])
+
+
+@dataclass(frozen=True)
+class StoredPlay:
+    """A play read back by :func:`load_play`."""
+
+    scenario: str
+    scenario_hash: str
+    pph: float
+    source: str
+    actions: tuple[int, ...]
+    locations: tuple[str, ...]
+    meta: dict[str, Any]
+
+
+class _WindowCounter(CellObserver):
+    """Products dropped at the sink inside the scoring window."""
+
+    def __init__(self, n: int = 0) -> None:
+        self.n = n
+
+    def reached_sink(self, time: int, agv: int) -> None:
+        if WARMUP_S <= time < HORIZON_S:
+            self.n += 1
+
+
+def _pph(count: int) -> float:
+    return round(count / WINDOW_H, 6)  # exactly as mpcbench.bench.run_once rounds it
+
+
+class _PlayController:
+    """Plays a stored action list (the suite's controller protocol); raises on an invalid action."""
+
+    name = "stored-play"
+    stochastic = False
+
+    def __init__(self, actions: Sequence[int]) -> None:
+        self.actions = [int(a) for a in actions]
+        self.i = 0
+
+    def reset(self, seed: int | None = None) -> None:
+        self.i = 0
+
+    def act(self, observation: Any, info: dict[str, Any]) -> int:
+        i = self.i
+        if i >= len(self.actions):
+            raise InvalidPlayError(f"the play ends after {i} actions, before the end of the window")
+        a = self.actions[i]
+        mask = info["action_mask"]
+        if not (0 <= a < len(mask)) or not mask[a]:
+            valid = [j for j, v in enumerate(mask) if v]
+            raise InvalidPlayError(f"action {i} ({a}) is not valid (valid there: {valid})")
+        self.i = i + 1
+        return a
+
+
+def replay_actions(scenario: Scenario | str, actions: Sequence[int]) -> float:
+    """The windowed PPH of a stored play, by :func:`mpcbench.bench.evaluate` from the empty cell.
+
+    Raises :class:`InvalidPlayError` when an action is not valid where it is played, when the play ends
+    before the window does, or when it has actions left over after it."""
+    sc = resolve_scenario(scenario)
+    if not sc.deterministic:
+        raise ValueError(f"{sc.name}: a stored play certifies only a deterministic scenario")
+    ctl = _PlayController(actions)
+    res = evaluate(ctl, sc, name="stored-play", max_invalid=1)
+    if ctl.i != len(ctl.actions):
+        raise InvalidPlayError(f"the play has {len(ctl.actions) - ctl.i} actions left after the window")
+    return res.pph
+
+
+def save_play(path: str | Path, scenario: Scenario | str, result: WindowedResult) -> Path:
+    """Write ``result``'s play as JSON (atomically): scenario name and content hash, PPH, source, the
+    location list and the actions as location indices."""
+    sc = resolve_scenario(scenario)
+    obj = {
+        "format": PLAY_FORMAT,
+        "kind": "windowed",
+        "scenario": sc.name,
+        "scenario_hash": sc.content_hash,
+        "pph": result.pph,
+        "source": result.source,
+        "window_s": [WARMUP_S, HORIZON_S],
+        "budget": result.budget,
+        "seed": result.seed,
+        "evaluations": result.evaluations,
+        "decisions": result.decisions,
+        "rule_pph": dict(result.rule_pph),
+        "locations": list(sc.locations),
+        "actions": list(result.actions),
+    }
+    return write_json_atomic(path, obj, indent=None)
+
+
+def load_play(path: str | Path, scenario: Scenario | str | None = None) -> StoredPlay:
+    """Read a play written by :func:`save_play`; with ``scenario``, check that it is the same cell
+    (content hash and locations)."""
+    d = json.loads(Path(path).read_text())
+    if d.get("format") != PLAY_FORMAT or d.get("kind") != "windowed":
+        raise ValueError(f"{path}: not a windowed play of format {PLAY_FORMAT}")
+    locs = tuple(d["locations"])
+    acts = []
+    for a in d["actions"]:
+        acts.append(a if isinstance(a, int) else locs.index(a))
+    meta = {k: v for k, v in d.items() if k not in ("scenario", "scenario_hash", "pph", "source", "actions")}
+    play = StoredPlay(d["scenario"], d["scenario_hash"], float(d["pph"]), d["source"], tuple(acts), locs, meta)
+    if scenario is not None:
+        sc = resolve_scenario(scenario)
+        if sc.content_hash != play.scenario_hash or tuple(sc.locations) != locs:
+            raise ValueError(f"{path}: the play is for another cell ({play.scenario}, {play.scenario_hash})")
+    return play
+
+
+# --------------------------------------------------------------------------------------------------
+# Linear dispatching policies
+# --------------------------------------------------------------------------------------------------
+PICK_FEATURES = (
+    "ready",  # the pickup's product is a request now
+    "t_rel",  # request time - now (minus the age) when ready; the expected wait when not
+    "ready_travel",  # ready * travel time from the AGV to the pickup
+    "ready_queue",  # ready * unclaimed products waiting there
+    "dry_feed",  # ready * it feeds the bottleneck * the bottleneck runs dry
+    "unblock_b",  # it is the bottleneck's OB, blocked or full (and no dry feed is possible)
+    "ready_source",  # ready * it is the source (a release)
+    "ready_to_sink",  # ready * the product is done (it goes to the sink)
+    "ready_next_load",  # ready * products at (and promised to) its least loaded next machine
+    "ready_next_backlog",  # ready * seconds of work waiting at that machine (IB work + slot left)
+    "ready_work_left",  # ready * processing seconds the product has left
+    "ready_blocked",  # ready * the pickup's machine is blocked (taking the product restarts it)
+    "ready_next_travel",  # ready * travel from the pickup to the product's next destination
+    "ready_next_idle",  # ready * its next machine has nothing at all (it is starving)
+    "wait_travel",  # not ready * travel time to the pickup
+    "ready_ob_full",  # ready * the pickup's OB is full
+)
+DROP_FEATURES = (
+    "load",  # products at the machine plus IB places promised (mpcbench.sim.Cell.load)
+    "travel",  # travel time from the AGV to the IB
+    "backlog",  # seconds of work waiting there (IB work + slot left)
+    "static_load",  # the machine's processing load per released product (Scenario.machine_loads)
+    "ob_fill",  # products in its OB
+)
+_NP, _ND = len(PICK_FEATURES), len(DROP_FEATURES)
+
+
+def rule_weights(name: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """(pick weights, drop weights) with which :class:`LinearPolicy` plays the classical rule ``name``
+    exactly (lexicographic keys as widely spaced weights; ties in location order, as the rules break them)."""
+    p = dict.fromkeys(PICK_FEATURES, 0.0)
+    p["ready"], p["t_rel"] = 1e12, -1.0
+    if name == "nearest":
+        p["ready_travel"] = -1e6
+    elif name == "longest-queue":
+        p["ready_queue"] = 1e6
+    elif name == "bottleneck-first":
+        p["dry_feed"], p["unblock_b"] = 1e15, 1e14
+    elif name != "fifo":
+        raise ValueError(f"no weights for {name!r}")
+    d = dict.fromkeys(DROP_FEATURES, 0.0)
+    d["load"] = -1.0
+    return tuple(p[f] for f in PICK_FEATURES), tuple(d[f] for f in DROP_FEATURES)
+
+
+class LinearPolicy:
+    """Valid action with the largest ``w . features`` plus a per-location bias (ties: the first in
+    location order).
+
+    State-only: every feature is a function of the present state relative to the present time."""
+
+    def __init__(
+        self,
+        sc: Scenario,
+        pick: Sequence[float],
+        drop: Sequence[float],
+        pick_bias: Sequence[float] | None = None,
+        drop_bias: Sequence[float] | None = None,
+    ) -> None:
+        n = sc.n_machines
+        pick_bias = [0.0] * (n + 1) if pick_bias is None else pick_bias
+        drop_bias = [0.0] * n if drop_bias is None else drop_bias
+        if len(pick) != _NP or len(drop) != _ND or len(pick_bias) != n + 1 or len(drop_bias) != n:
+            raise ValueError("wrong number of weights")
+        self.sc = sc
+        self.pick = tuple(float(w) for w in pick)
+        self.drop = tuple(float(w) for w in drop)
+        # per-location preferences: a ready pickup at the source / at Mk.OB; a drop at Mk.IB
+        self.pick_bias = tuple(float(w) for w in pick_bias)
+        self.drop_bias = tuple(float(w) for w in drop_bias)
+        self._pick_on = [i for i, w in enumerate(self.pick) if w != 0.0]
+        self._drop_on = [i for i, w in enumerate(self.drop) if w != 0.0]
+        self.b = R.bottleneck(sc)
+        self.travel = sc.travel
+        self.sink = sc.sink
+        self.loc_index = {n: i for i, n in enumerate(sc.locations)}
+        self.op_time = [[op.time for op in p.ops] for p in sc.products]
+        self.work_left = [[sum(t[j:]) for j in range(len(t) + 1)] for t in self.op_time]
+        self.mload = sc.machine_loads()
+        self._ob = [sc.ob(k) for k in range(sc.n_machines)]
+        self._ib = [sc.ib(k) for k in range(sc.n_machines)]
+
+    def _backlog(self, m: Any, now: int) -> float:
+        w = 0.0
+        for p in m.ib:
+            w += self.op_time[p.type_index][p.next_op]
+        if m.finish is not None:
+            w += m.finish - now
+        elif m.suspended_s is not None:
+            w += m.suspended_s
+        return w
+
+    def __call__(self, view: CellView, mask: Sequence[int]) -> int:
+        a = view.requesting_agv
+        agv = view.agvs[a]
+        here = self.loc_index[agv.location]
+        now = view.time
+        machines = view.machines
+        trav = self.travel[here]
+        best, best_s = -1, -math.inf
+        if agv.load is not None:
+            if mask[self.sink]:
+                return self.sink
+            wd, on = self.drop, self._drop_on
+            for k, ib in enumerate(self._ib):
+                if not mask[ib]:
+                    continue
+                m = machines[k]
+                if not on:
+                    s = 0.0
+                else:
+                    f = (
+                        len(m.ib) + (m.slot is not None) + len(m.ob) + m.ib_claims,
+                        trav[ib],
+                        self._backlog(m, now) if wd[2] else 0.0,
+                        self.mload[k],
+                        len(m.ob),
+                    )
+                    s = sum(wd[i] * f[i] for i in on)
+                s += self.drop_bias[k]
+                if s > best_s:
+                    best, best_s = ib, s
+            return best if best >= 0 else mask.index(1)
+        wp, on = self.pick, self._pick_on
+        b = self.b
+        mb = machines[b]
+        b_dry = len(mb.ib) + mb.ib_claims == 0
+        cands = []  # (action, ready, time, queue, next machines, ptype, done, machine or None)
+        sc = self.sc
+        if mask[0]:
+            src = view.source
+            claims = view.source_claims
+            wpc = src[min(claims, len(src) - 1)]
+            t = view.next_release()
+            cands.append((0, True, float(wpc.returned), len(src) - claims, sc.products[t].ops[0].machines, t, 0, None))
+        for k, m in enumerate(machines):
+            ob = self._ob[k]
+            if not mask[ob]:
+                continue
+            if len(m.ob) > m.ob_claims:
+                p = m.ob[m.ob_claims]
+                cands.append(
+                    (ob, True, float(p.ready), len(m.ob) - m.ob_claims, p.next_machines, p.type_index, p.next_op, k)
+                )
+            elif m.slot is not None:
+                p = m.slot
+                if m.blocked:
+                    t = float(now)
+                elif m.finish is not None:
+                    t = float(m.finish)
+                else:
+                    t = now + _FAR
+                cands.append((ob, False, t, 0, p.next_machines, p.type_index, p.next_op, k))
+        dry_any = b_dry and any(c[1] and b in c[4] for c in cands)
+        unblock_ok = (mb.blocked or len(mb.ob) >= mb.n_buf) and not dry_any
+        b_ob = self._ob[b]
+        for act, ready, t, queue, nxt, ptype, done, k in cands:
+            f = [0.0] * _NP
+            r = 1.0 if ready else 0.0
+            f[0] = r
+            f[1] = t - now
+            if act == b_ob and unblock_ok:
+                f[5] = 1.0
+            if ready:
+                f[2] = trav[act]
+                f[3] = queue
+                f[4] = 1.0 if (b_dry and b in nxt) else 0.0
+                f[6] = 1.0 if act == 0 else 0.0
+                if not nxt:
+                    f[7] = 1.0
+                    f[12] = self.travel[act][self.sink]
+                else:
+                    loads = []
+                    for q in nxt:
+                        mq = machines[q]
+                        loads.append((len(mq.ib) + (mq.slot is not None) + len(mq.ob) + mq.ib_claims, q))
+                    nl, q = min(loads)
+                    f[8] = nl
+                    if wp[9]:
+                        f[9] = self._backlog(machines[q], now)
+                    f[12] = self.travel[act][self._ib[q]]
+                    f[13] = 1.0 if nl == 0 else 0.0
+                done_i = done if done is not None else len(self.op_time[ptype])
+                f[10] = self.work_left[ptype][done_i]
+                if k is not None:
+                    mk = machines[k]
+                    f[11] = 1.0 if mk.blocked else 0.0
+                    f[15] = 1.0 if len(mk.ob) >= mk.n_buf else 0.0
+            else:
+                f[14] = trav[act]
+            s = sum(wp[i] * f[i] for i in on)
+            if ready:
+                s += self.pick_bias[0 if k is None else k + 1]
+            if s > best_s:
+                best, best_s = act, s
+        return best if best >= 0 else mask.index(1)
+
+
+def _rule_policies(sc: Scenario) -> list[tuple[str, Policy]]:
+    b = R.bottleneck(sc)
+    return [
+        ("fifo", R.choose_fifo),
+        ("bottleneck-first", lambda v, m: R.choose_bottleneck_first(v, m, b)),
+        ("nearest", R.choose_nearest),
+        ("longest-queue", R.choose_longest_queue),
+    ]
+
+
+# --------------------------------------------------------------------------------------------------
+# Plays
+# --------------------------------------------------------------------------------------------------
+@dataclass
+class _Play:
+    """A play with checkpoints: ``ckpts[j]`` is the cell (and the window count) at decision ``j * K``."""
+
+    count: int
+    actions: list[int]
+    multi: list[int]  # decisions with more than one valid action
+    policy_at: list[tuple[int, int]]  # (first decision, policy id) segments: who plays from there
+    ckpts: list[tuple[Cell, int]]
+    source: str
+
+    @property
+    def pph(self) -> float:
+        return _pph(self.count)
+
+
+class _Search:
+    def __init__(self, sc: Scenario, max_decisions: int | None) -> None:
+        self.sc = sc
+        self.max_decisions = max_decisions
+        self.decisions = 0
+        self.evaluations = 0
+        self.policies: list[Policy] = []
+        self.policy_names: list[str] = []
+
+    def add_policy(self, name: str, pol: Policy) -> int:
+        self.policies.append(pol)
+        self.policy_names.append(name)
+        return len(self.policies) - 1
+
+    @property
+    def left(self) -> int:
+        return math.inf if self.max_decisions is None else self.max_decisions - self.decisions
+
+    def _run(
+        self,
+        cell: Cell,
+        count: int,
+        acts: list[int],
+        multi: list[int],
+        segs: list[tuple[int, int]],
+        ckpts: list[tuple[Cell, int]],
+        forced: int | None = None,
+    ) -> int:
+        """Play from ``cell`` (at decision ``len(acts)``) to the end of the window; the policy in force is
+        the last segment's; ``forced``: the first action. Returns the window count."""
+        counter = _WindowCounter(count)
+        cell.add_observer(counter)
+        pol = self.policies[segs[-1][1]]
+        view = cell.view
+        n = 0
+        while cell.time < HORIZON_S and not cell.deadlock:
+            i = len(acts)
+            if i % _CKPT_EVERY == 0 and len(ckpts) == i // _CKPT_EVERY:
+                ckpts.append((cell.clone(), counter.n))
+            mask = cell.mask
+            if forced is not None:
+                a, forced = forced, None
+                multi.append(i)
+            else:
+                nv = sum(mask)
+                if nv == 1:
+                    a = mask.index(1)
+                else:
+                    a = int(pol(view, mask))
+                    if not (0 <= a < len(mask)) or not mask[a]:
+                        a = mask.index(1)
+                    multi.append(i)
+            acts.append(a)
+            cell.advance(a)
+            n += 1
+        cell.remove_observer(counter)
+        self.decisions += n
+        self.evaluations += 1
+        return counter.n
+
+    def play(self, pid: int, source: str) -> _Play:
+        acts: list[int] = []
+        multi: list[int] = []
+        segs = [(0, pid)]
+        ckpts: list[tuple[Cell, int]] = []
+        count = self._run(Cell(self.sc), 0, acts, multi, segs, ckpts)
+        return _Play(count, acts, multi, segs, ckpts, source)
+
+    def branch(
+        self, base: _Play, i: int, pick: Callable[[Cell, int], int | None] | None, pid: int | None
+    ) -> _Play | None:
+        """``base`` up to decision ``i``, then from ``i``: the action ``pick(cell, base action)`` (None: no
+        play) with the policy in force continuing, or policy ``pid`` from ``i`` on."""
+        j = i // _CKPT_EVERY
+        cell0, count = base.ckpts[j]
+        cell = cell0.clone()
+        counter = _WindowCounter(count)
+        cell.add_observer(counter)
+        for a in base.actions[j * _CKPT_EVERY : i]:
+            cell.advance(a)
+        cell.remove_observer(counter)
+        self.decisions += i - j * _CKPT_EVERY
+        forced = None
+        if pick is not None:
+            forced = pick(cell, base.actions[i])
+            if forced is None:
+                return None
+        segs = [s for s in base.policy_at if s[0] <= i]
+        if pid is not None:
+            segs = [s for s in segs if s[0] < i] + [(i, pid)]
+        multi = [d for d in base.multi if d < i]
+        acts = base.actions[:i]
+        ckpts = base.ckpts[: j + 1]
+        n = self._run(cell, counter.n, acts, multi, segs, ckpts, forced=forced)
+        return _Play(n, acts, multi, segs, ckpts, base.source)
+
+
+def _linear(sc: Scenario, w: Sequence[float]) -> LinearPolicy:
+    """The policy of a flat weight vector: pick weights, drop weights, pick biases, drop biases."""
+    n = sc.n_machines
+    a, b, c = _NP, _NP + _ND, _NP + _ND + n + 1
+    return LinearPolicy(sc, w[:a], w[a:b], w[b:c], w[c:])
+
+
+def _mutate(rng: random.Random, w: list[float], bias_share: float) -> list[float]:
+    """One to three changes to a weight vector ``sign * 10**level``: a level moved, a sign flipped, a
+    weight switched off or on (a feature weight, or with probability ``bias_share`` a location bias)."""
+    w = list(w)
+    nf = _NP + _ND
+    for _ in range(rng.choice((1, 1, 2, 3))):
+        i = rng.randrange(nf, len(w)) if (len(w) > nf and rng.random() < bias_share) else rng.randrange(nf)
+        x = w[i]
+        u = rng.random()
+        if x == 0.0:
+            w[i] = rng.choice((-1.0, 1.0)) * 10 ** rng.uniform(-1.0, 13.0)
+        elif u < 0.6:
+            w[i] = x * 10 ** rng.gauss(0.0, 1.0)
+        elif u < 0.8:
+            w[i] = -x
+        else:
+            w[i] = 0.0
+    return w
+
+
+def windowed_search(
+    scenario: Scenario | str,
+    budget: int = DEFAULT_BUDGET,
+    seed: int = 0,
+    *,
+    es_share: float = 0.9,
+    lam: int = 6,
+    switch_share: float = 0.5,
+    bias_share: float = 0.3,
+    tail_share: float = 0.7,
+) -> WindowedResult:
+    """The best windowed play found within ``budget`` play equivalents (module docstring).
+
+    Deterministic for a scenario, ``budget`` and ``seed``. ``es_share``: the share of the budget for the
+    weight search; the rest goes to play improvement. ``lam``: mutants per generation of the (1+lambda)
+    strategy. ``switch_share``: the share of play-improvement tries that switch policy (the others
+    deviate by one action). ``bias_share``: the share of mutations that change a location bias.
+    ``tail_share``: the share of play-improvement tries made in the last 15% of the play's decisions
+    (cheap: only the suffix is simulated), the others anywhere."""
+    t_cpu = time.process_time()
+    sc = resolve_scenario(scenario)
+    if not sc.deterministic:
+        raise ValueError(f"{sc.name}: a windowed reference needs a deterministic scenario")
+    rng = random.Random(seed)
+    S = _Search(sc, None)
+    rules = _rule_policies(sc)
+    plays: list[_Play] = []
+    rule_pph = []
+    for name, pol in rules:
+        p = S.play(S.add_policy(name, pol), f"rule {name}")
+        plays.append(p)
+        rule_pph.append((name, p.pph))
+    unit = len(plays[0].actions)  # decisions of the fifo play: one play equivalent
+    S.max_decisions = max(budget, 4) * unit
+    best = max(plays, key=lambda p: p.count)  # ties: the first rule in the list
+
+    # 2. (1+lambda) over linear weights, seeded by the rules' weight vectors
+    es_end = int(S.max_decisions * es_share)
+    seeds = [(name, rule_weights(name)) for name, _ in rules]
+    parent: tuple[list[float], int] | None = None
+    pool: list[tuple[int, int]] = []  # (count, policy id) of linear policies worth a switch
+    # the linear seeds reproduce the rules: their plays are the rules' (not simulated twice)
+    for (_name, (wp, wd)), p in zip(seeds, plays, strict=True):
+        if parent is None or p.count > parent[1]:
+            parent = ([*wp, *wd, *([0.0] * (2 * sc.n_machines + 1))], p.count)
+    gen = 0
+    best_linear = best.count
+    while S.decisions < es_end and S.left > 0:
+        gen += 1
+        kids = []
+        for _ in range(lam):
+            if S.decisions >= es_end:
+                break
+            w = _mutate(rng, parent[0], bias_share)
+            pid = S.add_policy(f"linear#{gen}", _linear(sc, w))
+            p = S.play(pid, f"linear policy (1+{lam}) generation {gen}")
+            kids.append((p.count, w, pid, p))
+        if not kids:
+            break
+        c, w, pid, p = max(kids, key=lambda k: k[0])
+        if c >= parent[1]:
+            parent = (w, c)
+        if c > best.count:
+            best = p
+        best_linear = max(best_linear, c)
+        pool.append((c, pid))
+    pool.sort(key=lambda x: -x[0])
+    switch_ids = list(range(len(rules))) + [pid for _, pid in pool[:4]]
+    es_source = best.source
+
+    # 3. play improvement: deviations and policy switches along the best play
+    def deviate(cell: Cell, current: int) -> int | None:
+        alts = [a for a, v in enumerate(cell.mask) if v and a != current]
+        return rng.choice(alts) if alts else None
+
+    moves = 0
+    while S.left > 0 and best.multi:
+        multi = best.multi
+        if rng.random() < tail_share:
+            multi = multi[int(len(multi) * 0.85) :] or multi
+        i = rng.choice(multi)
+        in_force = [s for s in best.policy_at if s[0] <= i][-1][1]
+        if rng.random() < switch_share and len(switch_ids) > 1:
+            pid = rng.choice([q for q in switch_ids if q != in_force])
+            new = S.branch(best, i, None, pid)
+        else:
+            new = S.branch(best, i, deviate, None)
+        if new is not None and new.count >= best.count:
+            if new.count > best.count:
+                moves += 1
+            new.source = es_source + (f" + {moves} improving play moves" if moves else "")
+            best = new
+    rt = time.process_time() - t_cpu
+    return WindowedResult(
+        sc.name,
+        best.pph,
+        tuple(best.actions),
+        best.source,
+        S.evaluations,
+        S.decisions,
+        round(rt, 3),
+        budget,
+        seed,
+        tuple(rule_pph),
+        _pph(best_linear),
+    )
