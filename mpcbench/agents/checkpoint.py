@@ -110,6 +110,23 @@ class ResumeState:
     rng_torch: torch.Tensor
     envs: bytes
 
+    def restore(
+        self,
+        net: torch.nn.Module,
+        optimizer: torch.optim.Optimizer,
+        rng: np.random.Generator,
+        envs: Any,
+        ck: Checkpoint,
+    ) -> None:
+        """Put a run back where its checkpoint stopped: weights, optimizer, both RNGs and the environments."""
+        import torch
+
+        net.load_state_dict(ck.state_dict)
+        optimizer.load_state_dict(self.optimizer)
+        rng.bit_generator.state = self.rng_numpy
+        torch.set_rng_state(self.rng_torch)
+        envs.restore(self.envs)
+
 
 def versions() -> dict[str, str]:
     """The versions a checkpoint is written with (mpcbench, torch, numpy, Python, platform)."""

@@ -183,11 +183,7 @@ def train(
     evals: list[tuple[int, float, float]] = []
     eval_s = eval_cpu = 0.0
     if ck is not None and state is not None:  # resume exactly where the checkpoint stopped
-        agent.load_state_dict(ck.state_dict)
-        optimizer.load_state_dict(state.optimizer)
-        rng.bit_generator.state = state.rng_numpy
-        torch.set_rng_state(state.rng_torch)
-        envs.restore(state.envs)
+        state.restore(agent, optimizer, rng, envs, ck)
         p = ck.progress
         update, actions, evals = p["episode"], p["actions"], [tuple(e) for e in p["evals"]]
         t_start -= p["wall_s"]

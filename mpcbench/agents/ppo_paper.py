@@ -151,11 +151,7 @@ def train(
     eval_s = eval_cpu = 0.0
     is_converged = False
     if ck is not None and state is not None:  # resume exactly where the checkpoint stopped
-        net.load_state_dict(ck.state_dict)
-        optimizer.load_state_dict(state.optimizer)
-        rng.bit_generator.state = state.rng_numpy
-        torch.set_rng_state(state.rng_torch)
-        envs.restore(state.envs)
+        state.restore(net, optimizer, rng, envs, ck)
         p = ck.progress
         episode, actions, scores, evals = p["episode"], p["actions"], list(p["scores"]), [tuple(e) for e in p["evals"]]
         is_converged = p["converged"]
