@@ -259,3 +259,33 @@ def test_output_into_a_closed_pipe_ends_quietly() -> None:
     err = proc.stderr.decode()
     assert "Traceback" not in err and "BrokenPipeError" not in err, err
     assert proc.returncode == 141
+
+
+# -- replay --actions: a stored play is its own certificate ------------------------------------------------
+_PLAY = (
+    Path(__file__).resolve().parent.parent / "experiments/results/windowed-reference-at-scale/plays/line-6-seed0.json"
+)
+_CELL = "scenarios/families/line-6-seed0.toml"
+
+
+def test_replay_actions_recomputes_a_stored_play(capsys) -> None:
+    stored = json.loads(_PLAY.read_text())
+    assert main(["replay", _CELL, "--actions", str(_PLAY), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["pph"] == stored["pph"] and out["agrees"] is True and out["actions"] == len(stored["actions"])
+
+
+def test_replay_actions_refuses_a_tampered_play(tmp_path: Path, capsys) -> None:
+    stored = json.loads(_PLAY.read_text())
+    claimed = tmp_path / "claimed.json"
+    claimed.write_text(json.dumps({**stored, "pph": stored["pph"] + 1.0}))
+    assert main(["replay", _CELL, "--actions", str(claimed)]) == 1  # the file claims more than the play gives
+    assert "DISAGREES" in capsys.readouterr().out
+    broken = tmp_path / "broken.json"
+    acts = list(stored["actions"])
+    acts[0] = len(stored["locations"]) - 1  # the sink, for an empty AGV at t = 0: invalid
+    broken.write_text(json.dumps({**stored, "actions": acts}))
+    assert main(["replay", _CELL, "--actions", str(broken)]) == 2
+    assert main(["replay", "paper-set-1", "--actions", str(_PLAY)]) == 2  # a play of another cell
+    assert main(["replay", _CELL, "--actions", str(tmp_path / "nothere.json")]) == 2
+    assert "another cell" in capsys.readouterr().err

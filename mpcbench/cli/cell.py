@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from ..atomic import write_atomic
 from ..errors import UserError
 from ..families import FAMILIES, generate
-from ..scenario import bundled_names, resolve_scenario
+from ..scenario import Scenario, bundled_names, resolve_scenario
 from .common import ListOption, nonnegative_int, one_of, print_json
 
 __all__ = ["register"]
@@ -83,6 +84,10 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     from ..replay import SequenceController, SequenceError, cycle_rate, parse_actions
 
     sc = resolve_scenario(args.scenario)
+    if args.actions is not None:
+        return _replay_play(sc, args.actions, args.json)
+    if not args.cycle:
+        raise UserError("replay: give --cycle (a cycle to repeat) or --actions FILE (a stored play)")
     try:
         ramp = parse_actions(sc, args.ramp_up)
         cycle = parse_actions(sc, args.cycle)
@@ -116,6 +121,36 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _replay_play(sc: Scenario, path: str, as_json: bool) -> int:
+    """Recompute the windowed PPH of a stored play (its own certificate: the simulator is deterministic)."""
+    from ..baselines.optimum.windowed import InvalidPlayError, load_play, replay_actions
+
+    if not Path(path).is_file():
+        raise UserError(f"--actions {path}: the file does not exist")
+    try:
+        play = load_play(path, sc)
+        pph = replay_actions(sc, play.actions)
+    except (InvalidPlayError, ValueError, KeyError) as e:
+        raise UserError(f"--actions: {e}") from None
+    out = {
+        "scenario": sc.name,
+        "content_hash": sc.content_hash,
+        "pph": pph,
+        "stored_pph": play.pph,
+        "agrees": pph == play.pph,
+        "actions": len(play.actions),
+        "source": play.source,
+    }
+    if as_json:
+        print_json(out)
+    else:
+        print(f"{sc.name}: {pph:.1f} PPH in the window 3600 <= t < 39600, replayed from {len(play.actions)} actions")
+        print(
+            f"  the file says {play.pph:.1f} PPH ({'agrees' if out['agrees'] else 'DISAGREES'}); source: {play.source}"
+        )
+    return 0 if out["agrees"] else 1
+
+
 # -- generate ---------------------------------------------------------------------
 def _cmd_generate(args: argparse.Namespace) -> int:
     try:
@@ -140,13 +175,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("scenario", help="bundled name or path to a .toml file")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_show)
-    p = sub.add_parser("replay", help="replay an action sequence (ramp-up once, then the cycle repeated)")
+    p = sub.add_parser(
+        "replay",
+        help="replay an action sequence (ramp-up once, then the cycle repeated) or a stored play (--actions FILE)",
+    )
     p.add_argument("scenario")
     p.add_argument(
         "--ramp-up", nargs="*", action=ListOption, default=[], help="location names (spaces or commas), played once"
     )
+    p.add_argument("--cycle", nargs="+", action=ListOption, help="location names (spaces or commas), repeated")
     p.add_argument(
-        "--cycle", nargs="+", action=ListOption, required=True, help="location names (spaces or commas), repeated"
+        "--actions",
+        metavar="FILE",
+        default=None,
+        help="a stored play from the empty cell (JSON, as the windowed search writes it): recompute its windowed PPH; "
+        "exit 1 when it disagrees with the file",
     )
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_replay)
