@@ -110,6 +110,17 @@ class ResumeState:
     rng_torch: torch.Tensor
     envs: bytes
 
+    @classmethod
+    def capture(
+        cls, episode: int, actions: int, optimizer: torch.optim.Optimizer, rng: np.random.Generator, envs: Any
+    ) -> ResumeState:
+        """The state that :meth:`restore` puts back: optimizer, both RNGs and the environments, now."""
+        import torch
+
+        return cls(
+            episode, actions, optimizer.state_dict(), rng.bit_generator.state, torch.get_rng_state(), envs.state()
+        )
+
     def restore(
         self,
         net: torch.nn.Module,

@@ -212,9 +212,7 @@ def train(
                       "converged": False, "wall_s": wall, "train_s": wall - eval_s,
                       "cpu_s": time.process_time() - c_start - eval_cpu},
         )  # fmt: skip
-        training = ResumeState(
-            update, actions, optimizer.state_dict(), rng.bit_generator.state, torch.get_rng_state(), envs.state()
-        )
+        training = ResumeState.capture(update, actions, optimizer, rng, envs)
         return str(save_checkpoint(out_dir / "checkpoint.pt", record, training))
 
     T, N = cfg.rollout, cfg.n_envs

@@ -180,9 +180,7 @@ def train(
                       "converged": is_converged, "wall_s": wall, "train_s": wall - eval_s,
                       "cpu_s": time.process_time() - c_start - eval_cpu},
         )  # fmt: skip
-        training = ResumeState(
-            episode, actions, optimizer.state_dict(), rng.bit_generator.state, torch.get_rng_state(), envs.state()
-        )
+        training = ResumeState.capture(episode, actions, optimizer, rng, envs)
         return str(save_checkpoint(out_dir / "checkpoint.pt", record, training))
 
     R, N = cfg.rollout, cfg.n_envs
