@@ -74,7 +74,10 @@ from scipy.sparse import coo_matrix
 
 from .scenario import Scenario
 
-__all__ = ["FluidBound", "fluid_bound", "fluid_bound_pph", "window_bound_pph", "window_lp"]
+__all__ = ["BOUND_VERSION", "FluidBound", "fluid_bound", "fluid_bound_pph", "window_bound_pph", "window_lp"]
+
+#: Bumped whenever the value of a bound of this module can change (a cache key for the solver).
+BOUND_VERSION = 2
 
 _MARGIN = 1e-7  # relative safety margin on LP optima (upper bounds on counts)
 SRC, SNK = -1, -2  # pseudo machines: the source (first pickup) and the sink (last drop)
