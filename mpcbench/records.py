@@ -457,6 +457,9 @@ class RunRecord:
     train_greedy_pph: float | None = None
     episodes: int | None = None
     envs: int | None = None
+    # the trained policy sampling (not greedy) from the empty cell, one PPH per evaluation seed 0..n-1
+    # (training jobs of agents the sweep samples, e.g. ppo-paper; empty otherwise)
+    sampled_pph: tuple[float, ...] = ()
 
     _EVALUATE = (
         "pph",
@@ -491,6 +494,8 @@ class RunRecord:
             d["train_greedy_pph"] = self.train_greedy_pph
             d["episodes"] = self.episodes
             d["envs"] = self.envs
+            if self.sampled_pph:
+                d["sampled_pph"] = list(self.sampled_pph)
         return d
 
     @classmethod
@@ -499,6 +504,7 @@ class RunRecord:
         known = {f.name for f in fields(cls)}
         kw = {k: v for k, v in d.items() if k in known}
         kw["curves"] = tuple(str(c) for c in kw.get("curves") or ())
+        kw["sampled_pph"] = tuple(float(v) for v in kw.get("sampled_pph") or ())
         if isinstance(kw.get("train"), dict):
             kw["train"] = TrainInfo.from_dict(kw["train"])
         return cls(**kw)

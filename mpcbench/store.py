@@ -4,7 +4,8 @@ Layout under the store's root ``OUT`` (``results/`` by default)::
 
     OUT/records/<scenario>/<controller>/seed-<n>.json   one evaluation / training run
     OUT/records/<scenario>/optimum/solve.json           the optimum of the scenario
-    OUT/runs/<scenario>/<controller>/seed-<n>/          a training run's checkpoint and curves
+    OUT/runs/<scenario>/<controller>/seed-<n>/          a training run's checkpoint and curves (not kept)
+    OUT/curves/<scenario>/<controller>/seed-<n>/        its learning curves, gzipped CSV (kept with the records)
 
 Why it looks like this: a sweep may be killed at any instant (SIGKILL included)
 and must resume where it stopped, never repeating a finished record nor trusting
@@ -19,6 +20,11 @@ a half-written one. So
 * every record carries the content hash of its scenario and a hash of its job's
   config; a record whose scenario or config has changed is *stale* and is redone.
 
+The learning curves (the paper's Fig. 5) are small and are what a report needs to redraw that figure, so
+a training job copies them, compressed, beside the records (:func:`write_curves`, :func:`curve_files`):
+a clone of the results redraws Fig. 5 without the training runs' folders, which hold the checkpoints and
+are not kept.
+
 The store knows nothing about how a record is made (that is :mod:`mpcbench.sweep`).
 """
 
@@ -26,6 +32,7 @@ from __future__ import annotations
 
 import contextlib
 import enum
+import gzip
 import hashlib
 import json
 import os
@@ -36,7 +43,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .atomic import TMP_MARK, write_json_atomic
+from .atomic import TMP_MARK, write_atomic, write_json_atomic
 
 __all__ = [
     "SCHEMA",
@@ -45,12 +52,15 @@ __all__ = [
     "check_record",
     "clean_temporary",
     "config_hash",
+    "curve_files",
+    "curves_dir",
     "iter_records",
     "make_record",
     "read_record",
     "record_path",
     "run_dir",
     "safe_name",
+    "write_curves",
     "write_json_atomic",
     "write_record",
 ]
@@ -102,6 +112,43 @@ def run_dir(out: str | os.PathLike[str], key: RecordKey) -> Path:
     """The folder for a run's side files (checkpoints, learning curves)."""
     leaf = "solve" if key.seed is None else f"seed-{key.seed}"
     return Path(out) / "runs" / safe_name(key.scenario) / safe_name(key.controller) / leaf
+
+
+CURVE_SUFFIX = ".csv.gz"
+
+
+def curves_dir(out: str | os.PathLike[str], key: RecordKey) -> Path:
+    """The folder of a training run's learning curves, kept with the records (``OUT/curves/...``)."""
+    leaf = "solve" if key.seed is None else f"seed-{key.seed}"
+    return Path(out) / "curves" / safe_name(key.scenario) / safe_name(key.controller) / leaf
+
+
+def write_curves(out: str | os.PathLike[str], key: RecordKey, csvs: list[Path]) -> tuple[str, ...]:
+    """Copy the curve CSVs ``csvs`` of the run ``key`` into :func:`curves_dir`, gzipped (atomic, and the same
+    bytes for the same CSV: no time stamp in the gzip header); returns their paths relative to ``out``.
+    An earlier run's curves of the same key are removed first."""
+    folder = curves_dir(out, key)
+    if folder.is_dir():
+        for old in folder.glob(f"*{CURVE_SUFFIX}"):
+            old.unlink()
+    rel = []
+    for c in csvs:
+        dst = folder / (Path(c).stem + CURVE_SUFFIX)
+        write_atomic(dst, gzip.compress(Path(c).read_bytes(), compresslevel=9, mtime=0))
+        rel.append(dst.relative_to(Path(out)).as_posix())
+    return tuple(rel)
+
+
+def curve_files(out: str | os.PathLike[str], key: RecordKey) -> list[Path]:
+    """The kept curve files of the run ``key`` (``curve_env0.csv.gz``, ``curve_env1.csv.gz``, ... in env order)."""
+
+    def natural(p: Path) -> tuple:
+        return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", p.name))
+
+    folder = curves_dir(out, key)
+    if not folder.is_dir():
+        return []
+    return sorted((p for p in folder.glob(f"*{CURVE_SUFFIX}") if TMP_MARK not in p.name), key=natural)
 
 
 def _canonical(obj: Any) -> bytes:
