@@ -3,7 +3,10 @@
 The scenarios and the committed optimum cache ship inside the installed package (the build maps
 the repository's ``scenarios/`` and ``results/optimum-cache/`` to ``mpcbench.scenarios`` and
 ``mpcbench.optimum_cache``), so they are found the same way from a checkout, an editable install
-or a wheel. The bundled cache is read-only: results that a user's runs compute are written to the
+or a wheel. The bundled scenarios form two *tiers* (:data:`TIERS`): ``small``, the hand-written cells
+of the scenarios folder (the paper's sets and the harder small cells), and ``scale``, the generated family
+cells of its ``families/`` subfolder (``mpcbench generate``); :func:`bundled_tier_dir` is the one place
+that says which folder holds which tier. The bundled cache is read-only: results that a user's runs compute are written to the
 user's cache folder (:func:`user_cache_dir`), never into the installed package.
 """
 
@@ -13,7 +16,10 @@ import importlib.resources
 import os
 from pathlib import Path
 
-__all__ = ["bundled_cache_dir", "bundled_scenario_dir", "user_cache_dir"]
+__all__ = ["TIERS", "bundled_cache_dir", "bundled_scenario_dir", "bundled_tier_dir", "user_cache_dir"]
+
+# tier -> its folder under the bundled scenarios (in listing order: the small cells first)
+TIERS: dict[str, str] = {"small": ".", "scale": "families"}
 
 
 def _package_dir(package: str) -> Path:
@@ -24,6 +30,13 @@ def bundled_scenario_dir() -> Path:
     """The folder of the bundled scenario files: ``$MPCBENCH_SCENARIOS`` if set, else the package data."""
     env = os.environ.get("MPCBENCH_SCENARIOS")
     return Path(env) if env else _package_dir("mpcbench.scenarios")
+
+
+def bundled_tier_dir(tier: str) -> Path:
+    """The folder of one tier's bundled scenario files (:data:`TIERS`); ``ValueError`` for an unknown tier."""
+    if tier not in TIERS:
+        raise ValueError(f"unknown tier {tier!r}: expected one of {', '.join(TIERS)}")
+    return bundled_scenario_dir() / TIERS[tier]
 
 
 def bundled_cache_dir() -> Path:

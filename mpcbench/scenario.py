@@ -1,7 +1,10 @@
 """Scenario files: load and validate the TOML format of docs/spec.md section 6.
 
 A scenario is a frozen :class:`Scenario` built from a TOML file with
-:func:`load_scenario` (a bundled name such as ``paper-set-1`` or any path).
+:func:`load_scenario`, or with :func:`resolve_scenario` from a bundled name (``paper-set-1``,
+``line-12-seed0``) or any path. The bundled cells form two tiers (:data:`mpcbench.resources.TIERS`):
+``small`` (the paper's sets and the harder small cells) and ``scale`` (the generated family cells);
+:func:`bundled_cells` lists them with their tier, family and seed.
 Every problem with a file raises one :class:`ScenarioError` that names the file,
 the field and what was expected; nothing is half-built.
 
@@ -16,6 +19,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import tomllib
 from dataclasses import asdict, dataclass, field
 from fractions import Fraction
@@ -23,18 +27,21 @@ from pathlib import Path
 from typing import Any
 
 from .errors import ScenarioError, did_you_mean
-from .resources import bundled_scenario_dir
+from .resources import TIERS, bundled_scenario_dir, bundled_tier_dir
 
 __all__ = [
     "BUNDLED_DIR",
     "Breakdowns",
+    "BundledCell",
     "Dynamics",
     "Machine",
     "Operation",
     "Product",
     "Scenario",
     "ScenarioError",
+    "bundled_cells",
     "bundled_names",
+    "bundled_tier",
     "load_scenario",
     "parse_scenario",
     "resolve_scenario",
@@ -490,27 +497,70 @@ def load_scenario(path: str | os.PathLike[str]) -> Scenario:
     return parse_scenario(data, file=file, path=str(p.resolve()))
 
 
-def bundled_names() -> list[str]:
-    """Names of the scenarios shipped with the package (``mpcbench.scenarios``), sorted."""
-    if not BUNDLED_DIR.is_dir():
-        return []
-    return sorted(p.stem for p in BUNDLED_DIR.glob("*.toml"))
+@dataclass(frozen=True)
+class BundledCell:
+    """One bundled scenario file: its name, its tier and file, and for a generated cell (tier ``scale``) the
+    family and seed that :func:`mpcbench.families.generate` drew it with (its name is ``<family>-seed<seed>``)."""
+
+    name: str
+    tier: str
+    path: Path
+    family: str | None = None
+    seed: int | None = None
+
+
+_FAMILY_CELL = re.compile(r"(?P<family>.+)-seed(?P<seed>\d+)")
+
+
+def _natural(p: Path) -> tuple:
+    """Order file names with their numbers read as numbers (``line-6`` before ``line-12``)."""
+    return tuple((1, int(t)) if t.isdigit() else (0, t) for t in re.split(r"(\d+)", p.name))
+
+
+def bundled_cells(tier: str | None = None) -> list[BundledCell]:
+    """The bundled cells of ``tier`` (``small`` or ``scale``; None: every tier), sorted by name within a tier
+    (numbers as numbers: ``line-6-seed0`` before ``line-12-seed0``), the tiers in the order of :data:`mpcbench.resources.TIERS`."""
+    cells = []
+    for t in TIERS if tier is None else (tier,):
+        folder = bundled_tier_dir(t)
+        if not folder.is_dir():
+            continue
+        for p in sorted(folder.glob("*.toml"), key=_natural):
+            m = _FAMILY_CELL.fullmatch(p.stem) if t == "scale" else None
+            family, seed = (m["family"], int(m["seed"])) if m else (None, None)
+            cells.append(BundledCell(p.stem, t, p, family, seed))
+    return cells
+
+
+def bundled_names(tier: str | None = "small") -> list[str]:
+    """Names of the bundled scenarios of ``tier``, sorted: by default the ``small`` tier (the paper's sets and
+    the harder small cells, what the per-cell tests and ``mpcbench check`` go through); ``"scale"`` the
+    generated family cells; None every tier (``mpcbench list``, ``mpcbench run --all``)."""
+    return [c.name for c in bundled_cells(tier)]
+
+
+def bundled_tier(name: str) -> str:
+    """The tier of a scenario name: ``scale`` for a bundled scale cell's name, ``small`` for every other one
+    (the bundled small cells and a user's own files)."""
+    return "scale" if name in bundled_names("scale") else "small"
 
 
 def resolve_scenario(name_or_path: str | os.PathLike[str] | Scenario) -> Scenario:
-    """A :class:`Scenario` from a bundled name (``paper-set-1``), a path, or a Scenario."""
+    """A :class:`Scenario` from a bundled name of any tier (``paper-set-1``, ``line-12-seed0``), a path, or a
+    Scenario."""
     if isinstance(name_or_path, Scenario):
         return name_or_path
     s = str(name_or_path)
-    candidate = BUNDLED_DIR / f"{s}.toml"
-    if not s.endswith(".toml") and candidate.is_file():
-        return load_scenario(candidate)
+    if not s.endswith(".toml"):
+        for cell in bundled_cells():
+            if cell.name == s:
+                return load_scenario(cell.path)
     p = Path(s)
     if p.is_file():
         return load_scenario(p)
     if s.endswith(".toml") or p.parent != Path("."):
         why = "is not a file" if p.exists() else "does not exist"
         raise ScenarioError(s, "(scenario)", f"a scenario file, but this path {why}", has_got=False)
-    names = bundled_names()
+    names = bundled_names(None)
     expected = f"a bundled scenario name ({', '.join(names)}) or a path to a .toml file{did_you_mean(s, names)}"
     raise ScenarioError(s, "(scenario)", expected, has_got=False)

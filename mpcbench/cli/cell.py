@@ -9,7 +9,8 @@ from pathlib import Path
 from ..atomic import write_atomic
 from ..errors import UserError
 from ..families import FAMILIES, generate
-from ..scenario import Scenario, bundled_names, resolve_scenario
+from ..resources import TIERS
+from ..scenario import Scenario, bundled_cells, resolve_scenario
 from .common import ListOption, nonnegative_int, one_of, print_json
 
 __all__ = ["register"]
@@ -17,10 +18,10 @@ __all__ = ["register"]
 
 # -- list / show --------------------------------------------------------------------
 def _cmd_list(args: argparse.Namespace) -> int:
-    for name in bundled_names():
-        sc = resolve_scenario(name)
-        desc = sc.description if len(sc.description) <= 80 else sc.description[:77] + "..."
-        print(f"{name:<22} {sc.n_machines} machines, {sc.n_agv} AGV, {sc.n_wpc:>2} WPC  {desc}")
+    for cell in bundled_cells(args.tier):
+        sc = resolve_scenario(cell.path)
+        desc = sc.description if len(sc.description) <= 72 else sc.description[:69] + "..."
+        print(f"{cell.name:<22} {cell.tier:<5}  {sc.n_machines:>2} machines, {sc.n_agv} AGV, {sc.n_wpc:>2} WPC  {desc}")
     return 0
 
 
@@ -169,7 +170,16 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("list", help="list the bundled scenarios")
+    p = sub.add_parser(
+        "list",
+        help="list the bundled scenarios and their tier (small: the paper's sets and small cells; scale: families)",
+        description="List the bundled scenarios: name, tier, cell size, description. The small tier holds the "
+        "paper's sets and the harder small cells (Table 4), the scale tier the generated family cells "
+        "(mpcbench generate; table-scale). Every name resolves everywhere a scenario is asked for.",
+    )
+    p.add_argument(
+        "--tier", type=one_of(tuple(TIERS), "tier"), default=None, help="only this tier: small or scale (default both)"
+    )
     p.set_defaults(func=_cmd_list)
     p = sub.add_parser("show", help="a scenario: locations, travel, products, simple upper bounds")
     p.add_argument("scenario", help="bundled name or path to a .toml file")
