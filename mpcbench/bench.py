@@ -11,6 +11,22 @@ after ``max_invalid`` of them in a row and scored the same way.
 
 A controller is any object with ``reset(seed)`` and ``act(observation, info)``
 (docs/spec.md section 7); ``stochastic = True`` on it asks for several seeds.
+
+Two ways of asking otherwise, for a learned agent (docs/spec.md section 4):
+
+* *sampling* instead of greedy is the controller's own business
+  (``mpcbench.agents.load_agent(path, scenario, greedy=False)``, ``stochastic = True``): it runs over
+  several evaluation seeds and is reported with its interval and every seed's PPH;
+* *from a steady state* (``warmup_controller``): the warm-up is played by another controller.
+  Precisely: the cell starts empty; while the simulated time of a decision is below ``warmup_s``
+  the warm-up controller decides; the first decision at or after ``warmup_s`` and every later one
+  is the controller's (the hand-over, :attr:`RunResult.handover_time`); the products dropped at the
+  sink at ``warmup_s <= t < horizon_s`` are counted, PPH = count / window hours. The window is
+  placed in simulated time, not at the hand-over, so a move the warm-up controller started before
+  ``warmup_s`` may end inside the window. Without a warm-up controller the controller plays its own
+  warm-up (the default protocol, unchanged), so a warm-up by the controller itself for
+  :data:`WARMUP_S` is the default protocol exactly. :func:`steady_state_window` gives the window of a
+  warm-up of any length (the default's 10 hours, after it).
 """
 
 from __future__ import annotations
@@ -32,14 +48,25 @@ __all__ = [
     "RunResult",
     "WARMUP_S",
     "HORIZON_S",
+    "WINDOW_S",
     "confidence_interval",
     "evaluate",
     "run_once",
+    "steady_state_window",
 ]
 
 WARMUP_S = 3600
 HORIZON_S = 39600
-WINDOW_H = (HORIZON_S - WARMUP_S) / 3600
+WINDOW_S = HORIZON_S - WARMUP_S  # the scoring window: 10 simulated hours
+WINDOW_H = WINDOW_S / 3600
+
+
+def steady_state_window(warmup_s: int) -> tuple[int, int]:
+    """``(warmup_s, horizon_s)`` of a warm-up of ``warmup_s`` seconds: the default window's length
+    (:data:`WINDOW_S`) right after it; ``steady_state_window(WARMUP_S)`` is the default protocol's."""
+    if warmup_s < 0:
+        raise ValueError(f"warmup_s: expected seconds >= 0, got {warmup_s}")
+    return (int(warmup_s), int(warmup_s) + WINDOW_S)
 
 
 @runtime_checkable
@@ -66,6 +93,7 @@ class RunResult:
     deadlock_time: int | None
     stopped_invalid: bool  # stopped after max_invalid invalid actions in a row
     trace: tuple[tuple[int, int, int], ...] | None = None  # (time, agv, action), when asked for
+    handover_time: int | None = None  # the controller's first decision after a warm-up controller's play
 
 
 @dataclass(frozen=True)
@@ -79,6 +107,8 @@ class EvalResult:
     seeds: tuple[int | None, ...]
     runs: tuple[RunResult, ...] = field(repr=False)
     wall_s: float = 0.0
+    warmup_controller: str | None = None  # who played the warm-up; None: the controller itself
+    window: tuple[int, int] = (WARMUP_S, HORIZON_S)  # the scoring window [start, end) in simulated seconds
 
     @property
     def deadlock(self) -> bool:
@@ -111,6 +141,9 @@ class EvalResult:
             "invalid_actions": sum(r.invalid_actions for r in self.runs),
             "stopped_invalid": any(r.stopped_invalid for r in self.runs),
             "wall_s": self.wall_s,
+            "warmup_controller": self.warmup_controller,
+            "warmup_s": self.window[0],
+            "window_s": list(self.window),
             "runs": [{k: v for k, v in asdict(r).items() if k != "trace"} for r in self.runs],
         }
 
@@ -142,9 +175,17 @@ def run_once(
     horizon_s: int = HORIZON_S,
     max_invalid: int = 1000,
     trace: bool = False,
+    warmup_controller: Controller | None = None,
 ) -> RunResult:
-    """One run of docs/spec.md section 4 from the empty cell; drops counted in ``[warmup_s, horizon_s)``."""
+    """One run of docs/spec.md section 4 from the empty cell; drops counted in ``[warmup_s, horizon_s)``.
+
+    With ``warmup_controller`` it decides while a decision's time is below ``warmup_s``, ``controller``
+    from the first decision at or after it on (the module docstring)."""
+    lead = None if warmup_controller is controller else warmup_controller
     controller.reset(seed)
+    if lead is not None:
+        lead.reset(seed)
+    handover: int | None = None
     obs, info = env.reset(seed=seed)
     cell = env.cell
     drops = DropTimes()
@@ -153,7 +194,12 @@ def run_once(
     stopped = False
     steps: list[tuple[int, int, int]] = []
     while cell.time < horizon_s and not cell.deadlock:
-        a = int(controller.act(obs, info))
+        if lead is not None and cell.time < warmup_s:
+            a = int(lead.act(obs, info))
+        else:
+            if lead is not None and handover is None:
+                handover = cell.time
+            a = int(controller.act(obs, info))
         if trace:
             steps.append((cell.time, cell.requesting, a))
         obs, _, terminated, _, info = env.step(a)
@@ -182,6 +228,7 @@ def run_once(
         deadlock_time=cell.time if cell.deadlock else None,
         stopped_invalid=stopped,
         trace=tuple(steps) if trace else None,
+        handover_time=handover,
     )
 
 
@@ -196,14 +243,34 @@ def evaluate(
     max_invalid: int = 1000,
     env_kwargs: dict[str, Any] | None = None,
     trace: bool = False,
+    warmup_controller: Controller | None = None,
+    warmup_name: str | None = None,
 ) -> EvalResult:
     """Score ``controller`` on ``scenario`` (docs/spec.md section 4).
 
     ``seeds``: a list of evaluation seeds, a count (seeds 0..n-1), or None: one run
     when both controller and scenario are deterministic, else 10 seeds.
+    ``warmup_controller``: who plays the warm-up ``[0, warmup_s)`` (None: ``controller`` itself, the
+    default protocol); :func:`steady_state_window` places a longer warm-up and its window. It plays in
+    the controller's environment (its observation options), so it must declare none of its own that
+    differ. A stochastic warm-up controller also asks for several seeds.
     """
+    if warmup_s < 0 or horizon_s <= warmup_s:
+        raise ValueError(f"expected 0 <= warmup_s < horizon_s, got warmup_s={warmup_s}, horizon_s={horizon_s}")
+    own_env = getattr(controller, "env_kwargs", None) or {}
+    if warmup_controller is not None and warmup_controller is not controller:
+        lead_env = getattr(warmup_controller, "env_kwargs", None) or {}
+        if lead_env and lead_env != own_env:
+            raise ValueError(
+                f"the warm-up controller observes with {lead_env}, the controller with {own_env or 'the defaults'}: "
+                "one environment cannot serve both"
+            )
     sc = resolve_scenario(scenario)
-    stochastic = bool(getattr(controller, "stochastic", False)) or not sc.deterministic
+    stochastic = (
+        bool(getattr(controller, "stochastic", False))
+        or bool(getattr(warmup_controller, "stochastic", False))
+        or not sc.deterministic
+    )
     if seeds is None:
         seed_list: list[int | None] = list(range(10)) if stochastic else [0]
     elif isinstance(seeds, int):
@@ -211,11 +278,19 @@ def evaluate(
     else:
         seed_list = list(seeds)
     # a controller may declare the observation options it was trained with (a PPO checkpoint's env_kwargs)
-    env = ModularProductionEnv(sc, **{**(getattr(controller, "env_kwargs", None) or {}), **(env_kwargs or {})})
+    env = ModularProductionEnv(sc, **{**own_env, **(env_kwargs or {})})
     t0 = _time.perf_counter()
-    runs = tuple(run_once(controller, env, s, warmup_s, horizon_s, max_invalid, trace) for s in seed_list)
+    runs = tuple(
+        run_once(controller, env, s, warmup_s, horizon_s, max_invalid, trace, warmup_controller) for s in seed_list
+    )
     wall = _time.perf_counter() - t0
     values = [r.pph for r in runs]
     ci = confidence_interval(values) if len(runs) > 1 else None
     label = name or getattr(controller, "name", None) or type(controller).__name__
-    return EvalResult(sc.name, label, float(np.mean(values)), ci, tuple(seed_list), runs, wall)
+    lead = None
+    if warmup_controller is not None:
+        lead = "self" if warmup_controller is controller else warmup_name or getattr(warmup_controller, "name", None)
+        lead = lead or type(warmup_controller).__name__
+    return EvalResult(
+        sc.name, label, float(np.mean(values)), ci, tuple(seed_list), runs, wall, lead, (warmup_s, horizon_s)
+    )

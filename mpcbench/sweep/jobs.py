@@ -5,8 +5,9 @@
   from the sink and traced for the figures; on a stochastic cell also the deterministic twin's optimum
   and the availability-adjusted bound;
 * ``train``: train a learned agent (:func:`mpcbench.agents.train`), score it greedily
-  (:func:`mpcbench.bench.evaluate`) and find the action cycle its policy repeats, as a
-  :class:`~mpcbench.records.RunRecord` with the paths of its checkpoint and learning curves;
+  (:func:`mpcbench.bench.evaluate`; ppo-paper also sampling, :data:`SAMPLE_SEEDS`) and find the action
+  cycle its policy repeats, as a :class:`~mpcbench.records.RunRecord` with the paths of its checkpoint and
+  of its learning curves (kept, gzipped, under ``curves/`` beside the records);
 * ``evaluate``: score a controller for one evaluation seed (a user's agent that learns learns first).
 
 :meth:`Job.run` (what a worker calls, :func:`mpcbench.worker.execute`) makes the record and writes it
@@ -28,10 +29,10 @@ from typing import Any
 
 from ..records import DeterministicTwin, OptimumRecord, RunRecord, TrainInfo
 from ..scenario import Scenario, resolve_scenario
-from ..store import RecordKey, config_hash, make_record, run_dir, write_record
+from ..store import RecordKey, config_hash, make_record, run_dir, write_curves, write_record
 from ..worker import JobError, Unavailable, limit_torch_threads
 
-__all__ = ["RUNNERS", "Job", "Unavailable", "scenario_info"]
+__all__ = ["RUNNERS", "SAMPLE_SEEDS", "Job", "Unavailable", "scenario_info", "train_eval_config"]
 
 
 @dataclass(frozen=True)
@@ -225,8 +226,22 @@ def _rel(path: str | Path, out: Path) -> str:
         return str(p)
 
 
+SAMPLE_SEEDS = {"ppo-paper": 10}
+"""Agents whose training job also scores the checkpoint sampling its actions (the paper's agent samples), and
+over how many evaluation seeds (0..n-1) from the empty cell; the count is part of the job's config (its key)."""
+
+
+def train_eval_config(spec: str) -> dict[str, Any]:
+    """What a training job of agent ``spec`` adds to its config for its evaluations: ``sample_seeds`` for the
+    agents of :data:`SAMPLE_SEEDS`, nothing for the others (whose records keep their keys)."""
+    n = SAMPLE_SEEDS.get(spec)
+    return {"sample_seeds": n} if n else {}
+
+
 def run_train(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> RunRecord:
-    """Train agent ``job.spec`` with seed ``job.seed``, score it greedily and find the cycle its policy repeats."""
+    """Train agent ``job.spec`` with seed ``job.seed``, score it greedily (and, with ``sample_seeds`` in its
+    config, sampling over that many seeds from the empty cell), find the cycle its policy repeats, and keep its
+    learning curves beside the records (:func:`mpcbench.store.write_curves`)."""
     try:
         from ..agents import load_agent, train
     except ImportError as e:
@@ -248,9 +263,21 @@ def run_train(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> RunReco
             raise RuntimeError(f"train({job.spec!r}) returned no checkpoint path and none is under {rdir}")
         ckpt = found[0]
     csvs = sorted(rdir.rglob("*.csv"), key=_natural)
-    curves = [c for c in csvs if "curve" in c.name] or csvs
+    curves = write_curves(out, job.key, [c for c in csvs if "curve" in c.name] or csvs)  # kept with the records
     agent = load_agent(str(ckpt), sc, kind=job.spec)
     ev = evaluate(agent, sc, seeds=[job.seed], name=job.label, warmup_s=cfg["warmup_s"], horizon_s=cfg["horizon_s"])
+    sampled: tuple[float, ...] = ()
+    if cfg.get("sample_seeds"):  # the same checkpoint sampling its actions, as the paper's agent plays
+        sampler = load_agent(str(ckpt), sc, kind=job.spec, greedy=False)
+        sev = evaluate(
+            sampler,
+            sc,
+            seeds=int(cfg["sample_seeds"]),
+            name=f"{job.label} (sampled)",
+            warmup_s=cfg["warmup_s"],
+            horizon_s=cfg["horizon_s"],
+        )
+        sampled = tuple(float(r.pph) for r in sev.runs)
     try:
         strategy = policy_cycle(agent, sc, seed=job.seed)
     except Exception as e:  # the figure is lost, not the score
@@ -261,12 +288,13 @@ def run_train(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> RunReco
         strategy=strategy,
         train=TrainInfo.from_dict(info),
         checkpoint=_rel(ckpt, out),
-        curves=tuple(_rel(c, out) for c in curves),
+        curves=curves,
         train_wall_s=round(float(res.wall_s or train_wall), 3),
         train_actions=res.actions,
         train_greedy_pph=float(res.pph),
         episodes=cfg["episodes"],
         envs=cfg["envs"],
+        sampled_pph=sampled,
     )
     return RunRecord.from_dict(_plain(rec.to_dict()))  # JSON values throughout, as the store reads them back
 

@@ -18,7 +18,7 @@ from typing import Any
 from ..bench import HORIZON_S, WARMUP_S
 from ..controllers import BUILTIN, CLASSICAL, LEARNED, make_controller
 from ..scenario import Scenario, resolve_scenario
-from .jobs import Job
+from .jobs import Job, train_eval_config
 
 __all__ = [
     "DEFAULT_OUT",
@@ -179,6 +179,7 @@ def plan_jobs(scenarios: Iterable[str], controllers: Iterable[str], cfg: SweepCo
                             "envs": n,
                             "agent_config": agent_config_hash(spec),
                             **base,
+                            **train_eval_config(spec),
                         }
                         label = learned_label(spec, n, envs)
                         jobs.append(job("train", label, spec, seed, conf, episodes * n))
