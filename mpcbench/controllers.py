@@ -5,7 +5,8 @@ protocol (``reset(seed)``, ``act(observation, info) -> int``) for one scenario:
 
 * a built-in name: ``fifo``, ``bottleneck-first``, ``nearest``, ``longest-queue``,
   ``random``, ``cyclic-optimum``;
-* ``ppo:PATH`` or ``ppo-paper:PATH``: a trained checkpoint;
+* ``ppo:PATH`` or ``ppo-paper:PATH``: a trained checkpoint; ``dispatch:PATH``: a size-agnostic checkpoint
+  (:data:`FAMILY_AGENTS`: runs on any cell; not trained per cell by the sweep's default controllers);
 * ``package.module:callable``: a user's factory, called as ``callable(scenario)``
   (or with no argument when it takes none); the module is found from the current folder
   first, as ``python -m`` finds it (:func:`load_factory`).
@@ -24,7 +25,7 @@ from typing import Any
 from .errors import did_you_mean
 from .scenario import Scenario
 
-__all__ = ["BUILTIN", "CLASSICAL", "LEARNED", "load_factory", "make_controller"]
+__all__ = ["BUILTIN", "CLASSICAL", "FAMILY_AGENTS", "LEARNED", "load_factory", "make_controller"]
 
 # name -> "module:attribute" of a factory taking the scenario (imported lazily)
 BUILTIN: dict[str, str] = {
@@ -37,6 +38,9 @@ BUILTIN: dict[str, str] = {
 }
 CLASSICAL = ("fifo", "bottleneck-first", "nearest", "longest-queue", "random")
 LEARNED = ("ppo", "ppo-paper")
+# learned agents whose weights run on any cell (trained on a family, shipped in results/policies/); kept out of
+# LEARNED so that the sweep's default controllers do not train them on every cell
+FAMILY_AGENTS = ("dispatch",)
 
 
 @contextmanager
@@ -103,7 +107,7 @@ def make_controller(spec: str, scenario: Scenario, **kwargs: Any) -> Any:
         factory = load_factory(BUILTIN[spec])
         return factory(scenario, **kwargs)
     head, sep, tail = spec.partition(":")
-    if sep and head in LEARNED:
+    if sep and head in (*LEARNED, *FAMILY_AGENTS):
         from .agents import load_agent
 
         return load_agent(tail, scenario, kind=head, **kwargs)
@@ -114,6 +118,6 @@ def make_controller(spec: str, scenario: Scenario, **kwargs: Any) -> Any:
                 raise ValueError(f"{spec!r} returned {type(controller).__name__}, which has no {method}() method")
         return controller
     raise ValueError(
-        f"unknown controller {spec!r}: expected one of {', '.join(BUILTIN)}, ppo:PATH, ppo-paper:PATH or "
+        f"unknown controller {spec!r}: expected one of {', '.join(BUILTIN)}, ppo:PATH, ppo-paper:PATH, dispatch:PATH or "
         f"package.module:callable{did_you_mean(spec, [*BUILTIN, *LEARNED])}"
     )

@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from .action_features import CONTEXT, FEATURES, ActionFeatures
 from .scenario import Scenario, resolve_scenario
 from .sim import Cell
 
@@ -58,6 +59,14 @@ class ModularProductionEnv(gym.Env):
     which visit a product is on, so where a pickup goes next) and
     ``machine_up`` (1 per machine when it is not broken down).
 
+    With ``action_features`` the observation is a ``Dict`` instead: ``"observation"``, the flat ``Box`` above
+    (options included); ``"action_features"``, ``Box(0, 10, (2 * n_machines + 2, F))``, one fixed-length row
+    per action of the requesting AGV (travel there, for a pickup the product it would take and the work left on
+    its route, the queue / slot / OB state of the machine, claims, other AGVs, validity under the mask handed
+    out); ``"context"``, ``Box(0, high, (C,))``, the cell as a whole. F and C do not depend on the cell's size,
+    so one network that scores each row runs on every cell (docs/spec.md section 3.1,
+    :mod:`mpcbench.action_features`, ``FEATURES_VERSION``). SB3's ``MultiInputPolicy`` reads such a Dict.
+
     ## Action masks
     ``info["action_mask"]`` and :meth:`action_masks` give the valid actions of the
     requesting AGV (int8). With ``ready_first`` they are narrowed, as every
@@ -99,6 +108,7 @@ class ModularProductionEnv(gym.Env):
       observation blocks above (in that order when several are on).
     * ``ready_first``, ``least_loaded_drops``: narrow the action mask as in
       "Action masks" above.
+    * ``action_features``: the Dict observation with the per-action feature block above (off by default).
     * ``render_mode``: ``"ansi"`` for a text picture of the cell.
 
     ## Info
@@ -128,6 +138,7 @@ class ModularProductionEnv(gym.Env):
         route_features: bool = False,
         ready_first: bool = False,
         least_loaded_drops: bool = False,
+        action_features: bool = False,
     ) -> None:
         self.scenario = sc = resolve_scenario(scenario)
         self.r_bonus = float(r_bonus)
@@ -138,6 +149,7 @@ class ModularProductionEnv(gym.Env):
         self.route_features = route_features
         self.ready_first = ready_first
         self.least_loaded_drops = least_loaded_drops
+        self.action_features = action_features
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
@@ -171,6 +183,19 @@ class ModularProductionEnv(gym.Env):
         self._observe = self._observe_memo if self._n_obs <= 64 else self._observe_fill
         if ready_first or least_loaded_drops:
             self._observe_base, self._observe = self._observe, self._observe_narrowed
+        if action_features:  # the flat observation (and mask) first, then the per-action block
+            self.features = ActionFeatures(sc)
+            flat = self.observation_space
+            self.observation_space = spaces.Dict(
+                {
+                    "observation": flat,
+                    "action_features": spaces.Box(
+                        0.0, np.broadcast_to(self.features.high, (n_loc, len(FEATURES))).copy(), dtype=np.float32
+                    ),
+                    "context": spaces.Box(0.0, self.features.context_high, (len(CONTEXT),), dtype=np.float32),
+                }
+            )
+            self._observe_flat, self._observe = self._observe, self._observe_with_features
 
     # -- observation -----------------------------------------------------------
     def _values(self) -> list:
@@ -270,6 +295,12 @@ class ModularProductionEnv(gym.Env):
             narrow[keep] = 1
             self._mask_arr = narrow
         return obs
+
+    def _observe_with_features(self) -> dict[str, np.ndarray]:
+        """The Dict observation of ``action_features``: the flat one, the per-action rows and the context."""
+        flat = self._observe_flat()
+        feats, ctx = self.features.compute(self.cell, self._mask_arr)
+        return {"observation": flat, "action_features": feats, "context": ctx}
 
     def _info(self, elapsed: int, valid: bool) -> dict[str, Any]:
         cell = self.cell

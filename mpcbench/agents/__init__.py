@@ -1,4 +1,5 @@
-"""PPO agents of the suite: the paper's agent (``ppo-paper``) and an actor-critic PPO (``ppo``).
+"""PPO agents of the suite: the paper's agent (``ppo-paper``), an actor-critic PPO (``ppo``) and the size-agnostic
+per-action PPO (``dispatch``, :mod:`.dispatch`: one set of weights for cells of any size, trained on a family).
 
 * :func:`train` ``(kind, scenario, seed, ...)`` trains one (dispatching to :mod:`.ppo_paper` or :mod:`.ppo`)
   and returns a :class:`~.common.TrainResult`.
@@ -31,7 +32,7 @@ __all__ = [
     "upgrade_checkpoint",
 ]
 
-KINDS = ("ppo", "ppo-paper")
+KINDS = ("ppo", "ppo-paper", "dispatch")
 
 
 def _module(kind: str) -> Any:
@@ -43,6 +44,10 @@ def _module(kind: str) -> Any:
         from . import ppo_paper
 
         return ppo_paper
+    if kind == "dispatch":
+        from . import dispatch
+
+        return dispatch
     raise ValueError(f"unknown agent {kind!r}: expected one of {', '.join(KINDS)}")
 
 
@@ -61,7 +66,7 @@ def train(
     progress: bool = True,
     **overrides: Any,
 ) -> TrainResult:
-    """Train agent ``kind`` (``"ppo"`` or ``"ppo-paper"``); ``overrides`` set fields of its ``Config``."""
+    """Train agent ``kind`` (one of :data:`KINDS`); ``overrides`` set fields of its ``Config``."""
     return _module(kind).train(scenario, seed, config=config, out=out, resume=resume, progress=progress, **overrides)
 
 
@@ -71,16 +76,21 @@ def load_agent(
     kind: str | None = None,
     greedy: bool = True,
     **kwargs: Any,
-) -> PolicyController:
+) -> Any:
     """A controller from a checkpoint (a file, or a training directory holding ``checkpoint.pt``), read as data.
 
     ``kind``, when given, must match the checkpoint's. Greedy by default (the most probable valid action);
     ``greedy=False`` samples from the policy over the valid actions. A checkpoint trained with observation
     options (``env_kwargs``, e.g. ``extra_features``) gives a controller whose ``env_kwargs`` carry them, and
-    :func:`mpcbench.bench.evaluate` builds its environment with them.
+    :func:`mpcbench.bench.evaluate` builds its environment with them. A ``dispatch`` checkpoint gives a
+    :class:`.dispatch.DispatchController`, which runs on a cell of any size.
     """
     ck = load_checkpoint(path)
     if kind is not None and ck.kind != kind:
         raise CheckpointError(f"{path}: a {ck.kind!r} checkpoint, not {kind!r}")
+    if ck.kind == "dispatch":
+        from .dispatch import controller_from_checkpoint
+
+        return controller_from_checkpoint(ck, greedy=greedy, name=f"{ck.kind}:{path}")
     policy = policy_from_checkpoint(ck, scenario)
     return PolicyController(policy, greedy=greedy, name=f"{ck.kind}:{path}", env_kwargs=ck.env_kwargs, **kwargs)
