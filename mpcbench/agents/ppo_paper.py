@@ -30,7 +30,7 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -72,25 +72,42 @@ class Config:
     stop_on_convergence: bool = True  # stop when the paper's relative criterion holds
     convergence_window: int = 100  # ... the mean of the previous this-many trajectory scores
     convergence_run: int = 10  # ... this many consecutive scores
-    convergence_tol: float = 0.001  # ... each within this relative deviation (0.1%)
+    convergence_tol: float = 0.001  # ... within this relative deviation (0.1%)
+    convergence_rule: str = "each"  # "each": every one of the last `run` scores; "mean": their mean
+    init: str = "default"  # "default": PyTorch's init; "zero_output": output layer 0 (uniform initial policy)
     reset_every: int = 0  # restart each env from the empty cell every this many of its steps (0: never)
     eval_every: int = 20000  # greedy PPH from the empty cell every this many actions (0: only at the end)
     checkpoint_every: int = 100  # write the checkpoint every this many episodes (and at the end)
+
+    # options added later, left out of a record's key while they have this value (mpcbench.sweep.plan)
+    HASH_NEUTRAL: ClassVar[dict[str, Any]] = {"convergence_rule": "each", "init": "default"}
 
     def __post_init__(self) -> None:
         self.hidden = tuple(int(h) for h in self.hidden)
         if self.normalize not in ("per_step", "batch"):
             raise ValueError(f"normalize must be 'per_step' or 'batch', got {self.normalize!r}")
+        if self.convergence_rule not in ("each", "mean"):
+            raise ValueError(f"convergence_rule must be 'each' or 'mean', got {self.convergence_rule!r}")
+        if self.init not in ("default", "zero_output"):
+            raise ValueError(f"init must be 'default' or 'zero_output', got {self.init!r}")
 
 
 # -- the network: n_obs x 80 x 40 x n_actions, ReLU, softmax -----------------------------------------------------------
-def make_policy(n_obs: int, n_actions: int, hidden: tuple[int, ...]) -> nn.Sequential:
+def make_policy(n_obs: int, n_actions: int, hidden: tuple[int, ...], init: str = "default") -> nn.Sequential:
+    """The policy network (logits; the softmax is applied where it is sampled). ``init="default"``: PyTorch's
+    default init; ``"zero_output"``: the output layer's weights and bias 0, so the initial policy is uniform
+    over all actions (Algorithm 1 line 2 initialises theta "e.g. to 0"; all weights 0 would leave a ReLU
+    network's hidden layers without gradient, so only the output layer is zeroed)."""
     layers: list[nn.Module] = []
     sizes = (n_obs, *hidden)
     for a, b in zip(sizes[:-1], sizes[1:], strict=True):
         layers += [nn.Linear(a, b), nn.ReLU()]
-    layers.append(nn.Linear(sizes[-1], n_actions))  # logits; the softmax is in the Categorical
-    return nn.Sequential(*layers)  # PyTorch's default init (the paper does not say otherwise)
+    out = nn.Linear(sizes[-1], n_actions)
+    if init == "zero_output":
+        nn.init.zeros_(out.weight)
+        nn.init.zeros_(out.bias)
+    layers.append(out)
+    return nn.Sequential(*layers)
 
 
 def numpy_policy(net: nn.Sequential) -> NumpyPolicy:
@@ -107,13 +124,23 @@ def returns_to_go(rewards: np.ndarray, dones: np.ndarray, gamma: float) -> np.nd
     return G
 
 
-def converged(scores: list[float], cfg: Config) -> bool:
-    """The paper's criterion: the last ``run`` scores within ``tol`` of the mean of the ``window`` before them."""
+def convergence_deviation(scores: list[float], cfg: Config) -> float | None:
+    """How far the last ``run`` scores are from the mean of the ``window`` scores before them, relative to that
+    mean: their mean's deviation (``rule="mean"``) or the largest single deviation (``"each"``); None while
+    there are fewer than ``run + window`` scores."""
     n, w = cfg.convergence_run, cfg.convergence_window
     if len(scores) < n + w:
-        return False
+        return None
     ref = float(np.mean(scores[-(n + w) : -n]))
-    return all(abs(s - ref) <= cfg.convergence_tol * abs(ref) for s in scores[-n:])
+    last = np.asarray(scores[-n:], dtype=float)
+    dev = abs(float(last.mean()) - ref) if cfg.convergence_rule == "mean" else float(np.max(np.abs(last - ref)))
+    return dev / abs(ref) if ref != 0 else float("inf")
+
+
+def converged(scores: list[float], cfg: Config) -> bool:
+    """The paper's relative criterion: the last ``run`` scores within ``tol`` of the mean of the ``window`` before."""
+    dev = convergence_deviation(scores, cfg)
+    return dev is not None and dev <= cfg.convergence_tol
 
 
 # -- training --------------------------------------------------------------------------------------------------------
@@ -142,7 +169,7 @@ def train(
     envs = VecEnv(sc, cfg.n_envs, seed, cfg.r_bonus, cfg.r_punish, cfg.reset_every)
     probe = ModularProductionEnv(sc)
     n_obs, n_act = probe.observation_space.shape[0], int(probe.action_space.n)
-    net = make_policy(n_obs, n_act, cfg.hidden)
+    net = make_policy(n_obs, n_act, cfg.hidden, cfg.init)
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr)
 
     episode = actions = 0

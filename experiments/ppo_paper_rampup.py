@@ -1,0 +1,318 @@
+"""Why does greedy `ppo-paper` miss the optimum from the empty cell, and do the paper's own settings explain it?
+
+For each training setting (``--variants``) x paper set x seed this trains `ppo-paper` (Table 3, 1000 episodes
+unless the setting stops earlier; no periodic evaluations) and scores the final checkpoint five ways, all with
+:func:`mpcbench.bench.evaluate` (docs/spec.md section 4: 11 simulated hours, products counted after the first):
+
+* ``greedy``: the most probable valid action, from the empty cell (the suite's score);
+* ``sampled``: sampling from the policy (over the valid actions; an invalid action costs no time, so this is
+  the paper's unmasked sampling with the invalid draws skipped), from the empty cell, ``--eval-seeds`` seeds;
+* ``greedy_after_rule``: the cell played for the first hour by the ``nearest`` rule, then greedily by the agent;
+* ``greedy_after_sampled``: the first hour played by the agent itself, sampling, then greedily (5 seeds).
+
+Mechanism, per run: the products in the cell (WPCs away from the source) at the end of the greedy run from the
+empty cell, and the share of the agent's own continuing sampled play (as in training: from the empty cell,
+unmasked, decisions 2,000 to 12,000) spent with at most that many products in the cell.
+
+Convergence criterion, per run, from the learning curves (mean trajectory reward per episode): the smallest
+relative deviation reached over the run under the two readings (``each``: every one of 10 consecutive scores
+within 0.1% of the mean of the 100 before; ``mean``: the mean of the 10) and the first episode where each holds.
+
+Written to ``--out``: ``runs.csv`` (one row per run; rows already there are skipped, so it resumes),
+``summary.md`` and ``mechanism-paper-set-1-seed-0.md`` (the greedy policy's first decisions from the empty cell).
+
+    nice -n 10 python experiments/ppo_paper_rampup.py --variants all-episodes,mean-stop --sets 1-5 --seeds 0-9 --jobs 2 \\
+        --out experiments/results/paper-sets-ppo-paper-why-greedy-misses-the-ramp-up
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import tempfile
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+PAPER = {"paper-set-1": 72, "paper-set-2": 70, "paper-set-3": 36, "paper-set-4": 36, "paper-set-5": 72}
+# training settings: name -> ppo-paper Config overrides (on top of the defaults)
+# ("all-episodes": Table 3, all 1000 episodes, as the criterion's 'each' reading never stops a run; the other
+# training settings change one thing from it)
+ALL = {"stop_on_convergence": False}
+VARIANTS: dict[str, dict[str, Any]] = {
+    "all-episodes": ALL,
+    "mean-stop": {"convergence_rule": "mean", "stop_on_convergence": True},
+    "beta0": {**ALL, "beta": 0.0},
+    "beta0.05": {**ALL, "beta": 0.05},
+    "reset500": {**ALL, "reset_every": 500},
+    "zero-output-init": {**ALL, "init": "zero_output"},
+    "mean-stop-zero-output-init": {"convergence_rule": "mean", "stop_on_convergence": True, "init": "zero_output"},
+}
+WARMUP_RULE = "nearest"
+WARM_S = 3600  # the first hour: the window of docs/spec.md section 4 starts here
+ACTION_NAMES = ("source", "M1.IB", "M1.OB", "M2.IB", "M2.OB", "sink")
+
+
+class WarmStart:
+    """A controller that lets ``first`` play until ``until_s`` simulated seconds, then ``then`` (both reset)."""
+
+    def __init__(self, first: Any, then: Any, until_s: int = WARM_S) -> None:
+        self.first, self.then, self.until_s = first, then, until_s
+        self.stochastic = bool(getattr(first, "stochastic", False) or getattr(then, "stochastic", False))
+        self.env_kwargs = getattr(then, "env_kwargs", None)
+        self.name = "warm-start"
+
+    def reset(self, seed: int | None) -> None:
+        self.first.reset(seed)
+        self.then.reset(seed)
+
+    def act(self, observation: np.ndarray, info: dict[str, Any]) -> int:
+        who = self.first if info["time"] < self.until_s else self.then
+        return int(who.act(observation, info))
+
+
+@dataclass(frozen=True)
+class Deviation:
+    """The criterion over one run's scores: smallest deviation reached and the first episode where it holds."""
+
+    smallest: float
+    first_episode: int | None
+
+
+def deviation(scores: list[float], rule: str) -> Deviation:
+    from mpcbench.agents.ppo_paper import Config, convergence_deviation
+
+    cfg = Config(convergence_rule=rule)
+    best, first = float("inf"), None
+    for k in range(cfg.convergence_run + cfg.convergence_window, len(scores) + 1):
+        d = convergence_deviation(scores[:k], cfg)
+        if d is None:
+            continue
+        best = min(best, d)
+        if first is None and d <= cfg.convergence_tol:
+            first = k
+    return Deviation(best, first)
+
+
+def wip(view: Any, n_wpc: int) -> int:
+    """Products in the cell: the WPCs away from the source."""
+    return n_wpc - len(view.source)
+
+
+def mechanism(ckpt: str, scenario: Any) -> tuple[int, float]:
+    """(products in the cell at the end of the greedy run from the empty cell, share of the agent's own
+    unmasked sampled continuing play, decisions 2,000-12,000, spent with at most that many products)."""
+    from mpcbench.agents import load_agent
+    from mpcbench.env import ModularProductionEnv
+
+    greedy = load_agent(ckpt, scenario, greedy=True)
+    env = ModularProductionEnv(scenario)
+    obs, info = env.reset(seed=0)
+    while info["time"] < 39600 and not env.cell.deadlock:
+        obs, _, term, _, info = env.step(greedy.act(obs, info))
+        if term:
+            break
+    g_wip = wip(info["view"], scenario.n_wpc)
+    sampler = load_agent(ckpt, scenario, greedy=False, masked=False)
+    sampler.reset(0)
+    obs, info = env.reset(seed=0)
+    low = total = 0
+    for t in range(12000):
+        obs, _, term, _, info = env.step(sampler.act(obs, info))
+        if term:
+            obs, info = env.reset()
+        if t >= 2000:
+            total += 1
+            low += wip(info["view"], scenario.n_wpc) <= g_wip
+    return g_wip, low / total
+
+
+def run_one(variant: str, scenario: str, seed: int, eval_seeds: int) -> dict[str, Any]:
+    import time
+
+    import torch
+
+    from mpcbench.agents import load_agent, train
+    from mpcbench.bench import evaluate
+    from mpcbench.controllers import make_controller
+    from mpcbench.scenario import resolve_scenario
+
+    torch.set_num_threads(1)
+    sc = resolve_scenario(scenario)
+    opt = {"paper-set-1": 72, "paper-set-2": 72, "paper-set-3": 36, "paper-set-4": 36, "paper-set-5": 72}[scenario]
+    with tempfile.TemporaryDirectory() as d:
+        c0 = time.process_time()
+        res = train("ppo-paper", sc, seed, out=d, progress=False, eval_every=0, **VARIANTS[variant])
+        train_cpu = time.process_time() - c0
+        frames = [pd.read_csv(p) for p in sorted(Path(d).glob("curve_env*.csv"))]
+        scores = [float(x) for x in pd.concat(frames).groupby("episode")["reward"].mean().sort_index()]
+        sampled = evaluate(load_agent(d, sc, greedy=False), sc, seeds=eval_seeds)
+        after_rule = evaluate(WarmStart(make_controller(WARMUP_RULE, sc), load_agent(d, sc)), sc, seeds=1)
+        after_self = evaluate(WarmStart(load_agent(d, sc, greedy=False), load_agent(d, sc)), sc, seeds=5)
+        g_wip, low_share = mechanism(d, sc)
+        each, mean = deviation(scores, "each"), deviation(scores, "mean")
+    per_seed = [r.pph for r in sampled.runs]
+    return {
+        "variant": variant,
+        "scenario": scenario,
+        "seed": seed,
+        "episodes": res.episodes,
+        "converged": res.converged,
+        "greedy": round(res.pph, 2),
+        "sampled_mean": round(float(np.mean(per_seed)), 2),
+        "sampled_at_opt": sum(p >= 0.99 * opt for p in per_seed),
+        "sampled_seeds": len(per_seed),
+        "greedy_after_rule": round(after_rule.pph, 2),
+        "greedy_after_sampled": round(after_self.pph, 2),
+        "greedy_wip": g_wip,
+        "own_play_share_at_or_below_greedy_wip": round(low_share, 4),
+        "each_smallest": round(each.smallest, 6),
+        "each_first": each.first_episode if each.first_episode is not None else "",
+        "mean_smallest": round(mean.smallest, 6),
+        "mean_first": mean.first_episode if mean.first_episode is not None else "",
+        "train_cpu_s": round(train_cpu, 1),
+    }
+
+
+FIELDS = (
+    "variant", "scenario", "seed", "episodes", "converged", "greedy", "sampled_mean", "sampled_at_opt",
+    "sampled_seeds", "greedy_after_rule", "greedy_after_sampled", "greedy_wip",
+    "own_play_share_at_or_below_greedy_wip", "each_smallest", "each_first", "mean_smallest", "mean_first",
+    "train_cpu_s",
+)  # fmt: skip
+
+
+def trace(out: Path, scenario: str = "paper-set-1", seed: int = 0, n: int = 24) -> None:
+    """The greedy policy's first ``n`` decisions from the empty cell, with its probabilities over the actions."""
+    import torch
+
+    from mpcbench.agents import load_agent, train
+    from mpcbench.env import ModularProductionEnv
+    from mpcbench.scenario import resolve_scenario
+
+    torch.set_num_threads(1)
+    sc = resolve_scenario(scenario)
+    with tempfile.TemporaryDirectory() as d:
+        train("ppo-paper", sc, seed, out=d, progress=False, eval_every=0, **ALL)
+        g = load_agent(d, sc, greedy=True)
+        env = ModularProductionEnv(sc)
+        obs, info = env.reset(seed=0)
+        lines = [
+            f"# Greedy `ppo-paper` (Table 3, 1000 episodes), {scenario}, training seed {seed}: the first {n} decisions "
+            "from the empty cell",
+            "",
+            "| time (s) | products in the cell | valid actions | policy probabilities (" + ", ".join(ACTION_NAMES)
+            + ") | chosen |",
+            "|---|---|---|---|---|",
+        ]  # fmt: skip
+        for _ in range(n):
+            logits = g.policy.logits(obs[None, :])[0]
+            p = np.exp(logits - logits.max())
+            p /= p.sum()
+            a = g.act(obs, info)
+            valid = [ACTION_NAMES[i] for i, m in enumerate(info["action_mask"]) if m]
+            lines.append(
+                f"| {info['time']} | {wip(info['view'], sc.n_wpc)} | {', '.join(valid)} | "
+                f"{' '.join(f'{x:.2f}' for x in p)} | {ACTION_NAMES[a]} |"
+            )
+            obs, _, _, _, info = env.step(a)
+    (out / f"mechanism-{scenario}-seed-{seed}.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def summarize(rows: list[dict[str, Any]], path: Path) -> None:
+    df = pd.DataFrame(rows)
+    opt = {"paper-set-1": 72, "paper-set-2": 72, "paper-set-3": 36, "paper-set-4": 36, "paper-set-5": 72}
+    lines = [
+        "| setting | set | paper | runs | greedy: runs >= 99% | greedy mean | sampled: seeds >= 99% | "
+        "sampled mean | greedy after an hour of `nearest`: runs >= 99% (mean) | greedy after an hour of its own "
+        "sampling: mean | greedy's products in the cell (median) | own play at <= that (mean share) | "
+        "episodes (mean) | criterion fired ('each' / 'mean' reading) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for (v, s), g in df.sort_values(["variant", "scenario", "seed"]).groupby(["variant", "scenario"], sort=False):
+        o = opt[s]
+        fired_each = int((g["each_first"].astype(str) != "").sum())
+        fired_mean = int((g["mean_first"].astype(str) != "").sum())
+        lines.append(
+            f"| {v} | {s[-1]} | {PAPER[s]} | {len(g)} | {int((g.greedy >= 0.99 * o).sum())} | {g.greedy.mean():.1f} | "
+            f"{int(g.sampled_at_opt.sum())} / {int(g.sampled_seeds.sum())} | {g.sampled_mean.mean():.1f} | "
+            f"{int((g.greedy_after_rule >= 0.99 * o).sum())} ({g.greedy_after_rule.mean():.1f}) | "
+            f"{g.greedy_after_sampled.mean():.1f} | {g.greedy_wip.median():g} | "
+            f"{g.own_play_share_at_or_below_greedy_wip.mean():.3f} | {g.episodes.mean():.0f} | "
+            f"{fired_each} / {fired_mean} of {len(g)} |"
+        )
+    lines += ["", "Smallest relative deviation of the criterion reached in a run (tolerance 0.001):", ""]
+    lines += ["| setting | set | 'each' reading: min over runs / median | 'mean' reading: min / median | "
+              "first episode it held, 'mean' reading (median) |", "|---|---|---|---|---|"]  # fmt: skip
+    for (v, s), g in df.sort_values(["variant", "scenario", "seed"]).groupby(["variant", "scenario"], sort=False):
+        firsts = pd.to_numeric(g["mean_first"], errors="coerce").dropna()
+        lines.append(
+            f"| {v} | {s[-1]} | {g.each_smallest.min():.4f} / {g.each_smallest.median():.4f} | "
+            f"{g.mean_smallest.min():.6f} / {g.mean_smallest.median():.6f} | "
+            f"{firsts.median():.0f} |"
+            if len(firsts)
+            else f"| {v} | {s[-1]} | {g.each_smallest.min():.4f} / {g.each_smallest.median():.4f} | "
+            f"{g.mean_smallest.min():.6f} / {g.mean_smallest.median():.6f} | never |"
+        )
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def parse_range(text: str) -> list[int]:
+    a, _, b = text.partition("-")
+    return list(range(int(a), int(b) + 1)) if b else [int(x) for x in text.split(",")]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--variants", default="all-episodes", help=f"comma list of {', '.join(VARIANTS)}")
+    ap.add_argument("--sets", default="1-5", help="paper sets: a range A-B or a comma list")
+    ap.add_argument("--seeds", default="0-9", help="a range A-B or a comma list")
+    ap.add_argument("--eval-seeds", type=int, default=10, help="sampling seeds per checkpoint")
+    ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--trace", action="store_true", help="also write the set-1 seed-0 greedy trace")
+    ap.add_argument("--out", required=True, help="result folder, named by the question it answers")
+    args = ap.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    runs = out / "runs.csv"
+    rows: list[dict[str, Any]] = []
+    if runs.exists():
+        for r in csv.DictReader(runs.open()):
+            rows.append({k: (v if k in ("variant", "scenario", "each_first", "mean_first", "converged") else
+                             float(v)) for k, v in r.items()})  # fmt: skip
+    done = {(r["variant"], r["scenario"], int(r["seed"])) for r in rows}
+    todo = [
+        (v, f"paper-set-{s}", n)
+        for v in args.variants.split(",")
+        for s in parse_range(args.sets)
+        for n in parse_range(args.seeds)
+        if (v, f"paper-set-{s}", n) not in done
+    ]
+    new = not runs.exists()
+    with runs.open("a", newline="") as f, ProcessPoolExecutor(max(1, args.jobs)) as pool:
+        w = csv.DictWriter(f, FIELDS)
+        if new:
+            w.writeheader()
+        futs = [pool.submit(run_one, v, s, n, args.eval_seeds) for v, s, n in todo]
+        if args.trace:
+            futs.append(pool.submit(trace, out))
+        for fut in as_completed(futs):
+            r = fut.result()
+            if r is None:
+                continue
+            w.writerow(r)
+            f.flush()
+            os.fsync(f.fileno())
+            rows.append(r)
+            print({k: r[k] for k in ("variant", "scenario", "seed", "greedy", "sampled_mean", "episodes")}, flush=True)
+    summarize(rows, out / "summary.md")
+    print((out / "summary.md").read_text())
+
+
+if __name__ == "__main__":
+    main()
