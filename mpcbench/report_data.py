@@ -7,6 +7,13 @@ report data -> tables and figures. Everything here is read from the store alone
 manifest (written by ``mpcbench run``), only the records of that run's plan
 count, with the scenario and config they were planned with; otherwise every
 complete record does.
+
+Every scenario of a store has a tier (:func:`mpcbench.scenario.bundled_tier`: ``scale`` for the bundled
+family cells, ``small`` for every other cell): Table 4 is the small tier's table
+(:meth:`StoreData.restricted`), :mod:`mpcbench.report_scale` the scale tier's. For both,
+:func:`reference_beats` finds the controllers that score above their cell's reference by more than a
+windowed count allows (:func:`beat_allowance`): the reference is then not the best known value, and
+the report and the console say so (:func:`reference_warnings`).
 """
 
 from __future__ import annotations
@@ -15,7 +22,7 @@ import json
 import math
 import re
 from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -23,20 +30,26 @@ import pandas as pd
 
 from .bench import confidence_interval
 from .errors import UserError
-from .records import OptimumRecord, RunRecord, within_tolerance
+from .records import OptimumRecord, Reference, ReferenceKind, RunRecord, pph_text, within_tolerance
+from .scenario import bundled_tier
 from .store import RecordStatus, iter_records
 
 __all__ = [
     "CellStats",
+    "FamilyPolicyRun",
     "RecordFormatError",
+    "ReferenceBeat",
     "StoreData",
     "StoredRun",
+    "beat_allowance",
     "cell_stats",
     "load_store",
     "optimum_pph",
     "primary_learned",
     "read_curves",
+    "reference_beats",
     "reference_pph",
+    "reference_warnings",
     "round_or_none",
 ]
 
@@ -46,6 +59,21 @@ _CURVE_LABEL = re.compile(r"-envs\d+$")
 class RecordFormatError(UserError, ValueError):
     """A record of the store passed its checksum but its result is not one :mod:`mpcbench.records` reads
     (a field missing or of the wrong kind): names the file and what is wrong."""
+
+
+@dataclass(frozen=True)
+class FamilyPolicyRun:
+    """What an evaluation of a family policy was (:mod:`mpcbench.sweep.family_policies`): the family, the family
+    seeds the policy trained on and the seed of the cell it was tested on (a zero-shot test when not among them)."""
+
+    family: str
+    training_seeds: tuple[int, ...]
+    test_seed: int | None
+
+    @property
+    def zero_shot(self) -> bool:
+        """Whether the test cell is none of the cells the policy trained on."""
+        return self.test_seed not in self.training_seeds
 
 
 @dataclass(frozen=True)
@@ -63,6 +91,15 @@ class StoredRun:
     def learned(self) -> bool:
         """Whether the run is a training job's (the controller learned on the scenario)."""
         return self.kind == "train"
+
+    @property
+    def family_policy(self) -> FamilyPolicyRun | None:
+        """The family policy this run evaluated (its job's config says so), None for any other run."""
+        if self.kind != "evaluate" or "family" not in self.config:
+            return None
+        seed = self.config.get("test_seed")
+        seeds = tuple(int(s) for s in self.config.get("training_seeds") or ())
+        return FamilyPolicyRun(str(self.config["family"]), seeds, None if seed is None else int(seed))
 
 
 @dataclass
@@ -93,6 +130,34 @@ class StoreData:
 
     def _runs_of(self, label: str) -> list[StoredRun]:
         return [r for (s, c), recs in self.runs.items() if c == label for r in recs]
+
+    def tier(self, scenario: str) -> str:
+        """The tier of one of the store's scenarios: ``scale`` (a bundled family cell) or ``small``."""
+        return bundled_tier(scenario)
+
+    def scenarios_in(self, tier: str) -> list[str]:
+        """The store's scenarios of one tier, in the store's order."""
+        return [s for s in self.scenarios if self.tier(s) == tier]
+
+    def reference(self, scenario: str) -> Reference | None:
+        """The scenario's reference (:attr:`mpcbench.records.OptimumRecord.reference`); None without one."""
+        o = self.optimum.get(scenario)
+        return None if o is None else o.reference
+
+    def restricted(self, tier: str) -> StoreData:
+        """The same store with only the scenarios of ``tier`` (Table 4: ``restricted("small")``); the
+        controllers are those with a run on one of them."""
+        keep = set(self.scenarios_in(tier))
+        runs = {k: v for k, v in self.runs.items() if k[0] in keep}
+        used = {c for (_, c) in runs}
+        return replace(
+            self,
+            scenarios=[s for s in self.scenarios if s in keep],
+            info={s: v for s, v in self.info.items() if s in keep},
+            optimum={s: v for s, v in self.optimum.items() if s in keep},
+            runs=runs,
+            controllers=[c for c in self.controllers if c in used],
+        )
 
 
 def _typed(path: Path, rec: dict[str, Any], kind: type[OptimumRecord] | type[RunRecord]) -> Any:
@@ -265,3 +330,77 @@ def reference_pph(o: OptimumRecord | None) -> float | None:
     bound of a stochastic scenario, else the optimum (or best known value); None when there is neither."""
     ref = None if o is None else o.reference
     return None if ref is None else ref.pph
+
+
+# ----------------------------------------------------------------------------------
+# A controller above its cell's reference
+# ----------------------------------------------------------------------------------
+
+WINDOW_STEP = 0.1  # a windowed PPH is a count of products / 10 (docs/spec.md section 4)
+_FLOAT = 1e-9
+
+
+def beat_allowance(ref: Reference, n_wpc: int | None) -> float:
+    """How far a controller's windowed PPH may lie above ``ref`` without beating it (docs/spec.md sections 4
+    and 5): nothing above a ``windowed`` reference (the same count, from the same empty cell); above a
+    long-run value (``proven``, ``cyclic``, ``availability``) what the window can hold of products whose
+    work began before it opened, at most one per WPC: ``n_wpc`` steps of 0.1 (one step when ``n_wpc`` is
+    not known)."""
+    if ref.kind is ReferenceKind.WINDOWED:
+        return 0.0
+    return WINDOW_STEP * (n_wpc if n_wpc else 1)
+
+
+@dataclass(frozen=True)
+class ReferenceBeat:
+    """A controller that scored above its cell's reference by more than :func:`beat_allowance`: its best seed
+    (its mean on a stochastic cell, whose reference bounds the mean) against the reference."""
+
+    scenario: str
+    controller: str
+    pph: float
+    reference: Reference
+    allowance: float
+
+    @property
+    def above_window_bound(self) -> bool:
+        """Whether the score is even above the cell's window bound (a bound that does not hold)."""
+        wb = getattr(self.reference, "window_bound_pph", None)
+        return wb is not None and self.pph > float(wb) + _FLOAT
+
+    def message(self) -> str:
+        """One line naming the controller, the cell, the score and the reference."""
+        what = "the seed mean" if self.reference.is_bound else "its best seed"
+        s = (
+            f"WARNING: {self.controller} beats the reference of {self.scenario}: {what} scores "
+            f"{pph_text(self.pph)} PPH, above the {self.reference.describe()} by more than a windowed count allows "
+            f"({self.allowance:.1f} PPH)"
+        )
+        if self.above_window_bound:
+            return s + "; it is even above the window bound, so that bound does not hold: report this"
+        return s + "; the reference is not the best known value"
+
+
+def reference_beats(data: StoreData, scenarios: list[str] | None = None) -> list[ReferenceBeat]:
+    """Every (scenario, controller) of ``data`` (of ``scenarios``, by default all) whose score is above the
+    scenario's reference by more than :func:`beat_allowance`, in table order."""
+    out = []
+    for s in data.scenarios if scenarios is None else scenarios:
+        ref = data.reference(s)
+        if ref is None:
+            continue
+        allowance = beat_allowance(ref, data.info.get(s, {}).get("n_wpc"))
+        for c in data.controllers:
+            recs = data.runs.get((s, c))
+            if not recs:
+                continue
+            vals = [float(r.result.pph) for r in recs]
+            v = sum(vals) / len(vals) if ref.is_bound else max(vals)
+            if v > ref.pph + allowance + _FLOAT:
+                out.append(ReferenceBeat(s, c, v, ref, allowance))
+    return out
+
+
+def reference_warnings(data: StoreData, scenarios: list[str] | None = None) -> list[str]:
+    """The lines of :func:`reference_beats`, for the tables' notes and the console."""
+    return [b.message() for b in reference_beats(data, scenarios)]

@@ -254,7 +254,8 @@ def run_train(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> RunReco
     shutil.rmtree(rdir, ignore_errors=True)  # what a killed earlier try left behind
     rdir.mkdir(parents=True)
     t0 = time.perf_counter()
-    res = train(job.spec, sc, job.seed, out=rdir, progress=False, episodes=cfg["episodes"], n_envs=cfg["envs"])
+    over = cfg.get("overrides") or {}  # Config fields beyond the agent's defaults (plan.train_overrides)
+    res = train(job.spec, sc, job.seed, out=rdir, progress=False, episodes=cfg["episodes"], n_envs=cfg["envs"], **over)
     train_wall = time.perf_counter() - t0
     ckpt: str | Path | None = res.checkpoint
     if ckpt is None:

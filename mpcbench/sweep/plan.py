@@ -2,7 +2,13 @@
 
 :func:`plan_jobs` turns scenarios, controllers and a :class:`SweepConfig` into :class:`~.jobs.Job` s in
 the order they should start (solves first, since the %-of-optimum columns need them, then trainings,
-longest first, then evaluations). Each job's config (canonical JSON) is part of its record's identity:
+longest first, then evaluations). :func:`sweep_scenarios` is what ``run --all`` sweeps: the bundled cells of
+both tiers (docs/sweep.md, "Tiers"), or of one. On the scale tier (the generated family cells) the learned
+agents train on fewer seeds (:attr:`SweepConfig.scale_train_seeds`), only those of
+:attr:`SweepConfig.scale_agents`, and with the configuration that suits the cell's size
+(:func:`train_overrides`: ppo's ``LARGE_CELL`` preset from :data:`LARGE_CELL_STATIONS` stations); the family
+policies of a manifest (:mod:`.family_policies`) are evaluated zero-shot on the bundled cells of their
+family. Each job's config (canonical JSON) is part of its record's identity:
 a record made with another config is redone, never reused.
 """
 
@@ -17,11 +23,13 @@ from typing import Any
 
 from ..bench import HORIZON_S, WARMUP_S
 from ..controllers import BUILTIN, CLASSICAL, LEARNED, make_controller
-from ..scenario import Scenario, resolve_scenario
+from ..scenario import Scenario, bundled_cells, bundled_tier, resolve_scenario
+from .family_policies import FAMILY_POLICY_LABEL, FamilyPolicy
 from .jobs import Job, train_eval_config
 
 __all__ = [
     "DEFAULT_OUT",
+    "LARGE_CELL_STATIONS",
     "QUICK_OUT",
     "SweepConfig",
     "agent_config_hash",
@@ -32,12 +40,15 @@ __all__ = [
     "label_text",
     "learned_label",
     "plan_jobs",
+    "sweep_scenarios",
+    "train_overrides",
     "trains_on",
 ]
 
 DEFAULT_OUT = Path("results")
 QUICK_OUT = Path("results") / "quick"
 _PAPER_TABLE3 = (1000, 4)  # episodes, environments: when an agent's Config cannot be read
+LARGE_CELL_STATIONS = 12  # ppo trains with its LARGE_CELL preset on cells of this many stations or more
 
 
 @dataclass(frozen=True)
@@ -61,12 +72,26 @@ class SweepConfig:
     horizon_s: int = HORIZON_S
     quick: bool = False
     budget: int = 50_000  # environment steps for a user agent that learns (``learn(make_env, budget, seed)``)
+    # the scale tier (the bundled family cells; docs/sweep.md, "Tiers")
+    scale_train_seeds: int = 3  # training seeds per learned agent on a scale cell (at most ``seeds``)
+    scale_agents: tuple[str, ...] = ("ppo",)  # the learned agents that train on the scale tier
+    scale_max_stations: int | None = None  # ``run --all`` sweeps only the scale cells of at most this many stations
+    scale_optimum: str | None = None  # how a scale cell's optimum row is made; None: as ``optimum``
 
     @classmethod
     def quick_config(cls, **overrides: Any) -> SweepConfig:
-        """``--quick``: fewer seeds and episodes, the learned agents on the paper's sets only, same scenarios
-        and controllers (about 2 min on 2 cores)."""
-        base = cls(seeds=3, episodes_scale=0.1, curve_seeds=2, quick=True, learned_on="paper")
+        """``--quick``: fewer seeds and episodes, the learned agents on the paper's sets only, the same small
+        cells and controllers, and of the scale tier the 6-station cells with their optimum row from the
+        cache only (about 2-3 min on 2 cores)."""
+        base = cls(
+            seeds=3,
+            episodes_scale=0.1,
+            curve_seeds=2,
+            quick=True,
+            learned_on="paper",
+            scale_max_stations=6,
+            scale_optimum="cache",
+        )
         return replace(base, **overrides)
 
 
@@ -128,14 +153,53 @@ def label_text(label: str) -> str:
     return label
 
 
-def trains_on(cfg: SweepConfig, sc: Scenario) -> bool:
-    """Whether the learned agents train on ``sc`` (by default only on the paper's sets: the time budget)."""
-    return cfg.learned_on == "all" or sc.name.startswith("paper-set-") and sc.deterministic
+def trains_on(cfg: SweepConfig, sc: Scenario, spec: str | None = None) -> bool:
+    """Whether the learned agents (``spec``, when given) train on ``sc``: with ``learned_on="paper"`` only on
+    the paper's deterministic sets (the time budget); on a scale cell only the agents of ``scale_agents``."""
+    if cfg.learned_on != "all" and not (sc.name.startswith("paper-set-") and sc.deterministic):
+        return False
+    return spec is None or bundled_tier(sc.name) != "scale" or spec in cfg.scale_agents
 
 
-def plan_jobs(scenarios: Iterable[str], controllers: Iterable[str], cfg: SweepConfig) -> list[Job]:
-    """Every job of a sweep, in the order they should start: solves, then trainings (longest first), then rules."""
+def train_overrides(spec: str, sc: Scenario) -> dict[str, Any]:
+    """The Config fields agent ``spec`` trains with on ``sc`` beyond its defaults (part of the record's config,
+    so of its key; the label stays the agent's kind): ppo's ``LARGE_CELL`` preset on cells of
+    :data:`LARGE_CELL_STATIONS` stations or more (experiments/README.md, "What makes PPO work at 20 stations
+    and 6 AGVs?"), nothing elsewhere."""
+    if spec != "ppo" or sc.n_machines < LARGE_CELL_STATIONS:
+        return {}
+    try:
+        from ..agents.ppo import LARGE_CELL
+    except ImportError:  # the agents are not installed: the job is skipped as unavailable anyway
+        return {}
+    return dict(LARGE_CELL)
+
+
+def sweep_scenarios(tier: str | None, cfg: SweepConfig) -> list[str]:
+    """The bundled cells ``run --all`` sweeps: both tiers (``tier`` None) or one, the small cells first; of the
+    scale tier only the cells of at most ``cfg.scale_max_stations`` stations when that is set (``--quick``)."""
+    names = []
+    for cell in bundled_cells(tier):
+        limit = cfg.scale_max_stations if cell.tier == "scale" else None
+        if limit is not None and resolve_scenario(cell.path).n_machines > limit:
+            continue
+        names.append(cell.name)
+    return names
+
+
+def plan_jobs(
+    scenarios: Iterable[str],
+    controllers: Iterable[str],
+    cfg: SweepConfig,
+    policies: Iterable[FamilyPolicy] = (),
+) -> list[Job]:
+    """Every job of a sweep, in the order they should start: solves, then trainings (longest first), then rules.
+
+    ``policies`` (:func:`.family_policies.load_family_policies`) are evaluated, zero-shot, on every bundled
+    scale cell of their family among ``scenarios``, as the controller :data:`.family_policies.FAMILY_POLICY_LABEL`."""
     controllers = list(dict.fromkeys(controllers))
+    policies = list(policies)
+    family_of = {c.name: c for c in bundled_cells("scale")}
     jobs: list[Job] = []
     seen: dict[str, tuple[str, str]] = {}  # scenario name -> (reference, content hash)
     for ref in dict.fromkeys(scenarios):
@@ -151,16 +215,18 @@ def plan_jobs(scenarios: Iterable[str], controllers: Iterable[str], cfg: SweepCo
             continue  # the same cell twice (a path and its bundled name): once is enough
         seen[sc.name] = (str(ref), h)
         base = {"warmup_s": cfg.warmup_s, "horizon_s": cfg.horizon_s}
+        scale = bundled_tier(sc.name) == "scale"
 
         def job(kind: str, label: str, spec: str, seed: int | None, conf: dict[str, Any], cost: float) -> Job:
             return Job(kind, ref, sc.name, h, label, spec, seed, _cfg_json(conf), cost, cfg.optimum)  # noqa: B023
 
-        if cfg.optimum != "none":
+        optimum = (cfg.scale_optimum or cfg.optimum) if scale else cfg.optimum
+        if optimum != "none":
             conf = {"kind": "solve", "time_limit": cfg.solve_time_limit, "k_max": cfg.solve_k_max}
-            jobs.append(job("solve", "optimum", "optimum", None, conf, 1e9))
+            jobs.append(replace(job("solve", "optimum", "optimum", None, conf, 1e9), mode=optimum))
         for spec in controllers:
             if is_learned(spec):
-                if not trains_on(cfg, sc):
+                if not trains_on(cfg, sc, spec):
                     continue
                 ep0, env0 = agent_defaults(spec)
                 episodes = max(1, round((cfg.episodes or ep0) * cfg.episodes_scale))
@@ -168,8 +234,11 @@ def plan_jobs(scenarios: Iterable[str], controllers: Iterable[str], cfg: SweepCo
                 env_counts = [envs]
                 if cfg.curves and spec == cfg.curve_agent and sc.name == cfg.curve_scenario:
                     env_counts += [n for n in cfg.curve_envs if n != envs]
+                overrides = train_overrides(spec, sc)
                 for n in env_counts:
                     n_seeds = cfg.seeds if n == envs else cfg.curve_seeds
+                    if scale:
+                        n_seeds = min(n_seeds, cfg.scale_train_seeds)
                     for seed in range(n_seeds):
                         conf = {
                             "kind": "train",
@@ -181,6 +250,8 @@ def plan_jobs(scenarios: Iterable[str], controllers: Iterable[str], cfg: SweepCo
                             **base,
                             **train_eval_config(spec),
                         }
+                        if overrides:  # only then: the records of agents trained with their defaults keep their keys
+                            conf["overrides"] = overrides
                         label = learned_label(spec, n, envs)
                         jobs.append(job("train", label, spec, seed, conf, episodes * n))
             else:
@@ -189,6 +260,14 @@ def plan_jobs(scenarios: Iterable[str], controllers: Iterable[str], cfg: SweepCo
                     if ":" in spec:  # a user's agent: it may learn first (the budget is then part of the record's key)
                         conf["budget"] = cfg.budget
                     jobs.append(job("evaluate", spec, spec, seed, conf, 1.0))
+        cell = family_of.get(sc.name) if scale else None
+        for pol in policies if cell is not None else ():
+            if pol.family != cell.family:
+                continue
+            for seed in range(cfg.seeds):
+                conf = {"kind": "evaluate", "controller": pol.controller, "seed": seed, **pol.key_fields(), **base}
+                conf["test_seed"] = cell.seed
+                jobs.append(job("evaluate", FAMILY_POLICY_LABEL, pol.controller, seed, conf, 1.0))
     order = {"solve": 0, "train": 1, "evaluate": 2}
     return sorted(jobs, key=lambda j: (order[j.kind], -j.cost))  # stable: scenario order kept within a kind
 
