@@ -47,7 +47,15 @@ Constraints, each true of every play (proof sketches; ``[.]`` marks the coupling
    outside every sojourn (AGVs cannot wait at the source for a WPC). Sojourns and claimed
    waits of one WPC are disjoint, so their total is ``<= n_wpc T`` [the empty flows of
    constraint 2 set both the waits and the AGV time].
-5. **Counts and mix.** The source releases the types in the release sequence: ``M`` pickups in
+6. **Back to the same machine.** An empty move from ``IB_k`` (the AGV has just dropped ``X``
+   there) to ``OB_k`` is of one of two kinds, each costlier than constraints 3 and 4 say:
+   (own) the AGV's time from the drop to its pickup is at least ``max(tau, p_min(k))``, the
+   shortest operation on ``k``: it picks ``X`` itself (``X`` is processed first) or a product
+   behind ``X`` (``X`` has left the slot before it); (other) it picks a product ``Y`` ahead of
+   ``X``: then ``X`` waits in IB until ``Y`` leaves the slot, or ``Y`` waits at the machine
+   after it, ``tau(IB_k, OB_k)`` in all (charged to WPC time: ``X``'s IB wait is in no other
+   term, and only this AGV dropped ``X``).
+7. **Counts and mix.** The source releases the types in the release sequence: ``M`` pickups in
    the window hold ``q w_P`` to ``(q + 1) w_P`` of type ``P`` (``w_P`` its entries in the
    sequence, ``q = floor(M / n)``); at most ``n_wpc`` of them are unfinished at ``T1`` (they
    hold WPCs). Products dropped in the window but picked up before it (*old*) held a WPC at
@@ -77,7 +85,7 @@ from .scenario import Scenario
 __all__ = ["BOUND_VERSION", "FluidBound", "fluid_bound", "fluid_bound_pph", "window_bound_pph", "window_lp"]
 
 #: Bumped whenever the value of a bound of this module can change (a cache key for the solver).
-BOUND_VERSION = 2
+BOUND_VERSION = 3
 
 _MARGIN = 1e-7  # relative safety margin on LP optima (upper bounds on counts)
 SRC, SNK = -1, -2  # pseudo machines: the source (first pickup) and the sink (last drop)
@@ -104,10 +112,12 @@ class _LP:
         self.obj: list[float] = []
         self.ub: list[float | None] = []
         self.rows: list[tuple[dict[int, float], float, float]] = []
+        self.names: list[tuple[object, ...]] = []  # a label per variable, for diagnostics
 
-    def var(self, obj: float = 0.0, ub: float | None = None) -> int:
+    def var(self, obj: float = 0.0, ub: float | None = None, name: tuple[object, ...] = ()) -> int:
         self.obj.append(obj)
         self.ub.append(ub)
+        self.names.append(name)
         return len(self.obj) - 1
 
     def row(self, coef: dict[int, float], lo: float, hi: float) -> None:
@@ -155,6 +165,16 @@ def _layers(sc: Scenario, pidx: int) -> list[tuple[int, ...]]:
     return [(SRC,)] + [op.machines for op in sc.products[pidx].ops] + [(SNK,)]
 
 
+def _least_processing(sc: Scenario) -> list[float]:
+    """Per machine, the shortest operation any product type can run on it (``inf`` if none)."""
+    out = [math.inf] * sc.n_machines
+    for prod in sc.products:
+        for op in prod.ops:
+            for k in op.machines:
+                out[k] = min(out[k], float(op.time))
+    return out
+
+
 def window_lp(
     sc: Scenario, window_s: float, *, boundary: bool = True, details: bool = False
 ) -> float | tuple[float, dict[str, float]]:
@@ -197,7 +217,7 @@ def window_lp(
             z: dict[tuple[int, int], int] = {}
             for a in layers[j]:
                 for b in layers[j + 1]:
-                    v = lp.var()
+                    v = lp.var(name=("z", p, j, a, b))
                     z[(a, b)] = v
                     cost = hand + tau[pick_loc(a)][drop_loc(b)]
                     agv_terms[v] = cost
@@ -238,18 +258,24 @@ def window_lp(
     drops = sorted(drop_terms)
     supply: dict[int, dict[int, float]] = {d: {} for d in drops}
     g_vars = []
+    p_min = _least_processing(sc)
     for p, j, a, terms in classes:
         loc = pick_loc(a)
         row = {v: -c for v, c in terms.items()}
         for d in drops:
-            v = lp.var()
-            row[v] = 1.0
-            supply[d][v] = 1.0
-            agv_terms[v] = float(tau[d][loc])
             wait = float(tau[d][loc]) if a == SRC else max(0.0, tau[d][loc] - sc.products[p].ops[j - 1].time)
-            if wait > 0:
-                wpc_terms[v] = wait
-                forced_terms[v] = wait
+            # (agv seconds, wpc seconds) per empty move; a drop at this machine's own IB splits (constraint 6)
+            kinds = [(float(tau[d][loc]), wait)]
+            if a != SRC and d == sc.ib(a):
+                kinds = [(max(float(tau[d][loc]), p_min[a]), wait), (float(tau[d][loc]), float(tau[d][loc]))]
+            for kind, (agv_s, wpc_s) in enumerate(kinds):
+                v = lp.var(name=("f", d, p, j, a, kind))
+                row[v] = 1.0
+                supply[d][v] = 1.0
+                agv_terms[v] = agv_s
+                if wpc_s > 0:
+                    wpc_terms[v] = wpc_s
+                    forced_terms[v] = wpc_s
         if boundary:
             gv = lp.var()
             row[gv] = 1.0
