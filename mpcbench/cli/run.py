@@ -15,15 +15,18 @@ from typing import Any
 from ..controllers import BUILTIN, LEARNED
 from ..errors import ExecutorUnavailable, UserError, did_you_mean
 from ..executors import EXECUTORS, make_executor
-from ..scenario import bundled_names, resolve_scenario
+from ..resources import TIERS
+from ..scenario import bundled_cells, resolve_scenario
 from .common import ListOption, nonnegative_int, positive_float, positive_int
 
 __all__ = ["closing_lines", "interrupted_lines", "register"]
 
-# mpcbench.sweep.plan's DEFAULT_OUT and QUICK_OUT (a test keeps them equal): named here so that building
-# the parser does not import the sweep (~2 s: the scoring protocol, scipy); the handler imports it
+# mpcbench.sweep.plan's DEFAULT_OUT and QUICK_OUT and mpcbench.sweep.family_policies' FAMILY_POLICIES (a test
+# keeps them equal): named here so that building the parser does not import the sweep (~2 s: the scoring
+# protocol, scipy); the handler imports it
 DEFAULT_OUT = Path("results")
 QUICK_OUT = DEFAULT_OUT / "quick"
+FAMILY_POLICIES = DEFAULT_OUT / "policies" / "manifest.json"
 
 # what the files of a results store hold, in the order the end of a run lists them
 STORE_FILES = {
@@ -32,6 +35,9 @@ STORE_FILES = {
     "table4.md": "Table 4 of the paper, regenerated (Markdown)",
     "table4.csv": "Table 4 (CSV)",
     "table4.tex": "Table 4 (LaTeX)",
+    "table-scale.md": "the scale tier: best-known references, gaps, every controller on the family cells (Markdown)",
+    "table-scale.csv": "the scale tier (CSV, one row per cell and controller)",
+    "table-scale.tex": "the scale tier (LaTeX)",
     "results.csv": "every (scenario, controller): mean PPH, interval, % of the reference",
 }
 
@@ -40,12 +46,14 @@ def _command_line(args: argparse.Namespace) -> str:
     """The ``mpcbench run`` command line that reproduces this sweep (for the report)."""
     parts = ["mpcbench", "run"]
     parts += ["--all"] if args.all else list(args.scenarios)
+    if args.tier:
+        parts += ["--tier", args.tier]
     for flag in ("quick", "no_curves"):
         if getattr(args, flag):
             parts.append("--" + flag.replace("_", "-"))
     if args.controllers:
         parts += ["--controllers", *args.controllers]
-    for flag in ("seeds", "episodes", "learned_on", "time_limit", "budget", "jobs", "out"):
+    for flag in ("seeds", "episodes", "learned_on", "time_limit", "budget", "family_policies", "jobs", "out"):
         v = getattr(args, flag)
         if v is not None:
             parts += ["--" + flag.replace("_", "-"), str(v)]
@@ -93,11 +101,12 @@ def interrupted_lines(out: Path, stored: int, planned: int, command: str) -> lis
 def _cmd_run(args: argparse.Namespace) -> int:
     if args.all and args.scenarios:
         raise UserError("run: give scenario names or --all, not both")
-    scenarios = bundled_names() if args.all else list(args.scenarios)
-    if not scenarios:
+    if args.tier and not args.all:
+        raise UserError(
+            f"run: --tier {args.tier} picks the bundled cells of --all; give --all, or scenario names alone"
+        )
+    if not args.all and not args.scenarios:
         raise UserError("run: name at least one scenario, or --all for every bundled one")
-    for s in scenarios:
-        resolve_scenario(s)  # a bad file stops here, with its one-line message
     over: dict[str, Any] = {}
     if args.seeds is not None:
         over["seeds"] = over["curve_seeds"] = args.seeds
@@ -109,15 +118,28 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.no_curves:
         over["curves"] = False
     over["optimum"] = args.optimum
+    if args.optimum != "solve":  # an explicit --optimum holds for both tiers
+        over["scale_optimum"] = None
     if args.time_limit is not None:
         over["solve_time_limit"] = args.time_limit
     if args.budget is not None:
         over["budget"] = args.budget
     from ..sweep import SweepConfig, available, default_controllers, plan_jobs, run_sweep
+    from ..sweep.family_policies import load_family_policies
     from ..sweep.loop import SweepInterrupted
+    from ..sweep.plan import sweep_scenarios
 
     cfg = SweepConfig.quick_config(**over) if args.quick else replace(SweepConfig(), **over)
     out = Path(args.out) if args.out else (QUICK_OUT if args.quick else DEFAULT_OUT)
+    scenarios = sweep_scenarios(args.tier, cfg) if args.all else list(args.scenarios)
+    if not scenarios:
+        raise UserError(f"run: --all{' --tier ' + args.tier if args.tier else ''}: no bundled scenario found")
+    for s in scenarios:
+        resolve_scenario(s)  # a bad file stops here, with its one-line message
+    manifest_path = Path(args.family_policies or FAMILY_POLICIES)
+    if args.family_policies not in (None, "none") and not manifest_path.is_file():
+        raise UserError(f"--family-policies {args.family_policies}: expected a manifest file; it does not exist")
+    policies = [] if args.family_policies == "none" else load_family_policies(manifest_path)
 
     first = resolve_scenario(scenarios[0])
     if args.controllers:
@@ -139,8 +161,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
         executor = make_executor(args.executor, jobs=n_jobs, address=args.address)
     except ExecutorUnavailable as e:
         raise UserError(str(e)) from None
+    family_cell = {c.family: c.name for c in bundled_cells("scale") if c.name in scenarios}
+    for pol in policies:  # a policy that does not load stops here, before the sweep
+        why = (
+            available(pol.controller, resolve_scenario(family_cell[pol.family])) if pol.family in family_cell else None
+        )
+        if why:
+            raise UserError(f"{manifest_path}: {pol.family}.controller: {why}")
     try:
-        jobs = plan_jobs(scenarios, controllers, cfg)
+        jobs = plan_jobs(scenarios, controllers, cfg, policies)
     except ValueError as e:
         raise UserError(str(e)) from None
     command = _command_line(args)
@@ -148,6 +177,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         "command": command,
         "scenarios": scenarios,
         "controllers": controllers,
+        "family_policies": [asdict(p) for p in policies],
         "config": asdict(cfg),
         "jobs": n_jobs,
         "executor": args.executor if not args.address else f"{args.executor} at {args.address}",
@@ -185,7 +215,19 @@ def _cmd_run(args: argparse.Namespace) -> int:
         written = write_report(out, figures=not args.no_figures)
     for line in closing_lines(out, written, outcome.done + outcome.skipped, command, figures=not args.no_figures):
         print(line)
+    _warn_beats(out)
     return 1 if outcome.failed else 0
+
+
+def _warn_beats(out: Path) -> None:
+    """On stderr, a line for every controller of the store above its cell's reference by more than a windowed
+    count allows (:func:`mpcbench.report_data.reference_warnings`, the lines of the tables' notes)."""
+    from ..report_data import load_store, reference_warnings
+
+    if not (out / "records").is_dir():
+        return
+    for line in reference_warnings(load_store(out)):
+        print(f"mpcbench: {line}", file=sys.stderr, flush=True)
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
@@ -197,6 +239,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
     written = write_report(out, figures=not args.no_figures, allow_partial=args.allow_partial)
     for p in written:
         print(p)
+    _warn_beats(out)
     return 0
 
 
@@ -209,7 +252,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "scenarios", nargs="*", action=ListOption, help="bundled names or .toml paths (spaces or commas between)"
     )
-    p.add_argument("--all", action="store_true", help="every bundled scenario")
+    p.add_argument("--all", action="store_true", help="every bundled scenario, both tiers (or --tier)")
+    p.add_argument(
+        "--tier",
+        choices=tuple(TIERS),
+        default=None,
+        help="with --all: only the small cells (the paper's sets and small cells: Table 4) or only the scale cells "
+        "(the family cells: table-scale); default both",
+    )
     p.add_argument(
         "--controllers",
         nargs="+",
@@ -254,8 +304,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--quick",
         action="store_true",
-        help=f"3 seeds, a tenth of the training episodes, learned agents on the paper sets only, into {QUICK_OUT}/ "
-        "(a few minutes)",
+        help=f"3 seeds, a tenth of the training episodes, learned agents on the paper sets only, of the scale tier "
+        f"only the 6-station cells (optimum from the cache), into {QUICK_OUT}/ (a few minutes)",
     )
     p.add_argument(
         "--optimum",
@@ -268,6 +318,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=positive_float,
         default=None,
         help="CP-SAT seconds per K (default: the solver's, which the committed cache is keyed on)",
+    )
+    p.add_argument(
+        "--family-policies",
+        default=None,
+        metavar="FILE",
+        help=f"a manifest of family policies to evaluate zero-shot on the scale cells of their family (default "
+        f"{FAMILY_POLICIES} when it exists; none: no such runs)",
     )
     p.add_argument("--no-curves", action="store_true", help="leave out the Fig. 5 runs with 2 and 6 environments")
     p.add_argument(
