@@ -76,8 +76,9 @@ _EPS = 1e-9
 class OptimumRef:
     """The value an agent is compared with on one scenario.
 
-    ``proven`` is False when the solver stopped with a feasible schedule and a gap:
-    ``pph`` is then the best known value and ``upper_bound_pph`` the solver's bound.
+    ``proven`` is False when the solver did not prove its value optimal: ``pph`` is then the best known
+    value (``kind`` cyclic or windowed), ``upper_bound_pph`` the solver's long-run bound and
+    ``window_bound_pph`` the bound a windowed value is compared with.
     """
 
     pph: float
@@ -85,12 +86,13 @@ class OptimumRef:
     upper_bound_pph: float | None = None
     source: str = "mpcbench.baselines.optimum"
     kind: ReferenceKind | None = None  # None: proven or cyclic, as ``proven`` says
+    window_bound_pph: float | None = None
 
     @property
     def reference(self) -> Reference:
         """The reference this is (:class:`mpcbench.records.Reference`: its kind, value, bound and wording)."""
         kind = self.kind or (ReferenceKind.PROVEN if self.proven else ReferenceKind.CYCLIC)
-        return Reference(self.pph, kind, upper_bound_pph=self.upper_bound_pph)
+        return Reference(self.pph, kind, upper_bound_pph=self.upper_bound_pph, window_bound_pph=self.window_bound_pph)
 
     @classmethod
     def from_record(cls, rec: OptimumRecord) -> OptimumRef:
@@ -110,7 +112,8 @@ class OptimumRef:
             pph=ref.pph,
             proven=ref.proven,
             upper_bound_pph=None if ub is None else float(ub),
-            kind=ReferenceKind.WINDOWED if ref.kind is ReferenceKind.WINDOWED else None,
+            kind=ref.kind,
+            window_bound_pph=ref.window_bound_pph,
         )
 
     @property

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 __all__ = [
+    "MODEL_VERSION",
     "ROUTE_MARKER",
     "WITHIN",
     "DeterministicTwin",
@@ -37,12 +38,17 @@ __all__ = [
     "RouteSchedule",
     "RunRecord",
     "TrainInfo",
+    "best_known_reference",
     "pph_text",
     "reference_fields",
     "reference_text",
     "within_tolerance",
 ]
 
+#: The optimum solver's model and result-format version (:mod:`mpcbench.baselines.optimum.solve`): its cache
+#: key and the sweep's solve-job configuration. Here, in the leaf module, so that planning a sweep does not
+#: import the solver. Bump when the model, the budgets' meaning or the result format changes.
+MODEL_VERSION = 7
 WITHIN = 0.01  # "came within 1% of the optimum" (docs/spec.md section 9)
 _SLACK = 1e-9  # a float PPH equal to the reference up to rounding counts as within
 ROUTE_MARKER = "@route:"  # the older format: a fleet schedule's route mode as the only ramp-up entry
@@ -178,8 +184,9 @@ class Reference:
 
     ``pph`` is the value a controller's PPH is a percentage of: the optimum (``proven``), the best known
     value (``cyclic``, ``windowed``) or on a stochastic cell the availability-adjusted upper bound
-    (``availability``). ``upper_bound_pph`` is the valid upper bound that goes with it (the bound itself
-    on a stochastic cell); ``deterministic_pph`` on a stochastic cell the optimum of its deterministic
+    (``availability``). ``upper_bound_pph`` is the valid long-run upper bound (the bound itself on a
+    stochastic cell); ``window_bound_pph`` the bound on the windowed PPH of every play, the one a windowed
+    value is compared with; ``deterministic_pph`` on a stochastic cell the optimum of its deterministic
     twin (shown for comparison: no bound on the stochastic cell). :meth:`describe` is the one wording
     every command and the report use.
     """
@@ -189,6 +196,7 @@ class Reference:
     upper_bound_pph: float | None = None
     deterministic_pph: float | None = None
     deterministic_proven: bool | None = None
+    window_bound_pph: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "kind", ReferenceKind(self.kind))
@@ -214,9 +222,29 @@ class Reference:
             return "optimum"
         return "availability bound" if self.is_bound else "best known"
 
+    @property
+    def bound_pph(self) -> float | None:
+        """The bound of the reference's kind: the window bound for a windowed value (a window count is
+        compared with a window bound, never with the long-run one), else the long-run upper bound."""
+        if self.kind is ReferenceKind.WINDOWED:
+            return self.window_bound_pph
+        return self.upper_bound_pph
+
+    @property
+    def gap(self) -> float | None:
+        """(bound - value) / bound with the bound of the reference's kind (:attr:`bound_pph`): 0 for an
+        optimum; None for an availability bound or where there is no bound."""
+        if self.proven:
+            return 0.0
+        b = self.bound_pph
+        if self.is_bound or b is None or not math.isfinite(b) or b <= 0:
+            return None
+        return (b - self.pph) / b
+
     def describe(self) -> str:
         """The one wording of the reference, e.g. ``optimum 72.00 (proven)``, ``best known 85.71 (cyclic;
-        bound 90.00)``, ``availability bound 67.50 (stochastic cell; deterministic twin 72.00)``."""
+        bound 90.00)``, ``best known 73.30 (windowed; window bound 80.10)``, ``availability bound 67.50
+        (stochastic cell; deterministic twin 72.00)``."""
         value = f"{self.name} {reference_text(self.pph)}"
         if self.proven:
             return f"{value} (proven)"
@@ -226,7 +254,9 @@ class Reference:
                 star = "" if self.deterministic_proven else " best known"
                 twin = f"; deterministic twin{star} {reference_text(self.deterministic_pph)}"
             return f"{value} (stochastic cell{twin})"
-        bound = "" if self.upper_bound_pph is None else f"; bound {reference_text(self.upper_bound_pph)}"
+        b = self.bound_pph
+        word = "window bound" if self.kind is ReferenceKind.WINDOWED else "bound"
+        bound = "" if b is None else f"; {word} {reference_text(b)}"
         return f"{value} ({self.kind.value}{bound})"
 
     def pct(self, pph: float) -> float:
@@ -238,13 +268,44 @@ class Reference:
         return f"{self.pct(pph):.1f}% of the {self.describe()}"
 
 
+def best_known_reference(
+    *,
+    proven: bool,
+    cyclic_pph: float | None,
+    windowed_pph: float | None,
+    upper_bound_pph: float | None,
+    window_bound_pph: float | None,
+    stochastic: bool = False,
+    availability_bound_pph: float | None = None,
+) -> Reference | None:
+    """The reference of a cell from what the solver found (the one rule, docs/spec.md section 5): a stochastic
+    cell's availability bound; a proven value (``cyclic_pph``, proven) the optimum; else the larger of the
+    certified cyclic value and the windowed value, of the kind it is (``windowed`` only when strictly larger:
+    a tie keeps the cyclic one, a long-run certificate); None when nothing is known."""
+    if stochastic:
+        b = availability_bound_pph if availability_bound_pph is not None else upper_bound_pph
+        return None if b is None else Reference(float(b), ReferenceKind.AVAILABILITY, upper_bound_pph=float(b))
+    ub = None if upper_bound_pph is None else float(upper_bound_pph)
+    wb = None if window_bound_pph is None else float(window_bound_pph)
+    if proven and cyclic_pph:
+        return Reference(float(cyclic_pph), ReferenceKind.PROVEN, upper_bound_pph=ub, window_bound_pph=wb)
+    if windowed_pph and (not cyclic_pph or windowed_pph > cyclic_pph):
+        return Reference(float(windowed_pph), ReferenceKind.WINDOWED, upper_bound_pph=ub, window_bound_pph=wb)
+    if cyclic_pph:
+        return Reference(float(cyclic_pph), ReferenceKind.CYCLIC, upper_bound_pph=ub, window_bound_pph=wb)
+    return None
+
+
 def reference_fields(ref: Reference | None, pph: float | None = None) -> dict[str, Any]:
     """The reference of a result as JSON (``evaluate --json``, ``check --json``): ``reference`` (the kind),
-    ``reference_pph``, ``upper_bound_pph`` and ``pct_of_reference`` (of ``pph``); null where missing."""
+    ``reference_pph``, ``upper_bound_pph``, ``window_bound_pph``, ``reference_gap`` (:attr:`Reference.gap`)
+    and ``pct_of_reference`` (of ``pph``); null where missing."""
     return {
         "reference": None if ref is None else ref.kind.value,
         "reference_pph": None if ref is None else ref.pph,
         "upper_bound_pph": None if ref is None else ref.upper_bound_pph,
+        "window_bound_pph": None if ref is None else ref.window_bound_pph,
+        "reference_gap": None if ref is None or ref.gap is None else round(ref.gap, 6),
         "pct_of_reference": None if ref is None or pph is None else ref.pct(pph),
     }
 
@@ -283,6 +344,19 @@ class OptimumRecord:
     exact_states: int | None = None
     settings: dict[str, Any] = field(default_factory=dict)
     source: str = ""
+    # the reference (since model version 7; ``reference`` in the JSON is ``reference_kind``)
+    best_known_pph: float | None = None
+    reference_kind: ReferenceKind | None = None
+    fluid_bound_pph: float | None = None
+    window_bound_pph: float | None = None
+    gap: float | None = None
+    best_known_play: str | None = None
+    windowed_pph: float | None = None
+    windowed_source: str = ""
+    windowed_evaluations: int | None = None
+    windowed_decisions: int | None = None
+    rule_pph: dict[str, float] = field(default_factory=dict)
+    best_rule: str | None = None
     # added by the sweep
     display_cycle: tuple[str, ...] | None = None
     trace: dict[str, Any] | None = None  # plain lists, as trace_cycle returns them
@@ -293,6 +367,8 @@ class OptimumRecord:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "status", OptimumStatus(self.status))
+        if self.reference_kind is not None:
+            object.__setattr__(self, "reference_kind", ReferenceKind(self.reference_kind))
 
     @property
     def stochastic(self) -> bool:
@@ -315,8 +391,10 @@ class OptimumRecord:
         None when there is nothing to compare with.
 
         A stochastic row: its availability-adjusted bound, with the deterministic twin's optimum beside it;
-        a proven value: the optimum; any other certified value (``pph`` above 0): best known, ``windowed``
-        when it is a stored play's (``source`` ``windowed...``), else ``cyclic``.
+        a proven value: the optimum; else the best known value (:func:`best_known_reference`): the larger of
+        the certified cyclic value (``pph``) and the windowed play's (``windowed_pph``), ``windowed`` when
+        the windowed one is the larger, else ``cyclic``. Rows of an older format without ``windowed_pph``:
+        ``windowed`` when the value is a stored play's (``source`` ``windowed...``).
         """
         if self.stochastic or self.availability_bound_pph is not None:
             if self.availability_bound_pph is None:
@@ -330,13 +408,14 @@ class OptimumRecord:
                 deterministic_pph=None if twin is None or not twin.pph else float(twin.pph),
                 deterministic_proven=None if twin is None else twin.proven,
             )
-        if not self.pph:
-            return None
-        ub = None if self.upper_bound_pph is None else float(self.upper_bound_pph)
-        if self.proven:
-            return Reference(float(self.pph), ReferenceKind.PROVEN, upper_bound_pph=ub)
-        kind = ReferenceKind.WINDOWED if self.source.startswith("windowed") else ReferenceKind.CYCLIC
-        return Reference(float(self.pph), kind, upper_bound_pph=ub)
+        old_play = self.windowed_pph is None and self.source.startswith("windowed")
+        return best_known_reference(
+            proven=self.proven,
+            cyclic_pph=None if old_play else self.pph,
+            windowed_pph=self.pph if old_play else self.windowed_pph,
+            upper_bound_pph=self.upper_bound_pph,
+            window_bound_pph=self.window_bound_pph,
+        )
 
     def with_twin(self, twin: OptimumRecord | None) -> OptimumRecord:
         """The row of a stochastic cell: this row (the solver's, whose bounds on a stochastic cell are the
@@ -369,14 +448,20 @@ class OptimumRecord:
                     continue
             elif f.name in self._STOCHASTIC and not self.stochastic:
                 continue
-            d[f.name] = _json(v)
+            d["reference" if f.name == "reference_kind" else f.name] = _json(v)
         return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> OptimumRecord:
         """Read an optimum row of any store or cache file (unknown keys ignored, missing ones defaulted)."""
-        known = {f.name for f in fields(cls)}
+        known = {f.name for f in fields(cls)} - {"reference_kind"}
         kw: dict[str, Any] = {k: v for k, v in d.items() if k in known}
+        if isinstance(d.get("reference"), str):
+            kw["reference_kind"] = d["reference"]
+        if kw.get("rule_pph") is None:
+            kw.pop("rule_pph", None)
+        if kw.get("windowed_source") is None:
+            kw.pop("windowed_source", None)
         cycle = tuple(str(a) for a in kw.get("cycle") or ())
         ramp = tuple(str(a) for a in kw.get("ramp_up") or ())
         routes = kw.get("routes")

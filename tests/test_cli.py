@@ -179,7 +179,14 @@ def test_evaluate_refuses_seeds_below_one(seeds: str, capsys: pytest.CaptureFixt
 
 
 @pytest.mark.parametrize(
-    "flag", [["--time-limit", "-1"], ["--time-limit", "nan"], ["--k-max", "0"], ["--workers", "0"]]
+    "flag",
+    [
+        ["--deterministic-time", "-1"],
+        ["--deterministic-time", "nan"],
+        ["--windowed-budget", "-1"],
+        ["--k-max", "0"],
+        ["--workers", "0"],
+    ],
 )
 def test_solve_refuses_before_solving_or_caching(flag: list[str], tmp_path: Path, capsys) -> None:
     cache = tmp_path / "cache"

@@ -87,8 +87,10 @@ def test_solve_reports_its_stages_and_keeps_result_and_cache_key(tmp_path: Path)
 
     said: list[str] = []
     res = solver.solve("paper-set-1", cache_dir=tmp_path, progress=said.append)
-    assert said[0] == "simple bounds" and said[1].startswith("K=1 of 3: CP-SAT") and "replay" in said[-1]
-    assert res.settings == solver._settings(3, 15.0, 1, 0, 100_000)  # the cache key's settings, unchanged
+    assert said[0].startswith("simple bounds") and said[1].startswith("K=1 of 3: CP-SAT")
+    assert any("replay" in m for m in said) and said[-1].startswith("window bound")
+    defaults = (solver.DEFAULT_DETERMINISTIC_TIME, 1, 0, 100_000, solver.DEFAULT_WINDOWED_BUDGET)
+    assert res.settings == solver._settings(3, *defaults, solver.DEFAULT_HEURISTIC_STEPS)  # the cache key's settings
     assert [p.name for p in tmp_path.iterdir()] == [solver._cache_path(tmp_path, res.content_hash, res.settings).name]
     again: list[str] = []
     cached = solver.solve("paper-set-1", cache_dir=tmp_path, progress=again.append)

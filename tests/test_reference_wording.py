@@ -39,7 +39,8 @@ def _solve_record(scenario: str) -> dict:
 def test_each_kind_has_one_wording() -> None:
     assert Reference(72.0, "proven", 72.0).describe() == "optimum 72.00 (proven)"
     assert Reference(85.714285, "cyclic", 90.00000009).describe() == FLEX
-    assert Reference(85.7, "windowed", 87.3).describe() == "best known 85.70 (windowed; bound 87.30)"
+    windowed = Reference(85.7, "windowed", 87.3, window_bound_pph=88.1)  # compared with the window bound
+    assert windowed.describe() == "best known 85.70 (windowed; window bound 88.10)"
     avail = Reference(67.4998, "availability", 67.4998, deterministic_pph=72.0, deterministic_proven=True)
     assert avail.describe() == BREAKDOWNS and avail.is_bound
     assert Reference(67.5, "availability", 67.5).describe() == "availability bound 67.50 (stochastic cell)"

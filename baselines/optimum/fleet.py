@@ -239,10 +239,11 @@ class FleetModel:
         self.t_obj = T
         m.Minimize(T)
 
-    def add_serial_hint(self, period: int, time_limit: float = 10.0) -> bool:
+    def add_serial_hint(self, period: int, deterministic_time: float = 10.0) -> bool:
         """Hint one route through all moves in product order (one product at a time, one AGV, the first
         machine of every op, all heights 0, decisions of the serial schedule), completed to a full solution
-        by a short solve with those values fixed (a complete hint); False if that fails."""
+        by a short solve with those values fixed (a complete hint, at most ``deterministic_time`` of CP-SAT's
+        deterministic time); False if that fails."""
         from .model import serial_schedule
 
         m = self.model
@@ -269,7 +270,7 @@ class FleetModel:
         for v, val in hints:
             m.AddHint(v, val)
         probe = cp_model.CpSolver()
-        probe.parameters.max_time_in_seconds = time_limit
+        probe.parameters.max_deterministic_time = deterministic_time
         probe.parameters.num_workers = 1
         probe.parameters.fix_variables_to_their_hinted_value = True
         probe.parameters.stop_after_first_solution = True
@@ -395,22 +396,15 @@ class RouteRate:
     steps: int = 0
 
 
-def route_rate(
-    sc: Scenario, controller: RouteController, max_steps: int = 200_000, time_limit: float | None = None
-) -> RouteRate:
+def route_rate(sc: Scenario, controller: RouteController, max_steps: int = 200_000) -> RouteRate:
     """Run ``controller`` on the cell from empty until the joint state (cell, controller) repeats.
 
     The rate is exact (products per period between two equal states); ``rate`` is None when no state
-    repeats within ``max_steps`` requests or ``time_limit`` seconds."""
-    import time
-
-    t_end = None if time_limit is None else time.perf_counter() + time_limit
+    repeats within ``max_steps`` requests (a count, never wall time; ``steps``: the requests simulated)."""
     cell = Cell(sc)
     controller.reset()
     seen: dict[Any, tuple[int, int]] = {}
     for step in range(max_steps):
-        if t_end is not None and step % 256 == 0 and time.perf_counter() > t_end:
-            break
         if cell.deadlock:
             return RouteRate(0.0, Fraction(0), None, None, cell.time, True, step)
         g = cell.requesting
@@ -423,4 +417,4 @@ def route_rate(
         seen[key] = (cell.time, cell.finished)
         a = controller.choose(g, cell.mask, cell.view)
         cell.step(a)
-    return RouteRate(0.0, None, None, None, None, False, step)
+    return RouteRate(0.0, None, None, None, None, False, max_steps)

@@ -87,14 +87,14 @@ def _rules(sc: Scenario) -> list[tuple[str, Callable[[Any, Sequence[int]], int]]
     ]
 
 
-def rule_cycles(sc: Scenario, max_steps: int = 20_000, time_limit: float = 10.0) -> Iterator[HeuristicSchedule]:
+def rule_cycles(sc: Scenario, max_steps: int = 20_000) -> Iterator[HeuristicSchedule]:
     """The steady cycle of every classical rule, certified by :func:`~mpcbench.replay.cycle_rate`.
 
     A rule's decision is a function of the cell (its view and mask), so its play from the empty cell is
-    recorded until a decision state repeats (at most ``max_steps`` decisions per rule, ``time_limit``
-    seconds for all rules together). A rule whose play deadlocks or does not repeat gives nothing.
+    recorded until a decision state repeats (at most ``max_steps`` decisions per rule: a count, so the
+    result does not depend on the machine's speed). A rule whose play deadlocks or does not repeat gives
+    nothing.
     """
-    t_end = time.perf_counter() + time_limit
     for name, choose in _rules(sc):
         t0 = time.perf_counter()
         cell = Cell(sc)
@@ -102,7 +102,7 @@ def rule_cycles(sc: Scenario, max_steps: int = 20_000, time_limit: float = 10.0)
         seen: dict[Any, int] = {}
         found: tuple[int, int] | None = None
         for step in range(max_steps):
-            if cell.deadlock or (step % 256 == 0 and time.perf_counter() > t_end):
+            if cell.deadlock:
                 break
             key = cell.state_key()
             if key in seen:
@@ -143,14 +143,11 @@ def _certified(sc: Scenario, source: str, acts: list[int], i: int, j: int, t0: f
     )
 
 
-def long_route_rate(
-    sc: Scenario, controller: RouteController, max_steps: int = 400_000, time_limit: float | None = None
-) -> RouteRate:
+def long_route_rate(sc: Scenario, controller: RouteController, max_steps: int = 400_000) -> RouteRate:
     """:func:`~mpcbench.baselines.optimum.fleet.route_rate` for long periods: the same exact rate, with the memory of
     a hash per visited state instead of the state. A hash match at decisions ``i < j`` is confirmed by
     running the deterministic play again to decision ``i`` and comparing the full states (a collision
-    is passed over), so the rate is exact."""
-    t_end = None if time_limit is None else time.perf_counter() + time_limit
+    is passed over), so the rate is exact. At most ``max_steps`` requests (a count, never wall time)."""
 
     def joint(cell: Cell) -> tuple:
         return (cell.state_key(), controller.state(cell))
@@ -166,8 +163,6 @@ def long_route_rate(
     controller.reset()
     seen: dict[int, tuple[int, int, int]] = {}
     for step in range(max_steps):
-        if t_end is not None and step % 256 == 0 and time.perf_counter() > t_end:
-            break
         if cell.deadlock:
             return RouteRate(0.0, Fraction(0), None, None, cell.time, True, step)
         key = joint(cell)
@@ -184,7 +179,7 @@ def long_route_rate(
                 return RouteRate(float(3600 * rate), rate, period, prods, t0, False, step)
         seen[h] = (step, cell.time, cell.finished)
         cell.step(controller.choose(cell.requesting, cell.mask, cell.view))
-    return RouteRate(0.0, None, None, None, None, False, step)
+    return RouteRate(0.0, None, None, None, None, False, max_steps)
 
 
 # -- searched priority rules ----------------------------------------------------------------------------
@@ -247,9 +242,12 @@ def _balanced_plan(sc: Scenario) -> list[list[int]]:
     return plan
 
 
-def _rule_play(sc: Scenario, rule: PriorityRule, max_steps: int) -> tuple[Fraction, list[int], int, int] | None:
-    """Play ``rule`` from the empty cell until a decision state repeats: (rate, actions, i, j) with the
-    repetition between decisions ``i`` and ``j`` (rate from the play; certified later), or None.
+def _rule_play(
+    sc: Scenario, rule: PriorityRule, max_steps: int
+) -> tuple[tuple[Fraction, list[int], int, int] | None, int]:
+    """Play ``rule`` from the empty cell until a decision state repeats: ((rate, actions, i, j), steps) with
+    the repetition between decisions ``i`` and ``j`` (rate from the play; certified later), or (None, steps);
+    ``steps`` is the number of decisions simulated (the search's budget unit).
 
     States are compared only at the requests of an AGV that has just dropped a product at the sink: a
     repeating play with a positive rate passes such a state in every period, and ``state_key`` (most of
@@ -260,7 +258,7 @@ def _rule_play(sc: Scenario, rule: PriorityRule, max_steps: int) -> tuple[Fracti
     acts: list[int] = []
     for step in range(max_steps):
         if cell.deadlock:
-            return None
+            return None, step
         if cell.agvs[cell.requesting].loc != sink:
             a = rule.choose(cell)
             acts.append(a)
@@ -271,24 +269,24 @@ def _rule_play(sc: Scenario, rule: PriorityRule, max_steps: int) -> tuple[Fracti
         if hit is not None:
             i, t0, f0 = hit
             if cell.time == t0:
-                return None
-            return Fraction(cell.finished - f0, cell.time - t0), acts, i, step
+                return None, step
+            return (Fraction(cell.finished - f0, cell.time - t0), acts, i, step), step
         seen[h] = (step, cell.time, cell.finished)
         a = rule.choose(cell)
         acts.append(a)
         cell.step(a)
-    return None
+    return None, max_steps
 
 
 def rule_search(
     sc: Scenario,
-    time_limit: float = 10.0,
+    max_decisions: int = 500_000,
     seed: int = 0,
     max_steps: int = 100_000,
     max_evals: int | None = None,
     bound_pph: float | None = None,
 ) -> HeuristicSchedule | None:
-    """The best certified :class:`PriorityRule` a local search finds in ``time_limit`` seconds.
+    """The best certified :class:`PriorityRule` a local search finds in ``max_decisions`` simulated decisions.
 
     Start: the pickups in location order with the balanced machine plan, then with every operation on its
     first machine; while nothing repeats, random plans and orders. Then a (1+1) search: one or two changes
@@ -296,11 +294,12 @@ def rule_search(
     is not lower. A play counts only if
     its state repeats within ``max_steps`` decisions; every improvement is certified by
     :func:`~mpcbench.replay.cycle_rate` (a hash match that does not replay is passed over). Deterministic
-    for a ``seed`` and a number of evaluations (``max_evals``); ``time_limit`` caps the wall time. The
-    search stops early once a certified rate meets ``bound_pph`` (a valid upper bound).
+    for a ``seed``: the budget is ``max_decisions`` simulated decisions over all rules played (and at most
+    ``max_evals`` rules), never wall time. The search stops early once a certified rate meets ``bound_pph``
+    (a valid upper bound).
     """
     t0 = time.perf_counter()
-    t_end = t0 + time_limit
+    used = 0
     rng = random.Random(seed)
     choices = [(t, j) for t, prod in enumerate(sc.products) for j, op in enumerate(prod.ops) if len(op.machines) > 1]
     pickups = [sc.source, *(sc.ob(k) for k in range(sc.n_machines))]
@@ -311,7 +310,7 @@ def rule_search(
     best: tuple[Fraction, list[list[int]], list[int]] | None = None
     found: HeuristicSchedule | None = None
     evals = 0
-    while time.perf_counter() < t_end and (max_evals is None or evals < max_evals):
+    while used < max_decisions and (max_evals is None or evals < max_evals):
         if found is not None and bound_pph is not None and found.pph >= bound_pph * (1 - 1e-9):
             break
         if 0 < evals < len(starts):
@@ -333,7 +332,8 @@ def rule_search(
                         order[x], order[y] = order[y], order[x]
         evals += 1
         rule = PriorityRule(tuple(map(tuple, plan)), tuple(order))
-        got = _rule_play(sc, rule, max_steps)
+        got, steps = _rule_play(sc, rule, min(max_steps, max_decisions - used))
+        used += steps
         if got is None:
             continue
         rate, acts, i, j = got
@@ -455,16 +455,16 @@ PIPELINE_VARIANTS: tuple[tuple[int, float, str, str], ...] = (
 
 
 def best_heuristic(
-    sc: Scenario, bound_pph: float | None, time_limit: float = 20.0, rule_steps: int = 10_000, seed: int = 0
+    sc: Scenario, bound_pph: float | None, steps: int = 300_000, rule_steps: int = 10_000, seed: int = 0
 ) -> tuple[HeuristicSchedule | None, list[str]]:
-    """The best certified heuristic schedule within about ``time_limit`` seconds, and a log of what was tried.
+    """The best certified heuristic schedule within ``steps`` simulated decisions, and a log of what was tried.
 
-    Rule cycles first (at most a fifth of the time; cheap on small cells), then, with several AGVs, the
-    priority-rule search (:func:`rule_search`, half the time left, random ``seed``) and the pipeline
-    variants of :data:`PIPELINE_VARIANTS` (target periods from the best simple bound ``bound_pph`` and
-    the busiest machine), each certified by :func:`long_route_rate` with a share of the time left.
+    Rule cycles first (at most ``rule_steps`` decisions per rule; cheap on small cells), then, with several
+    AGVs, the priority-rule search (:func:`rule_search`, half the decisions left, random ``seed``) and the
+    pipeline variants of :data:`PIPELINE_VARIANTS` (target periods from the best simple bound ``bound_pph``
+    and the busiest machine), each certified by :func:`long_route_rate` with a share of the decisions left.
+    Every budget is a count of decisions, never wall time, so the result does not depend on the machine.
     """
-    t_end = time.perf_counter() + time_limit
     best: HeuristicSchedule | None = None
     log: list[str] = []
 
@@ -474,30 +474,32 @@ def best_heuristic(
         if best is None or h.rate > best.rate:
             best = h
 
-    for h in rule_cycles(sc, max_steps=rule_steps, time_limit=time_limit / 5):
+    for h in rule_cycles(sc, max_steps=rule_steps):
         consider(h)
     if sc.n_agv == 1:
         return best, log
-    searched = rule_search(sc, time_limit=0.5 * (t_end - time.perf_counter()), seed=seed, bound_pph=bound_pph)
+    left = max(0, steps - len(_rules(sc)) * rule_steps)
+    searched = rule_search(sc, max_decisions=left // 2, seed=seed, bound_pph=bound_pph)
+    left -= left // 2
     if searched is not None:
         consider(searched)
     else:
         log.append("searched priority rules: none repeated")
     n_rel = len(sc.release_sequence)
     for n, (r, factor, assign, mode) in enumerate(PIPELINE_VARIANTS):
-        left = t_end - time.perf_counter()
-        if left <= 0.5 or (best is not None and bound_pph is not None and best.pph >= bound_pph * (1 - 1e-9)):
+        if left < 1_000 or (best is not None and bound_pph is not None and best.pph >= bound_pph * (1 - 1e-9)):
             break
         k = r * n_rel
         _, _, work = _assign_machines(sc, k)
         period = max(max(work), 3600 * k / bound_pph if bound_pph else 0.0, 1.0) * factor
         routes = pipeline_routes(sc, k, period, assign)
         t0 = time.perf_counter()
-        share = left / min(3, len(PIPELINE_VARIANTS) - n)
-        rr = long_route_rate(sc, RouteController(routes, sc.n_agv, mode), time_limit=share)
+        share = left // min(3, len(PIPELINE_VARIANTS) - n)
+        rr = long_route_rate(sc, RouteController(routes, sc.n_agv, mode), max_steps=share)
+        left -= rr.steps
         what = f"pipeline routes (K = {k}, target period {period:.0f} s, {assign}, route following '{mode}')"
         if rr.rate is None or rr.rate <= 0:
-            log.append(f"{what}: {'deadlock' if rr.deadlock else 'no repeat'} ({time.perf_counter() - t0:.1f} s)")
+            log.append(f"{what}: {'deadlock' if rr.deadlock else 'no repeat'} ({rr.steps} decisions)")
             continue
         consider(
             HeuristicSchedule(

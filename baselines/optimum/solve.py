@@ -1,18 +1,24 @@
-"""The optimum of a scenario: the best K-cyclic CP-SAT schedule, certified by replay (docs/spec.md section 5).
+"""The optimum of a scenario, or its best-known reference (docs/spec.md section 5).
 
 :func:`solve` searches ``K = 1 .. k_max`` release cycles per period with the model
 of :mod:`mpcbench.baselines.optimum.model`, minimising the period ``T`` for each ``K``
-(warm-started with the best smaller schedule repeated, fixed seed and workers,
-one time limit per ``K``). The best schedule becomes actions (a ramp-up from the
+(warm-started with the best smaller schedule repeated, fixed seed, one worker,
+one CP-SAT *deterministic* time limit per ``K``). The best schedule becomes actions (a ramp-up from the
 empty cell, then the cycle) and is replayed with :func:`mpcbench.replay.cycle_rate`;
 only a replayed rate that equals the model's ``3600 K / T`` counts. The value is
 called *proven* (status ``optimal``) only when a valid upper bound meets it: one
-of the simple bounds of :mod:`mpcbench.bounds` or the exact maximum cycle ratio of
-:mod:`mpcbench.baselines.optimum.exact` (run on small cells). Otherwise it is "the best
-K-cyclic schedule for K <= k_max", reported with the gap to the best upper bound.
+of the simple bounds of :mod:`mpcbench.bounds`, the fluid LP bound of :mod:`mpcbench.relaxation`
+or the exact maximum cycle ratio of :mod:`mpcbench.baselines.optimum.exact` (run on small cells).
+Otherwise it is "the best K-cyclic schedule for K <= k_max" (the *cyclic* best-known value), and on a
+deterministic cell the windowed search of :mod:`mpcbench.baselines.optimum.windowed` looks for a stored
+play with a higher windowed PPH (the *windowed* best-known value, compared with the window bound); the
+reference is the larger of the two, of one kind or the other, never mixed.
 
-Results are cached as JSON, keyed by the scenario's content hash and the solver
-settings, written atomically (a temporary file, then :func:`os.replace`).
+Every budget is deterministic (CP-SAT's deterministic time with one worker, counts of simulated
+decisions and states), so the same settings give the same result on any machine. Results are cached as
+JSON, keyed by the scenario's content hash and the solver settings, written atomically (a temporary
+file, then :func:`os.replace`); a windowed reference's play is stored next to its entry
+(``<entry>.play.json``).
 """
 
 from __future__ import annotations
@@ -24,16 +30,27 @@ import os
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
 from ortools.sat.python import cp_model
 
+from mpcbench import relaxation
 from mpcbench.atomic import write_json_atomic
 from mpcbench.bounds import availability_bounds, simple_bounds
-from mpcbench.records import ROUTE_MARKER, KResult, KStatus, OptimumStatus, RouteSchedule
+from mpcbench.records import (
+    MODEL_VERSION,  # bump when the model or the result format changes (invalidates the cache)
+    ROUTE_MARKER,
+    KResult,
+    KStatus,
+    OptimumStatus,
+    Reference,
+    ReferenceKind,
+    RouteSchedule,
+    best_known_reference,
+)
 from mpcbench.replay import SequenceError, cycle_rate
 from mpcbench.resources import bundled_cache_dir, user_cache_dir
 from mpcbench.scenario import Scenario, resolve_scenario
@@ -43,8 +60,13 @@ from .exact import exact_optimum
 from .fleet import FleetModel, FleetSchedule, RouteController, route_rate
 from .heuristic import HeuristicSchedule, best_heuristic
 from .model import CyclicModel, Schedule, model_scope, serial_period, serial_schedule
+from .windowed import DEFAULT_BUDGET as DEFAULT_WINDOWED_BUDGET
+from .windowed import WindowedResult, save_play, windowed_search
 
 __all__ = [
+    "DEFAULT_DETERMINISTIC_TIME",
+    "DEFAULT_HEURISTIC_STEPS",
+    "DEFAULT_WINDOWED_BUDGET",
     "MODEL_VERSION",
     "KResult",
     "KStatus",
@@ -56,8 +78,14 @@ __all__ = [
 ]
 
 
-MODEL_VERSION = 6  # bump when the model or the result format changes (invalidates the cache)
+DEFAULT_DETERMINISTIC_TIME = 1.0  # CP-SAT deterministic time per K (about 15 CPU s on the small models)
+DEFAULT_HEURISTIC_STEPS = 300_000  # several AGVs: simulated decisions of the constructive heuristics
+RAMP_STATES = 200_000  # states of the breadth-first ramp-up search
+FLEET_REPLAY_STEPS = 200_000  # several AGVs: route-following requests of all replays together
+PROBE_DETERMINISTIC_TIME = 0.5  # several AGVs: completing the serial hint of the first K
 _REL = 1e-9  # tolerance when a float bound is compared with an exact rate
+_LP_REL = 1e-6  # the fluid LP bound carries a safety margin (relative 1e-7): "meets" within this
+PLAY_SUFFIX = ".play.json"
 
 
 class ReplayMismatch(UserWarning):
@@ -90,9 +118,36 @@ class OptimumResult:
     settings: dict[str, Any] = field(default_factory=dict)
     source: str = ""  # what gave ``pph``: "cp-sat", "exact", or a heuristic (e.g. "heuristic: the fifo rule's ...")
     routes: RouteSchedule | None = None  # several AGVs: the certified fleet schedule (route following)
+    # the reference (docs/spec.md section 5): the best known value, its kind, its bounds and gap
+    best_known_pph: float | None = None  # proven optimum, else max(certified cyclic, windowed); None: nothing
+    reference: str | None = None  # "proven" | "cyclic" | "windowed" | "availability" (stochastic) | None
+    fluid_bound_pph: float | None = None  # mpcbench.relaxation.fluid_bound_pph (deterministic cells)
+    window_bound_pph: float | None = None  # mpcbench.relaxation.window_bound_pph (deterministic cells)
+    gap: float | None = None  # (bound - best known) / bound, the bound of the reference's kind
+    best_known_play: str | None = None  # the stored play of a windowed reference (a path), else None
+    # the windowed search (deterministic cells whose value is not proven)
+    windowed_pph: float | None = None
+    windowed_source: str = ""
+    windowed_evaluations: int | None = None
+    windowed_decisions: int | None = None
+    rule_pph: dict[str, float] = field(default_factory=dict)  # the classical rules' windowed PPH
+    best_rule: str | None = None  # the classical rule with the highest windowed PPH
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "status", OptimumStatus(self.status))
+
+    @property
+    def reference_value(self) -> Reference | None:
+        """The reference as a :class:`mpcbench.records.Reference` (its one wording: ``describe()``); None
+        when there is nothing to compare with."""
+        if self.reference is None or self.best_known_pph is None:
+            return None
+        return Reference(
+            float(self.best_known_pph),
+            ReferenceKind(self.reference),
+            upper_bound_pph=self.upper_bound_pph,
+            window_bound_pph=self.window_bound_pph,
+        )
 
     @property
     def has_schedule(self) -> bool:
@@ -148,16 +203,17 @@ def _status_name(code: int) -> KStatus:
 
 
 def _solve_k(
-    sc: Scenario, k: int, t_lb: int, t_ub: int, hint: Schedule | None, time_limit: float, workers: int, seed: int
+    sc: Scenario, k: int, t_lb: int, t_ub: int, hint: Schedule | None, det_time: float, workers: int, seed: int
 ) -> tuple[str, Schedule | None, int | None, float]:
-    """Minimise T for ``k`` products per period: (status, schedule, lower bound on T, seconds)."""
+    """Minimise T for ``k`` products per period within ``det_time`` of CP-SAT's deterministic time:
+    (status, schedule, lower bound on T, seconds)."""
     t0 = time.perf_counter()
     cm = CyclicModel(sc, k, t_lb, t_ub)
     if hint is not None:
         cm.add_hint(hint)
     solver = cp_model.CpSolver()
     p = solver.parameters
-    p.max_time_in_seconds = time_limit
+    p.max_deterministic_time = det_time
     p.num_workers = workers
     p.random_seed = seed
     code = solver.Solve(cm.model)
@@ -209,7 +265,7 @@ def _on_orbit(cell: Cell, cycle: list[int], target: Fraction) -> bool:
     return c.time > t0 and Fraction(c.finished - f0, c.time - t0) == target and c.state_key() == key
 
 
-def _bfs_ramp_up(sc: Scenario, s: Schedule, max_states: int, time_limit: float) -> list[int] | None:
+def _bfs_ramp_up(sc: Scenario, s: Schedule, max_states: int) -> list[int] | None:
     """Shortest action sequence from the empty cell to a state on the cycle's orbit (breadth-first, bounded).
 
     Candidates are the states where the AGV stands empty where the cycle's last drop is, with
@@ -220,7 +276,6 @@ def _bfs_ramp_up(sc: Scenario, s: Schedule, max_states: int, time_limit: float) 
     start_loc = s.moves[s.order[-1]].drop
     in_cell = sum(s.heights[x] for x, mv in enumerate(s.moves) if mv.drop_machine is None)
     free = sc.n_wpc - in_cell
-    t_end = time.perf_counter() + time_limit
     root = Cell(sc)
     seen = {root.state_key(): 0}
     parent: list[tuple[int, int]] = [(-1, -1)]
@@ -237,7 +292,7 @@ def _bfs_ramp_up(sc: Scenario, s: Schedule, max_states: int, time_limit: float) 
                 idx, a = parent[idx]
                 path.append(a)
             return path[::-1]
-        if len(queue) >= max_states or time.perf_counter() > t_end:
+        if len(queue) >= max_states:
             continue  # stop growing, but still test what is queued
         for a, v in enumerate(cell.mask):
             if not v:
@@ -254,7 +309,7 @@ def _bfs_ramp_up(sc: Scenario, s: Schedule, max_states: int, time_limit: float) 
 
 
 def _replay(
-    sc: Scenario, s: Schedule, ramp_states: int = 200_000, ramp_time: float = 30.0
+    sc: Scenario, s: Schedule, ramp_states: int = RAMP_STATES
 ) -> tuple[Fraction | None, list[int], list[int], str]:
     """Replay a ramp-up + the cycle; the steady rate, or None with the reason.
 
@@ -272,7 +327,7 @@ def _replay(
     def candidates():
         yield s.ramp_up()
         yield from _greedy_ramp_ups(sc, s, max(s.heights) + 6)
-        bfs = _bfs_ramp_up(sc, s, ramp_states, ramp_time)
+        bfs = _bfs_ramp_up(sc, s, ramp_states)
         if bfs is not None:
             yield bfs
 
@@ -292,13 +347,25 @@ def _replay(
     return best[0], best[1], cyc, first_why
 
 
-def _settings(k_max: int, time_limit: float, workers: int, seed: int, exact_states: int) -> dict[str, Any]:
+def _settings(
+    k_max: int,
+    deterministic_time: float,
+    workers: int,
+    seed: int,
+    exact_states: int,
+    windowed_budget: int,
+    heuristic_steps: int,
+) -> dict[str, Any]:
+    """The cache key's settings: everything the result depends on (the bounds' version included)."""
     return {
         "k_max": k_max,
-        "time_limit": time_limit,
+        "deterministic_time": deterministic_time,
         "workers": workers,
         "seed": seed,
         "exact_states": exact_states,
+        "windowed_budget": windowed_budget,
+        "heuristic_steps": heuristic_steps,
+        "bound_version": getattr(relaxation, "BOUND_VERSION", 1),
         "model_version": MODEL_VERSION,
     }
 
@@ -314,57 +381,114 @@ def _bounds(sc: Scenario) -> dict[str, float]:
     return {"machine": b.machine, "agv": b.agv, "wpc": b.wpc}
 
 
+def _fluid(sc: Scenario) -> float | None:
+    """The fluid LP bound on the long-run PPH (:func:`mpcbench.relaxation.fluid_bound_pph`), deterministic cells."""
+    if not sc.deterministic:
+        return None
+    v = relaxation.fluid_bound_pph(sc)
+    return float(v) if math.isfinite(v) else None
+
+
+def _best_bound(bounds: dict[str, float], fluid: float | None) -> float:
+    """The best valid long-run upper bound before any search: the simple bounds and the fluid LP."""
+    return min([*bounds.values(), *([] if fluid is None else [fluid])], default=math.inf)
+
+
 def _period_lb(k: int, best_bound: float) -> int:
     """Least period (s) of a K-cyclic schedule that the best simple bound allows."""
     return 1 if not math.isfinite(best_bound) else max(1, math.floor(3600 * k / best_bound * (1 - _REL)))
 
 
-def _meets(value: float, bound: float | None) -> bool:
-    return bound is not None and math.isfinite(bound) and value >= bound * (1 - _REL)
+def _meets(value: float, bound: float | None, rel: float = _REL) -> bool:
+    return bound is not None and math.isfinite(bound) and value >= bound * (1 - rel)
+
+
+def _meets_any(value: float, bounds: dict[str, float], fluid: float | None) -> bool:
+    """Whether a certified value meets a simple bound, or the fluid LP bound within its safety margin."""
+    return _meets(value, min(bounds.values(), default=math.inf)) or _meets(value, fluid, _LP_REL)
 
 
 # ---------------------------------------------------------------------------------------------------
 def solve(
     scenario: Scenario | str,
     k_max: int = 3,
-    time_limit: float = 15.0,
+    deterministic_time: float = DEFAULT_DETERMINISTIC_TIME,
     workers: int = 1,
     seed: int = 0,
     cache: bool = True,
     cache_dir: str | os.PathLike[str] | None = None,
     exact_states: int = 100_000,
     *,
+    windowed_budget: int = DEFAULT_WINDOWED_BUDGET,
+    heuristic_steps: int = DEFAULT_HEURISTIC_STEPS,
     progress: Callable[[str], None] | None = None,
 ) -> OptimumResult:
-    """The best K-cyclic schedule for ``K <= k_max`` release cycles per period, replayed and, where possible, proven.
+    """The best K-cyclic schedule for ``K <= k_max`` release cycles per period, replayed and, where possible,
+    proven; where not, the best-known reference (cyclic or windowed, module docstring).
 
-    ``time_limit`` is per K (seconds), ``workers`` and ``seed`` are CP-SAT's. The exact
-    certificate runs when no simple bound meets the value and the cell has at most
-    ``exact_states`` decision states (0: never). ``cache`` reads and writes
-    ``cache_dir``; by default it reads the user's cache (:func:`mpcbench.resources.user_cache_dir`),
-    then the bundled one, and writes the user's. ``progress``, when given, is called with a short
-    message as each stage starts (the cache read, the bounds, each K, the heuristics, the replay, the
-    exact certificate); it changes nothing else (neither the result nor the cache key).
+    ``deterministic_time`` is CP-SAT's deterministic time per K (not seconds: the same on every machine),
+    ``workers`` and ``seed`` are CP-SAT's (one worker: the search is reproducible). The exact certificate
+    runs when no bound meets the value and the cell has at most ``exact_states`` decision states (0: never).
+    ``windowed_budget`` is the windowed search's budget in play equivalents (0: no windowed search),
+    ``heuristic_steps`` the simulated decisions of the constructive heuristics (several AGVs).
+    ``cache`` reads and writes ``cache_dir``; by default it reads the user's cache
+    (:func:`mpcbench.resources.user_cache_dir`), then the bundled one, and writes the user's; a windowed
+    reference's play is written next to its entry (``best_known_play``: the path as found; with ``cache``
+    False no play is written and ``best_known_play`` is None). ``progress``, when given, is called with a
+    short message as each stage starts; it changes nothing else (neither the result nor the cache key).
     """
     say = progress or _quiet
     sc = resolve_scenario(scenario)
-    settings = _settings(k_max, time_limit, workers, seed, exact_states)
+    settings = _settings(k_max, deterministic_time, workers, seed, exact_states, windowed_budget, heuristic_steps)
     write_dir, read_dirs = _cache_dirs(cache_dir)
     if cache:
         for cdir in read_dirs:
             path = _cache_path(cdir, sc.content_hash, settings)
-            if not path.is_file():
-                continue
-            try:
-                res = OptimumResult.from_dict(json.loads(path.read_text(encoding="utf-8")))
-                if res.content_hash == sc.content_hash:
-                    say(f"read from the cache ({path})")
-                    return _renamed(res, sc.name)
-            except (ValueError, TypeError, KeyError):
-                pass  # a corrupt or outdated file: solve again
-    res = _solve_uncached(sc, k_max, time_limit, workers, seed, exact_states, settings, say)
+            res = _read_entry(path, sc.content_hash)
+            if res is not None:
+                say(f"read from the cache ({path})")
+                return _renamed(res, sc.name)
+    res, play = _solve_uncached(
+        sc, k_max, deterministic_time, workers, seed, exact_states, windowed_budget, heuristic_steps, settings, say
+    )
     if cache:
-        write_json_atomic(_cache_path(write_dir, sc.content_hash, settings), res.to_dict())
+        path = _cache_path(write_dir, sc.content_hash, settings)
+        if play is not None:
+            play_path = save_play(_play_path(path), sc, play)
+            res = replace(res, best_known_play=str(play_path))
+        write_json_atomic(path, _entry_dict(res))
+    return res
+
+
+def _play_path(entry: Path) -> Path:
+    """The stored play of a cache entry: the same stem, ``.play.json``."""
+    return entry.with_name(entry.name[: -len(".json")] + PLAY_SUFFIX)
+
+
+def _entry_dict(res: OptimumResult) -> dict[str, Any]:
+    """The cache file's JSON: ``best_known_play`` as the play's file name (it lies next to the entry)."""
+    d = res.to_dict()
+    if res.best_known_play is not None:
+        d["best_known_play"] = Path(res.best_known_play).name
+    return d
+
+
+def _read_entry(path: Path, content_hash: str) -> OptimumResult | None:
+    """A cache entry of this content hash and model version, with ``best_known_play`` the path of its play
+    as found; None when missing, corrupt, outdated, or a windowed reference whose play file is missing."""
+    if not path.is_file():
+        return None
+    try:
+        res = OptimumResult.from_dict(json.loads(path.read_text(encoding="utf-8")))
+    except (OSError, ValueError, TypeError, KeyError):
+        return None  # a corrupt or outdated file: solve again
+    if res.content_hash != content_hash or res.settings.get("model_version") != MODEL_VERSION:
+        return None
+    if res.reference == ReferenceKind.WINDOWED.value:
+        play = _play_path(path)
+        if not play.is_file():
+            return None
+        res = replace(res, best_known_play=str(play))
     return res
 
 
@@ -380,21 +504,23 @@ def _cache_dirs(cache_dir: str | os.PathLike[str] | None) -> tuple[Path, list[Pa
 def cached_optimum(scenario: Scenario | str, cache_dir: str | os.PathLike[str] | None = None) -> OptimumResult | None:
     """The cached result of the scenario's content hash, if any (never solves).
 
-    With several cached settings, the proven result first, then the highest PPH.
+    With several cached settings, the proven result first, then the highest best-known PPH.
     """
     sc = resolve_scenario(scenario)
     found = []
-    paths = [p for cdir in _cache_dirs(cache_dir)[1] for p in sorted(cdir.glob(f"{sc.content_hash}-*.json"))]
+    paths = [
+        p
+        for cdir in _cache_dirs(cache_dir)[1]
+        for p in sorted(cdir.glob(f"{sc.content_hash}-*.json"))
+        if not p.name.endswith(PLAY_SUFFIX)
+    ]
     for path in paths:
-        try:
-            res = OptimumResult.from_dict(json.loads(path.read_text(encoding="utf-8")))
-        except (OSError, ValueError, TypeError, KeyError):
-            continue
-        if res.content_hash == sc.content_hash and res.settings.get("model_version") == MODEL_VERSION:
+        res = _read_entry(path, sc.content_hash)
+        if res is not None:
             found.append(res)
     if not found:
         return None
-    return _renamed(max(found, key=lambda r: (r.proven, r.pph)), sc.name)
+    return _renamed(max(found, key=lambda r: (r.proven, r.best_known_pph or 0.0, r.pph)), sc.name)
 
 
 def _renamed(res: OptimumResult, name: str) -> OptimumResult:
@@ -412,21 +538,102 @@ def _quiet(_message: str) -> None:
 def _solve_uncached(
     sc: Scenario,
     k_max: int,
-    time_limit: float,
+    det_time: float,
+    workers: int,
+    seed: int,
+    exact_states: int,
+    windowed_budget: int,
+    heuristic_steps: int,
+    settings: dict[str, Any],
+    say: Callable[[str], None] = _quiet,
+) -> tuple[OptimumResult, WindowedResult | None]:
+    """The cyclic search (one AGV or a fleet), then on a deterministic cell whose value is not proven the
+    windowed search; the result with its reference, and the windowed play when it is the reference."""
+    t_start = time.perf_counter()
+    say("simple bounds and the fluid LP bound")
+    bounds = _bounds(sc)
+    fluid = _fluid(sc)
+    scope = model_scope(sc)
+    if scope is not None and sc.deterministic and sc.n_agv > 1:
+        res = _solve_fleet(sc, k_max, det_time, workers, seed, settings, bounds, fluid, heuristic_steps, t_start, say)
+    else:
+        res = _solve_cyclic(sc, k_max, det_time, workers, seed, exact_states, settings, bounds, fluid, t_start, say)
+    return _with_reference(sc, res, fluid, windowed_budget, seed, t_start, say)
+
+
+def _with_reference(
+    sc: Scenario,
+    res: OptimumResult,
+    fluid: float | None,
+    windowed_budget: int,
+    seed: int,
+    t_start: float,
+    say: Callable[[str], None],
+) -> tuple[OptimumResult, WindowedResult | None]:
+    """Add the reference to a cyclic result (docs/spec.md section 5): the windowed search where the value is
+    not proven (deterministic cells), the window bound, the best known value, its kind and its gap."""
+    msgs = [res.message] if res.message else []
+    wres: WindowedResult | None = None
+    window_bound = None
+    if sc.deterministic:
+        say("window bound (LP)")
+        window_bound = float(relaxation.window_bound_pph(sc))
+        if not res.proven and windowed_budget > 0:
+            say(f"windowed search ({windowed_budget} play equivalents)")
+            wres = windowed_search(sc, budget=windowed_budget, seed=seed)
+            if wres.pph > window_bound + 1e-9:
+                msg = f"WINDOW BOUND BELOW A PLAY on {sc.name}: a play reaches {wres.pph:.1f}, bound {window_bound:.1f}"
+                warnings.warn(msg, stacklevel=3)
+                msgs.append(msg)
+    cyclic = res.pph if res.pph > 0 and (res.has_schedule or res.proven) else None
+    ref = best_known_reference(
+        proven=res.proven,
+        cyclic_pph=cyclic,
+        windowed_pph=None if wres is None else wres.pph,
+        upper_bound_pph=res.upper_bound_pph,
+        window_bound_pph=window_bound,
+        stochastic=not sc.deterministic,
+    )
+    if ref is not None and ref.kind is ReferenceKind.WINDOWED and wres is not None:
+        gap = "" if ref.gap is None else f", gap {100 * ref.gap:.2f}% to the window bound {window_bound:.2f}"
+        msgs.append(f"windowed best-known play ({wres.source}): {wres.pph:.1f} PPH{gap}")
+    best_rule = None if wres is None or not wres.rule_pph else wres.best_rule[0]
+    res = replace(
+        res,
+        best_known_pph=None if ref is None or ref.is_bound else ref.pph,
+        reference=None if ref is None else ref.kind.value,
+        fluid_bound_pph=fluid,
+        window_bound_pph=window_bound,
+        gap=None if ref is None or ref.gap is None else round(ref.gap, 6),
+        windowed_pph=None if wres is None else wres.pph,
+        windowed_source="" if wres is None else wres.source,
+        windowed_evaluations=None if wres is None else wres.evaluations,
+        windowed_decisions=None if wres is None else wres.decisions,
+        rule_pph={} if wres is None else dict(wres.rule_pph),
+        best_rule=best_rule,
+        message="; ".join(msgs),
+        solve_s=round(time.perf_counter() - t_start, 3),
+    )
+    return res, (wres if ref is not None and ref.kind is ReferenceKind.WINDOWED else None)
+
+
+def _solve_cyclic(
+    sc: Scenario,
+    k_max: int,
+    det_time: float,
     workers: int,
     seed: int,
     exact_states: int,
     settings: dict[str, Any],
+    bounds: dict[str, float],
+    fluid: float | None,
+    t_start: float,
     say: Callable[[str], None] = _quiet,
 ) -> OptimumResult:
-    t_start = time.perf_counter()
-    say("simple bounds")
-    bounds = _bounds(sc)
-    best_bound = min(bounds.values()) if bounds else math.inf
+    """One AGV: the K search, the replay certificate and the exact certificate (module docstring)."""
+    best_bound = _best_bound(bounds, fluid)
     names = sc.locations
     scope = model_scope(sc)
-    if scope is not None and sc.deterministic and sc.n_agv > 1:
-        return _solve_fleet(sc, k_max, time_limit, workers, seed, settings, bounds, t_start, say)
     if scope is not None:
         return OptimumResult(
             scenario=sc.name,
@@ -447,7 +654,7 @@ def _solve_uncached(
             per_k=(),
             solve_s=time.perf_counter() - t_start,
             message=f"not solved: {scope}; only the "
-            + ("simple bounds" if sc.deterministic else "availability-adjusted bounds (long-run expected PPH)")
+            + ("bounds" if sc.deterministic else "availability-adjusted bounds (long-run expected PPH)")
             + " are reported",
             settings=settings,
         )
@@ -459,7 +666,7 @@ def _solve_uncached(
     best: Schedule | None = None
     for rep in range(1, k_max + 1):
         k = rep * n_rel
-        if best is not None and _meets(3600 * float(_rate(best)), best_bound):
+        if best is not None and _meets_any(3600 * float(_rate(best)), bounds, fluid):
             per_k.append(KResult(k, KStatus.SKIPPED, None, None, None, 0.0))
             continue
         t_lb = _period_lb(k, best_bound)
@@ -478,8 +685,8 @@ def _solve_uncached(
             per_k.append(KResult(k, KStatus.DOMINATED if cut else KStatus.INFEASIBLE, None, None, 3600 * k / t_lb, 0.0))
             continue
         hint = next((s for s in sorted(scheds, key=_rate, reverse=True) if k % s.k == 0), first_hint)
-        say(f"K={k} of {k_max * n_rel}: CP-SAT, at most {time_limit:g} s")
-        status, sched, lb, secs = _solve_k(sc, k, t_lb, t_ub, hint, time_limit, workers, seed)
+        say(f"K={k} of {k_max * n_rel}: CP-SAT, deterministic time {det_time:g}")
+        status, sched, lb, secs = _solve_k(sc, k, t_lb, t_ub, hint, det_time, workers, seed)
         if status is KStatus.INFEASIBLE and cut:
             status = KStatus.DOMINATED
         bound_pph = None if lb is None else 3600 * k / lb
@@ -527,7 +734,7 @@ def _solve_uncached(
     exact_pph = None
     n_states = None
     exact_cycle: tuple[list[int], list[int], int, int] | None = None  # ramp-up, cycle, period, products
-    if exact_states > 0 and not (chosen and _meets(pph, best_bound)):
+    if exact_states > 0 and not (chosen and _meets_any(pph, bounds, fluid)):
         say(f"exact certificate (at most {exact_states} states)")
         ex = exact_optimum(sc, max_states=exact_states)
         if ex is not None:
@@ -551,7 +758,7 @@ def _solve_uncached(
     proven = (
         chosen is not None
         and replay_ok
-        and (_meets(pph, best_bound) or (exact_pph is not None and _meets(pph, exact_pph)))
+        and (_meets_any(pph, bounds, fluid) or (exact_pph is not None and _meets(pph, exact_pph)))
     ) or exact_cycle is not None
     if chosen is None and exact_pph == 0.0:
         proven = True  # every run deadlocks: 0 is the optimum
@@ -633,11 +840,13 @@ class _Pool(cp_model.CpSolverSolutionCallback):
 def _solve_fleet(
     sc: Scenario,
     k_max: int,
-    time_limit: float,
+    det_time: float,
     workers: int,
     seed: int,
     settings: dict[str, Any],
     bounds: dict[str, float],
+    fluid: float | None,
+    heuristic_steps: int,
     t_start: float,
     say: Callable[[str], None] = _quiet,
 ) -> OptimumResult:
@@ -645,22 +854,19 @@ def _solve_fleet(
     model per K (:mod:`mpcbench.baselines.optimum.fleet`), every kept solution replayed by route following in both
     modes; the best certified rate (state repetition) is the value, CP-SAT's on a tie.
 
-    The heuristics get ``min(max(5, time_limit / 2), 60)`` seconds and the first K's CP-SAT time is cut by
-    what they used, so that the total stays near ``time_limit`` for ``k_max = 1``."""
-    best_bound = min(bounds.values()) if bounds else math.inf
+    The heuristics get ``heuristic_steps`` simulated decisions, each K ``det_time`` of CP-SAT's deterministic
+    time, the replays :data:`FLEET_REPLAY_STEPS` route-following requests together: no wall-clock budget."""
+    best_bound = _best_bound(bounds, fluid)
     n_rel = len(sc.release_sequence)
-    h_budget = min(max(5.0, time_limit / 2), 60.0)
-    t_h = time.perf_counter()
-    say(f"constructive heuristics, at most {h_budget:g} s")
-    heur, _ = best_heuristic(sc, best_bound if math.isfinite(best_bound) else None, time_limit=h_budget, seed=seed)
-    h_secs = time.perf_counter() - t_h
+    say(f"constructive heuristics, at most {heuristic_steps} decisions")
+    heur, _ = best_heuristic(sc, best_bound if math.isfinite(best_bound) else None, steps=heuristic_steps, seed=seed)
     serial = serial_period(sc)
     per_k: list[KResult] = []
     cands: list[FleetSchedule] = []
     best_model: FleetSchedule | None = None
     for rep in range(1, k_max + 1):
         k = rep * n_rel
-        if best_model is not None and _meets(3600 * float(_frate(best_model)), best_bound):
+        if best_model is not None and _meets_any(3600 * float(_frate(best_model)), bounds, fluid):
             per_k.append(KResult(k, KStatus.SKIPPED, None, None, None, 0.0))
             continue
         t0 = time.perf_counter()
@@ -673,11 +879,11 @@ def _solve_fleet(
             continue
         fm = FleetModel(sc, k, t_lb, t_ub)
         if best_model is None:
-            fm.add_serial_hint(t_ub)
+            fm.add_serial_hint(t_ub, PROBE_DETERMINISTIC_TIME)
         solver = cp_model.CpSolver()
         p = solver.parameters
-        p.max_time_in_seconds = max(1.0, time_limit - h_secs) if rep == 1 else time_limit
-        say(f"K={k} of {k_max * n_rel}: CP-SAT fleet model, at most {p.max_time_in_seconds:g} s")
+        p.max_deterministic_time = det_time
+        say(f"K={k} of {k_max * n_rel}: CP-SAT fleet model, deterministic time {det_time:g}")
         p.num_workers = workers
         p.random_seed = seed
         pool = _Pool(fm)
@@ -709,17 +915,17 @@ def _solve_fleet(
     names = sc.locations
     chosen: tuple[Fraction, FleetSchedule, str, Any] | None = None
     best_model_replay: Fraction | None = None
-    replay_end = time.perf_counter() + max(10.0, time_limit / 4)  # one replay budget for all replays
+    replay_left = FLEET_REPLAY_STEPS  # one replay budget (route-following requests) for all replays
     if cands:
         say("replay of the fleet schedules by route following")
     for fs in sorted(cands, key=_frate, reverse=True)[:2]:  # the two best kept solutions
         if heur is not None and _frate(fs) < heur.rate:
             continue  # below the certified heuristic value: its replay budget is not worth spending
         for mode in ROUTE_MODES:
-            left = replay_end - time.perf_counter()
-            if left <= 0:
+            if replay_left <= 0:
                 break
-            rr = route_rate(sc, RouteController(fs.routes, sc.n_agv, mode), time_limit=left)
+            rr = route_rate(sc, RouteController(fs.routes, sc.n_agv, mode), max_steps=replay_left)
+            replay_left -= rr.steps
             if rr.rate is None:
                 continue
             if fs is best_model and (best_model_replay is None or rr.rate > best_model_replay):
@@ -731,7 +937,7 @@ def _solve_fleet(
     final = heur.rate if use_heur and heur is not None else (chosen[0] if chosen else None)
     pph = 3600 * float(final) if final is not None else 0.0
     replay_ok = final is not None and cpsat_rate is not None and final >= cpsat_rate
-    proven = final is not None and _meets(pph, best_bound) and (use_heur or chosen[0] == cpsat_rate)  # type: ignore[index]
+    proven = final is not None and _meets_any(pph, bounds, fluid) and (use_heur or chosen[0] == cpsat_rate)  # type: ignore[index]
     upper = best_bound if math.isfinite(best_bound) else None
     msgs: list[str] = []
     if chosen is not None and cpsat_rate is not None and chosen[0] < cpsat_rate:
@@ -764,7 +970,7 @@ def _solve_fleet(
         msgs.append(
             f"not solved: the CP-SAT fleet schedule ({3600 * float(cpsat_rate):.4f} PPH) was not certified: its "
             "route-following replay did not reach a repeating state within the replay budget, and no heuristic "
-            f"schedule was certified within {h_budget:.0f} s"
+            f"schedule was certified within {heuristic_steps} decisions"
         )
     else:
         status = OptimumStatus.NOT_SOLVED

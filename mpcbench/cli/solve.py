@@ -1,8 +1,11 @@
-"""``mpcbench solve SCENARIO``: the optimum of a scenario (:func:`mpcbench.baselines.optimum.solve`).
+"""``mpcbench solve SCENARIO``: the optimum of a scenario, or its best-known reference
+(:func:`mpcbench.baselines.optimum.solve`).
 
-The text output rounds PPH to two decimals and summarises a long cycle (its length, period, products and
-first actions); ``--json`` prints every field, ``--cycle-out FILE`` writes the whole ramp-up and cycle.
-While it solves, the stage it is in is shown on stderr (:class:`mpcbench.progress.Progress`).
+The text output names the reference (:meth:`mpcbench.records.Reference.describe`) and its gap, rounds PPH to
+two decimals and summarises a long cycle (its length, period, products and first actions); ``--json`` prints
+every field (``best_known_pph``, ``reference``, ``gap``, ``best_known_play`` ...), ``--cycle-out FILE`` writes
+the whole ramp-up and cycle. Every budget is deterministic (no wall-clock limit). While it solves, the stage
+it is in is shown on stderr (:class:`mpcbench.progress.Progress`).
 """
 
 from __future__ import annotations
@@ -20,15 +23,40 @@ SHOWN_ACTIONS = 12  # actions of a cycle the text output shows; the rest: --json
 
 def register(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``solve`` subcommand; its handler is :func:`solve_main`."""
-    p = subparsers.add_parser("solve", help="the optimum: a CP-SAT K-cyclic schedule, replayed and certified")
+    p = subparsers.add_parser(
+        "solve",
+        help="the optimum (a CP-SAT K-cyclic schedule, replayed and certified) or the best-known reference",
+    )
     p.add_argument("scenario", help="a bundled scenario name or a path to a TOML file")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument(
         "--k-max", type=positive_int, default=3, help="largest number of release cycles per period (default 3)"
     )
-    p.add_argument("--time-limit", type=positive_float, default=15.0, help="CP-SAT seconds per K (default 15)")
     p.add_argument(
-        "--workers", type=positive_int, default=1, help="CP-SAT workers (default 1: best on these small models)"
+        "--deterministic-time",
+        type=positive_float,
+        default=None,
+        help="CP-SAT deterministic time per K, its machine-independent work unit, not seconds "
+        "(default: the solver's, listed under settings in --json)",
+    )
+    p.add_argument(
+        "--windowed-budget",
+        type=nonnegative_int,
+        default=None,
+        help="windowed search budget in play equivalents (simulated decisions / those of the fifo play; "
+        "0: off; default: the solver's, listed under settings in --json)",
+    )
+    p.add_argument(
+        "--heuristic-steps",
+        type=nonnegative_int,
+        default=None,
+        help="several AGVs: simulated decisions of the constructive heuristics (default: the solver's)",
+    )
+    p.add_argument(
+        "--workers",
+        type=positive_int,
+        default=1,
+        help="CP-SAT workers (default 1: reproducible, and best on these small models; more are not reproducible)",
     )
     p.add_argument("--seed", type=nonnegative_int, default=0, help="CP-SAT random seed (default 0)")
     p.add_argument(
@@ -41,7 +69,9 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
         help="write the whole ramp-up and cycle (location names, as mpcbench replay takes them) to FILE as JSON",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
-    p.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
+    p.add_argument(
+        "--no-cache", action="store_true", help="neither read nor write the cache (no windowed play is stored)"
+    )
     p.add_argument(
         "--cache-dir",
         default=None,
@@ -58,25 +88,31 @@ def solve_main(args: argparse.Namespace) -> int:
     from ..scenario import resolve_scenario
 
     sc = resolve_scenario(args.scenario)
-    # stages: the bounds, each K, the replay and the certificate (or the fleet's heuristics)
-    bar = Progress(args.k_max + 3, f"mpcbench solve {sc.name}", "stages", enabled=not (args.json or args.quiet))
+    # stages: the bounds, each K, the replay and the certificate (or the fleet's heuristics), the window bound,
+    # the windowed search
+    bar = Progress(args.k_max + 5, f"mpcbench solve {sc.name}", "stages", enabled=not (args.json or args.quiet))
     seen = [0]
 
     def stage(message: str) -> None:
         bar.stage(message, advance=1 if seen[0] else 0)
         seen[0] += 1
 
+    budgets = {
+        name: getattr(args, name)
+        for name in ("deterministic_time", "windowed_budget", "heuristic_steps")
+        if getattr(args, name) is not None
+    }
     with bar:
         res = solve(
             sc,
             k_max=args.k_max,
-            time_limit=args.time_limit,
             workers=args.workers,
             seed=args.seed,
             cache=not args.no_cache,
             cache_dir=args.cache_dir,
             exact_states=args.exact_states,
             progress=stage,
+            **budgets,
         )
         bar.finish()
     if args.cycle_out:
@@ -121,7 +157,13 @@ def actions_text(actions: tuple[str, ...] | list[str], shown: int = SHOWN_ACTION
 
 
 def _text(res: Any) -> str:
-    lines = [f"{res.scenario}: {res.pph:.2f} PPH ({res.status}{', proven' if res.proven else ''})"]
+    ref = res.reference_value
+    if ref is None:
+        lines = [f"{res.scenario}: no reference ({res.status})"]
+    else:
+        gap = "" if ref.gap is None or ref.proven else f", gap {100 * ref.gap:.2f}%"
+        lines = [f"{res.scenario}: {ref.describe()}{gap}"]
+    lines.append(f"  certified cyclic {res.pph:.2f} PPH ({res.status}{', proven' if res.proven else ''})")
     period = f"period {res.period_s} s, {res.products_per_cycle} product(s)" if res.period_s else ""
     if period and not res.has_schedule:
         lines.append(f"  {period} per cycle")
@@ -132,6 +174,16 @@ def _text(res: Any) -> str:
     )
     if res.bounds:
         lines.append("  simple bounds: " + ", ".join(f"{k} {v:.2f}" for k, v in res.bounds.items()))
+    if res.fluid_bound_pph is not None or res.window_bound_pph is not None:
+        lines.append(f"  fluid LP bound {_fmt(res.fluid_bound_pph)}, window bound {_fmt(res.window_bound_pph)}")
+    if res.windowed_pph is not None:
+        rule = f"; best rule {res.best_rule} {res.rule_pph[res.best_rule]:.1f}" if res.best_rule else ""
+        lines.append(
+            f"  windowed search: {res.windowed_pph:.1f} PPH ({res.windowed_source}; {res.windowed_evaluations} "
+            f"evaluations, {res.windowed_decisions} decisions{rule})"
+        )
+    if res.best_known_play:
+        lines.append(f"  play: {res.best_known_play} (mpcbench replay {res.scenario} --actions FILE re-checks it)")
     for k in res.per_k:
         lines.append(f"  K={k.k}: {k.status}, {_fmt(k.pph)} PPH, bound {_fmt(k.bound_pph)}, {k.solve_s:.2f} s")
     long = False
