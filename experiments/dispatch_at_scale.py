@@ -1,0 +1,170 @@
+"""The size-agnostic ``dispatch`` agent against each cell's best rule: the shipped family policies zero-shot on
+held-out cells (with the share of their decisions that differ from the best rule's on the same states), and the
+agent trained per cell.
+
+    python experiments/dispatch_at_scale.py zero-shot --families line-12,jobshop-20 --seeds 1000-1004 \\
+        --out experiments/results/dispatch-family-policies-zero-shot
+    python experiments/dispatch_at_scale.py per-cell --scenarios line-20-seed0,jobshop-20-seed0 --seeds 0-2 \\
+        --set episodes=8 --set bc_decisions=2000 --out experiments/results/dispatch-per-cell
+
+``zero-shot`` reads ``results/policies/manifest.json`` (the ``controller`` of each family) and, on the generated
+cell of each held-out seed (>= 1000, never trained on), scores the policy and the four rules with the protocol
+(:func:`mpcbench.bench.evaluate`, docs/spec.md section 4); while the policy plays, the cell's best rule is asked
+for its choice on the same state and the differences are counted (over all decisions and over those with at
+least two valid actions). ``per-cell`` trains the agent on each scenario for each seed (``--set`` any Config
+field) and scores it the same way. Written to ``--out``: ``zero_shot.csv`` / ``per_cell.csv`` (one row per cell
+or run, rewritten after each row, atomically) and ``summary.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mpcbench.atomic import write_atomic
+
+ZERO_FIELDS = ("family", "cell", "n_agv", "stations", "best_rule", "best_rule_pph", "policy_pph", "pct_best_rule",
+               "decisions", "differ", "differ_multi", "multi", "eval_cpu_s")  # fmt: skip
+CELL_FIELDS = ("scenario", "seed", "best_rule", "best_rule_pph", "pph", "pct_best_rule", "actions", "cpu_s",
+               "bc_agreement", "differ_multi")  # fmt: skip
+
+
+def parse_seeds(text: str) -> list[int]:
+    out: list[int] = []
+    for part in text.split(","):
+        lo, sep, hi = part.partition("-")
+        out += list(range(int(lo), int(hi) + 1)) if sep else [int(lo)]
+    return out
+
+
+def write_csv(path: Path, fields: tuple[str, ...], rows: list[dict[str, Any]]) -> None:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=fields)
+    w.writeheader()
+    w.writerows(rows)
+    write_atomic(path, buf.getvalue())
+
+
+class Comparing:
+    """Plays ``policy``; on every state also asks ``rule`` and counts where they differ."""
+
+    def __init__(self, policy: Any, rule: Any) -> None:
+        self.policy, self.rule = policy, rule
+        self.env_kwargs = policy.env_kwargs
+        self.name = policy.name
+        self.stochastic = False
+        self.decisions = self.differ = self.multi = self.differ_multi = 0
+
+    def reset(self, seed: int | None) -> None:
+        self.policy.reset(seed)
+        self.rule.reset(seed)
+
+    def act(self, observation: Any, info: dict[str, Any]) -> int:
+        a = self.policy.act(observation, info)
+        b = self.rule.act(observation, info)
+        many = int(np.sum(info["action_mask"])) > 1
+        self.decisions += 1
+        self.differ += a != b
+        self.multi += many
+        self.differ_multi += many and a != b
+        return a
+
+
+def zero_shot(args: argparse.Namespace, out: Path) -> None:
+    import tomllib
+
+    from mpcbench.agents.imitation import best_rule, rule_controller
+    from mpcbench.bench import evaluate
+    from mpcbench.controllers import make_controller
+    from mpcbench.families import generate
+    from mpcbench.scenario import parse_scenario
+
+    manifest = json.loads(Path(args.manifest).read_text())
+    rows: list[dict[str, Any]] = []
+    for fam in args.families.split(","):
+        entry = manifest[fam]
+        for seed in parse_seeds(args.seeds):
+            if seed < 1000:
+                raise SystemExit(f"--seeds: held-out seeds are >= 1000, got {seed}")
+            sc = parse_scenario(tomllib.loads(generate(fam, seed)), file=f"{fam}-seed{seed}")
+            c0 = time.process_time()
+            rule, rule_pph = best_rule(sc)
+            ctrl = Comparing(make_controller(entry["controller"], sc), rule_controller(rule, sc))
+            pph = float(evaluate(ctrl, sc).pph)
+            rows.append({"family": fam, "cell": sc.name, "n_agv": sc.n_agv, "stations": sc.n_machines,
+                         "best_rule": rule, "best_rule_pph": round(rule_pph, 2), "policy_pph": round(pph, 2),
+                         "pct_best_rule": round(100 * pph / rule_pph, 2) if rule_pph else None,
+                         "decisions": ctrl.decisions, "differ": round(ctrl.differ / max(1, ctrl.decisions), 4),
+                         "differ_multi": round(ctrl.differ_multi / max(1, ctrl.multi), 4),
+                         "multi": ctrl.multi, "eval_cpu_s": round(time.process_time() - c0, 1)})  # fmt: skip
+            print(rows[-1], flush=True)
+            write_csv(out / "zero_shot.csv", ZERO_FIELDS, rows)
+    lines = ["# Shipped family policies zero-shot on held-out cells", "",
+             "| family | cells | mean % of best rule | min % | cells >= 98% | decisions differing (>= 2 valid) |",
+             "|---|---|---|---|---|---|"]  # fmt: skip
+    for fam in args.families.split(","):
+        fr = [r for r in rows if r["family"] == fam]
+        pct = [r["pct_best_rule"] for r in fr]
+        lines.append(f"| {fam} | {len(fr)} | {np.mean(pct):.1f} | {min(pct):.1f} | {sum(p >= 98 for p in pct)} | "
+                     f"{100 * np.mean([r['differ_multi'] for r in fr]):.1f}% |")  # fmt: skip
+    write_atomic(out / "summary.md", "\n".join(lines) + "\n")
+
+
+def per_cell(args: argparse.Namespace, out: Path) -> None:
+    from mpcbench.agents import train
+    from mpcbench.agents.imitation import best_rule, rule_controller
+    from mpcbench.agents.overrides import parse_overrides
+    from mpcbench.bench import evaluate
+    from mpcbench.controllers import make_controller
+    from mpcbench.agents.dispatch import Config
+    from mpcbench.scenario import resolve_scenario
+
+    overrides = parse_overrides(Config, args.set or [])
+    rows: list[dict[str, Any]] = []
+    for name in args.scenarios.split(","):
+        sc = resolve_scenario(name)
+        rule, rule_pph = best_rule(sc)
+        for seed in parse_seeds(args.seeds):
+            res = train("dispatch", sc, seed, out=out / "runs" / f"{sc.name}-s{seed}", progress=False, **overrides)
+            ctrl = Comparing(make_controller(f"dispatch:{res.checkpoint}", sc), rule_controller(rule, sc))
+            pph = float(evaluate(ctrl, sc).pph)
+            from mpcbench.agents.checkpoint import load_checkpoint
+
+            agree = load_checkpoint(res.checkpoint).progress.get("bc_agreement")
+            rows.append({"scenario": sc.name, "seed": seed, "best_rule": rule, "best_rule_pph": round(rule_pph, 2),
+                         "pph": round(pph, 2), "pct_best_rule": round(100 * pph / rule_pph, 2) if rule_pph else None,
+                         "actions": res.actions, "cpu_s": round(res.cpu_s, 1),
+                         "bc_agreement": None if agree is None else round(agree, 4),
+                         "differ_multi": round(ctrl.differ_multi / max(1, ctrl.multi), 4)})  # fmt: skip
+            print(rows[-1], flush=True)
+            write_csv(out / "per_cell.csv", CELL_FIELDS, rows)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="part", required=True)
+    z = sub.add_parser("zero-shot")
+    z.add_argument("--families", default="line-12,jobshop-20")
+    z.add_argument("--seeds", default="1000-1004")
+    z.add_argument("--manifest", default="results/policies/manifest.json")
+    z.add_argument("--out", required=True)
+    c = sub.add_parser("per-cell")
+    c.add_argument("--scenarios", required=True)
+    c.add_argument("--seeds", default="0-2")
+    c.add_argument("--set", action="append", metavar="KEY=VALUE")
+    c.add_argument("--out", required=True)
+    args = p.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    zero_shot(args, out) if args.part == "zero-shot" else per_cell(args, out)
+
+
+if __name__ == "__main__":
+    main()
