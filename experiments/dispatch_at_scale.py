@@ -119,11 +119,12 @@ def zero_shot(args: argparse.Namespace, out: Path) -> None:
 
 def per_cell(args: argparse.Namespace, out: Path) -> None:
     from mpcbench.agents import train
+    from mpcbench.agents.checkpoint import load_checkpoint
+    from mpcbench.agents.dispatch import Config
     from mpcbench.agents.imitation import best_rule, rule_controller
     from mpcbench.agents.overrides import parse_overrides
     from mpcbench.bench import evaluate
     from mpcbench.controllers import make_controller
-    from mpcbench.agents.dispatch import Config
     from mpcbench.scenario import resolve_scenario
 
     overrides = parse_overrides(Config, args.set or [])
@@ -135,8 +136,6 @@ def per_cell(args: argparse.Namespace, out: Path) -> None:
             res = train("dispatch", sc, seed, out=out / "runs" / f"{sc.name}-s{seed}", progress=False, **overrides)
             ctrl = Comparing(make_controller(f"dispatch:{res.checkpoint}", sc), rule_controller(rule, sc))
             pph = float(evaluate(ctrl, sc).pph)
-            from mpcbench.agents.checkpoint import load_checkpoint
-
             agree = load_checkpoint(res.checkpoint).progress.get("bc_agreement")
             rows.append({"scenario": sc.name, "seed": seed, "best_rule": rule, "best_rule_pph": round(rule_pph, 2),
                          "pph": round(pph, 2), "pct_best_rule": round(100 * pph / rule_pph, 2) if rule_pph else None,
