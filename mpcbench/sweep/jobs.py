@@ -123,7 +123,11 @@ def _plain(d: dict[str, Any]) -> dict[str, Any]:
 
 
 def run_solve(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> OptimumRecord:
-    """The optimum row of ``sc``: solved (cached by content hash), or with ``--optimum cache`` only a cached one."""
+    """The optimum row of ``sc``: solved (cached by content hash), or with ``--optimum cache`` only a cached one.
+
+    The row carries the reference :func:`~mpcbench.baselines.optimum.solve` found (the best known value, its
+    kind, bounds, gap and the path of a windowed reference's stored play); the conf's ``model_version``
+    (:data:`mpcbench.records.MODEL_VERSION`) makes a sweep redo the rows of an older solver."""
     try:
         from ..baselines.optimum import cached_optimum, solve
     except ImportError as e:
@@ -137,8 +141,8 @@ def run_solve(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> Optimum
             raise Unavailable(f"{sc.name}: no cached optimum for content hash {sc.content_hash} (--optimum cache)")
     else:
         kw = {"cache": True}
-        if cfg.get("time_limit") is not None:
-            kw["time_limit"] = cfg["time_limit"]
+        if cfg.get("time_limit") is not None:  # the sweep's --time-limit: CP-SAT deterministic time per K
+            kw["deterministic_time"] = cfg["time_limit"]
         if cfg.get("k_max") is not None:
             kw["k_max"] = cfg["k_max"]
         res = solve(sc, **kw)

@@ -23,6 +23,7 @@ from typing import Any
 
 from ..bench import HORIZON_S, WARMUP_S
 from ..controllers import BUILTIN, CLASSICAL, LEARNED, make_controller
+from ..records import MODEL_VERSION
 from ..scenario import Scenario, bundled_cells, bundled_tier, resolve_scenario
 from .family_policies import FAMILY_POLICY_LABEL, FamilyPolicy
 from .jobs import Job, train_eval_config
@@ -223,6 +224,7 @@ def plan_jobs(
         optimum = (cfg.scale_optimum or cfg.optimum) if scale else cfg.optimum
         if optimum != "none":
             conf = {"kind": "solve", "time_limit": cfg.solve_time_limit, "k_max": cfg.solve_k_max}
+            conf["model_version"] = MODEL_VERSION  # a new solver redoes the old solve records
             jobs.append(replace(job("solve", "optimum", "optimum", None, conf, 1e9), mode=optimum))
         for spec in controllers:
             if is_learned(spec):
