@@ -61,7 +61,11 @@ def test_solve_20_station_4_agv_cell(benchmark, family: str) -> None:
 
     sc = parse_scenario(tomllib.loads(generate(family, 0, n_agv=4)), f"{family}-seed0-4agv")
     res = benchmark.pedantic(
-        solve, args=(sc,), kwargs={"cache": False, "k_max": 1, "time_limit": 80.0}, rounds=1, iterations=1
+        solve,
+        args=(sc,),
+        kwargs={"cache": False, "k_max": 1, "deterministic_time": 5.0, "windowed_budget": 0},
+        rounds=1,
+        iterations=1,
     )
     gap = None if not res.upper_bound_pph else 1 - res.pph / res.upper_bound_pph
     benchmark.extra_info.update(

@@ -86,7 +86,7 @@ def test_paper_set_1_one_wpc_is_25(cache_dir) -> None:
 
 def test_replay_equals_model_on_every_bundled_scenario(cache_dir) -> None:
     for name in bundled_names():  # K = 1 only, to keep the test short; the benchmark runs the full search
-        res = solve(name, k_max=1, time_limit=10, cache_dir=cache_dir, exact_states=0)
+        res = solve(name, k_max=1, deterministic_time=0.7, windowed_budget=0, cache_dir=cache_dir, exact_states=0)
         if res.cpsat_pph is None:
             assert res.status == "not solved"
             continue
@@ -169,7 +169,7 @@ def test_alternatives_agree_with_exact(seed: int, k_max: int, tmp_path) -> None:
     assert any(len(op.machines) > 1 for p in sc.products for op in p.ops)
     ex = exact_optimum(sc, max_states=200_000)
     assert ex is not None
-    res = solve(sc, cache_dir=tmp_path, exact_states=0, k_max=k_max, time_limit=10)
+    res = solve(sc, cache_dir=tmp_path, exact_states=0, k_max=k_max, deterministic_time=0.7, windowed_budget=0)
     assert res.cpsat_pph == pytest.approx(ex.pph, abs=1e-9), res.per_k
     assert res.pph == pytest.approx(ex.pph, abs=1e-9) and res.replay_ok, res.message
 
@@ -203,7 +203,7 @@ def test_two_agv_schedule_is_certified_and_beats_the_rules(name: str, tmp_path) 
     from mpcbench.bounds import simple_bounds
 
     sc = _two_agv(name)
-    res = solve(sc, cache_dir=tmp_path, time_limit=10)
+    res = solve(sc, cache_dir=tmp_path, deterministic_time=0.7, windowed_budget=0)
     assert res.routes is not None and res.routes.moves and not res.cycle and not res.ramp_up
     assert res.routes.mode in ("ready", "order") and res.has_schedule
     assert OptimumResult.from_dict(res.to_dict()) == res
@@ -224,7 +224,7 @@ def test_two_agv_schedule_is_certified_and_beats_the_rules(name: str, tmp_path) 
 
 def test_fleet_result_keys_unchanged(tmp_path) -> None:
     one = solve("paper-set-1", cache_dir=tmp_path).to_dict()
-    fleet = solve("line-4m-2agv", cache_dir=tmp_path, time_limit=10).to_dict()
+    fleet = solve("line-4m-2agv", cache_dir=tmp_path, deterministic_time=0.7, windowed_budget=0).to_dict()
     assert set(fleet) == set(one)
     assert OptimumResult.from_dict(json.loads(json.dumps(fleet))).to_dict() == fleet
     assert fleet["per_k"][0].keys() == one["per_k"][0].keys()
@@ -234,7 +234,7 @@ def test_fleet_controller_plays_the_schedule(tmp_path) -> None:
     from mpcbench.bench import evaluate
 
     sc = resolve_scenario("line-4m-2agv")
-    ctrl = CyclicOptimumController(sc, cache_dir=tmp_path, time_limit=10)
+    ctrl = CyclicOptimumController(sc, cache_dir=tmp_path, deterministic_time=0.7, windowed_budget=0)
     ev = evaluate(ctrl, sc)
     assert ev.pph == pytest.approx(ctrl.result.pph, abs=0.1 + sc.n_wpc / 10 + 1e-9)
 

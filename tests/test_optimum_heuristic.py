@@ -33,7 +33,7 @@ def test_pipeline_routes_are_certified_by_route_following() -> None:
     routes = pipeline_routes(sc, len(sc.release_sequence), 400.0, "zones")
     n_moves = sum(len(sc.products[t].ops) + 1 for t in sc.release_sequence)
     assert sum(len(r) for r in routes) == n_moves and len(routes) <= sc.n_agv  # every move once per period
-    rr = long_route_rate(sc, RouteController(routes, sc.n_agv, "order"), time_limit=20)
+    rr = long_route_rate(sc, RouteController(routes, sc.n_agv, "order"), max_steps=400_000)
     if rr.rate is not None and not rr.deadlock:
         from mpcbench.baselines.optimum import route_rate
 
@@ -46,7 +46,7 @@ def test_heuristic_schedule_is_reported_and_played(tmp_path) -> None:
     from mpcbench.bench import evaluate
 
     sc = _generated("line-6", 2)
-    res = solve(sc, cache_dir=tmp_path, k_max=1, time_limit=10)
+    res = solve(sc, cache_dir=tmp_path, k_max=1, deterministic_time=0.7, windowed_budget=0)
     assert res.source.startswith("heuristic: ") and res.status in ("feasible", "optimal")
     assert 0 < res.pph <= res.upper_bound_pph * (1 + 1e-9)
     assert res.source[len("heuristic: ") :] in res.message
@@ -55,7 +55,7 @@ def test_heuristic_schedule_is_reported_and_played(tmp_path) -> None:
     cr = cycle_rate(sc, parse_actions(sc, res.ramp_up), parse_actions(sc, res.cycle))
     assert cr.pph == pytest.approx(res.pph, abs=1e-9)
     assert Fraction(res.products_per_cycle, res.period_s) == cr.rate
-    ctrl = CyclicOptimumController(sc, cache_dir=tmp_path, k_max=1, time_limit=10)
+    ctrl = CyclicOptimumController(sc, cache_dir=tmp_path, k_max=1, deterministic_time=0.7, windowed_budget=0)
     assert ctrl.result.pph == res.pph  # from the cache
     ev = evaluate(ctrl, sc)
     assert ev.pph == pytest.approx(res.pph, abs=0.1 + sc.n_wpc / 10 + 1e-9)
@@ -67,7 +67,7 @@ def test_best_heuristic_never_claims_above_the_bound() -> None:
     sc = _generated("jobshop-6", 2)
     b = simple_bounds(sc)
     bound = min(b.machine, b.agv, b.wpc)
-    h, log = best_heuristic(sc, bound, time_limit=10)
+    h, log = best_heuristic(sc, bound, steps=100_000)
     assert h is not None and log
     assert 0 < h.pph <= bound * (1 + 1e-9)
 
@@ -120,11 +120,11 @@ def test_rule_search_is_certified_deterministic_and_within_the_bound() -> None:
     sc = _generated("line-12", 4)
     b = simple_bounds(sc)
     bound = min(b.machine, b.agv, b.wpc)
-    h = rule_search(sc, time_limit=300, seed=1, max_evals=6)
+    h = rule_search(sc, seed=1, max_evals=6)
     assert h is not None and 0 < h.pph <= bound * (1 + 1e-9)
     cr = cycle_rate(sc, list(h.ramp_up), list(h.cycle))
     assert cr.rate == h.rate and (cr.period_s, cr.products) == (h.period_s, h.products)
-    again = rule_search(sc, time_limit=300, seed=1, max_evals=6)
+    again = rule_search(sc, seed=1, max_evals=6)
     assert again is not None and (again.rate, again.cycle) == (h.rate, h.cycle)
 
 
@@ -143,5 +143,5 @@ def test_rule_search_stops_at_the_bound(monkeypatch) -> None:
         return play(*a, **k)
 
     monkeypatch.setattr(heuristic, "_rule_play", counting)
-    h = heuristic.rule_search(sc, time_limit=300, max_evals=50, bound_pph=72.0)
+    h = heuristic.rule_search(sc, max_evals=50, bound_pph=72.0)
     assert h is not None and h.pph == pytest.approx(72.0) and len(calls) == 1

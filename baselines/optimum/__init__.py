@@ -44,7 +44,7 @@ __all__ = [
 class CyclicOptimumController(SequenceController):
     """Plays the ramp-up, then the cycle of :func:`solve` (docs/spec.md section 7 protocol).
 
-    Keyword arguments go to :func:`solve` (``k_max``, ``time_limit``, ``cache`` ...).
+    Keyword arguments go to :func:`solve` (``k_max``, ``deterministic_time``, ``cache`` ...).
     With several AGVs it plays the fleet schedule by route following (:class:`RouteController`).
     Refuses a scenario without a replay-certified cycle (stochastic dynamics, or nothing found).
     """

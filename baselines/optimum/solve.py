@@ -952,7 +952,7 @@ def _solve_fleet(
         "CP-SAT found no fleet schedule"
         if cpsat_rate is None
         else f"CP-SAT's best fleet schedule ({3600 * float(cpsat_rate):.4f} PPH in the model, "
-        f"{sum(k.solve_s for k in per_k):.0f} s) did not improve it"
+        f"deterministic time {det_time:g} per K) did not improve it"
     )
     if proven:
         status, upper = OptimumStatus.OPTIMAL, pph
