@@ -317,7 +317,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--time-limit",
         type=positive_float,
         default=None,
-        help="CP-SAT seconds per K (default: the solver's, which the committed cache is keyed on)",
+        help="CP-SAT deterministic time per K, not seconds (default: the solver's, which the committed cache is keyed on)",
     )
     p.add_argument(
         "--family-policies",
