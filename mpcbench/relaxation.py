@@ -55,7 +55,16 @@ Constraints, each true of every play (proof sketches; ``[.]`` marks the coupling
    ``X``: then ``X`` waits in IB until ``Y`` leaves the slot, or ``Y`` waits at the machine
    after it, ``tau(IB_k, OB_k)`` in all (charged to WPC time: ``X``'s IB wait is in no other
    term, and only this AGV dropped ``X``).
-7. **Counts and mix.** The source releases the types in the release sequence: ``M`` pickups in
+7. **One AGV: the AGV must come back.** With a single AGV the product dropped at ``IB_k``
+   is picked up by the same AGV; unless it waits at ``OB_k`` for that very product
+   (AGV time ``max(tau, p)``), it has left empty, picked something up and dropped at ``d``
+   before coming back: the product's whole visit at ``k`` lasts at least
+   ``W(IB_k, d) + L + U + tau(d, OB_k)`` (``W``: the least two-hop walk), so it waits
+   that less ``p``. Likewise a WPC back at the source (it came with the AGV's drop at the
+   sink) waits there until the AGV's claim, ``tau(sink, source)`` if it claims at once, else
+   ``W(sink, d) + L + U + tau(d, source)``; in a window, each WPC's first source pickup may
+   follow a return before the window (at most ``n_wpc`` such, charged as before).
+8. **Counts and mix.** The source releases the types in the release sequence: ``M`` pickups in
    the window hold ``q w_P`` to ``(q + 1) w_P`` of type ``P`` (``w_P`` its entries in the
    sequence, ``q = floor(M / n)``); at most ``n_wpc`` of them are unfinished at ``T1`` (they
    hold WPCs). Products dropped in the window but picked up before it (*old*) held a WPC at
@@ -85,7 +94,7 @@ from .scenario import Scenario
 __all__ = ["BOUND_VERSION", "FluidBound", "fluid_bound", "fluid_bound_pph", "window_bound_pph", "window_lp"]
 
 #: Bumped whenever the value of a bound of this module can change (a cache key for the solver).
-BOUND_VERSION = 3
+BOUND_VERSION = 4
 
 _MARGIN = 1e-7  # relative safety margin on LP optima (upper bounds on counts)
 SRC, SNK = -1, -2  # pseudo machines: the source (first pickup) and the sink (last drop)
@@ -175,6 +184,20 @@ def _least_processing(sc: Scenario) -> list[float]:
     return out
 
 
+def _two_hop_walks(sc: Scenario) -> list[list[float]]:
+    """``w[x][d]``: the least travel of a walk from ``x`` to ``d`` of at least two hops (a lower bound
+    for an AGV that leaves ``x`` empty, picks something up and drops at ``d``; no triangle
+    inequality assumed: all-pairs shortest paths first)."""
+    n = len(sc.travel)
+    sp = [[float(sc.travel[i][j]) for j in range(n)] for i in range(n)]
+    for m in range(n):
+        for i in range(n):
+            for j in range(n):
+                if sp[i][m] + sp[m][j] < sp[i][j]:
+                    sp[i][j] = sp[i][m] + sp[m][j]
+    return [[min(sc.travel[x][a] + sp[a][d] for a in range(n) if a != x) for d in range(n)] for x in range(n)]
+
+
 def window_lp(
     sc: Scenario, window_s: float, *, boundary: bool = True, details: bool = False
 ) -> float | tuple[float, dict[str, float]]:
@@ -259,16 +282,32 @@ def window_lp(
     supply: dict[int, dict[int, float]] = {d: {} for d in drops}
     g_vars = []
     p_min = _least_processing(sc)
+    one_agv = sc.n_agv == 1
+    walk = _two_hop_walks(sc) if one_agv else []
+    exempt_vars = []  # one AGV: source pickups of a WPC whose last return may lie before the window
     for p, j, a, terms in classes:
         loc = pick_loc(a)
         row = {v: -c for v, c in terms.items()}
+        p_prev = 0.0 if a == SRC else float(sc.products[p].ops[j - 1].time)
         for d in drops:
-            wait = float(tau[d][loc]) if a == SRC else max(0.0, tau[d][loc] - sc.products[p].ops[j - 1].time)
-            # (agv seconds, wpc seconds) per empty move; a drop at this machine's own IB splits (constraint 6)
-            kinds = [(float(tau[d][loc]), wait)]
-            if a != SRC and d == sc.ib(a):
-                kinds = [(max(float(tau[d][loc]), p_min[a]), wait), (float(tau[d][loc]), float(tau[d][loc]))]
-            for kind, (agv_s, wpc_s) in enumerate(kinds):
+            t_dl = float(tau[d][loc])
+            wait = t_dl if a == SRC else max(0.0, t_dl - p_prev)
+            # (agv seconds, wpc seconds, exempt) per empty move kind (constraints 6 and 7)
+            kinds = [(t_dl, wait, False)]
+            if one_agv:
+                back = sc.sink if a == SRC else sc.ib(a)  # where this WPC / product was last left
+                tour = walk[back][d] + hand + t_dl  # the AGV left it there and has dropped at d since
+                if a == SRC:
+                    kinds = [(t_dl, t_dl if d == back else tour, False)]
+                    if boundary:
+                        kinds.append((t_dl, t_dl, True))
+                elif d == back:
+                    kinds = [(max(t_dl, p_prev), wait, False), (t_dl, max(0.0, tour - p_prev), False)]
+                else:
+                    kinds = [(t_dl, max(0.0, tour - p_prev), False)]
+            elif a != SRC and d == sc.ib(a):
+                kinds = [(max(t_dl, p_min[a]), wait, False), (t_dl, t_dl, False)]
+            for kind, (agv_s, wpc_s, exempt) in enumerate(kinds):
                 v = lp.var(name=("f", d, p, j, a, kind))
                 row[v] = 1.0
                 supply[d][v] = 1.0
@@ -276,6 +315,8 @@ def window_lp(
                 if wpc_s > 0:
                     wpc_terms[v] = wpc_s
                     forced_terms[v] = wpc_s
+                if exempt:
+                    exempt_vars.append(v)
         if boundary:
             gv = lp.var()
             row[gv] = 1.0
@@ -294,6 +335,8 @@ def window_lp(
         lp.row({v: 1.0 for v in g_vars}, -math.inf, float(sc.n_agv))
         lp.row({v: 1.0 for v in o_vars}, -math.inf, float(sc.n_wpc * (2 * max_ops + 1)))
         lp.row({v: 1.0 for v in unfinished}, -math.inf, float(sc.n_wpc))
+        if exempt_vars:
+            lp.row({v: 1.0 for v in exempt_vars}, -math.inf, float(sc.n_wpc))
     for k in range(sc.n_machines):
         if machine_terms[k]:
             lp.row(machine_terms[k], -math.inf, T)
