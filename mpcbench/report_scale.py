@@ -11,7 +11,7 @@ more than a windowed count allows is named in a warning line of the notes
 (:func:`~mpcbench.report_data.reference_warnings`).
 
 Outputs (:func:`write_scale_tables`), under the store's root: ``table-scale.md`` (both tables and the
-notes), ``table-scale.csv`` (long form: one row per cell and controller, :class:`ScaleRow`) and
+notes, :func:`scale_markdown`, also a section of ``report.md``), ``table-scale.csv`` (long form: one row per cell and controller, :class:`ScaleRow`) and
 ``table-scale.tex``; :func:`scale_summary_rows` gives the scale cells' rows of ``summary.md``.
 """
 
@@ -33,6 +33,7 @@ __all__ = [
     "SCALE_FILES",
     "ScaleRow",
     "scale_notes",
+    "scale_markdown",
     "scale_rows",
     "scale_summary_rows",
     "scale_tables",
@@ -229,6 +230,18 @@ def _notes_md(notes: list[str]) -> str:
     return LEGEND + "\n" + ("\n" + "\n".join(f"- {n}" for n in notes) + "\n" if notes else "")
 
 
+def scale_markdown(data: StoreData) -> str:
+    """The scale tier's section in Markdown (``table-scale.md``, and a section of ``report.md``): the table, the
+    family policies' rows and the notes; "" when the store has no scale cell."""
+    if not data.scenarios_in(TIER):
+        return ""
+    main, zero = scale_tables(data)
+    md = "## Scale tier\n\n" + to_markdown(main)
+    if len(zero):
+        md += "\n### Family policies\n\n" + to_markdown(zero)
+    return md + "\n" + _notes_md(scale_notes(data))
+
+
 def write_scale_tables(data: StoreData, out: str | Path) -> list[Path]:
     """``table-scale.md``, ``table-scale.csv`` and ``table-scale.tex`` under ``out`` (atomically); [] and nothing
     written when the store has no scale cell."""
@@ -236,18 +249,14 @@ def write_scale_tables(data: StoreData, out: str | Path) -> list[Path]:
         return []
     outp = Path(out)
     main, zero = scale_tables(data)
-    notes = scale_notes(data)
-    md = "## Scale tier\n\n" + to_markdown(main)
-    if len(zero):
-        md += "\n### Family policies\n\n" + to_markdown(zero)
-    md += "\n" + _notes_md(notes)
     fields = [f.name for f in dataclasses.fields(ScaleRow)]
     longdf = pd.DataFrame([dataclasses.asdict(r) for r in scale_rows(data)], columns=fields)
+    notes = [LEGEND, *scale_notes(data)]
     tex = to_latex(main, "The scale tier: best-known references and every controller", "tab:mpcbench-scale", notes)
     if len(zero):
         tex += to_latex(zero, "The scale tier: family policies", "tab:mpcbench-scale-policies")
     paths = [outp / name for name in SCALE_FILES]
-    write_atomic(paths[0], md)
+    write_atomic(paths[0], scale_markdown(data))
     write_atomic(paths[1], longdf.to_csv(index=False, float_format="%.6g", lineterminator="\n"))
     write_atomic(paths[2], tex)
     return paths
