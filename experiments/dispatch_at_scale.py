@@ -4,6 +4,8 @@ agent trained per cell.
 
     python experiments/dispatch_at_scale.py zero-shot --families line-12,jobshop-20 --seeds 1000-1004 \\
         --out experiments/results/dispatch-family-policies-zero-shot
+    python experiments/dispatch_at_scale.py ppo-baseline --families line-12,jobshop-20 --seeds 1000-1004 \\
+        --out experiments/results/dispatch-family-policies-zero-shot
     python experiments/dispatch_at_scale.py per-cell --scenarios line-20-seed0,jobshop-20-seed0 --seeds 0-2 \\
         --set episodes=8 --set bc_decisions=2000 --out experiments/results/dispatch-per-cell
 
@@ -11,7 +13,8 @@ agent trained per cell.
 cell of each held-out seed (>= 1000, never trained on), scores the policy and the four rules with the protocol
 (:func:`mpcbench.bench.evaluate`, docs/spec.md section 4); while the policy plays, the cell's best rule is asked
 for its choice on the same state and the differences are counted (over all decisions and over those with at
-least two valid actions). ``per-cell`` trains the agent on each scenario for each seed (``--set`` any Config
+least two valid actions). ``ppo-baseline`` trains ``ppo`` + ``LARGE_CELL`` on each held-out cell itself with the
+family policy's PPO budget (``budget_actions`` of its card). ``per-cell`` trains the agent on each scenario for each seed (``--set`` any Config
 field) and scores it the same way. Written to ``--out``: ``zero_shot.csv`` / ``per_cell.csv`` (one row per cell
 or run, rewritten after each row, atomically) and ``summary.md``.
 """
@@ -146,6 +149,32 @@ def per_cell(args: argparse.Namespace, out: Path) -> None:
             write_csv(out / "per_cell.csv", CELL_FIELDS, rows)
 
 
+PPO_FIELDS = ("family", "cell", "seed", "actions", "pph", "cpu_s")
+
+
+def ppo_baseline(args: argparse.Namespace, out: Path) -> None:
+    """``ppo`` + ``LARGE_CELL`` trained on each held-out cell itself, with the family policy's PPO budget."""
+    import tomllib
+
+    from mpcbench.agents import train
+    from mpcbench.agents.ppo import LARGE_CELL
+    from mpcbench.families import generate
+    from mpcbench.scenario import parse_scenario
+
+    manifest = json.loads(Path(args.manifest).read_text())
+    rows: list[dict[str, Any]] = []
+    for fam in args.families.split(","):
+        budget = manifest[fam]["card"]["budget_actions"]
+        for seed in parse_seeds(args.seeds):
+            sc = parse_scenario(tomllib.loads(generate(fam, seed)), file=f"{fam}-seed{seed}")
+            episodes = max(1, budget // (8 * 250))
+            res = train("ppo", sc, 0, progress=False, episodes=episodes, eval_every=0, **LARGE_CELL)
+            rows.append({"family": fam, "cell": sc.name, "seed": 0, "actions": res.actions, "pph": round(res.pph, 2),
+                         "cpu_s": round(res.cpu_s, 1)})  # fmt: skip
+            print(rows[-1], flush=True)
+            write_csv(out / "ppo_per_cell.csv", PPO_FIELDS, rows)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="part", required=True)
@@ -154,6 +183,11 @@ def main() -> None:
     z.add_argument("--seeds", default="1000-1004")
     z.add_argument("--manifest", default="results/policies/manifest.json")
     z.add_argument("--out", required=True)
+    b = sub.add_parser("ppo-baseline")
+    b.add_argument("--families", default="line-12,jobshop-20")
+    b.add_argument("--seeds", default="1000-1004")
+    b.add_argument("--manifest", default="results/policies/manifest.json")
+    b.add_argument("--out", required=True)
     c = sub.add_parser("per-cell")
     c.add_argument("--scenarios", required=True)
     c.add_argument("--seeds", default="0-2")
@@ -162,7 +196,7 @@ def main() -> None:
     args = p.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    zero_shot(args, out) if args.part == "zero-shot" else per_cell(args, out)
+    {"zero-shot": zero_shot, "ppo-baseline": ppo_baseline, "per-cell": per_cell}[args.part](args, out)
 
 
 if __name__ == "__main__":
