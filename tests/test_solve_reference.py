@@ -182,3 +182,39 @@ def test_reference_rule() -> None:
                                  window_bound_pph=None, stochastic=True)  # fmt: skip
     assert avail is not None and avail.is_bound and avail.gap is None
     assert Reference(85.7, "cyclic", 90.0).gap == pytest.approx(4.3 / 90)
+
+
+def test_the_sweep_keeps_a_windowed_play_in_its_store(
+    cell: Path, solved, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    res, _ = solved
+    if res.best_known_play is None:
+        pytest.skip("a cyclic reference: no play to keep")
+    from mpcbench.baselines import optimum
+
+    from mpcbench.sweep import jobs
+
+    monkeypatch.setattr(optimum, "solve", lambda sc, **kw: res)
+    sc = resolve_scenario(str(cell))
+    job = jobs.Job("solve", str(cell), sc.name, sc.content_hash, "optimum", "optimum", None, "{}")
+    rec = jobs.run_solve(job, sc, tmp_path, {})
+    assert rec.reference is not None and rec.reference.kind is ReferenceKind.WINDOWED
+    assert not Path(rec.best_known_play).is_absolute()  # relative to the store: no machine path in it
+    assert (tmp_path / rec.best_known_play).read_bytes() == Path(res.best_known_play).read_bytes()
+
+
+def test_a_stored_play_of_the_same_search_is_reused(cell: Path, solved) -> None:
+    """Other settings (here the heuristics' budget; in practice a new bound version) miss the entry but not
+    the windowed search, which does not depend on them: its stored play is replayed instead of searched."""
+    res, cache = solved
+    if res.best_known_play is None:
+        pytest.skip("a cyclic reference: no play stored")
+    said: list[str] = []
+    other = solver.solve(str(cell), cache_dir=cache, progress=said.append, **{**SMALL, "heuristic_steps": 5_000})
+    assert any("stored play of the same search" in m for m in said)
+    assert (other.windowed_pph, other.windowed_source, other.rule_pph) == (
+        res.windowed_pph,
+        res.windowed_source,
+        res.rule_pph,
+    )
+    assert other.windowed_decisions == res.windowed_decisions and other.settings != res.settings

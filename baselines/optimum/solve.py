@@ -61,7 +61,7 @@ from .fleet import FleetModel, FleetSchedule, RouteController, route_rate
 from .heuristic import HeuristicSchedule, best_heuristic
 from .model import CyclicModel, Schedule, model_scope, serial_period, serial_schedule
 from .windowed import DEFAULT_BUDGET as DEFAULT_WINDOWED_BUDGET
-from .windowed import WindowedResult, save_play, windowed_search
+from .windowed import WindowedResult, load_play, replay_actions, save_play, stored_search, windowed_search
 
 __all__ = [
     "DEFAULT_DETERMINISTIC_TIME",
@@ -449,7 +449,17 @@ def solve(
                 say(f"read from the cache ({path})")
                 return _renamed(res, sc.name)
     res, play = _solve_uncached(
-        sc, k_max, deterministic_time, workers, seed, exact_states, windowed_budget, heuristic_steps, settings, say
+        sc,
+        k_max,
+        deterministic_time,
+        workers,
+        seed,
+        exact_states,
+        windowed_budget,
+        heuristic_steps,
+        settings,
+        say,
+        read_dirs if cache else [],
     )
     if cache:
         path = _cache_path(write_dir, sc.content_hash, settings)
@@ -546,9 +556,11 @@ def _solve_uncached(
     heuristic_steps: int,
     settings: dict[str, Any],
     say: Callable[[str], None] = _quiet,
+    play_dirs: list[Path] | None = None,
 ) -> tuple[OptimumResult, WindowedResult | None]:
     """The cyclic search (one AGV or a fleet), then on a deterministic cell whose value is not proven the
-    windowed search; the result with its reference, and the windowed play when it is the reference."""
+    windowed search (or a stored play of the same search in ``play_dirs``, :func:`_stored_windowed`); the
+    result with its reference, and the windowed play when it is the reference."""
     t_start = time.perf_counter()
     say("simple bounds and the fluid LP bound")
     bounds = _bounds(sc)
@@ -558,7 +570,7 @@ def _solve_uncached(
         res = _solve_fleet(sc, k_max, det_time, workers, seed, settings, bounds, fluid, heuristic_steps, t_start, say)
     else:
         res = _solve_cyclic(sc, k_max, det_time, workers, seed, exact_states, settings, bounds, fluid, t_start, say)
-    return _with_reference(sc, res, fluid, windowed_budget, seed, t_start, say)
+    return _with_reference(sc, res, fluid, windowed_budget, seed, t_start, say, play_dirs or [])
 
 
 def _with_reference(
@@ -569,6 +581,7 @@ def _with_reference(
     seed: int,
     t_start: float,
     say: Callable[[str], None],
+    play_dirs: list[Path],
 ) -> tuple[OptimumResult, WindowedResult | None]:
     """Add the reference to a cyclic result (docs/spec.md section 5): the windowed search where the value is
     not proven (deterministic cells), the window bound, the best known value, its kind and its gap."""
@@ -579,8 +592,12 @@ def _with_reference(
         say("window bound (LP)")
         window_bound = float(relaxation.window_bound_pph(sc))
         if not res.proven and windowed_budget > 0:
-            say(f"windowed search ({windowed_budget} play equivalents)")
-            wres = windowed_search(sc, budget=windowed_budget, seed=seed)
+            wres = _stored_windowed(sc, windowed_budget, seed, play_dirs)
+            if wres is None:
+                say(f"windowed search ({windowed_budget} play equivalents)")
+                wres = windowed_search(sc, budget=windowed_budget, seed=seed)
+            else:
+                say("windowed search: a stored play of the same search, replayed")
             if wres.pph > window_bound + 1e-9:
                 msg = f"WINDOW BOUND BELOW A PLAY on {sc.name}: a play reaches {wres.pph:.1f}, bound {window_bound:.1f}"
                 warnings.warn(msg, stacklevel=3)
@@ -615,6 +632,25 @@ def _with_reference(
         solve_s=round(time.perf_counter() - t_start, 3),
     )
     return res, (wres if ref is not None and ref.kind is ReferenceKind.WINDOWED else None)
+
+
+def _stored_windowed(sc: Scenario, budget: int, seed: int, dirs: list[Path]) -> WindowedResult | None:
+    """The windowed search's result for ``sc``, ``budget`` and ``seed`` from a play stored in ``dirs`` (the
+    entry of other settings, e.g. of an older bound version: the search does not depend on the bounds), if
+    one is there and replays to its PPH; None otherwise. The search is deterministic, so this is its result."""
+    for d in dirs:
+        for path in sorted(d.glob(f"{sc.content_hash}-*{PLAY_SUFFIX}")):
+            try:
+                play = load_play(path, sc)
+            except (OSError, ValueError, KeyError, TypeError):
+                continue
+            found = stored_search(play, budget, seed)
+            try:
+                if found is not None and replay_actions(sc, found.actions) == found.pph:
+                    return found
+            except ValueError:  # it does not replay: not a result of this cell
+                continue
+    return None
 
 
 def _solve_cyclic(

@@ -59,11 +59,13 @@ __all__ = [
     "replay_actions",
     "rule_weights",
     "save_play",
+    "stored_search",
     "windowed_search",
 ]
 
 DEFAULT_BUDGET = 80  # play equivalents (see the module docstring)
 PLAY_FORMAT = 1
+SEARCH_VERSION = 1  # bump when the search can give another play for the same cell, budget and seed
 WINDOW_H = (HORIZON_S - WARMUP_S) / 3600
 _CKPT_EVERY = 250  # decisions between two checkpoints of the best play
 _FAR = 1e6  # a wait with no known end (a machine down): far away
@@ -182,6 +184,7 @@ def save_play(path: str | Path, scenario: Scenario | str, result: WindowedResult
         "window_s": [WARMUP_S, HORIZON_S],
         "budget": result.budget,
         "seed": result.seed,
+        "search_version": SEARCH_VERSION,
         "evaluations": result.evaluations,
         "decisions": result.decisions,
         "rule_pph": dict(result.rule_pph),
@@ -189,6 +192,27 @@ def save_play(path: str | Path, scenario: Scenario | str, result: WindowedResult
         "actions": list(result.actions),
     }
     return write_json_atomic(path, obj, indent=None)
+
+
+def stored_search(play: StoredPlay, budget: int, seed: int) -> WindowedResult | None:
+    """The :class:`WindowedResult` a stored play records, when it is what :func:`windowed_search` gives for
+    ``budget`` and ``seed`` with this version of the search (the search is deterministic, so a play stored
+    for them is its result); None otherwise. ``runtime_s`` and ``linear_pph`` are not stored (0)."""
+    m = play.meta
+    if m.get("budget") != budget or m.get("seed") != seed or m.get("search_version", 1) != SEARCH_VERSION:
+        return None
+    return WindowedResult(
+        play.scenario,
+        play.pph,
+        play.actions,
+        play.source,
+        int(m["evaluations"]),
+        int(m["decisions"]),
+        0.0,
+        budget,
+        seed,
+        tuple((str(k), float(v)) for k, v in m["rule_pph"].items()),
+    )
 
 
 def load_play(path: str | Path, scenario: Scenario | str | None = None) -> StoredPlay:

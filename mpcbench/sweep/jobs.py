@@ -126,7 +126,8 @@ def run_solve(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> Optimum
     """The optimum row of ``sc``: solved (cached by content hash), or with ``--optimum cache`` only a cached one.
 
     The row carries the reference :func:`~mpcbench.baselines.optimum.solve` found (the best known value, its
-    kind, bounds, gap and the path of a windowed reference's stored play); the conf's ``model_version``
+    kind, bounds, gap; a windowed reference's play is copied to the run's folder and named relative to the
+    store, as checkpoints are); the conf's ``model_version``
     (:data:`mpcbench.records.MODEL_VERSION`) makes a sweep redo the rows of an older solver."""
     try:
         from ..baselines.optimum import cached_optimum, solve
@@ -147,6 +148,12 @@ def run_solve(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> Optimum
             kw["k_max"] = cfg["k_max"]
         res = solve(sc, **kw)
     rec = OptimumRecord.from_dict(_plain(res.to_dict()))
+    if rec.best_known_play:  # a windowed reference: its play goes into the store, named relative to it
+        from ..atomic import write_atomic
+
+        play = run_dir(out, job.key) / "best-known.play.json"
+        write_atomic(play, Path(rec.best_known_play).read_bytes())
+        rec = replace(rec, best_known_play=_rel(play, out))
     if not sc.deterministic:
         twin = replace(sc, name=f"{sc.name} (deterministic)", dynamics=None)
         det = cached_optimum(twin) if job.mode == "cache" else solve(twin, **kw)
