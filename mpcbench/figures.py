@@ -3,9 +3,13 @@
 * ``learning-curves``: paper Fig. 5: reward per episode of the paper's PPO on
   paper-set-1 for 2, 4 and 6 parallel environments; one colour per environment
   (the mean over training seeds), the black curve the mean over environments;
+  read from the curves the store keeps beside its records (``curves/``,
+  :func:`kept_curves`), so a clone of the results redraws it;
 * ``strategy-<scenario>``: paper Figs. 6 and 7: the cell with its locations, the
   state at the start of the repeating cycle, and the cycle as numbered arrows,
-  for the learned policy and for the optimum;
+  for the learned policy (the best training seed; its title names it and how
+  many seeds play the same cycle) and for the optimum, and under them a table of
+  every seed's learned cycle and products in the cell (:func:`strategy_spread`);
 * ``throughput``: one panel per scenario (three across), one horizontal bar per
   controller: its PPH as % of the scenario's reference (the table's: the
   optimum, or the availability bound of a stochastic scenario), with its 95%
@@ -24,6 +28,7 @@ calls :func:`draw_all`, never the other way round.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -44,8 +49,18 @@ from .report_data import (  # noqa: E402
     read_curves,
     reference_pph,
 )
+from .store import RecordKey, curve_files  # noqa: E402
 
-__all__ = ["draw_all", "draw_gantt", "draw_learning_curves", "draw_strategy", "draw_throughput"]
+__all__ = [
+    "SpreadRow",
+    "draw_all",
+    "draw_gantt",
+    "draw_learning_curves",
+    "draw_strategy",
+    "draw_throughput",
+    "kept_curves",
+    "strategy_spread",
+]
 
 plt.rcParams.update({"font.size": 9, "axes.titlesize": 10, "figure.dpi": 100, "svg.hashsalt": "mpcbench"})
 _PDF_META = {"CreationDate": None, "Producer": None}
@@ -72,7 +87,12 @@ def draw_learning_curves(groups: dict[int, list[list[pd.DataFrame]]], stem: Path
     """``groups``: number of environments -> per training seed the curve frames (episode, env, reward)."""
     keys = sorted(groups)
     fig, axes = plt.subplots(
-        1, len(keys), figsize=(min(MAX_WIDTH_IN, 3.4 * len(keys)), 3.0), sharey=True, squeeze=False
+        1,
+        len(keys),
+        figsize=(min(MAX_WIDTH_IN, 3.3 * len(keys)), 3.0),
+        sharey=True,
+        squeeze=False,
+        layout="constrained",  # within the figure's width: a tight bounding box then adds nothing
     )
     colours = plt.get_cmap("tab10")
     for ax, n, tag in zip(axes[0], keys, "abcdefgh", strict=False):
@@ -98,7 +118,6 @@ def draw_learning_curves(groups: dict[int, list[list[pd.DataFrame]]], stem: Path
     axes[0][0].set_ylabel("reward per episode")
     axes[0][-1].legend(fontsize=7, loc="lower right", ncol=2)
     fig.suptitle(title)
-    fig.tight_layout()
     return _save(fig, stem)
 
 
@@ -163,14 +182,29 @@ def _draw_cell(ax: Any, info: dict[str, Any], state: dict[str, Any] | None) -> d
     return pos
 
 
-def draw_strategy(info: dict[str, Any], panels: list[tuple[str, dict[str, Any]]], stem: Path, title: str) -> list[Path]:
-    """``panels``: (title, {"cycle": [location names], "state": cell state at the cycle start}) per panel."""
+def draw_strategy(
+    info: dict[str, Any],
+    panels: list[tuple[str, dict[str, Any]]],
+    stem: Path,
+    title: str,
+    spread: tuple[str, list[SpreadRow]] | None = None,
+) -> list[Path]:
+    """``panels``: (title, {"cycle": [location names], "state": cell state at the cycle start}) per panel;
+    ``spread``: (agent, :func:`strategy_spread` rows), drawn as a table under the panels."""
     n_machines = sum(loc.endswith(".IB") for loc in info["locations"])
+    extra = 0.0 if spread is None else 0.55 + 0.22 * len(spread[1])
     if n_machines >= 4:  # a long cell: one full-width panel under the other
         height = MAX_WIDTH_IN * 3.35 / (2.6 * n_machines + 1.8) + 1.0
-        fig, axes = plt.subplots(len(panels), 1, figsize=(MAX_WIDTH_IN, height * len(panels)), squeeze=False)
+        rows, cols, size = len(panels), 1, (MAX_WIDTH_IN, height * len(panels))
     else:
-        fig, axes = plt.subplots(1, len(panels), figsize=(min(MAX_WIDTH_IN, 5.2 * len(panels)), 3.2), squeeze=False)
+        rows, cols, size = 1, len(panels), (min(MAX_WIDTH_IN, 5.2 * len(panels)), 3.2)
+    fig = plt.figure(figsize=(size[0], size[1] + extra))
+    grid = fig.add_gridspec(
+        rows + (spread is not None), cols, height_ratios=[size[1] / rows] * rows + ([extra] if spread else [])
+    )
+    axes = np.array([[fig.add_subplot(grid[i, j]) for j in range(cols)] for i in range(rows)])
+    if spread is not None:
+        _spread_table(fig.add_subplot(grid[rows, :]), spread[1], spread[0])
     for ax, (ptitle, strat) in zip(axes.flat, panels, strict=True):
         pos = _draw_cell(ax, info, strat.get("state"))
         cycle = [c for c in strat.get("cycle") or [] if c in pos]
@@ -411,21 +445,101 @@ def _curve_groups(data: StoreData, out: Path) -> tuple[dict[int, list[list[pd.Da
             continue
         for r in recs:
             n = int(r.config.get("envs", 0))
-            frames = read_curves(out, r)
+            frames = kept_curves(out, r) or read_curves(out, r)
             if frames:
                 groups.setdefault(n, []).append(frames)
     return groups, scen, agent
 
 
+def kept_curves(out: Path, run: StoredRun) -> list[pd.DataFrame]:
+    """The learning curves of a training run as the store keeps them (``OUT/curves/...``, gzipped CSV,
+    :func:`mpcbench.store.curve_files`), one frame per environment in env order; empty when none are kept
+    (an older store: :func:`mpcbench.report_data.read_curves` then reads the training run's folder)."""
+    frames = []
+    for i, path in enumerate(curve_files(out, RecordKey(run.scenario, run.controller, run.seed))):
+        df = pd.read_csv(path)
+        if "env" not in df.columns:
+            df["env"] = i
+        frames.append(df)
+    return frames
+
+
+@dataclass(frozen=True)
+class SpreadRow:
+    """The training seeds of a learned agent that settle into the same repeating cycle from the empty cell:
+    the same actions, the same period and the same number of products in the cell at the cycle's start.
+    ``cycle`` is empty for seeds whose policy repeats no cycle (``outcome`` says why)."""
+
+    cycle: tuple[str, ...]
+    products_in_cell: int | None
+    pph: float  # the cycle's steady PPH (from the records' strategy)
+    seeds: tuple[int, ...]
+    outcome: str = "cycle"  # "cycle", "deadlock" or "no cycle"
+
+
+def _products_in_cell(state: dict[str, Any] | None) -> int | None:
+    """Products in the cell in a recorded state: in the machines' buffers and processing, and on the AGVs."""
+    if not state:
+        return None
+    on_machines = sum(sum(int(v) for v in m) for m in state.get("machines", []))
+    return on_machines + sum(bool(a.get("loaded")) for a in state.get("agvs", []))
+
+
+def strategy_spread(runs: list[StoredRun]) -> list[SpreadRow]:
+    """How a learned agent's training seeds spread over repeating cycles (the records' ``strategy``), the
+    most common first; what Fig. 6's learned panel is one of."""
+    groups: dict[tuple[Any, ...], list[StoredRun]] = {}
+    for r in runs:
+        st = r.result.strategy or {}
+        if st.get("found"):
+            cycle = tuple(st.get("cycle") or ())
+            key: tuple[Any, ...] = ("cycle", cycle, _products_in_cell(st.get("state")), st.get("period_s"))
+        else:
+            key = ("deadlock" if st.get("deadlock") else "no cycle", (), None, None)
+        groups.setdefault(key, []).append(r)
+    rows = []
+    for (outcome, cycle, products, _period), rs in groups.items():
+        pph = float((rs[0].result.strategy or {}).get("pph") or 0.0) if outcome == "cycle" else 0.0
+        rows.append(SpreadRow(cycle, products, round(pph, 1), tuple(sorted(r.seed for r in rs)), outcome))
+    return sorted(rows, key=lambda row: (-len(row.seeds), -row.pph, row.seeds))
+
+
 def _best_strategy(runs: list[StoredRun]) -> dict[str, Any] | None:
-    """The action cycle of the best-scoring seed whose policy repeats one (its seed added), if any."""
+    """The action cycle of the best-scoring seed whose policy repeats one (its seed added), if any; with
+    how many of the seeds play the same cycle from the same steady state (``same_cycle``) and out of how
+    many (``of_seeds``)."""
     found = [r for r in runs if (r.result.strategy or {}).get("found")]
     if not found:
         return None
     best = max(found, key=lambda r: (float(r.result.pph), -int(r.seed)))
     st = dict(best.result.strategy or {})
     st["seed"] = best.seed
+    st["same_cycle"] = next(len(row.seeds) for row in strategy_spread(runs) if best.seed in row.seeds)
+    st["of_seeds"] = len(runs)
     return st
+
+
+def _spread_table(ax: Any, spread: list[SpreadRow], agent: str) -> None:
+    """The spread of the learned cycles over the seeds, as a small table in ``ax``."""
+    ax.axis("off")
+    cells = []
+    for row in spread:
+        if row.outcome == "cycle":
+            acts = " → ".join(row.cycle) if len(row.cycle) <= 8 else f"{len(row.cycle)} actions"
+            cells.append([acts, str(row.products_in_cell), f"{row.pph:g}", ", ".join(map(str, row.seeds))])
+        else:
+            cells.append([row.outcome, "—", "—", ", ".join(map(str, row.seeds))])
+    table = ax.table(
+        cellText=cells,
+        colLabels=["learned cycle", "products in the cell", "steady PPH", f"{agent} training seeds"],
+        loc="center",
+        cellLoc="left",
+        colLoc="left",
+    )
+    table.auto_set_font_size(False)
+    table.set_fontsize(7.5)
+    table.auto_set_column_width(list(range(4)))
+    ax.set_title("the learned cycle of every training seed (greedy, from the empty cell)", fontsize=8.5)
 
 
 def draw_all(data: StoreData, figdir: Path, out: Path) -> tuple[list[Path], list[str]]:
@@ -459,10 +573,18 @@ def draw_all(data: StoreData, figdir: Path, out: Path) -> tuple[list[Path], list
         if "locations" not in info:
             continue
         panels: list[tuple[str, dict[str, Any]]] = []
+        spread = None
         if agent and data.runs.get((s, agent)):
             st = _best_strategy(data.runs[(s, agent)])
             if st:
-                panels.append((f"learned ({agent}, seed {st['seed']})", st))
+                panels.append(
+                    (
+                        f"learned ({agent}, seed {st['seed']}, the best of {st['of_seeds']} seeds;\n"
+                        f"{st['same_cycle']} of {st['of_seeds']} seeds: this cycle, period and products in the cell)",
+                        st,
+                    )
+                )
+                spread = (agent, strategy_spread(data.runs[(s, agent)]))
         o = data.optimum.get(s)
         if o is not None and o.schedule_moves:
             tr = o.trace or {}
@@ -472,5 +594,13 @@ def draw_all(data: StoreData, figdir: Path, out: Path) -> tuple[list[Path], list
             if tr:
                 attempt(f"gantt-{s}", draw_gantt, tr, figdir / f"gantt-{s}", f"{s}: {tag} cycle")
         if panels:
-            attempt(f"strategy-{s}", draw_strategy, info, panels, figdir / f"strategy-{s}", f"{s}: the repeating cycle")
+            attempt(
+                f"strategy-{s}",
+                draw_strategy,
+                info,
+                panels,
+                figdir / f"strategy-{s}",
+                f"{s}: the repeating cycle",
+                spread,
+            )
     return written, errors

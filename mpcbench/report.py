@@ -9,7 +9,9 @@ Outputs, under the store's root:
 
 * ``table4.md``, ``table4.csv``, ``table4.tex``: one row per scenario: set,
   environment, product, agent, optimal PPH (``*`` when only a best known value,
-  with its bound), learned PPH, then one column per controller: mean PPH over
+  with its bound), the paper's published learned PPH (:mod:`mpcbench.paper`), the
+  learned PPH measured greedy and sampled from the empty cell (each with the
+  training seeds that came within 1% of the optimum), then one column per controller: mean PPH over
   seeds with its 95% bootstrap interval (:func:`mpcbench.bench.confidence_interval`;
   a point when every seed scores the same), % of the optimum, how many seeds
   came within 1% of it, and deadlocks;
@@ -26,6 +28,7 @@ import dataclasses
 import math
 import os
 import re
+import statistics
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -33,10 +36,12 @@ from typing import Any
 import pandas as pd
 
 from .errors import UserError
+from .paper import PAPER, published
 from .records import OptimumRecord, pph_text, reference_text
 from .report_data import (
     CellStats,
     StoreData,
+    StoredRun,
     cell_stats,
     load_store,
     optimum_pph,
@@ -46,6 +51,7 @@ from .report_data import (
 )
 
 __all__ = [
+    "COMPARISON_DOC",
     "LEGEND",
     "WINDOW_NOTE",
     "ReportWouldDegrade",
@@ -53,6 +59,7 @@ __all__ = [
     "controller_table",
     "footnotes",
     "load_store",
+    "sampled_stats",
     "summary_table",
     "table4",
     "to_latex",
@@ -146,6 +153,29 @@ def _agent_text(data: StoreData, s: str, agent: str | None) -> str:
     return f"{agent} (Table 3), {c.get('envs')} envs, {c.get('episodes')} episodes"
 
 
+def _learned_text(st: CellStats) -> str:
+    """A learned column's cell: mean [95% interval] over training seeds, and how many came within 1% of the
+    optimum (reached 99% of it), e.g. ``44.7 [37.9, 55.0] · 2/10``."""
+    s = f"{st.pph:.1f} [{st.ci_lo:.1f}, {st.ci_hi:.1f}]"
+    if st.within_1pct is not None:
+        s += f" · {st.within_1pct}/{st.seeds}"
+    return s
+
+
+def sampled_stats(runs: list[StoredRun], optimum: float | None) -> CellStats | None:
+    """The sampled evaluation of a learned agent's checkpoints (:attr:`RunRecord.sampled_pph`): one value per
+    training seed (the mean over its sampling seeds) through :func:`cell_stats`, so that its interval and its
+    "within 1%" count are the greedy column's; None when no record of ``runs`` has one."""
+    with_sampled = [r for r in runs if r.result.sampled_pph]
+    if not with_sampled:
+        return None
+    means = [
+        dataclasses.replace(r, result=dataclasses.replace(r.result, pph=statistics.fmean(r.result.sampled_pph)))
+        for r in with_sampled
+    ]
+    return cell_stats(means, optimum)
+
+
 def table4(data: StoreData) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Table 4 as display strings and as numbers (same rows): ``(text, numeric)``."""
     agent = primary_learned(data)
@@ -176,13 +206,27 @@ def table4(data: StoreData) -> tuple[pd.DataFrame, pd.DataFrame]:
             else round_or_none(o.deterministic.pph),
             "availability_bound_pph": round_or_none(ab),
         }
+        pub = published(s)
+        t["published"] = "—" if pub is None else pub.printed
+        n["published_pph"] = None if pub is None else pub.pph
         lrec = data.runs.get((s, agent)) if agent else None
         lst = cell_stats(lrec, opt) if lrec else None
-        t["Learned PPH"] = "—" if lst is None else _cell_text(lst, optimum=False)
+        t["Learned PPH"] = "—" if lst is None else _learned_text(lst)
         n.update(
             learned_pph=None if lst is None else lst.pph,
             learned_ci_lo=None if lst is None else lst.ci_lo,
             learned_ci_hi=None if lst is None else lst.ci_hi,
+            learned_within_1pct=None if lst is None else lst.within_1pct,
+            learned_seeds=None if lst is None else lst.seeds,
+        )
+        sst = sampled_stats(lrec, opt) if lrec else None
+        t["Learned PPH, sampled"] = "—" if sst is None else _learned_text(sst)
+        n.update(
+            sampled_pph=None if sst is None else sst.pph,
+            sampled_ci_lo=None if sst is None else sst.ci_lo,
+            sampled_ci_hi=None if sst is None else sst.ci_hi,
+            sampled_within_1pct=None if sst is None else sst.within_1pct,
+            sampled_seeds=None if sst is None else sst.seeds,
         )
         for c in cols:
             recs = data.runs.get((s, c))
@@ -195,10 +239,17 @@ def table4(data: StoreData) -> tuple[pd.DataFrame, pd.DataFrame]:
     return pd.DataFrame(text_rows), pd.DataFrame(num_rows)
 
 
+COMPARISON_DOC = "docs/paper-comparison.md"  # why the measured learned PPH differs from the paper's, set by set
+
 LEGEND = (
     "Optimal PPH: the optimum of the cyclic CP-SAT model, replayed in the simulator. Controller columns: mean PPH "
     "over seeds [95% bootstrap interval] · % of the optimum · seeds within 1% of the optimum / seeds. "
-    "Learned PPH: the greedy policy of the agent in the Agent column, mean over training seeds."
+    f"published: the paper's Learned PPH ({PAPER}, Table 4; `mpcbench/paper.py` gives each value's source). "
+    "Learned PPH: the agent of the Agent column, its greedy policy from the empty cell, mean over training seeds "
+    "[95% interval] · training seeds within 1% of the optimum (99% of it reached) / training seeds; "
+    "Learned PPH, sampled: the same checkpoints sampling their actions (as the paper's agent plays), from the "
+    "empty cell, per checkpoint the mean over its sampling seeds, then as the greedy column (— where the store's "
+    f"records have no sampled evaluation). Why measured and published differ: {COMPARISON_DOC}."
 )  # what every Table 4 says; the symbols it uses are explained by :func:`footnotes`
 
 WINDOW_NOTE = (
@@ -223,6 +274,15 @@ def footnotes(text: pd.DataFrame, num: pd.DataFrame) -> list[str]:
     empty = []
     if any(v.startswith("—") for v in optimal):
         empty.append("under Optimal PPH, the scenario has no reference (no optimum solved, or none with a value)")
+    if "published" in text and any(str(v) == "—" for v in text["published"]):
+        empty.append("under published, the paper has no such cell (only its five parameter sets)")
+    if "Learned PPH, sampled" in text and any(
+        str(v) == "—" and str(g) != "—" for v, g in zip(text["Learned PPH, sampled"], text["Learned PPH"], strict=True)
+    ):
+        empty.append(
+            "under Learned PPH, sampled, the agent's training records carry no sampled evaluation (the sweep makes "
+            "one for ppo-paper only, and records trained before it did have none)"
+        )
     if any(str(v) == "—" for c in ("Agent", "Learned PPH", *controllers) if c in text for v in text[c]):
         empty.append("elsewhere, that agent or controller was not run on the scenario (no record)")
     if empty:
@@ -242,7 +302,16 @@ def footnotes(text: pd.DataFrame, num: pd.DataFrame) -> list[str]:
     return notes
 
 
-_DESCRIPTIVE = ("Set", "Environment", "Product", "Agent", "Optimal PPH", "Learned PPH")
+_DESCRIPTIVE = (
+    "Set",
+    "Environment",
+    "Product",
+    "Agent",
+    "Optimal PPH",
+    "published",
+    "Learned PPH",
+    "Learned PPH, sampled",
+)
 
 
 def _above_proven(text: pd.DataFrame, num: pd.DataFrame, controllers: list[str]) -> list[str]:
