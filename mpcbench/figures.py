@@ -58,6 +58,7 @@ __all__ = [
     "draw_learning_curves",
     "draw_strategy",
     "draw_throughput",
+    "fig5_reached",
     "kept_curves",
     "strategy_spread",
 ]
@@ -83,8 +84,12 @@ def _save(fig: Any, stem: Path) -> list[Path]:
 # ----------------------------------------------------------------------------------
 
 
-def draw_learning_curves(groups: dict[int, list[list[pd.DataFrame]]], stem: Path, title: str) -> list[Path]:
-    """``groups``: number of environments -> per training seed the curve frames (episode, env, reward)."""
+def draw_learning_curves(
+    groups: dict[int, list[list[pd.DataFrame]]], stem: Path, title: str, reached: dict[int, str] | None = None
+) -> list[Path]:
+    """``groups``: number of environments -> per training seed the curve frames (episode, env, reward);
+    ``reached``: per number of environments a note for its panel's title (how many of its seeds' greedy
+    policies reach the optimum from the empty cell)."""
     keys = sorted(groups)
     fig, axes = plt.subplots(
         1,
@@ -112,7 +117,8 @@ def draw_learning_curves(groups: dict[int, list[list[pd.DataFrame]]], stem: Path
             ax.plot(s.index, s.values, lw=0.7, alpha=0.75, color=colours(int(e) % 10), label=f"env {int(e) + 1}")
         mean = df.groupby("episode")["reward"].mean()
         ax.plot(mean.index, mean.values, color="black", lw=1.6, label="mean")
-        ax.set_title(f"({tag}) $n_{{env}} = {n}$, {len(runs)} seed(s)")
+        note = (reached or {}).get(n)
+        ax.set_title(f"({tag}) $n_{{env}} = {n}$, {len(runs)} seed(s)" + (f"\n{note}" if note else ""), fontsize=9)
         ax.set_xlabel("episode")
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("reward per episode")
@@ -436,6 +442,20 @@ def draw_gantt(trace: dict[str, Any], stem: Path, title: str) -> list[Path]:
 # ----------------------------------------------------------------------------------
 
 
+def fig5_reached(data: StoreData, scen: str, agent: str) -> dict[int, str]:
+    """Per number of environments of the Fig. 5 runs: how many training seeds' greedy policies came within 1%
+    of the optimum from the empty cell (:func:`mpcbench.report_data.cell_stats`), as a panel's note."""
+    ref = reference_pph(data.optimum.get(scen))
+    notes: dict[int, str] = {}
+    if not ref:
+        return notes
+    for (s, label), recs in data.runs.items():
+        if s == scen and (label == agent or label.startswith(agent + "-envs")) and recs:
+            st = cell_stats(recs, ref)
+            notes[int(recs[0].config.get("envs", 0))] = f"greedy at the optimum: {st.within_1pct}/{st.seeds} seeds"
+    return notes
+
+
 def _curve_groups(data: StoreData, out: Path) -> tuple[dict[int, list[list[pd.DataFrame]]], str, str]:
     cfg = (data.manifest or {}).get("config") or {}
     scen, agent = cfg.get("curve_scenario", "paper-set-1"), cfg.get("curve_agent", "ppo-paper")
@@ -562,6 +582,7 @@ def draw_all(data: StoreData, figdir: Path, out: Path) -> tuple[list[Path], list
             groups,
             figdir / "learning-curves",
             f"Learning curves of {cagent} on {cscen} (Fig. 5)",
+            fig5_reached(data, cscen, cagent),
         )
     else:
         errors.append("learning-curves: no training run with curves in the store")

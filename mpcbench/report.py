@@ -533,6 +533,18 @@ def _report_md(data: StoreData, out: Path, figs: list[Path], errors: list[str]) 
     lines.append("")
     if figs:
         lines += ["## Figures", ""]
+        from .figures import fig5_reached
+
+        cfg = m.get("config") or {}
+        scen, agent = cfg.get("curve_scenario", "paper-set-1"), cfg.get("curve_agent", "ppo-paper")
+        reached = fig5_reached(data, scen, agent)
+        if reached:
+            each = "; ".join(f"{n} environments: {reached[n].split(': ', 1)[1]}" for n in sorted(reached))
+            lines += [
+                f"Fig. 5 ({agent} on {scen}), the greedy policy of each training seed at the optimum (within 1%) "
+                f"from the empty cell: {each}.",
+                "",
+            ]
         for p in figs:
             if p.suffix == ".png":
                 rel = p.relative_to(out).as_posix()
