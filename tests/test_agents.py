@@ -187,7 +187,7 @@ def test_returns_to_go_and_convergence_criterion():
     G = returns_to_go(r, d, 1.0)
     assert G[:, 0].tolist() == [6.0, 5.0, 3.0]
     assert G[:, 1].tolist() == [3.0, 2.0, 3.0]  # cut at the termination
-    cfg = PaperConfig()
+    cfg = PaperConfig(convergence_rule="each")  # one score at a time; both readings: test_ppo_paper_options.py
     assert not converged([-100.0] * 109, cfg)
     assert converged([-100.0] * 110, cfg)
     assert not converged([-100.0] * 109 + [-100.2], cfg)

@@ -21,6 +21,12 @@ def test_mean_reading_holds_for_alternating_scores_of_a_converged_policy() -> No
     assert converged(ALTERNATING, Config(convergence_rule="mean"))
 
 
+def test_default_criterion_stops_a_converged_policy_with_alternating_scores() -> None:
+    cfg = Config()
+    assert cfg.stop_on_convergence and cfg.convergence_rule == "mean"
+    assert converged(ALTERNATING, cfg)  # the old reading (each score within 0.1%) never held here
+
+
 def test_each_reading_never_holds_for_alternating_scores() -> None:
     cfg = Config(convergence_rule="each")
     assert not converged(ALTERNATING, cfg)

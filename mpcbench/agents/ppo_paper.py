@@ -13,8 +13,13 @@ Read top to bottom:
    ``normalize = "batch"`` normalises over the whole batch instead).
 4. Update: ``epochs`` full-batch Adam steps on ``-(min(r G, clip(r, 1-eps, 1+eps) G) + beta H)`` (Eq. 12,
    plus the entropy bonus), ``r = pi_new(a|s) / pi_old(a|s)``.
-5. Stop after ``episodes`` updates, or earlier when the paper's criterion holds: the last 10 trajectory
-   scores are each within 0.1% of the mean of the 100 before them.
+5. Stop after ``episodes`` updates, or earlier when the paper's criterion holds: "10 consecutive trajectories
+   yield a reward that is within 0.1% deviation concerning the previous 100 trajectories", read as the mean
+   score (mean trajectory reward of an episode) of the last 10 episodes within 0.1% of the mean of the 100
+   before them (``convergence_rule = "mean"``). The other reading, each of the 10 within 0.1%
+   (``"each"``), never holds on the paper cells: R = 100 actions is not a multiple of the 6-action cycle, so a
+   converged policy's trajectories alternate between one product more and one fewer (scores about 3% apart),
+   and it never stopped a run (experiments/README.md, "Why does greedy ppo-paper miss the ramp-up").
 
 What the paper leaves open and is fixed here (see docs/agents-ppo.md): a deadlocked cell (possible in our
 simulator for re-entrant routes, e.g. paper set 3) ends that environment's episode with
@@ -73,14 +78,14 @@ class Config:
     convergence_window: int = 100  # ... the mean of the previous this-many trajectory scores
     convergence_run: int = 10  # ... this many consecutive scores
     convergence_tol: float = 0.001  # ... within this relative deviation (0.1%)
-    convergence_rule: str = "each"  # "each": every one of the last `run` scores; "mean": their mean
+    convergence_rule: str = "mean"  # "mean": the mean of the last `run` scores; "each": every one of them
     init: str = "default"  # "default": PyTorch's init; "zero_output": output layer 0 (uniform initial policy)
     reset_every: int = 0  # restart each env from the empty cell every this many of its steps (0: never)
     eval_every: int = 20000  # greedy PPH from the empty cell every this many actions (0: only at the end)
     checkpoint_every: int = 100  # write the checkpoint every this many episodes (and at the end)
 
     # options added later, left out of a record's key while they have this value (mpcbench.sweep.plan)
-    HASH_NEUTRAL: ClassVar[dict[str, Any]] = {"convergence_rule": "each", "init": "default"}
+    HASH_NEUTRAL: ClassVar[dict[str, Any]] = {"init": "default"}
 
     def __post_init__(self) -> None:
         self.hidden = tuple(int(h) for h in self.hidden)
