@@ -47,7 +47,7 @@ Constraints, each true of every play (proof sketches; ``[.]`` marks the coupling
    outside every sojourn (AGVs cannot wait at the source for a WPC). Sojourns and claimed
    waits of one WPC are disjoint, so their total is ``<= n_wpc T`` [the empty flows of
    constraint 2 set both the waits and the AGV time].
-6. **Back to the same machine.** An empty move from ``IB_k`` (the AGV has just dropped ``X``
+5. **Back to the same machine.** An empty move from ``IB_k`` (the AGV has just dropped ``X``
    there) to ``OB_k`` is of one of two kinds, each costlier than constraints 3 and 4 say:
    (own) the AGV's time from the drop to its pickup is at least ``max(tau, p_min(k))``, the
    shortest operation on ``k``: it picks ``X`` itself (``X`` is processed first) or a product
@@ -55,7 +55,7 @@ Constraints, each true of every play (proof sketches; ``[.]`` marks the coupling
    ``X``: then ``X`` waits in IB until ``Y`` leaves the slot, or ``Y`` waits at the machine
    after it, ``tau(IB_k, OB_k)`` in all (charged to WPC time: ``X``'s IB wait is in no other
    term, and only this AGV dropped ``X``).
-7. **One AGV: the AGV must come back.** With a single AGV the product dropped at ``IB_k``
+6. **One AGV: the AGV must come back.** With a single AGV the product dropped at ``IB_k``
    is picked up by the same AGV; unless it waits at ``OB_k`` for that very product
    (AGV time ``max(tau, p)``), it has left empty, picked something up and dropped at ``d``
    before coming back: the product's whole visit at ``k`` lasts at least
@@ -64,7 +64,7 @@ Constraints, each true of every play (proof sketches; ``[.]`` marks the coupling
    sink) waits there until the AGV's claim, ``tau(sink, source)`` if it claims at once, else
    ``W(sink, d) + L + U + tau(d, source)``; in a window, each WPC's first source pickup may
    follow a return before the window (at most ``n_wpc`` such, charged as before).
-8. **Counts and mix.** The source releases the types in the release sequence: ``M`` pickups in
+7. **Counts and mix.** The source releases the types in the release sequence: ``M`` pickups in
    the window hold ``q w_P`` to ``(q + 1) w_P`` of type ``P`` (``w_P`` its entries in the
    sequence, ``q = floor(M / n)``); at most ``n_wpc`` of them are unfinished at ``T1`` (they
    hold WPCs). Products dropped in the window but picked up before it (*old*) held a WPC at
@@ -292,7 +292,7 @@ def window_lp(
         for d in drops:
             t_dl = float(tau[d][loc])
             wait = t_dl if a == SRC else max(0.0, t_dl - p_prev)
-            # (agv seconds, wpc seconds, exempt) per empty move kind (constraints 6 and 7)
+            # (agv seconds, wpc seconds, exempt) per empty move kind (constraints 5 and 6)
             kinds = [(t_dl, wait, False)]
             if one_agv:
                 back = sc.sink if a == SRC else sc.ib(a)  # where this WPC / product was last left
