@@ -204,7 +204,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return 130
     print(
         f"mpcbench run: {outcome.done} record(s) made, {outcome.skipped} already there, "
-        f"{len(outcome.unavailable)} skipped (not installed), {len(outcome.failed)} failed, "
+        f"{len(outcome.unavailable)} skipped (not installed, or no cached optimum), {len(outcome.failed)} failed, "
         f"{outcome.wall_s:.1f} s",
         flush=True,
     )
