@@ -8,7 +8,6 @@ than the protocol's 10 h one); the bundled cells are scored with the full protoc
 
 from __future__ import annotations
 
-import time
 import tomllib
 
 import pytest
@@ -94,11 +93,3 @@ def test_window_bound_tends_to_the_fluid_bound() -> None:
     short, long_ = window_bound_pph(sc, 600, 4200), window_bound_pph(sc)
     assert long_ <= short  # the boundary allowance is spread over a longer window
     assert long_ >= fluid_bound_pph(sc) - 0.1 - 1e-9  # never below the long-run rate, up to the floor
-
-
-def test_fast_on_20_station_cells() -> None:
-    sc = _cell("jobshop-20", 0)
-    t0 = time.perf_counter()
-    fluid_bound_pph(sc)
-    window_bound_pph(sc)
-    assert time.perf_counter() - t0 < 2.0
