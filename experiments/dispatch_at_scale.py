@@ -3,11 +3,11 @@ held-out cells (with the share of their decisions that differ from the best rule
 agent trained per cell.
 
     python experiments/dispatch_at_scale.py zero-shot --families line-12,jobshop-20 --seeds 1000-1004 \\
-        --out experiments/results/dispatch-family-policies-zero-shot
+        --out experiments/results/dispatch-policy-vs-best-rule/zero-shot
     python experiments/dispatch_at_scale.py ppo-baseline --families line-12,jobshop-20 --seeds 1000-1004 \\
-        --out experiments/results/dispatch-family-policies-zero-shot
+        --out experiments/results/dispatch-policy-vs-best-rule/ppo-baseline
     python experiments/dispatch_at_scale.py per-cell --scenarios line-20-seed0,jobshop-20-seed0 --seeds 0-2 \\
-        --set episodes=8 --set bc_decisions=2000 --out experiments/results/dispatch-per-cell
+        --set episodes=8 --set bc_decisions=2000 --out experiments/results/dispatch-policy-vs-best-rule/per-cell-20
 
 ``zero-shot`` reads ``results/policies/manifest.json`` (the ``controller`` of each family) and, on the generated
 cell of each held-out seed (>= 1000, never trained on), scores the policy and the four rules with the protocol
@@ -16,7 +16,7 @@ for its choice on the same state and the differences are counted (over all decis
 least two valid actions). ``ppo-baseline`` trains ``ppo`` + ``LARGE_CELL`` on each held-out cell itself with the
 family policy's PPO budget (``budget_actions`` of its card). ``per-cell`` trains the agent on each scenario for each seed (``--set`` any Config
 field) and scores it the same way. Written to ``--out``: ``zero_shot.csv`` / ``per_cell.csv`` (one row per cell
-or run, rewritten after each row, atomically) and ``summary.md``.
+or run, rewritten after each row, atomically) and ``summary.md``. The exact commands of the committed results: experiments/results/dispatch-policy-vs-best-rule/README.md.
 """
 
 from __future__ import annotations
