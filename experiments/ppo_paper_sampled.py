@@ -15,6 +15,8 @@ optimum records copied beside them. ``OUT/runs.csv`` compares every run with the
 (its ``table4.md``) shows the published, greedy and sampled columns.
 
     python experiments/ppo_paper_sampled.py --store results --out experiments/results/ppo-paper-greedy-vs-sampled
+
+A killed run resumes from the records it stored; ``--stored-only`` writes the outputs from them alone.
 """
 
 from __future__ import annotations
@@ -24,7 +26,6 @@ import csv
 import json
 import shutil
 import statistics
-import time
 from pathlib import Path
 
 from mpcbench.report import write_tables
@@ -41,6 +42,9 @@ def main() -> None:
     ap.add_argument("--store", type=Path, default=Path("results"))
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--seeds", type=int, default=10, help="training seeds per set (0..n-1)")
+    ap.add_argument(
+        "--stored-only", action="store_true", help="train nothing: write the outputs from the runs OUT/store holds"
+    )
     args = ap.parse_args()
     data = load_store(args.store)
     store = args.out / "store"
@@ -57,9 +61,11 @@ def main() -> None:
             assert raw is not None
             cfg = {**r.config, **train_eval_config("ppo-paper")}
             job = Job("train", s, s, raw["scenario_hash"], "ppo-paper", "ppo-paper", r.seed, json.dumps(cfg))
-            c0 = time.process_time()
             status, done = read_record(record_path(store, job.key))  # a killed run resumes after what it stored
-            rec = (done if status is RecordStatus.OK and done is not None else job.run(store, vers))["result"]
+            if (status is not RecordStatus.OK or done is None) and args.stored_only:
+                continue
+            full = done if status is RecordStatus.OK and done is not None else job.run(store, vers)
+            rec = full["result"]
             sampled = rec.get("sampled_pph") or []
             rows.append(
                 {
@@ -72,7 +78,7 @@ def main() -> None:
                     "reproduced": rec["pph"] == r.result.pph and rec["train_actions"] == r.result.train_actions,
                     "sampled_mean_pph": round(statistics.fmean(sampled), 4) if sampled else None,
                     "sampled_pph": " ".join(f"{v:g}" for v in sampled),
-                    "cpu_s": round(time.process_time() - c0, 1),
+                    "cpu_s": full.get("cpu_s"),  # of the job, as its record says
                 }
             )
             print(rows[-1], flush=True)
