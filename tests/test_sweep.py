@@ -61,7 +61,7 @@ def fake_train(kind, scenario, seed, episodes=10, n_envs=4, out=None, progress=T
     )
 
 
-def fake_load_agent(path, scenario, kind="ppo-paper"):
+def fake_load_agent(path, scenario, kind="ppo-paper", greedy=True):  # greedy=False: the sampled evaluation
     seed = json.loads(Path(path).read_text())["seed"]
     ramp = RAMP_1 if seed % 2 == 0 else []  # odd seeds never ramp up: a worse policy
     return SequenceController(parse_actions(scenario, ramp), parse_actions(scenario, CYCLE_1), name=kind)
