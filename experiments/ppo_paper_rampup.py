@@ -8,7 +8,7 @@ unless the setting stops earlier; no periodic evaluations) and scores the final 
 * ``sampled``: sampling from the policy (over the valid actions; an invalid action costs no time, so this is
   the paper's unmasked sampling with the invalid draws skipped), from the empty cell, ``--eval-seeds`` seeds;
 * ``greedy_after_rule``: the cell played for the first hour by the ``nearest`` rule, then greedily by the agent;
-* ``greedy_after_sampled``: the first hour played by the agent itself, sampling, then greedily (5 seeds).
+* ``greedy_after_sampled``: the first hour played by the agent itself, sampling, then greedily (2 seeds).
 
 Mechanism, per run: the products in the cell (WPCs away from the source) at the end of the greedy run from the
 empty cell, and the share of the agent's own continuing sampled play (as in training: from the empty cell,
@@ -104,32 +104,64 @@ def wip(view: Any, n_wpc: int) -> int:
     return n_wpc - len(view.source)
 
 
-def mechanism(ckpt: str, scenario: Any) -> tuple[int, float]:
-    """(products in the cell at the end of the greedy run from the empty cell, share of the agent's own
-    unmasked sampled continuing play, decisions 2,000-12,000, spent with at most that many products)."""
+@dataclass(frozen=True)
+class Mechanism:
+    """The greedy play from the empty cell against the agent's own continuing sampled play (as in training)."""
+
+    greedy_wip_max: int  # most products in the cell over the greedy run's last hour
+    own_wip_mode: int  # the commonest number of products in the cell in the agent's own play
+    own_share_at_or_below_greedy_wip: float  # share of own-play decisions with <= greedy_wip_max products
+    own_share_in_greedy_cycle: float  # share of own-play decisions in a state of the greedy run's final cycle
+    ramp_states_seen: int  # of the greedy run's first RAMP decisions, how many states occur in own play
+    own_distinct_states: int  # distinct observations in own play
+
+
+RAMP = 30  # decisions from the empty cell looked at
+
+
+def mechanism(ckpt: str, scenario: Any) -> Mechanism:
+    """Greedy from the empty cell (11 h) against the agent's own unmasked sampled continuing play from the empty
+    cell, decisions 2,000-12,000 (the state distribution late training sees: its environments never restart)."""
+    from collections import Counter
+
     from mpcbench.agents import load_agent
     from mpcbench.env import ModularProductionEnv
 
     greedy = load_agent(ckpt, scenario, greedy=True)
     env = ModularProductionEnv(scenario)
     obs, info = env.reset(seed=0)
+    path: list[bytes] = []
+    last_hour: list[int] = []
     while info["time"] < 39600 and not env.cell.deadlock:
+        path.append(obs.tobytes())
         obs, _, term, _, info = env.step(greedy.act(obs, info))
+        if info["time"] >= 36000:
+            last_hour.append(wip(info["view"], scenario.n_wpc))
         if term:
             break
-    g_wip = wip(info["view"], scenario.n_wpc)
+    cycle = set(path[-60:])
+    g_wip = max(last_hour) if last_hour else 0
     sampler = load_agent(ckpt, scenario, greedy=False, masked=False)
     sampler.reset(0)
     obs, info = env.reset(seed=0)
-    low = total = 0
+    states: Counter[bytes] = Counter()
+    wips: Counter[int] = Counter()
     for t in range(12000):
+        if t >= 2000:
+            states[obs.tobytes()] += 1
+            wips[wip(info["view"], scenario.n_wpc)] += 1
         obs, _, term, _, info = env.step(sampler.act(obs, info))
         if term:
             obs, info = env.reset()
-        if t >= 2000:
-            total += 1
-            low += wip(info["view"], scenario.n_wpc) <= g_wip
-    return g_wip, low / total
+    n = sum(states.values())
+    return Mechanism(
+        greedy_wip_max=g_wip,
+        own_wip_mode=wips.most_common(1)[0][0],
+        own_share_at_or_below_greedy_wip=round(sum(c for w, c in wips.items() if w <= g_wip) / n, 4),
+        own_share_in_greedy_cycle=round(sum(states[x] for x in cycle) / n, 4),
+        ramp_states_seen=sum(states[x] > 0 for x in path[:RAMP]),
+        own_distinct_states=len(states),
+    )
 
 
 def run_one(variant: str, scenario: str, seed: int, eval_seeds: int) -> dict[str, Any]:
@@ -153,8 +185,8 @@ def run_one(variant: str, scenario: str, seed: int, eval_seeds: int) -> dict[str
         scores = [float(x) for x in pd.concat(frames).groupby("episode")["reward"].mean().sort_index()]
         sampled = evaluate(load_agent(d, sc, greedy=False), sc, seeds=eval_seeds)
         after_rule = evaluate(WarmStart(make_controller(WARMUP_RULE, sc), load_agent(d, sc)), sc, seeds=1)
-        after_self = evaluate(WarmStart(load_agent(d, sc, greedy=False), load_agent(d, sc)), sc, seeds=5)
-        g_wip, low_share = mechanism(d, sc)
+        after_self = evaluate(WarmStart(load_agent(d, sc, greedy=False), load_agent(d, sc)), sc, seeds=2)
+        mech = mechanism(d, sc)
         each, mean = deviation(scores, "each"), deviation(scores, "mean")
     per_seed = [r.pph for r in sampled.runs]
     return {
@@ -169,8 +201,12 @@ def run_one(variant: str, scenario: str, seed: int, eval_seeds: int) -> dict[str
         "sampled_seeds": len(per_seed),
         "greedy_after_rule": round(after_rule.pph, 2),
         "greedy_after_sampled": round(after_self.pph, 2),
-        "greedy_wip": g_wip,
-        "own_play_share_at_or_below_greedy_wip": round(low_share, 4),
+        "greedy_wip_max": mech.greedy_wip_max,
+        "own_wip_mode": mech.own_wip_mode,
+        "own_share_at_or_below_greedy_wip": mech.own_share_at_or_below_greedy_wip,
+        "own_share_in_greedy_cycle": mech.own_share_in_greedy_cycle,
+        "ramp_states_seen": mech.ramp_states_seen,
+        "own_distinct_states": mech.own_distinct_states,
         "each_smallest": round(each.smallest, 6),
         "each_first": each.first_episode if each.first_episode is not None else "",
         "mean_smallest": round(mean.smallest, 6),
@@ -181,8 +217,9 @@ def run_one(variant: str, scenario: str, seed: int, eval_seeds: int) -> dict[str
 
 FIELDS = (
     "variant", "scenario", "seed", "episodes", "converged", "greedy", "sampled_mean", "sampled_at_opt",
-    "sampled_seeds", "greedy_after_rule", "greedy_after_sampled", "greedy_wip",
-    "own_play_share_at_or_below_greedy_wip", "each_smallest", "each_first", "mean_smallest", "mean_first",
+    "sampled_seeds", "greedy_after_rule", "greedy_after_sampled", "greedy_wip_max", "own_wip_mode",
+    "own_share_at_or_below_greedy_wip", "own_share_in_greedy_cycle", "ramp_states_seen", "own_distinct_states",
+    "each_smallest", "each_first", "mean_smallest", "mean_first",
     "train_cpu_s",
 )  # fmt: skip
 
@@ -227,37 +264,51 @@ def trace(out: Path, scenario: str = "paper-set-1", seed: int = 0, n: int = 24) 
 def summarize(rows: list[dict[str, Any]], path: Path) -> None:
     df = pd.DataFrame(rows)
     opt = {"paper-set-1": 72, "paper-set-2": 72, "paper-set-3": 36, "paper-set-4": 36, "paper-set-5": 72}
+    groups = list(df.sort_values(["variant", "scenario", "seed"]).groupby(["variant", "scenario"], sort=False))
     lines = [
-        "| setting | set | paper | runs | greedy: runs >= 99% | greedy mean | sampled: seeds >= 99% | "
-        "sampled mean | greedy after an hour of `nearest`: runs >= 99% (mean) | greedy after an hour of its own "
-        "sampling: mean | greedy's products in the cell (median) | own play at <= that (mean share) | "
-        "episodes (mean) | criterion fired ('each' / 'mean' reading) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| setting | set | paper | runs | episodes (mean) | greedy: runs >= 99% | greedy mean | sampled: seeds >= 99% "
+        "| sampled mean | greedy after an hour of `nearest`: runs >= 99% (mean) | greedy after an hour of its own "
+        "sampling: mean |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for (v, s), g in df.sort_values(["variant", "scenario", "seed"]).groupby(["variant", "scenario"], sort=False):
+    for (v, s), g in groups:
         o = opt[s]
-        fired_each = int((g["each_first"].astype(str) != "").sum())
-        fired_mean = int((g["mean_first"].astype(str) != "").sum())
         lines.append(
-            f"| {v} | {s[-1]} | {PAPER[s]} | {len(g)} | {int((g.greedy >= 0.99 * o).sum())} | {g.greedy.mean():.1f} | "
-            f"{int(g.sampled_at_opt.sum())} / {int(g.sampled_seeds.sum())} | {g.sampled_mean.mean():.1f} | "
-            f"{int((g.greedy_after_rule >= 0.99 * o).sum())} ({g.greedy_after_rule.mean():.1f}) | "
-            f"{g.greedy_after_sampled.mean():.1f} | {g.greedy_wip.median():g} | "
-            f"{g.own_play_share_at_or_below_greedy_wip.mean():.3f} | {g.episodes.mean():.0f} | "
-            f"{fired_each} / {fired_mean} of {len(g)} |"
+            f"| {v} | {s[-1]} | {PAPER[s]} | {len(g)} | {g.episodes.mean():.0f} | {int((g.greedy >= 0.99 * o).sum())} "
+            f"| {g.greedy.mean():.1f} | {int(g.sampled_at_opt.sum())} / {int(g.sampled_seeds.sum())} | "
+            f"{g.sampled_mean.mean():.1f} | {int((g.greedy_after_rule >= 0.99 * o).sum())} "
+            f"({g.greedy_after_rule.mean():.1f}) | {g.greedy_after_sampled.mean():.1f} |"
         )
-    lines += ["", "Smallest relative deviation of the criterion reached in a run (tolerance 0.001):", ""]
-    lines += ["| setting | set | 'each' reading: min over runs / median | 'mean' reading: min / median | "
-              "first episode it held, 'mean' reading (median) |", "|---|---|---|---|---|"]  # fmt: skip
-    for (v, s), g in df.sort_values(["variant", "scenario", "seed"]).groupby(["variant", "scenario"], sort=False):
+    if "own_share_in_greedy_cycle" in df:
+        lines += ["", "Mechanism: greedy from the empty cell against the agent's own continuing sampled play "
+                  "(decisions 2,000-12,000), runs where greedy is below 99% / at 99% or more:", "",
+                  "| setting | set | greedy below 99%: runs | greedy's most products in the cell, last hour (median) | "
+                  "own play's commonest (median) | own play in a state of greedy's final cycle (mean share) | "
+                  f"of greedy's first {RAMP} states, seen in own play (mean) | same three for the runs at 99% |",
+                  "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+        for (v, s), g in groups:
+            bad, good = g[g.greedy < 0.99 * opt[s]], g[g.greedy >= 0.99 * opt[s]]
+
+            def cols(x: pd.DataFrame) -> str:
+                if not len(x):
+                    return "- | - | - | -"
+                return (f"{x.greedy_wip_max.median():g} | {x.own_wip_mode.median():g} | "
+                        f"{x.own_share_in_greedy_cycle.mean():.3f} | {x.ramp_states_seen.mean():.1f}")  # fmt: skip
+
+            good_cols = cols(good).split(" | ")
+            lines.append(f"| {v} | {s[-1]} | {len(bad)} | {cols(bad)} | {', '.join(good_cols)} |")
+    lines += ["", "The convergence criterion, smallest relative deviation reached in a run (tolerance 0.001), "
+              "and how many runs it would have stopped:", "",
+              "| setting | set | 'each' reading: min over runs / median | held in runs | 'mean' reading: min / median "
+              "| held in runs | first episode it held, 'mean' reading (median) |",
+              "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for (v, s), g in groups:
+        each = pd.to_numeric(g["each_first"], errors="coerce").dropna()
         firsts = pd.to_numeric(g["mean_first"], errors="coerce").dropna()
         lines.append(
-            f"| {v} | {s[-1]} | {g.each_smallest.min():.4f} / {g.each_smallest.median():.4f} | "
-            f"{g.mean_smallest.min():.6f} / {g.mean_smallest.median():.6f} | "
-            f"{firsts.median():.0f} |"
-            if len(firsts)
-            else f"| {v} | {s[-1]} | {g.each_smallest.min():.4f} / {g.each_smallest.median():.4f} | "
-            f"{g.mean_smallest.min():.6f} / {g.mean_smallest.median():.6f} | never |"
+            f"| {v} | {s[-1]} | {g.each_smallest.min():.4f} / {g.each_smallest.median():.4f} | {len(each)} of {len(g)} "
+            f"| {g.mean_smallest.min():.6f} / {g.mean_smallest.median():.6f} | {len(firsts)} of {len(g)} | "
+            f"{f'{firsts.median():.0f}' if len(firsts) else 'never'} |"
         )
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
@@ -275,24 +326,31 @@ def main() -> None:
     ap.add_argument("--eval-seeds", type=int, default=10, help="sampling seeds per checkpoint")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--trace", action="store_true", help="also write the set-1 seed-0 greedy trace")
+    ap.add_argument("--trace-only", action="store_true", help="only write the set-1 seed-0 greedy trace")
+    ap.add_argument("--summary-only", action="store_true", help="rewrite summary.md from runs.csv, train nothing")
     ap.add_argument("--out", required=True, help="result folder, named by the question it answers")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.trace_only:
+        trace(out)
+        return
     runs = out / "runs.csv"
     rows: list[dict[str, Any]] = []
     if runs.exists():
         for r in csv.DictReader(runs.open()):
             rows.append({k: (v if k in ("variant", "scenario", "each_first", "mean_first", "converged") else
-                             float(v)) for k, v in r.items()})  # fmt: skip
+                             float(v)) for k, v in r.items() if v is not None})  # fmt: skip
     done = {(r["variant"], r["scenario"], int(r["seed"])) for r in rows}
     todo = [
         (v, f"paper-set-{s}", n)
         for v in args.variants.split(",")
-        for s in parse_range(args.sets)
         for n in parse_range(args.seeds)
+        for s in parse_range(args.sets)
         if (v, f"paper-set-{s}", n) not in done
     ]
+    if args.summary_only:
+        todo = []
     new = not runs.exists()
     with runs.open("a", newline="") as f, ProcessPoolExecutor(max(1, args.jobs)) as pool:
         w = csv.DictWriter(f, FIELDS)
