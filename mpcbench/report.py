@@ -47,8 +47,11 @@ from .report_data import (
     optimum_pph,
     primary_learned,
     reference_pph,
+    reference_warnings,
     round_or_none,
 )
+from .report_scale import scale_markdown, scale_summary_rows, write_scale_tables
+from .table_formats import to_latex, to_markdown
 
 __all__ = [
     "COMPARISON_DOC",
@@ -345,69 +348,6 @@ def _notes_md(text: pd.DataFrame, num: pd.DataFrame) -> str:
 # ----------------------------------------------------------------------------------
 
 
-def to_markdown(df: pd.DataFrame) -> str:
-    """A GitHub Markdown table of string cells."""
-
-    def esc(v: Any) -> str:
-        s = "" if v is None or (isinstance(v, float) and math.isnan(v)) else str(v)
-        return s.replace("|", "\\|").replace("\n", " ")
-
-    cols = list(df.columns)
-    lines = ["| " + " | ".join(esc(c) for c in cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
-    for _, row in df.iterrows():
-        lines.append("| " + " | ".join(esc(row[c]) for c in cols) + " |")
-    return "\n".join(lines) + "\n"
-
-
-_TEX = {
-    "\\": r"\textbackslash{}",
-    "&": r"\&",
-    "%": r"\%",
-    "$": r"\$",
-    "#": r"\#",
-    "_": r"\_",
-    "{": r"\{",
-    "}": r"\}",
-    "~": r"\textasciitilde{}",
-    "^": r"\textasciicircum{}",
-    "→": r"$\rightarrow$",
-    "≤": r"$\leq$",
-    "≥": r"$\geq$",
-    "·": r"\textperiodcentered{}",
-    "—": "---",
-    "…": r"\dots{}",
-}
-
-
-def _tex(v: Any) -> str:
-    s = "" if v is None or (isinstance(v, float) and math.isnan(v)) else str(v)
-    return "".join(_TEX.get(ch, ch) for ch in s)
-
-
-def to_latex(df: pd.DataFrame, caption: str, label: str, notes: list[str] | tuple[str, ...] = ()) -> str:
-    """A booktabs LaTeX table (needs ``booktabs`` and ``graphicx``), scaled to the text width; ``notes``
-    (the footnotes) in small type under it, one paragraph each."""
-    cols = list(df.columns)
-    out = [
-        r"\begin{table}[ht]",
-        r"\centering\small",
-        rf"\caption{{{_tex(caption)}}}",
-        rf"\label{{{label}}}",
-        r"\resizebox{\textwidth}{!}{%",
-        r"\begin{tabular}{" + "l" * len(cols) + "}",
-        r"\toprule",
-        " & ".join(_tex(c) for c in cols) + r" \\",
-        r"\midrule",
-    ]
-    for _, row in df.iterrows():
-        out.append(" & ".join(_tex(row[c]) for c in cols) + r" \\")
-    out += [r"\bottomrule", r"\end{tabular}}"]
-    if notes:
-        out += [r"\par\smallskip\footnotesize"] + [_tex(n.replace("`", "")) + r"\par" for n in notes]
-    out += [r"\end{table}"]
-    return "\n".join(out) + "\n"
-
-
 # ----------------------------------------------------------------------------------
 # The report
 # ----------------------------------------------------------------------------------
@@ -418,10 +358,12 @@ def write_tables(out: str | Path, data: StoreData | None = None) -> list[Path]:
     table, :func:`summary_table`) under ``out``."""
     outp = Path(out)
     data = data or load_store(outp)
-    text, num = table4(data)
+    small = data.restricted("small")  # Table 4 is the paper-style table of the small tier
+    text, num = table4(small)
     longdf = controller_table(data)
     paths = [outp / "table4.md", outp / "table4.csv", outp / "table4.tex", outp / "results.csv", outp / "summary.md"]
-    paths[4].write_text(to_markdown(summary_table(data)) + "\n", encoding="utf-8")
+    summary = pd.concat([summary_table(small), scale_summary_rows(data)], ignore_index=True)
+    paths[4].write_text(to_markdown(summary) + "\n", encoding="utf-8")
     paths[0].write_text(to_markdown(text) + "\n" + _notes_md(text, num), encoding="utf-8")
     num.to_csv(paths[1], index=False, float_format="%.4g", lineterminator="\n")
     paths[2].write_text(
@@ -434,7 +376,7 @@ def write_tables(out: str | Path, data: StoreData | None = None) -> list[Path]:
         encoding="utf-8",
     )
     longdf.to_csv(paths[3], index=False, float_format="%.6g", lineterminator="\n")
-    return paths
+    return paths + write_scale_tables(data, outp)
 
 
 class ReportWouldDegrade(UserError):
@@ -504,7 +446,8 @@ def _degrade_message(out: Path, lost: list[str], errors: list[str], figures: boo
 
 def _report_md(data: StoreData, out: Path, figs: list[Path], errors: list[str]) -> str:
     m = data.manifest or {}
-    text, num = table4(data)
+    small = data.restricted("small")
+    text, num = table4(small)
     lines = ["# mpcbench results", ""]
     if m.get("command"):
         lines += ["Made by", "", "```", m["command"], "```", ""]
@@ -521,8 +464,11 @@ def _report_md(data: StoreData, out: Path, figs: list[Path], errors: list[str]) 
         lines.append("")
     if m.get("versions"):
         lines += ["Versions: " + ", ".join(f"{k} {v}" for k, v in m["versions"].items()), ""]
+    warnings = reference_warnings(data)
+    if warnings:
+        lines += ["## Above the reference", "", *[f"- **{w}**" for w in warnings], ""]
     lines += ["## Table 4, regenerated", "", to_markdown(text), _notes_md(text, num)]
-    for s in data.scenarios:
+    for s in small.scenarios:
         o = data.optimum.get(s)
         ref = None if o is None else o.reference
         if o is not None and ref is not None and o.schedule_moves:
@@ -531,6 +477,9 @@ def _report_md(data: StoreData, out: Path, figs: list[Path], errors: list[str]) 
                 f"{' → '.join(o.schedule_moves)} ({o.products_per_cycle} product(s) per {o.period_s} s)"
             )
     lines.append("")
+    scale = scale_markdown(data)
+    if scale:
+        lines += [scale, ""]
     if figs:
         lines += ["## Figures", ""]
         from .figures import fig5_reached

@@ -196,7 +196,10 @@ def test_footnotes_explain_the_symbols_a_table_uses_and_only_those(store) -> Non
     shutil.rmtree(store / "records" / "hard-cell")  # the best known value's
     (store / "manifest.json").unlink()
     text, num = report.table4(report.load_store(store))
-    assert report.footnotes(text, num) == []  # no symbol left, no footnote
+    # no symbol left but the sampled column's dash (this store's ppo-paper records predate the sampled evaluation)
+    notes = report.footnotes(text, num)
+    assert [n.split(":")[0] for n in notes] == ["`—`"] and "Learned PPH, sampled" in notes[0], notes
+    assert "Optimal PPH" not in notes[0] and "DL" not in notes[0]
     report.write_tables(store)
     md = (store / "table4.md").read_text()
     assert md.endswith(report.LEGEND + "\n") and "`—`" not in md and "`DL`" not in md and "`*`" not in md
