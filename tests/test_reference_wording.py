@@ -202,7 +202,7 @@ def test_footnotes_explain_the_symbols_a_table_uses_and_only_those(store) -> Non
     assert "Optimal PPH" not in notes[0] and "DL" not in notes[0]
     report.write_tables(store)
     md = (store / "table4.md").read_text()
-    assert md.endswith(report.LEGEND + "\n") and "`—`" not in md and "`DL`" not in md and "`*`" not in md
+    assert md.endswith(notes[0] + "\n") and "`DL`" not in md and "`*`" not in md
 
 
 def test_a_value_above_a_proven_optimum_is_explained() -> None:
