@@ -326,7 +326,7 @@ def test_the_check_reads_the_optimum_as_a_typed_record(monkeypatch: pytest.Monke
     import mpcbench.baselines.optimum as optimum_pkg
 
     from mpcbench.check import solve_optimum
-    from mpcbench.records import OptimumRecord, OptimumStatus, RouteSchedule
+    from mpcbench.records import OptimumRecord, OptimumStatus, ReferenceKind, RouteSchedule
 
     rows = {
         "paper-set-1": OptimumRecord(pph=72.0, proven=True, status=OptimumStatus.OPTIMAL, cycle=("M1.IB",)),
@@ -347,9 +347,12 @@ def test_the_check_reads_the_optimum_as_a_typed_record(monkeypatch: pytest.Monke
             return self.rec.to_dict()
 
     monkeypatch.setattr(optimum_pkg, "solve", lambda sc: Solved(rows[sc.name]))
-    assert solve_optimum(resolve_scenario("paper-set-1")) == OptimumRef(72.0, True, None)
+    assert solve_optimum(resolve_scenario("paper-set-1")) == OptimumRef(72.0, True, None, kind=ReferenceKind.PROVEN)
     best = solve_optimum(resolve_scenario("paper-set-2"))
-    assert best == OptimumRef(70.0, False, 72.0) and best.label == "best known 70.00 (cyclic; bound 72.00)"
+    assert (
+        best == OptimumRef(70.0, False, 72.0, kind=ReferenceKind.CYCLIC)
+        and best.label == "best known 70.00 (cyclic; bound 72.00)"
+    )
     with pytest.raises(RuntimeError, match=r"no certified optimum \(feasible; upper bound 36.00 PPH\)"):
         solve_optimum(resolve_scenario("paper-set-3"))
 

@@ -80,8 +80,9 @@ def test_paper_set_1_one_wpc_is_25(cache_dir) -> None:
     res = solve(sc, cache_dir=cache_dir)
     assert res.pph == 25.0 and res.cpsat_pph == 25.0 and res.replay_ok
     assert (res.period_s, res.products_per_cycle) == (144, 1)
-    assert res.proven  # the exact method certifies it (no simple bound is tight here)
-    assert res.exact_pph == 25.0
+    # proven: no simple bound is tight here; the exact method or the one-AGV fluid bound meets the value
+    assert res.proven and not any(abs(b - 25.0) < 1e-6 for b in res.bounds.values())
+    assert res.exact_pph == 25.0 or abs(res.upper_bound_pph - 25.0) < 1e-6
 
 
 def test_replay_equals_model_on_every_bundled_scenario(cache_dir) -> None:
@@ -329,23 +330,29 @@ def test_controller_plays_the_optimum(cache_dir) -> None:
 
 
 def test_committed_cache_reads_fleet_schedules_as_routes() -> None:
-    """Cache files of the older format (routes in ``cycle`` behind a ``"@route:<mode>"`` ramp-up) read into
-    ``routes``; every status is an OptimumStatus whose JSON is today's string."""
+    """Cache files read a fleet schedule into ``routes``, from today's ``routes`` field or from the older format
+    (routes in ``cycle`` behind a ``"@route:<mode>"`` ramp-up); every status is an OptimumStatus whose JSON is today's string."""
     from mpcbench.baselines.optimum import OptimumStatus
 
     from mpcbench.resources import bundled_cache_dir
 
     fleets = 0
     for path in sorted(bundled_cache_dir().glob("*.json")):
+        if path.name.endswith(".play.json"):
+            continue  # a windowed reference's stored play, not a result
         raw = json.loads(path.read_text())
         res = OptimumResult.from_dict(raw)
         assert isinstance(res.status, OptimumStatus) and res.to_dict()["status"] == raw["status"]
         assert all(not a.startswith("@route:") for a in res.ramp_up)
         if res.routes is not None:
             fleets += 1
-            assert raw["ramp_up"] == [f"@route:{res.routes.mode}"] and list(res.routes.moves) == raw["cycle"]
+            if raw.get("routes") is not None:  # today's format: its own field
+                assert raw["routes"] == res.routes.to_dict() and not raw["cycle"] and not raw["ramp_up"]
+            else:  # the older one
+                assert raw["ramp_up"] == [f"@route:{res.routes.mode}"] and list(res.routes.moves) == raw["cycle"]
             assert res.has_schedule and not res.cycle
         else:
             d = res.to_dict()
-            assert d.pop("routes") is None and d == raw  # the other results keep their JSON
+            assert d.pop("routes") is None and raw.pop("routes", None) is None
+            assert d == raw  # the other results keep their JSON
     assert fleets >= 1

@@ -29,9 +29,10 @@ SMALL_FLAGS = ["--k-max", "1", "--deterministic-time", "0.05", "--windowed-budge
 
 @pytest.fixture(scope="module")
 def cell(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A generated 6-station line (2 AGVs) as a TOML file."""
-    path = tmp_path_factory.mktemp("cell") / "line-6-seed0.toml"
-    path.write_text(generate("line-6", 0))
+    """A generated 6-station line (2 AGVs) as a TOML file; not a bundled cell (seed 0 is), whose committed
+    cache entry would answer `evaluate` and `check` with the default budget's value."""
+    path = tmp_path_factory.mktemp("cell") / "line-6-seed2.toml"
+    path.write_text(generate("line-6", 2))
     return path
 
 

@@ -242,10 +242,13 @@ SAMPLE_SEEDS = {"ppo-paper": 10}
 over how many evaluation seeds (0..n-1) from the empty cell; the count is part of the job's config (its key)."""
 
 
-def train_eval_config(spec: str) -> dict[str, Any]:
+def train_eval_config(spec: str, max_seeds: int | None = None) -> dict[str, Any]:
     """What a training job of agent ``spec`` adds to its config for its evaluations: ``sample_seeds`` for the
-    agents of :data:`SAMPLE_SEEDS`, nothing for the others (whose records keep their keys)."""
+    agents of :data:`SAMPLE_SEEDS` (at most ``max_seeds``: ``--quick`` samples as many seeds as it evaluates),
+    nothing for the others (whose records keep their keys)."""
     n = SAMPLE_SEEDS.get(spec)
+    if n and max_seeds is not None:
+        n = min(n, max_seeds)
     return {"sample_seeds": n} if n else {}
 
 

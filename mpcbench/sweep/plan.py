@@ -250,7 +250,7 @@ def plan_jobs(
                             "envs": n,
                             "agent_config": agent_config_hash(spec),
                             **base,
-                            **train_eval_config(spec),
+                            **train_eval_config(spec, cfg.seeds if cfg.quick else None),
                         }
                         if overrides:  # only then: the records of agents trained with their defaults keep their keys
                             conf["overrides"] = overrides
