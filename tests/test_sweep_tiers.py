@@ -55,12 +55,17 @@ def test_learned_agents_on_the_scale_tier():
 
 
 def test_the_small_tier_keeps_its_plan():
-    """Records of the small tier keep their keys: no overrides, every seed, both agents."""
+    """Records of the small tier keep their keys: no overrides, every seed; ppo-paper on the paper's sets only
+    unless ``paper_agent_on="all"``."""
     cfg = SweepConfig()
     jobs = plan_jobs(["paper-set-1", "flex-alt"], default_controllers(), cfg)
     train = [j for j in jobs if j.kind == "train" and not j.label.endswith(("envs2", "envs6"))]
-    assert Counter(j.label for j in train) == {"ppo": 2 * cfg.seeds, "ppo-paper": 2 * cfg.seeds}
+    assert Counter(j.label for j in train) == {"ppo": 2 * cfg.seeds, "ppo-paper": cfg.seeds}
+    assert {j.scenario_name for j in train if j.label == "ppo-paper"} == {"paper-set-1"}
     assert all("overrides" not in j.config for j in jobs)
+    jobs = plan_jobs(["paper-set-1", "flex-alt"], default_controllers(), SweepConfig(paper_agent_on="all"))
+    train = [j for j in jobs if j.kind == "train" and not j.label.endswith(("envs2", "envs6"))]
+    assert Counter(j.label for j in train) == {"ppo": 2 * cfg.seeds, "ppo-paper": 2 * cfg.seeds}
 
 
 def _manifest(tmp_path: Path, entries: dict) -> Path:

@@ -74,7 +74,10 @@ class SweepConfig:
     quick: bool = False
     budget: int = 50_000  # environment steps for a user agent that learns (``learn(make_env, budget, seed)``)
     # the scale tier (the bundled family cells; docs/sweep.md, "Tiers")
-    scale_train_seeds: int = 3  # training seeds per learned agent on a scale cell (at most ``seeds``)
+    scale_train_seeds: int = 1  # training seeds per learned agent on a scale cell (at most ``seeds``; 3 wanted, 1 fits the reference run's time)
+    paper_agent_on: str = (
+        "paper"  # small cells the paper's agent (ppo-paper) trains on: "paper" (its five sets) or "all"
+    )
     scale_agents: tuple[str, ...] = ("ppo",)  # the learned agents that train on the scale tier
     scale_max_stations: int | None = None  # ``run --all`` sweeps only the scale cells of at most this many stations
     scale_optimum: str | None = None  # how a scale cell's optimum row is made; None: as ``optimum``
@@ -156,8 +159,12 @@ def label_text(label: str) -> str:
 
 def trains_on(cfg: SweepConfig, sc: Scenario, spec: str | None = None) -> bool:
     """Whether the learned agents (``spec``, when given) train on ``sc``: with ``learned_on="paper"`` only on
-    the paper's deterministic sets (the time budget); on a scale cell only the agents of ``scale_agents``."""
-    if cfg.learned_on != "all" and not (sc.name.startswith("paper-set-") and sc.deterministic):
+    the paper's deterministic sets (the time budget); ppo-paper, with ``paper_agent_on="paper"``, on no other
+    bundled small cell; on a scale cell only the agents of ``scale_agents``."""
+    paper_set = sc.name.startswith("paper-set-") and sc.deterministic
+    if cfg.learned_on != "all" and not paper_set:
+        return False
+    if spec == "ppo-paper" and cfg.paper_agent_on != "all" and bundled_tier(sc.name) == "small" and not paper_set:
         return False
     return spec is None or bundled_tier(sc.name) != "scale" or spec in cfg.scale_agents
 
