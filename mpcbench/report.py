@@ -63,6 +63,7 @@ __all__ = [
     "footnotes",
     "load_store",
     "sampled_stats",
+    "summary_rows",
     "summary_table",
     "table4",
     "to_latex",
@@ -362,8 +363,7 @@ def write_tables(out: str | Path, data: StoreData | None = None) -> list[Path]:
     text, num = table4(small)
     longdf = controller_table(data)
     paths = [outp / "table4.md", outp / "table4.csv", outp / "table4.tex", outp / "results.csv", outp / "summary.md"]
-    summary = pd.concat([summary_table(small), scale_summary_rows(data)], ignore_index=True)
-    paths[4].write_text(to_markdown(summary) + "\n", encoding="utf-8")
+    paths[4].write_text(to_markdown(summary_rows(data)) + "\n", encoding="utf-8")
     paths[0].write_text(to_markdown(text) + "\n" + _notes_md(text, num), encoding="utf-8")
     num.to_csv(paths[1], index=False, float_format="%.4g", lineterminator="\n")
     paths[2].write_text(
@@ -513,6 +513,12 @@ def _report_md(data: StoreData, out: Path, figs: list[Path], errors: list[str]) 
 # ----------------------------------------------------------------------------------
 # The short table of the README
 # ----------------------------------------------------------------------------------
+def summary_rows(data: StoreData) -> pd.DataFrame:
+    """``summary.md``'s table (the README's): :func:`summary_table` of the small tier, then the scale tier's rows
+    (:func:`mpcbench.report_scale.scale_summary_rows`)."""
+    return pd.concat([summary_table(data.restricted("small")), scale_summary_rows(data)], ignore_index=True)
+
+
 def summary_table(data: StoreData) -> pd.DataFrame:
     """The README's results table: per scenario the optimum (or, stochastic, its references), the best
     classical rule by mean PPH, ``random``, ``ppo-paper`` and ``ppo``; % of the optimum (or of the bound)."""

@@ -82,7 +82,7 @@ def test_readme_results_table_is_the_reference_runs_summary():
     readme = (root / "README.md").read_text(encoding="utf-8").splitlines()
     start = readme.index(summary[0])
     assert readme[start : start + len(summary)] == summary
-    fresh = report.to_markdown(report.summary_table(report.load_store(root / "results"))).strip().splitlines()
+    fresh = report.to_markdown(report.summary_rows(report.load_store(root / "results"))).strip().splitlines()
     assert fresh == summary  # and the file is what the report makes of the records
 
 
