@@ -35,7 +35,10 @@ def test_every_committed_record_reads_and_writes_back_its_values():
             rec = OptimumRecord.from_dict(result)
             assert isinstance(rec.status, OptimumStatus)
             back = rec.to_dict()
-            if rec.routes is not None:  # the older format: the fleet schedule in cycle / ramp_up
+            if rec.routes is not None and result.get("routes") is not None:  # today's format: its own field
+                fleets += 1
+                assert result["routes"] == back["routes"] and back["cycle"] == back["ramp_up"] == []
+            elif rec.routes is not None:  # the older format: the fleet schedule in cycle / ramp_up
                 fleets += 1
                 assert result["ramp_up"] == [f"@route:{rec.routes.mode}"]
                 assert list(rec.routes.moves) == result["cycle"] == back["routes"]["moves"]
