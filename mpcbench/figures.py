@@ -70,8 +70,22 @@ MAX_WIDTH_IN = 10.4  # every figure at most this wide: 1560 px at DPI, readable 
 THROUGHPUT_COLUMNS = 3  # panels across in the throughput figure
 
 
+def _fit_width(fig: Any) -> None:
+    """Shrink ``fig`` until its tight bounding box (labels and legends outside the axes included) is at most
+    ``MAX_WIDTH_IN`` wide: every saved figure stays within the width a 1600 px screen shows at ``DPI``."""
+    limit = MAX_WIDTH_IN - 2 * float(plt.rcParams["savefig.pad_inches"])
+    for _ in range(4):
+        fig.canvas.draw()  # lets a layout engine place everything at the current size
+        width = fig.get_tightbbox(fig.canvas.get_renderer()).width
+        if width <= limit:
+            return
+        w, h = fig.get_size_inches()
+        fig.set_size_inches(w - (width - limit) - 0.02, h)
+
+
 def _save(fig: Any, stem: Path) -> list[Path]:
     stem.parent.mkdir(parents=True, exist_ok=True)
+    _fit_width(fig)
     png, pdf = stem.with_suffix(".png"), stem.with_suffix(".pdf")
     fig.savefig(png, dpi=DPI, bbox_inches="tight", metadata={"Software": None})
     fig.savefig(pdf, bbox_inches="tight", metadata=_PDF_META)

@@ -130,7 +130,7 @@ def test_within_one_percent_is_the_records_definition(store):
     assert cell_stats(runs, None).within_1pct is None and cell_stats(runs, None).pct is None
 
 
-def test_every_figure_of_the_report_is_at_most_1600_px_wide(store, tmp_path):
+def test_every_figure_of_the_report_is_at_most_1560_px_wide(store, tmp_path):
     """Every kind of figure, on screen at 1600 px: the throughput of the fixed store, the strategy and
     Gantt figures of committed optimum records (a short cell and a long one) and Fig. 5's three panels."""
     import json
@@ -160,7 +160,24 @@ def test_every_figure_of_the_report_is_at_most_1600_px_wide(store, tmp_path):
     assert len(pngs) == 5  # throughput, two strategy figures, one Gantt chart, Fig. 5
     for p in pngs:
         width, height = _png_size(p)
-        assert width <= 1600, (p.name, width, height)
+        assert width <= round(figures.MAX_WIDTH_IN * figures.DPI) == 1560, (p.name, width, height)
+
+
+def test_labels_past_the_axes_do_not_widen_a_saved_figure(tmp_path):
+    """A figure as wide as allowed whose labels spill past its right edge is shrunk until the saved PNG,
+    labels and tight bounding box included, is within the width limit."""
+    import matplotlib.pyplot as plt
+
+    from mpcbench import figures
+
+    fig, axes = plt.subplots(2, 3, figsize=(figures.MAX_WIDTH_IN, 4), layout="constrained")
+    for ax in axes.flat:
+        ax.barh([0, 1], [130, 100])
+        ax.set_xlim(0, 135)
+        ax.text(134, 0, "120.0%  3 DL")
+    png = [p for p in figures._save(fig, tmp_path / "wide") if p.suffix == ".png"][0]
+    width, _ = _png_size(png)
+    assert round(figures.MAX_WIDTH_IN * figures.DPI) - 40 <= width <= 1560
 
 
 def _write_run(out: Path, scenario: str, controller: str, seed: int, pph: float) -> None:

@@ -74,7 +74,7 @@ class SweepConfig:
     quick: bool = False
     budget: int = 50_000  # environment steps for a user agent that learns (``learn(make_env, budget, seed)``)
     # the scale tier (the bundled family cells; docs/sweep.md, "Tiers")
-    scale_train_seeds: int = 1  # training seeds per learned agent on a scale cell (at most ``seeds``; 3 wanted, 1 fits the reference run's time)
+    scale_train_seeds: int = 3  # training seeds per learned agent on a scale cell (at most ``seeds``)
     paper_agent_on: str = (
         "paper"  # small cells the paper's agent (ppo-paper) trains on: "paper" (its five sets) or "all"
     )
