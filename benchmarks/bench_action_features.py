@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
 import pytest
+from trajectories import record, replay
 
 from mpcbench.env import ModularProductionEnv
 from mpcbench.scenario import resolve_scenario
@@ -21,36 +21,10 @@ N_STEPS = 5_000
 CELLS = ("paper-set-1", "line-12-seed0", "line-20-seed0", "jobshop-20-seed0")
 
 
-def record(scenario: str, n: int = N_STEPS, seed: int = 0) -> list[int]:
-    """Random valid actions from the empty cell (a reset after a deadlock is marked -1)."""
-    env = ModularProductionEnv(scenario)
-    rng = np.random.default_rng(seed)
-    env.reset(seed=seed)
-    actions = []
-    for _ in range(n):
-        valid = np.flatnonzero(env.cell.mask)
-        a = int(valid[rng.integers(len(valid))])
-        actions.append(a)
-        _, _, term, _, _ = env.step(a)
-        if term:
-            actions.append(-1)
-            env.reset(seed=seed)
-    return actions
-
-
-def replay(env: ModularProductionEnv, actions: list[int]) -> None:
-    env.reset(seed=0)
-    for a in actions:
-        if a < 0:
-            env.reset(seed=0)
-        else:
-            env.step(a)
-
-
 @pytest.mark.parametrize("scenario", CELLS)
 @pytest.mark.parametrize("features", [False, True], ids=["flat", "action_features"])
 def test_step_with_and_without_features(benchmark, scenario: str, features: bool) -> None:
-    actions = record(scenario)
+    actions = record(scenario, N_STEPS)
     env = ModularProductionEnv(scenario, action_features=features)
     benchmark.pedantic(replay, args=(env, actions), rounds=3, iterations=1, warmup_rounds=1)
     us = 1e6 * benchmark.stats.stats.median / len(actions)
@@ -65,7 +39,7 @@ def table() -> str:
         "|---|---|---|---|---|",
     ]
     for name in CELLS:
-        actions = record(name)
+        actions = record(name, N_STEPS)
         us = []
         for features in (False, True):
             env = ModularProductionEnv(name, action_features=features)
