@@ -42,6 +42,7 @@ from .report_data import (
     CellStats,
     StoreData,
     StoredRun,
+    best_classical,
     cell_stats,
     load_store,
     optimum_pph,
@@ -49,6 +50,7 @@ from .report_data import (
     reference_pph,
     reference_warnings,
     round_or_none,
+    summary_cell,
 )
 from .report_scale import scale_markdown, scale_summary_rows, write_scale_tables
 from .table_formats import to_latex, to_markdown
@@ -522,35 +524,20 @@ def summary_rows(data: StoreData) -> pd.DataFrame:
 def summary_table(data: StoreData) -> pd.DataFrame:
     """The README's results table: per scenario the optimum (or, stochastic, its references), the best
     classical rule by mean PPH, ``random``, ``ppo-paper`` and ``ppo``; % of the optimum (or of the bound)."""
-    from .controllers import CLASSICAL
-
-    def cell(st: CellStats | None, name: str = "") -> str:
-        if st is None:
-            return "—"
-        s = f"{name} {st.pph:.1f}".strip()
-        if st.ci_lo != st.ci_hi:
-            s += f" [{st.ci_lo:.1f}, {st.ci_hi:.1f}]"
-        if st.pct is not None:
-            s += f" ({st.pct:.0f}%)"
-        if st.deadlocks:
-            s += f", {st.deadlocks} DL"
-        return s
-
     rows = []
     for s in data.scenarios:
         o = data.optimum.get(s)
         ref = reference_pph(o)
         stats = {c: cell_stats(recs, ref) for (sc, c), recs in data.runs.items() if sc == s}
-        rules = [c for c in CLASSICAL if c != "random" and c in stats]
-        best = max(rules, key=lambda c: (stats[c].pph, -rules.index(c))) if rules else None
+        best = best_classical(stats)
         rows.append(
             {
                 "scenario": s,
                 "optimum PPH": _optimal_text(o),
-                "best classical rule": cell(stats.get(best), best or ""),
-                "random": cell(stats.get("random")),
-                "ppo-paper (the paper's PPO)": cell(stats.get("ppo-paper")),
-                "ppo (actor-critic)": cell(stats.get("ppo")),
+                "best classical rule": summary_cell(stats.get(best), best or ""),
+                "random": summary_cell(stats.get("random")),
+                "ppo-paper (the paper's PPO)": summary_cell(stats.get("ppo-paper")),
+                "ppo (actor-critic)": summary_cell(stats.get("ppo")),
             }
         )
     return pd.DataFrame(rows)

@@ -404,3 +404,27 @@ def reference_beats(data: StoreData, scenarios: list[str] | None = None) -> list
 def reference_warnings(data: StoreData, scenarios: list[str] | None = None) -> list[str]:
     """The lines of :func:`reference_beats`, for the tables' notes and the console."""
     return [b.message() for b in reference_beats(data, scenarios)]
+
+
+def summary_cell(st: CellStats | None, name: str = "") -> str:
+    """One controller's cell of ``summary.md``: ``name`` (a rule's), mean PPH, its interval where the seeds
+    differ, % of the reference and the deadlocks; "—" without runs. Both tiers' rows are worded by it."""
+    if st is None:
+        return "—"
+    s = f"{name} {st.pph:.1f}".strip()
+    if st.ci_lo != st.ci_hi:
+        s += f" [{st.ci_lo:.1f}, {st.ci_hi:.1f}]"
+    if st.pct is not None:
+        s += f" ({st.pct:.0f}%)"
+    if st.deadlocks:
+        s += f", {st.deadlocks} DL"
+    return s
+
+
+def best_classical(stats: dict[str, CellStats]) -> str | None:
+    """The classical rule (``random`` aside) of the largest mean PPH among ``stats``; a tie goes to the rule
+    listed first in :data:`mpcbench.controllers.CLASSICAL`. None when no rule ran."""
+    from .controllers import CLASSICAL
+
+    rules = [c for c in CLASSICAL if c != "random" and c in stats]
+    return max(rules, key=lambda c: (stats[c].pph, -rules.index(c))) if rules else None

@@ -25,7 +25,14 @@ import pandas as pd
 
 from .atomic import write_atomic
 from .records import Reference, reference_text
-from .report_data import CellStats, StoreData, cell_stats, reference_warnings, round_or_none
+from .report_data import (
+    StoreData,
+    best_classical,
+    cell_stats,
+    reference_warnings,
+    round_or_none,
+    summary_cell,
+)
 from .scenario import BundledCell, bundled_cells
 from .table_formats import to_latex, to_markdown
 
@@ -272,32 +279,16 @@ SUMMARY_COLUMNS = (
 )  # summary.md's columns (mpcbench.report.summary_table), so that the scale rows join its table
 
 
-def _summary_cell(st: CellStats | None, name: str = "") -> str:
-    if st is None:
-        return "—"
-    s = f"{name} {st.pph:.1f}".strip()
-    if st.ci_lo != st.ci_hi:
-        s += f" [{st.ci_lo:.1f}, {st.ci_hi:.1f}]"
-    if st.pct is not None:
-        s += f" ({st.pct:.0f}%)"
-    if st.deadlocks:
-        s += f", {st.deadlocks} DL"
-    return s
-
-
 def scale_summary_rows(data: StoreData) -> pd.DataFrame:
     """The scale cells' rows of ``summary.md``, with its columns (:data:`SUMMARY_COLUMNS`): the best known value
     with its kind and gap, the best classical rule, ``random``, ``ppo-paper`` and ``ppo`` (% of the best known)."""
-    from .controllers import CLASSICAL
-
     rows = []
     for s in data.scenarios_in(TIER):
         ref = data.reference(s)
         stats = {
             c: cell_stats(recs, None if ref is None else ref.pph) for (sc, c), recs in data.runs.items() if sc == s
         }
-        rules = [c for c in CLASSICAL if c != "random" and c in stats]
-        best = max(rules, key=lambda c: (stats[c].pph, -rules.index(c))) if rules else None
+        best = best_classical(stats)
         if ref is None:
             value = "—"
         else:
@@ -311,10 +302,10 @@ def scale_summary_rows(data: StoreData) -> pd.DataFrame:
                     (
                         s,
                         value,
-                        _summary_cell(stats.get(best), best or ""),
-                        _summary_cell(stats.get("random")),
-                        _summary_cell(stats.get("ppo-paper")),
-                        _summary_cell(stats.get("ppo")),
+                        summary_cell(stats.get(best), best or ""),
+                        summary_cell(stats.get("random")),
+                        summary_cell(stats.get("ppo-paper")),
+                        summary_cell(stats.get("ppo")),
                     ),
                     strict=True,
                 )
