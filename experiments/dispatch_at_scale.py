@@ -6,8 +6,9 @@ agent trained per cell.
         --out experiments/results/dispatch-policy-vs-best-rule/zero-shot
     python experiments/dispatch_at_scale.py ppo-baseline --families line-12,jobshop-20 --seeds 1000-1004 \\
         --out experiments/results/dispatch-policy-vs-best-rule/ppo-baseline
-    python experiments/dispatch_at_scale.py per-cell --scenarios line-20-seed0,jobshop-20-seed0 --seeds 0-2 \\
-        --set episodes=8 --set bc_decisions=2000 --out experiments/results/dispatch-policy-vs-best-rule/per-cell-20
+    python experiments/dispatch_at_scale.py per-cell --scenarios jobshop-20-seed0,line-20-seed0 --seeds 0-2 \\
+        --set episodes=16 --set bc_decisions=3000 --set bc_epochs=10 \\
+        --out experiments/results/dispatch-policy-vs-best-rule/per-cell-20
 
 ``zero-shot`` reads ``results/policies/manifest.json`` (the ``controller`` of each family) and, on the generated
 cell of each held-out seed (>= 1000, never trained on), scores the policy and the four rules with the protocol

@@ -1,8 +1,8 @@
 """Train a ``dispatch`` policy on a family and ship it: the checkpoint under ``--out`` and its entry in
 ``--out/manifest.json`` (the ``controller`` string that loads it, the training seeds, and its card).
 
-    python experiments/ship_family_policy.py --family line-12 --train-seeds 1-4 \\
-        --set episodes=8 --set bc_decisions=2000 --set bc_epochs=8 --out results/policies
+    python experiments/ship_family_policy.py --family line-12 --train-seeds 1-24 \\
+        --set episodes=12 --set bc_decisions=2000 --set bc_epochs=8 --out results/policies
 
 ``--checkpoint PATH`` ships a checkpoint already trained (``mpcbench train --agent dispatch --family ...``) instead
 of training again. The card: the feature names and ``FEATURES_VERSION``, the budget (PPO actions and imitated
