@@ -1,7 +1,7 @@
 """Why does greedy `ppo-paper` miss the optimum from the empty cell, and do the paper's own settings explain it?
 
-For each training setting (``--variants``) x paper set x seed this trains `ppo-paper` (Table 3, 1000 episodes
-unless the setting stops earlier; no periodic evaluations) and scores the final checkpoint five ways, all with
+For each training setting (``--variants``) x paper set x seed this trains `ppo-paper` (Table 3 and the setting's
+changes, see ``VARIANTS``; no periodic evaluations) and scores the final checkpoint five ways, all with
 :func:`mpcbench.bench.evaluate` (docs/spec.md section 4: 11 simulated hours, products counted after the first):
 
 * ``greedy``: the most probable valid action, from the empty cell (the suite's score);
@@ -20,15 +20,21 @@ within 0.1% of the mean of the 100 before; ``mean``: the mean of the 10) and the
 
 Written to ``--out``: ``runs.csv`` (one row per run; rows already there are skipped, so it resumes),
 ``summary.md`` and ``mechanism-paper-set-1-seed-0.md`` (the greedy policy's first decisions from the empty cell).
+The summary's first table opens with the reference run's `ppo-paper` records (results/records, today's defaults)
+for the same sets and seeds, read from their result fields, so a setting compares with the defaults without
+retraining them.
 
     nice -n 10 python experiments/ppo_paper_rampup.py --variants all-episodes,mean-stop --sets 1-5 --seeds 0-9 --jobs 2 \\
         --out experiments/results/paper-sets-ppo-paper-why-greedy-misses-the-ramp-up
+    nice -n 10 python experiments/ppo_paper_rampup.py --variants beta0,beta0.05,reset500,zero-output-init \\
+        --sets 1,2,5 --seeds 0-4 --out experiments/results/paper-sets-ppo-paper-settings-vs-the-ramp-up
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import json
 import os
 import tempfile
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -41,17 +47,16 @@ import pandas as pd
 
 PAPER = {"paper-set-1": 72, "paper-set-2": 70, "paper-set-3": 36, "paper-set-4": 36, "paper-set-5": 72}
 # training settings: name -> ppo-paper Config overrides (on top of the defaults)
-# ("all-episodes": Table 3, all 1000 episodes, as the criterion's 'each' reading never stops a run; the other
-# training settings change one thing from it)
-ALL = {"stop_on_convergence": False}
+# ("mean-stop": today's defaults, Table 3 stopped by the convergence criterion's "mean" reading, the reference
+# run's setting; "beta0" ... "zero-output-init" each change one thing from it; "all-episodes": Table 3 with all
+# 1000 episodes, as the criterion's old "each" reading never stops a run)
 VARIANTS: dict[str, dict[str, Any]] = {
-    "all-episodes": ALL,
     "mean-stop": {"convergence_rule": "mean", "stop_on_convergence": True},
-    "beta0": {**ALL, "beta": 0.0},
-    "beta0.05": {**ALL, "beta": 0.05},
-    "reset500": {**ALL, "reset_every": 500},
-    "zero-output-init": {**ALL, "init": "zero_output"},
-    "mean-stop-zero-output-init": {"convergence_rule": "mean", "stop_on_convergence": True, "init": "zero_output"},
+    "all-episodes": {"stop_on_convergence": False},
+    "beta0": {"beta": 0.0},
+    "beta0.05": {"beta": 0.05},
+    "reset500": {"reset_every": 500},
+    "zero-output-init": {"init": "zero_output"},
 }
 WARMUP_RULE = "nearest"
 WARM_S = 3600  # the first hour: the window of docs/spec.md section 4 starts here
@@ -235,7 +240,7 @@ def trace(out: Path, scenario: str = "paper-set-1", seed: int = 0, n: int = 24) 
     torch.set_num_threads(1)
     sc = resolve_scenario(scenario)
     with tempfile.TemporaryDirectory() as d:
-        train("ppo-paper", sc, seed, out=d, progress=False, eval_every=0, **ALL)
+        train("ppo-paper", sc, seed, out=d, progress=False, eval_every=0, **VARIANTS["all-episodes"])
         g = load_agent(d, sc, greedy=True)
         env = ModularProductionEnv(sc)
         obs, info = env.reset(seed=0)
@@ -261,6 +266,73 @@ def trace(out: Path, scenario: str = "paper-set-1", seed: int = 0, n: int = 24) 
     (out / f"mechanism-{scenario}-seed-{seed}.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
+RECORDS = Path(__file__).resolve().parents[1] / "results" / "records"
+BASELINE = "Table 3 defaults (reference records)"
+
+
+def baseline(df: pd.DataFrame, opt: dict[str, int]) -> list[str]:
+    """Rows of the first table for the reference run's `ppo-paper` records (today's defaults) on the sets and
+    seeds of ``df``: read from their result fields, not trained here; the warm-start columns are not recorded."""
+    lines = []
+    for s in sorted(df.scenario.unique()):
+        recs = []
+        for n in sorted({int(x) for x in df[df.scenario == s].seed}):
+            f = RECORDS / s / "ppo-paper" / f"seed-{n}.json"
+            if f.exists():
+                recs.append(json.loads(f.read_text(encoding="utf-8"))["result"])
+        if not recs:
+            continue
+        o = opt[s]
+        sampled = [p for r in recs for p in r["sampled_pph"]]
+        lines.append(
+            f"| {BASELINE} | {s[-1]} | {PAPER[s]} | {len(recs)} | {np.mean([r['train']['episodes'] for r in recs]):.0f} | "
+            f"{sum(r['pph'] >= 0.99 * o for r in recs)} | {np.mean([r['pph'] for r in recs]):.1f} | "
+            f"{sum(p >= 0.99 * o for p in sampled)} / {len(sampled)} | "
+            f"{np.mean([np.mean(r['sampled_pph']) for r in recs]):.1f} | - | - |"
+        )
+    return lines
+
+
+def bar(df: pd.DataFrame, opt: dict[str, int]) -> list[str]:
+    """Per setting, the reproduction bar on the runs there (all their seeds at 99% of the optimum on sets 1, 3, 4
+    and 5, a mean of at least 70 on set 2), greedy and sampled (a run's sampled mean over its sampling seeds),
+    with the reference records of the same sets and seeds first."""
+    per_run: list[tuple[str, str, float, float]] = []
+    for s in sorted(df.scenario.unique()):
+        for n in sorted({int(x) for x in df[df.scenario == s].seed}):
+            f = RECORDS / s / "ppo-paper" / f"seed-{n}.json"
+            if f.exists():
+                r = json.loads(f.read_text(encoding="utf-8"))["result"]
+                per_run.append((BASELINE, s, r["pph"], float(np.mean(r["sampled_pph"]))))
+    per_run += [(r.variant, r.scenario, r.greedy, r.sampled_mean) for r in df.itertuples()]
+    runs = pd.DataFrame(per_run, columns=["variant", "scenario", "greedy", "sampled"])
+    sets = sorted(runs.scenario.unique())
+    lines = [
+        "The reproduction bar on these runs, per setting (sets 1, 3, 4, 5: runs at 99% of the optimum of runs; "
+        "set 2: the mean; sampled: each run's mean over its sampling seeds):",
+        "",
+        "| setting | " + " | ".join(f"set {s[-1]} greedy" for s in sets) + " | "
+        + " | ".join(f"set {s[-1]} sampled" for s in sets) + " | bar met, greedy / sampled |",
+        "|---|" + "---|" * (2 * len(sets) + 1),
+    ]  # fmt: skip
+    for v in [BASELINE, *sorted(df.variant.unique())]:
+        g = runs[runs.variant == v]
+        cells, ok = [], {"greedy": True, "sampled": True}
+        for col in ("greedy", "sampled"):
+            for s in sets:
+                x = g[g.scenario == s][col]
+                if s == "paper-set-2":
+                    cells.append(f"{x.mean():.1f}")
+                    ok[col] &= bool(x.mean() >= 70)
+                else:
+                    k = int((x >= 0.99 * opt[s]).sum())
+                    cells.append(f"{k} / {len(x)}")
+                    ok[col] &= k == len(x)
+        yn = {True: "yes", False: "no"}
+        lines.append(f"| {v} | " + " | ".join(cells) + f" | {yn[ok['greedy']]} / {yn[ok['sampled']]} |")
+    return lines
+
+
 def summarize(rows: list[dict[str, Any]], path: Path) -> None:
     df = pd.DataFrame(rows)
     opt = {"paper-set-1": 72, "paper-set-2": 72, "paper-set-3": 36, "paper-set-4": 36, "paper-set-5": 72}
@@ -270,6 +342,7 @@ def summarize(rows: list[dict[str, Any]], path: Path) -> None:
         "| sampled mean | greedy after an hour of `nearest`: runs >= 99% (mean) | greedy after an hour of its own "
         "sampling: mean |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
+        *baseline(df, opt),
     ]
     for (v, s), g in groups:
         o = opt[s]
@@ -279,6 +352,7 @@ def summarize(rows: list[dict[str, Any]], path: Path) -> None:
             f"{g.sampled_mean.mean():.1f} | {int((g.greedy_after_rule >= 0.99 * o).sum())} "
             f"({g.greedy_after_rule.mean():.1f}) | {g.greedy_after_sampled.mean():.1f} |"
         )
+    lines += ["", *bar(df, opt)]
     if "own_share_in_greedy_cycle" in df:
         lines += ["", "Mechanism: greedy from the empty cell against the agent's own continuing sampled play "
                   "(decisions 2,000-12,000), runs where greedy is below 99% / at 99% or more:", "",
