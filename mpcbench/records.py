@@ -48,7 +48,7 @@ __all__ = [
 #: The optimum solver's model and result-format version (:mod:`mpcbench.baselines.optimum.solve`): its cache
 #: key and the sweep's solve-job configuration. Here, in the leaf module, so that planning a sweep does not
 #: import the solver. Bump when the model, the budgets' meaning or the result format changes.
-MODEL_VERSION = 7
+MODEL_VERSION = 8
 WITHIN = 0.01  # "came within 1% of the optimum" (docs/spec.md section 9)
 _SLACK = 1e-9  # a float PPH equal to the reference up to rounding counts as within
 ROUTE_MARKER = "@route:"  # the older format: a fleet schedule's route mode as the only ramp-up entry

@@ -219,3 +219,21 @@ def test_a_stored_play_of_the_same_search_is_reused(cell: Path, solved) -> None:
         res.rule_pph,
     )
     assert other.windowed_decisions == res.windowed_decisions and other.settings != res.settings
+
+
+def test_an_entry_of_a_cyclic_compatible_version_gives_the_cyclic_stage(cell: Path, solved, tmp_path: Path) -> None:
+    """An entry of an older model version whose cyclic stage is unchanged (CYCLIC_COMPATIBLE) gives the cyclic
+    result; only the reference is redone, and the result is what solving from scratch gives."""
+    res, _ = solved
+    old_version = solver.CYCLIC_COMPATIBLE[0]
+    old_settings = {**res.settings, "model_version": old_version}
+    stale = {**res.to_dict(), "settings": old_settings, "best_known_play": None, "windowed_pph": 0.0}
+    stale["message"] = (
+        res.message + "; " if res.message else ""
+    ) + "windowed best-known play (an older search): 1.0 PPH"
+    solver._cache_path(tmp_path, res.content_hash, old_settings).write_text(json.dumps(stale))
+    said: list[str] = []
+    again = solver.solve(str(cell), cache_dir=tmp_path, progress=said.append, **SMALL)
+    assert any("compatible model version" in m for m in said)
+    assert not any(m.startswith("K=") for m in said)  # no CP-SAT
+    assert _values(again) == _values(res)

@@ -116,3 +116,12 @@ def test_deterministic(cells, results):
         first.evaluations,
         first.decisions,
     )
+
+
+def test_the_lookahead_play_replays(cells):
+    """The lookahead phase plays the best policy with a lookahead at its decisions; the result is a play."""
+    sc = cells["line-6-seed0"]
+    res = windowed_search(sc, budget=BUDGET, seed=0, es_share=0.0, look_share=0.9)
+    assert res.lookahead_pph > 0
+    assert res.pph >= max(res.lookahead_pph, *dict(res.rule_pph).values())
+    assert replay_actions(sc, res.actions) == res.pph

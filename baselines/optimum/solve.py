@@ -86,6 +86,11 @@ PROBE_DETERMINISTIC_TIME = 0.5  # several AGVs: completing the serial hint of th
 _REL = 1e-9  # tolerance when a float bound is compared with an exact rate
 _LP_REL = 1e-6  # the fluid LP bound carries a safety margin (relative 1e-7): "meets" within this
 PLAY_SUFFIX = ".play.json"
+#: Older model versions whose cyclic stage (bounds, K search, replay and exact certificates) this version
+#: computes unchanged: a cache entry of one of them for the same settings gives its cyclic result, and only
+#: the reference (the windowed search) is redone. Version 8 changed the windowed search only.
+CYCLIC_COMPATIBLE = (7,)
+_REFERENCE_MESSAGES = ("; WINDOW BOUND BELOW A PLAY on ", "; windowed best-known play (")
 
 
 class ReplayMismatch(UserWarning):
@@ -448,19 +453,24 @@ def solve(
             if res is not None:
                 say(f"read from the cache ({path})")
                 return _renamed(res, sc.name)
-    res, play = _solve_uncached(
-        sc,
-        k_max,
-        deterministic_time,
-        workers,
-        seed,
-        exact_states,
-        windowed_budget,
-        heuristic_steps,
-        settings,
-        say,
-        read_dirs if cache else [],
-    )
+    cyclic = _compatible_cyclic(sc, settings, read_dirs) if cache else None
+    if cyclic is not None:
+        say("cyclic stage from a cache entry of a compatible model version; the reference is redone")
+        res, play = _with_reference(sc, cyclic, _fluid(sc), windowed_budget, seed, time.perf_counter(), say, read_dirs)
+    else:
+        res, play = _solve_uncached(
+            sc,
+            k_max,
+            deterministic_time,
+            workers,
+            seed,
+            exact_states,
+            windowed_budget,
+            heuristic_steps,
+            settings,
+            say,
+            read_dirs if cache else [],
+        )
     if cache:
         path = _cache_path(write_dir, sc.content_hash, settings)
         if play is not None:
@@ -468,6 +478,50 @@ def solve(
             res = replace(res, best_known_play=str(play_path))
         write_json_atomic(path, _entry_dict(res))
     return res
+
+
+def _compatible_cyclic(sc: Scenario, settings: dict[str, Any], dirs: list[Path]) -> OptimumResult | None:
+    """The cyclic result of a cache entry whose cyclic stage is this one's: of this model version or one of
+    :data:`CYCLIC_COMPATIBLE`, with the same settings but for the windowed budget (the cyclic stage does not
+    depend on it); its reference removed (its windowed messages too) and the settings made these. None when
+    there is none. The cyclic stage is deterministic, so this is what solving it again gives."""
+    versions = (MODEL_VERSION, *CYCLIC_COMPATIBLE)
+    loose = ("model_version", "windowed_budget")
+    want = {k: v for k, v in settings.items() if k not in loose}
+    for cdir in dirs:
+        for path in sorted(cdir.glob(f"{sc.content_hash}-*.json")):
+            if path.name.endswith(PLAY_SUFFIX):
+                continue
+            try:
+                old = OptimumResult.from_dict(json.loads(path.read_text(encoding="utf-8")))
+            except (OSError, ValueError, TypeError, KeyError):
+                continue
+            got = {k: v for k, v in old.settings.items() if k not in loose}
+            if old.content_hash != sc.content_hash or old.settings.get("model_version") not in versions or got != want:
+                continue
+            message = old.message
+            for marker in _REFERENCE_MESSAGES:
+                if message.startswith(marker[2:]):  # the reference's messages alone
+                    message = ""
+                cut = message.find(marker)
+                if cut >= 0:
+                    message = message[:cut]
+            return replace(
+                old,
+                message=message,
+                settings=settings,
+                best_known_pph=None,
+                reference=None,
+                gap=None,
+                best_known_play=None,
+                windowed_pph=None,
+                windowed_source="",
+                windowed_evaluations=None,
+                windowed_decisions=None,
+                rule_pph={},
+                best_rule=None,
+            )
+    return None
 
 
 def _play_path(entry: Path) -> Path:

@@ -18,7 +18,15 @@ The search (deterministic: its budget counts simulated decisions, never wall tim
    weights, :func:`rule_weights`) seed a (1+lambda) evolution strategy over the weights (a weight is
    ``sign * 10**level``: mutations move levels, flip or switch off signs, switch features on), each
    candidate scored by its windowed PPH.
-3. **Play improvement** on top of the best play: at a random decision, take another valid action, or
+3. **Lookahead (policy improvement)** on the best policy so far: at a decision with more than one valid
+   action, each valid action is tried, followed by the policy itself for a short horizon (half a mean
+   operation time of simulated seconds, ``look_ops``), and the action whose continuation does the most
+   processing work before the horizon ends is taken (ties: the policy's own action; a deadlock counts
+   least). A deterministic allowance of simulated decisions per decision (its share of the budget spread
+   over the play) says where it looks ahead; elsewhere the policy plays. The processing work done is a
+   dense signal where a window count is not: the long-run rate is the machines' work rate over the work
+   of a product. Its play is a candidate like any other.
+4. **Play improvement** on top of the best play: at a random decision, take another valid action, or
    switch from there to another policy of a pool (the rules, the best linear policies), continue with the
    policy in force to the end of the window, and keep the new play when its windowed PPH is not lower.
    States along the best play are check-pointed (:meth:`~mpcbench.sim.Cell.clone`), so a try simulates
@@ -63,9 +71,9 @@ __all__ = [
     "windowed_search",
 ]
 
-DEFAULT_BUDGET = 80  # play equivalents (see the module docstring)
+DEFAULT_BUDGET = 120  # play equivalents (see the module docstring)
 PLAY_FORMAT = 1
-SEARCH_VERSION = 1  # bump when the search can give another play for the same cell, budget and seed
+SEARCH_VERSION = 2  # bump when the search can give another play for the same cell, budget and seed
 WINDOW_H = (HORIZON_S - WARMUP_S) / 3600
 _CKPT_EVERY = 250  # decisions between two checkpoints of the best play
 _FAR = 1e6  # a wait with no known end (a machine down): far away
@@ -95,6 +103,7 @@ class WindowedResult:
     seed: int = 0
     rule_pph: tuple[tuple[str, float], ...] = ()  # the classical rules' windowed PPH
     linear_pph: float = 0.0  # the best linear policy's windowed PPH (before play improvement)
+    lookahead_pph: float = 0.0  # the lookahead play's windowed PPH (0: none played)
 
     @property
     def best_rule(self) -> tuple[str, float]:
@@ -123,6 +132,19 @@ class _WindowCounter(CellObserver):
     def reached_sink(self, time: int, agv: int) -> None:
         if WARMUP_S <= time < HORIZON_S:
             self.n += 1
+
+
+class _WorkMeter(CellObserver):
+    """Processing seconds done before ``t_end`` by the operations started while it watches: the lookahead's
+    measure of progress (the long-run rate is the machines' work rate over the work of a product)."""
+
+    def __init__(self, t_end: int) -> None:
+        self.t_end = t_end
+        self.work = 0
+
+    def op_started(self, time: int, machine: int, finish: int) -> None:
+        if time < self.t_end:
+            self.work += min(finish, self.t_end) - time
 
 
 def _pph(count: int) -> float:
@@ -197,7 +219,8 @@ def save_play(path: str | Path, scenario: Scenario | str, result: WindowedResult
 def stored_search(play: StoredPlay, budget: int, seed: int) -> WindowedResult | None:
     """The :class:`WindowedResult` a stored play records, when it is what :func:`windowed_search` gives for
     ``budget`` and ``seed`` with this version of the search (the search is deterministic, so a play stored
-    for them is its result); None otherwise. ``runtime_s`` and ``linear_pph`` are not stored (0)."""
+    for them is its result); None otherwise. ``runtime_s``, ``linear_pph`` and ``lookahead_pph`` are not
+    stored (0)."""
     m = play.meta
     if m.get("budget") != budget or m.get("seed") != seed or m.get("search_version", 1) != SEARCH_VERSION:
         return None
@@ -492,14 +515,19 @@ class _Search:
         segs: list[tuple[int, int]],
         ckpts: list[tuple[Cell, int]],
         forced: int | None = None,
+        look: tuple[int, float] | None = None,
     ) -> int:
         """Play from ``cell`` (at decision ``len(acts)``) to the end of the window; the policy in force is
-        the last segment's; ``forced``: the first action. Returns the window count."""
+        the last segment's; ``forced``: the first action. ``look``: (horizon s, decisions allowed per
+        decision): a lookahead (:meth:`_lookahead`) at each decision with more than one valid action while
+        the allowance lasts (it accrues per decision, so the lookaheads spread over the play). Returns the
+        window count."""
         counter = _WindowCounter(count)
         cell.add_observer(counter)
         pol = self.policies[segs[-1][1]]
         view = cell.view
         n = 0
+        credit = 0.0
         while cell.time < HORIZON_S and not cell.deadlock:
             i = len(acts)
             if i % _CKPT_EVERY == 0 and len(ckpts) == i // _CKPT_EVERY:
@@ -516,6 +544,12 @@ class _Search:
                     a = int(pol(view, mask))
                     if not (0 <= a < len(mask)) or not mask[a]:
                         a = mask.index(1)
+                    if look is not None:
+                        credit += look[1]
+                        if credit >= 0 and self.left - n > 0:
+                            a, cost = self._lookahead(cell, pol, a, look[0])
+                            credit -= cost
+                            n += cost
                     multi.append(i)
             acts.append(a)
             cell.advance(a)
@@ -525,12 +559,36 @@ class _Search:
         self.evaluations += 1
         return counter.n
 
-    def play(self, pid: int, source: str) -> _Play:
+    def _lookahead(self, cell: Cell, pol: Policy, base: int, horizon: int) -> tuple[int, int]:
+        """One step of policy improvement: each valid action, then ``pol`` until ``horizon`` simulated
+        seconds from now; the action whose continuation does the most processing work before then (a
+        deadlock: the least), ties to ``pol``'s own ``base``. Returns (action, decisions simulated)."""
+        mask = cell.mask
+        t_end = cell.time + horizon
+        best_a, best_v, cost = base, -math.inf, 0
+        for x in [base] + [j for j, v in enumerate(mask) if v and j != base]:
+            c = cell.clone()
+            meter = _WorkMeter(t_end)
+            c.add_observer(meter)
+            c.advance(x)
+            cost += 1
+            cv = c.view
+            while c.time < t_end and not c.deadlock:
+                m = c.mask
+                y = m.index(1) if sum(m) == 1 else int(pol(cv, m))
+                c.advance(y if 0 <= y < len(m) and m[y] else m.index(1))
+                cost += 1
+            v = -1.0 if c.deadlock else float(meter.work)
+            if v > best_v:
+                best_a, best_v = x, v
+        return best_a, cost
+
+    def play(self, pid: int, source: str, look: tuple[int, float] | None = None) -> _Play:
         acts: list[int] = []
         multi: list[int] = []
         segs = [(0, pid)]
         ckpts: list[tuple[Cell, int]] = []
-        count = self._run(Cell(self.sc), 0, acts, multi, segs, ckpts)
+        count = self._run(Cell(self.sc), 0, acts, multi, segs, ckpts, look=look)
         return _Play(count, acts, multi, segs, ckpts, source)
 
     def branch(
@@ -594,7 +652,9 @@ def windowed_search(
     budget: int = DEFAULT_BUDGET,
     seed: int = 0,
     *,
-    es_share: float = 0.9,
+    es_share: float = 0.6,
+    look_share: float = 0.33,
+    look_ops: float = 0.5,
     lam: int = 6,
     switch_share: float = 0.5,
     bias_share: float = 0.3,
@@ -603,7 +663,9 @@ def windowed_search(
     """The best windowed play found within ``budget`` play equivalents (module docstring).
 
     Deterministic for a scenario, ``budget`` and ``seed``. ``es_share``: the share of the budget for the
-    weight search; the rest goes to play improvement. ``lam``: mutants per generation of the (1+lambda)
+    weight search; ``look_share``: the share for the lookahead play; the rest (and what the lookahead leaves)
+    goes to play improvement. ``look_ops``: the lookahead's horizon in mean operation times of the cell.
+    ``lam``: mutants per generation of the (1+lambda)
     strategy. ``switch_share``: the share of play-improvement tries that switch policy (the others
     deviate by one action). ``bias_share``: the share of mutations that change a location bias.
     ``tail_share``: the share of play-improvement tries made in the last 15% of the play's decisions
@@ -657,6 +719,18 @@ def windowed_search(
         pool.append((c, pid))
     pool.sort(key=lambda x: -x[0])
     switch_ids = list(range(len(rules))) + [pid for _, pid in pool[:4]]
+    look_pph = 0.0
+
+    # 3. policy improvement: the best policy so far with a lookahead at its decisions
+    if look_share > 0 and S.left > 0 and best.multi:
+        base_pid = best.policy_at[0][1]
+        ops = [op.time for p in sc.products for op in p.ops]
+        horizon = max(1, round(look_ops * sum(ops) / len(ops)))
+        allowance = look_share * S.max_decisions / len(best.multi)
+        p = S.play(base_pid, f"lookahead on {S.policy_names[base_pid]}", look=(horizon, allowance))
+        look_pph = p.pph
+        if p.count > best.count:
+            best = p
     es_source = best.source
 
     # 3. play improvement: deviations and policy switches along the best play
@@ -694,4 +768,5 @@ def windowed_search(
         seed,
         tuple(rule_pph),
         _pph(best_linear),
+        look_pph,
     )
