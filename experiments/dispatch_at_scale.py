@@ -9,6 +9,9 @@ agent trained per cell.
     python experiments/dispatch_at_scale.py per-cell --scenarios jobshop-20-seed0,line-20-seed0 --seeds 0-2 \\
         --set episodes=16 --set bc_decisions=3000 --set bc_epochs=10 \\
         --out experiments/results/dispatch-policy-vs-best-rule/per-cell-20
+    python experiments/dispatch_at_scale.py per-cell --scenarios jobshop-20-seed0 --seeds 0-2 \\
+        --set episodes=16 --set bc_decisions=3000 --set bc_epochs=10 --set keep_best_every=4 \\
+        --out experiments/results/dispatch-policy-vs-best-rule/per-cell-20-keep-best
 
 ``zero-shot`` reads ``results/policies/manifest.json`` (the ``controller`` of each family) and, on the generated
 cell of each held-out seed (>= 1000, never trained on), scores the policy and the four rules with the protocol
@@ -16,7 +19,10 @@ cell of each held-out seed (>= 1000, never trained on), scores the policy and th
 for its choice on the same state and the differences are counted (over all decisions and over those with at
 least two valid actions). ``ppo-baseline`` trains ``ppo`` + ``LARGE_CELL`` on each held-out cell itself with the
 family policy's PPO budget (``budget_actions`` of its card). ``per-cell`` trains the agent on each scenario for each seed (``--set`` any Config
-field) and scores it the same way. Written to ``--out``: ``zero_shot.csv`` / ``per_cell.csv`` (one row per cell
+field) and scores it the same way; with ``--set keep_best_every=N`` the checkpoint is the best of the greedy
+evaluations on the training cell after the warm start and every N updates (model selection on the cell it is
+scored on; ``kept_update`` and ``last_pph``, the last update's PPH, in the CSV; ``cpu_s`` is training CPU without
+these evaluations, ``eval_cpu_s`` theirs). Written to ``--out``: ``zero_shot.csv`` / ``per_cell.csv`` (one row per cell
 or run, rewritten after each row, atomically) and ``summary.md``. The exact commands of the committed results: experiments/results/dispatch-policy-vs-best-rule/README.md.
 """
 
@@ -37,7 +43,7 @@ from mpcbench.atomic import write_atomic
 ZERO_FIELDS = ("family", "cell", "n_agv", "stations", "best_rule", "best_rule_pph", "policy_pph", "pct_best_rule",
                "decisions", "differ", "differ_multi", "multi", "eval_cpu_s")  # fmt: skip
 CELL_FIELDS = ("scenario", "seed", "best_rule", "best_rule_pph", "pph", "pct_best_rule", "actions", "cpu_s",
-               "bc_agreement", "differ_multi")  # fmt: skip
+               "bc_agreement", "differ_multi", "eval_cpu_s", "kept_update", "last_pph")  # fmt: skip
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -140,12 +146,16 @@ def per_cell(args: argparse.Namespace, out: Path) -> None:
             res = train("dispatch", sc, seed, out=out / "runs" / f"{sc.name}-s{seed}", progress=False, **overrides)
             ctrl = Comparing(make_controller(f"dispatch:{res.checkpoint}", sc), rule_controller(rule, sc))
             pph = float(evaluate(ctrl, sc).pph)
-            agree = load_checkpoint(res.checkpoint).progress.get("bc_agreement")
+            progress = load_checkpoint(res.checkpoint).progress
+            agree, kept = progress.get("bc_agreement"), progress.get("kept")
             rows.append({"scenario": sc.name, "seed": seed, "best_rule": rule, "best_rule_pph": round(rule_pph, 2),
                          "pph": round(pph, 2), "pct_best_rule": round(100 * pph / rule_pph, 2) if rule_pph else None,
                          "actions": res.actions, "cpu_s": round(res.cpu_s, 1),
                          "bc_agreement": None if agree is None else round(agree, 4),
-                         "differ_multi": round(ctrl.differ_multi / max(1, ctrl.multi), 4)})  # fmt: skip
+                         "differ_multi": round(ctrl.differ_multi / max(1, ctrl.multi), 4),
+                         "eval_cpu_s": round(progress.get("eval_cpu_s", 0.0), 1),
+                         "kept_update": None if kept is None else kept["update"],
+                         "last_pph": None if kept is None else round(kept["last_pph"], 2)})  # fmt: skip
             print(rows[-1], flush=True)
             write_csv(out / "per_cell.csv", CELL_FIELDS, rows)
 

@@ -4,6 +4,8 @@ size, family training seeds, and its place next to (not inside) the sweep's defa
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 from pathlib import Path
 
 import pytest
@@ -12,13 +14,13 @@ import torch
 from mpcbench.action_features import FEATURES_VERSION
 from mpcbench.agents import KINDS, load_agent, train
 from mpcbench.agents.checkpoint import load_checkpoint
-from mpcbench.agents.dispatch import DispatchController, controller_from_checkpoint, family_pool
+from mpcbench.agents.dispatch import Config, DispatchController, controller_from_checkpoint, family_pool
 from mpcbench.bench import evaluate
 from mpcbench.cli import main
 from mpcbench.controllers import FAMILY_AGENTS, LEARNED, make_controller
 from mpcbench.errors import CheckpointError
 from mpcbench.scenario import resolve_scenario
-from mpcbench.sweep.plan import default_controllers
+from mpcbench.sweep.plan import agent_config_hash, default_controllers
 
 TINY = {"episodes": 2, "n_envs": 2, "rollout": 32, "minibatches": 2}
 
@@ -79,3 +81,29 @@ def test_family_training_seeds(tmp_path: Path) -> None:
 def test_registered_but_not_trained_per_cell_by_the_sweep() -> None:
     assert "dispatch" in KINDS and "dispatch" in FAMILY_AGENTS and "dispatch" not in LEARNED
     assert "dispatch" not in default_controllers()
+
+
+def test_keep_best_keeps_the_best_logged_evaluation(tmp_path: Path) -> None:
+    """With ``keep_best_every`` the checkpoint holds the weights of the best greedy evaluation on the training
+    cell (ties: the earlier), the initial network included, and records which update that was."""
+    res = train(
+        "dispatch", "paper-set-1", 0, out=tmp_path, progress=False, keep_best_every=1, **{**TINY, "episodes": 1}
+    )
+    assert [e[0] for e in res.evals] == [0, 2 * 32]  # before the first update and after it
+    ck = load_checkpoint(res.checkpoint)
+    kept, scores = ck.progress["kept"], [e[1] for e in res.evals]
+    assert kept["pph"] == max(scores) == res.pph and kept["last_pph"] == scores[-1]
+    assert kept["actions"] == res.evals[scores.index(max(scores))][0] and kept["update"] == kept["actions"] // 64
+    assert evaluate(controller_from_checkpoint(ck), "paper-set-1").pph == kept["pph"]
+    assert ck.progress["eval_cpu_s"] > 0.0
+    with pytest.raises(ValueError, match="family"):
+        train("dispatch", None, 0, progress=False, family="line-6", train_seeds=(1,), keep_best_every=1)
+
+
+def test_keep_best_off_by_default_and_hash_neutral() -> None:
+    """The option's default leaves the Config's hash (the key of records trained with it) as without the field."""
+    assert Config().keep_best_every == 0 and Config.HASH_NEUTRAL == {"keep_best_every": 0}
+    d = dataclasses.asdict(Config())
+    del d["keep_best_every"]
+    blob = json.dumps(d, sort_keys=True, default=str)
+    assert agent_config_hash("dispatch") == hashlib.sha256(blob.encode()).hexdigest()[:12]

@@ -16,6 +16,10 @@ env's per-action feature block instead (``ModularProductionEnv(sc, action_featur
 * Warm start (``bc_decisions > 0``): behaviour cloning of each pool cell's best rule
   (:func:`mpcbench.agents.imitation.best_rule`) on its own decisions, the critic fitted to the rule's discounted
   returns, then PPO. Off by default.
+* Model selection (``keep_best_every > 0``, one cell only): the greedy policy is scored on the training cell with
+  the suite's protocol after the warm start and every ``keep_best_every`` updates, and the best of these
+  evaluations is kept as the final checkpoint (as SB3's ``EvalCallback`` keeps its best model). It selects on
+  the very cell it is scored on, so family training refuses it. Off by default.
 * Play: the actor runs in numpy (:class:`NumpyDispatch`), greedy over the valid actions
   (:class:`DispatchController`); a checkpoint is data (format 2) whose ``env_kwargs`` turn the feature block on.
 """
@@ -25,7 +29,7 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -77,6 +81,10 @@ class Config:
     train_seeds: tuple[int, ...] = ()  # the family's training seeds (1..999; >= 1000 are for evaluation)
     eval_every: int = 0  # greedy PPH on the first pool cell every this many actions (0: only at the end)
     checkpoint_every: int = 20  # write the checkpoint every this many updates (and at the end)
+    keep_best_every: int = 0  # one cell only: keep the best greedy PPH on it of the warm start and every N updates
+
+    # options added later, left out of a record's key while they have this value (mpcbench.sweep.plan)
+    HASH_NEUTRAL: ClassVar[dict[str, Any]] = {"keep_best_every": 0}
 
     def __post_init__(self) -> None:
         self.train_seeds = tuple(int(s) for s in self.train_seeds)
@@ -356,6 +364,10 @@ def train(
     t_start, c_start = time.perf_counter(), time.process_time()
     torch.set_num_threads(1)
     cfg, _, _, seed = resolve_config(Config, config, None, seed, overrides)
+    if cfg.keep_best_every < 0:
+        raise ValueError(f"keep_best_every {cfg.keep_best_every}: expected 0 (off) or a number of updates")
+    if cfg.keep_best_every and cfg.family:
+        raise ValueError("keep_best_every selects on the training cell itself: not for family training")
     cells = family_pool(cfg.family, cfg.train_seeds) if cfg.family else [resolve_scenario(scenario)]
     sc = cells[0]
     out_dir = Path(out) if out is not None else None
@@ -375,6 +387,21 @@ def train(
     update = actions = 0
     evals: list[tuple[int, float, float]] = []
     eval_s = eval_cpu = 0.0
+    # the best evaluation so far when keep_best_every: (pph, update, actions, weights); a tie keeps the earlier
+    best: tuple[float, int, int, dict[str, torch.Tensor]] | None = None
+
+    def evaluate_now() -> float:
+        """Greedy PPH of the current actor on the training cell, logged; its time is kept out of the training's."""
+        nonlocal eval_s, eval_cpu, best
+        t0, c0 = time.perf_counter(), time.process_time()
+        evals.append((actions, greedy_pph(actor, sc, env_kwargs), c0 - c_start - eval_cpu))
+        log.evaluation(actions, update, evals[-1][1], evals[-1][2])
+        pph = evals[-1][1]
+        if cfg.keep_best_every and (best is None or pph > best[0]):
+            best = (pph, update, actions, {k: v.detach().clone() for k, v in net.state_dict().items()})
+        eval_s += time.perf_counter() - t0
+        eval_cpu += time.process_time() - c0
+        return pph
 
     def checkpoint() -> str | None:
         if out_dir is None:
@@ -386,10 +413,12 @@ def train(
             obs_scale=None, scenario=scenario_info(sc, N_FEATURES, sc.n_locations), env_kwargs=env_kwargs,
             progress={"seed": seed, "episode": update, "actions": actions, "evals": evals, "converged": False,
                       "wall_s": wall, "train_s": wall - eval_s, "cpu_s": time.process_time() - c_start - eval_cpu,
-                      **info},
+                      "eval_cpu_s": eval_cpu, **info},
         )  # fmt: skip
         return str(save_checkpoint(out_dir / "checkpoint.pt", record))
 
+    if cfg.keep_best_every:
+        evaluate_now()  # the warm start (or the initial network) is a candidate too: update 0
     T, N, A = cfg.rollout, cfg.n_envs, envs.A
     batch = T * N
     mb_size = batch // cfg.minibatches
@@ -473,26 +502,24 @@ def train(
         log.curve(update, actions, [(traj[i], T, 0, products[i], deadlocks[i], int(sim_s[i])) for i in range(N)])
         log.stats({"episode": update, "actions": actions, "pg_loss": pg_loss.item(), "v_loss": v_loss.item(),
                    "entropy": ent.item(), "products": int(products.sum()), "deadlocks": int(deadlocks.sum())})  # fmt: skip
-        if cfg.eval_every and actions // cfg.eval_every > (actions - batch) // cfg.eval_every:
-            t0, c0 = time.perf_counter(), time.process_time()
-            evals.append((actions, greedy_pph(actor, sc, env_kwargs), c0 - c_start - eval_cpu))
-            log.evaluation(actions, update, evals[-1][1], evals[-1][2])
-            eval_s += time.perf_counter() - t0
-            eval_cpu += time.process_time() - c0
+        due = cfg.eval_every and actions // cfg.eval_every > (actions - batch) // cfg.eval_every
+        if due or (cfg.keep_best_every and update % cfg.keep_best_every == 0):
+            evaluate_now()
         log.tick(1, float(traj.mean()), 0.0)
         if out_dir is not None and cfg.checkpoint_every and update % cfg.checkpoint_every == 0:
             checkpoint()
 
-    t0, c0 = time.perf_counter(), time.process_time()
     if not evals or evals[-1][0] != actions:
-        evals.append((actions, greedy_pph(actor, sc, env_kwargs), c0 - c_start - eval_cpu))
-        log.evaluation(actions, update, evals[-1][1], evals[-1][2])
-    eval_s += time.perf_counter() - t0
-    eval_cpu += time.process_time() - c0
+        evaluate_now()
+    pph = evals[-1][1]
+    if best is not None:  # model selection: the checkpoint holds the best evaluation's weights, not the last
+        pph = best[0]
+        net.load_state_dict(best[3])
+        info["kept"] = {"update": best[1], "actions": best[2], "pph": best[0], "last_pph": evals[-1][1]}
+        if progress:
+            print(f"dispatch: kept update {best[1]} ({best[2]} actions), {best[0]:.2f} PPH on {sc.name}", flush=True)
     path = checkpoint()
     log.close()
     wall = time.perf_counter() - t_start
     cpu = time.process_time() - c_start - eval_cpu
-    return TrainResult(
-        KIND, sc.name, seed, path, evals[-1][1], actions, update, wall, wall - eval_s, cpu, False, 0.0, evals
-    )
+    return TrainResult(KIND, sc.name, seed, path, pph, actions, update, wall, wall - eval_s, cpu, False, 0.0, evals)
