@@ -28,6 +28,9 @@ calls :func:`draw_all`, never the other way round.
 from __future__ import annotations
 
 import math
+import multiprocessing
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -54,6 +57,7 @@ from .store import RecordKey, curve_files  # noqa: E402
 __all__ = [
     "SpreadRow",
     "draw_all",
+    "figure_tasks",
     "draw_gantt",
     "draw_learning_curves",
     "draw_strategy",
@@ -70,25 +74,29 @@ MAX_WIDTH_IN = 10.4  # every figure at most this wide: 1560 px at DPI, readable 
 THROUGHPUT_COLUMNS = 3  # panels across in the throughput figure
 
 
-def _fit_width(fig: Any) -> None:
+def _fit_width(fig: Any) -> Any:
     """Shrink ``fig`` until its tight bounding box (labels and legends outside the axes included) is at most
-    ``MAX_WIDTH_IN`` wide: every saved figure stays within the width a 1600 px screen shows at ``DPI``."""
-    limit = MAX_WIDTH_IN - 2 * float(plt.rcParams["savefig.pad_inches"])
+    ``MAX_WIDTH_IN`` wide: every saved figure stays within the width a 1600 px screen shows at ``DPI``.
+    Returns that box with the saving pad around it, in inches, for both formats' ``bbox_inches``: each save
+    then draws once, instead of once more to find the box."""
+    pad = float(plt.rcParams["savefig.pad_inches"])
+    limit = MAX_WIDTH_IN - 2 * pad
     for _ in range(4):
-        fig.canvas.draw()  # lets a layout engine place everything at the current size
-        width = fig.get_tightbbox(fig.canvas.get_renderer()).width
-        if width <= limit:
-            return
+        fig.draw_without_rendering()  # lets a layout engine place everything at the current size
+        box = fig.get_tightbbox(fig.canvas.get_renderer())
+        if box.width <= limit:
+            break
         w, h = fig.get_size_inches()
-        fig.set_size_inches(w - (width - limit) - 0.02, h)
+        fig.set_size_inches(w - (box.width - limit) - 0.02, h)
+    return box.padded(pad)
 
 
 def _save(fig: Any, stem: Path) -> list[Path]:
     stem.parent.mkdir(parents=True, exist_ok=True)
-    _fit_width(fig)
+    box = _fit_width(fig)
     png, pdf = stem.with_suffix(".png"), stem.with_suffix(".pdf")
-    fig.savefig(png, dpi=DPI, bbox_inches="tight", metadata={"Software": None})
-    fig.savefig(pdf, bbox_inches="tight", metadata=_PDF_META)
+    fig.savefig(png, dpi=DPI, bbox_inches=box, metadata={"Software": None})
+    fig.savefig(pdf, bbox_inches=box, metadata=_PDF_META)
     plt.close(fig)
     return [png, pdf]
 
@@ -364,8 +372,18 @@ def draw_throughput(data: StoreData, stem: Path) -> list[Path]:
 # ----------------------------------------------------------------------------------
 
 
+GANTT_MAX_MOVES = 160  # a longer period is shown from its start up to this many AGV moves: beyond, nothing is legible
+
+
 def draw_gantt(trace: dict[str, Any], stem: Path, title: str) -> list[Path]:
-    t0, t1 = trace["t0"], trace["t1"]
+    """One period of a cycle (``trace``, :mod:`mpcbench.cycles`): AGV moves and waits, machine processing and
+    blocking, and the buffer levels below. A period of more than ``GANTT_MAX_MOVES`` moves (a long windowed
+    play's) is shown from its start to the end of its ``GANTT_MAX_MOVES``-th move, and the title says so."""
+    t0, period_end = trace["t0"], trace["t1"]
+    starts = sorted(s for s, e, *_ in trace["moves"] if e > t0 and s < period_end)
+    t1 = period_end
+    if len(starts) > GANTT_MAX_MOVES:
+        t1 = min(period_end, starts[GANTT_MAX_MOVES])
     machines = trace["machines"]
     n_agv = len(trace["state"].get("agvs", [])) or 1
     lanes = [f"AGV {a + 1}" for a in range(n_agv)] + list(machines)
@@ -377,24 +395,33 @@ def draw_gantt(trace: dict[str, Any], stem: Path, title: str) -> list[Path]:
         a, b = max(a, t0), min(b, t1)
         return (a - t0, b - a) if b > a else None
 
+    bars: dict[tuple[int, str], list[tuple[float, float]]] = {}  # (lane, style) -> segments: one collection each
+
+    def bar(lane: int, style: str, s: float, e: float) -> tuple[float, float] | None:
+        seg = clip(s, e)
+        if seg:
+            bars.setdefault((lane, style), []).append(seg)
+        return seg
+
     for s, e, a, _src, dst, loaded in trace["moves"]:
-        seg = clip(s, e)
-        if seg:
-            ax.broken_barh([seg], (a - 0.35, 0.7), fc="#1f77b4" if loaded else "#9ecae1", ec="white", lw=0.5)
-            if seg[1] >= 4:
-                ax.text(seg[0] + seg[1] / 2, a, dst.replace(".", "\n"), ha="center", va="center", fontsize=6)
+        seg = bar(a, "loaded" if loaded else "empty", s, e)
+        if seg and seg[1] >= 4:
+            ax.text(seg[0] + seg[1] / 2, a, dst.replace(".", "\n"), ha="center", va="center", fontsize=6)
     for s, e, a in trace["waits"]:
-        seg = clip(s, e)
-        if seg:
-            ax.broken_barh([seg], (a - 0.35, 0.7), fc="#eeeeee", ec="#999", hatch="///", lw=0.5)
+        bar(a, "wait", s, e)
     for s, e, k in trace["ops"]:
-        seg = clip(s, e)
-        if seg:
-            ax.broken_barh([seg], (n_agv + k - 0.35, 0.7), fc="#2ca02c", ec="white", lw=0.5)
+        bar(n_agv + k, "op", s, e)
     for s, e, k in trace["blocked"]:
-        seg = clip(s, e)
-        if seg:
-            ax.broken_barh([seg], (n_agv + k - 0.35, 0.7), fc="#d62728", ec="white", lw=0.5)
+        bar(n_agv + k, "blocked", s, e)
+    styles = {
+        "loaded": {"fc": "#1f77b4", "ec": "white"},
+        "empty": {"fc": "#9ecae1", "ec": "white"},
+        "wait": {"fc": "#eeeeee", "ec": "#999", "hatch": "///"},
+        "op": {"fc": "#2ca02c", "ec": "white"},
+        "blocked": {"fc": "#d62728", "ec": "white"},
+    }
+    for (lane, style), segs in bars.items():
+        ax.broken_barh(segs, (lane - 0.35, 0.7), lw=0.5, **styles[style])
     ax.set_yticks(range(len(lanes)))
     ax.set_yticklabels(lanes)
     ax.invert_yaxis()
@@ -442,8 +469,9 @@ def draw_gantt(trace: dict[str, Any], stem: Path, title: str) -> list[Path]:
     bx.grid(alpha=0.3)
     bx.set_xlim(0, t1 - t0)
     rep = trace.get("repetitions", 1)
+    shown = f"the first {t1 - t0:g} s of " if t1 < period_end else ""
     fig.suptitle(
-        f"{title}: one period of {t1 - t0} s, {trace['products']} product(s)"
+        f"{title}: {shown}one period of {period_end - t0} s, {trace['products']} product(s)"
         + (f", {rep} cycle repetitions" if rep and rep > 1 else ""),
         y=1.02,
     )
@@ -576,32 +604,23 @@ def _spread_table(ax: Any, spread: list[SpreadRow], agent: str) -> None:
     ax.set_title("the learned cycle of every training seed (greedy, from the empty cell)", fontsize=8.5)
 
 
-def draw_all(data: StoreData, figdir: Path, out: Path) -> tuple[list[Path], list[str]]:
-    """Every figure the store has data for; returns (files written, reasons for those left out)."""
-    written: list[Path] = []
+FigureTask = tuple[str, Callable[..., list[Path]], tuple[Any, ...]]  # (name, draw function, its arguments)
+
+
+def figure_tasks(data: StoreData, figdir: Path, out: Path) -> tuple[list[FigureTask], list[str]]:
+    """Every figure the store has data for, as a task to draw (name, function, arguments; each draws one
+    figure into ``figdir`` and returns its files), and the reasons for those left out."""
+    tasks: list[FigureTask] = []
     errors: list[str] = []
-
-    def attempt(name: str, fn: Any, *args: Any) -> None:
-        try:
-            written.extend(fn(*args))
-        except Exception as e:  # a figure never stops the report
-            plt.close("all")
-            errors.append(f"{name}: {type(e).__name__}: {e}")
-
     groups, cscen, cagent = _curve_groups(data, out)
     if groups:
-        attempt(
-            "learning-curves",
-            draw_learning_curves,
-            groups,
-            figdir / "learning-curves",
-            f"Learning curves of {cagent} on {cscen} (Fig. 5)",
-            fig5_reached(data, cscen, cagent),
-        )
+        title = f"Learning curves of {cagent} on {cscen} (Fig. 5)"
+        reached = fig5_reached(data, cscen, cagent)
+        tasks.append(("learning-curves", draw_learning_curves, (groups, figdir / "learning-curves", title, reached)))
     else:
         errors.append("learning-curves: no training run with curves in the store")
     if data.controllers:
-        attempt("throughput", draw_throughput, data, figdir / "throughput")
+        tasks.append(("throughput", draw_throughput, (data, figdir / "throughput")))
     agent = primary_learned(data)
     for s in data.scenarios:
         info = data.info.get(s, {})
@@ -627,15 +646,36 @@ def draw_all(data: StoreData, figdir: Path, out: Path) -> tuple[list[Path], list
             cyc = o.display_cycle or o.schedule_moves
             panels.append((tag, {"cycle": list(cyc), "state": tr.get("state"), "pph": o.pph}))
             if tr:
-                attempt(f"gantt-{s}", draw_gantt, tr, figdir / f"gantt-{s}", f"{s}: {tag} cycle")
+                tasks.append((f"gantt-{s}", draw_gantt, (tr, figdir / f"gantt-{s}", f"{s}: {tag} cycle")))
         if panels:
-            attempt(
-                f"strategy-{s}",
-                draw_strategy,
-                info,
-                panels,
-                figdir / f"strategy-{s}",
-                f"{s}: the repeating cycle",
-                spread,
-            )
+            args = (info, panels, figdir / f"strategy-{s}", f"{s}: the repeating cycle", spread)
+            tasks.append((f"strategy-{s}", draw_strategy, args))
+    return tasks, errors
+
+
+def _attempt(task: FigureTask) -> tuple[list[Path], str | None]:
+    """Draws one task's figure: (its files, None), or ([], the reason) when it fails: a figure never stops
+    the report."""
+    name, fn, args = task
+    try:
+        return fn(*args), None
+    except Exception as e:
+        plt.close("all")
+        return [], f"{name}: {type(e).__name__}: {e}"
+
+
+def draw_all(data: StoreData, figdir: Path, out: Path, jobs: int = 1) -> tuple[list[Path], list[str]]:
+    """Every figure the store has data for; returns (files written, reasons for those left out). With
+    ``jobs`` > 1 the figures are drawn in that many processes (each figure is independent of the others;
+    the files and their order are the same)."""
+    tasks, errors = figure_tasks(data, figdir, out)
+    if jobs > 1 and len(tasks) > 1:
+        # spawn, not fork: the parent may hold threads (a sweep's pool, torch's) that a forked child inherits
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx) as pool:
+            results = list(pool.map(_attempt, tasks))
+    else:
+        results = [_attempt(t) for t in tasks]
+    written = [f for files, _ in results for f in files]
+    errors += [e for _, e in results if e]
     return written, errors

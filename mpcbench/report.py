@@ -386,14 +386,14 @@ class ReportWouldDegrade(UserError):
     would lose it. Names what, and how to proceed (another ``--out``, or ``allow_partial``)."""
 
 
-def write_report(out: str | Path, *, figures: bool = True, allow_partial: bool = False) -> list[Path]:
+def write_report(out: str | Path, *, figures: bool = True, allow_partial: bool = False, jobs: int = 1) -> list[Path]:
     """Tables, figures and ``report.md`` from the store at ``out``; returns the files written.
 
     An existing ``report.md`` is never silently made poorer: when it shows a figure that this report
     would leave out (the learning curves of a store whose ``runs/`` folder is not there, or every figure
     with ``figures=False``), nothing is written and :class:`ReportWouldDegrade` says what and why, unless
     ``allow_partial``. The figures are drawn into a scratch folder first and moved into ``figures/``
-    only when the report is written.
+    only when the report is written; ``jobs`` processes draw them (:func:`mpcbench.figures.draw_all`).
     """
     outp = Path(out)
     data = load_store(outp)
@@ -403,7 +403,7 @@ def write_report(out: str | Path, *, figures: bool = True, allow_partial: bool =
         if figures:
             from .figures import draw_all
 
-            drawn, fig_errors = draw_all(data, Path(scratch) / "figures", outp)
+            drawn, fig_errors = draw_all(data, Path(scratch) / "figures", outp, jobs=jobs)
         figs = [outp / "figures" / p.name for p in drawn]
         md = _report_md(data, outp, figs, fig_errors)
         lost = _figures_lost(outp / "report.md", md)

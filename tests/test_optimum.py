@@ -138,7 +138,8 @@ def test_stochastic_is_not_solved(tmp_path) -> None:
 
 # -- alternative machines (one AGV) ------------------------------------------------------------------
 def test_flex_alt_reaches_the_exact_optimum(tmp_path) -> None:
-    res = solve("flex-alt", cache_dir=tmp_path, exact_states=0)  # exact (576 712 states): 85.71 = 2 per 84 s
+    # exact (576 712 states): 85.71 = 2 per 84 s; the cyclic CP-SAT stage alone (no windowed search)
+    res = solve("flex-alt", cache_dir=tmp_path, exact_states=0, windowed_budget=0)
     assert res.cpsat_pph == pytest.approx(3600 * 2 / 84, abs=1e-9)
     assert res.pph == pytest.approx(3600 * 2 / 84, abs=1e-9) and res.replay_ok, res.message
     assert res.status == "feasible" and not res.proven  # no simple bound meets it; the exact check is off
@@ -251,7 +252,7 @@ def test_cpsat_agrees_with_exact(seed: int, tmp_path) -> None:
     sc = random_cell(seed)
     ex = exact_optimum(sc, max_states=200_000)
     assert ex is not None
-    res = solve(sc, cache_dir=tmp_path, exact_states=0)
+    res = solve(sc, cache_dir=tmp_path, exact_states=0, windowed_budget=0)  # CP-SAT's cycle, not a windowed play
     assert res.cpsat_pph == pytest.approx(ex.pph, abs=1e-9), res.per_k
     assert res.pph == pytest.approx(ex.pph, abs=1e-9) and res.replay_ok, res.message
 

@@ -180,6 +180,44 @@ def test_labels_past_the_axes_do_not_widen_a_saved_figure(tmp_path):
     assert round(figures.MAX_WIDTH_IN * figures.DPI) - 40 <= width <= 1560
 
 
+def test_a_long_period_gantt_shows_its_start_and_says_so(tmp_path, monkeypatch):
+    """The committed jobshop-6-seed0 reference repeats a period of thousands of moves: its Gantt chart shows
+    the period's first ``GANTT_MAX_MOVES`` moves, and the title says how much of how long a period that is;
+    a short period (paper-set-1) is shown whole, with no such words."""
+    import json
+
+    from mpcbench import figures
+    from mpcbench.records import OptimumRecord
+
+    saved, traces = {}, {}
+    monkeypatch.setattr(figures, "_save", lambda fig, stem: saved.setdefault(stem.name, fig) and [])
+    root = Path(__file__).resolve().parent.parent / "results" / "records"
+    for name in ("jobshop-6-seed0", "paper-set-1"):
+        rec = json.loads((root / name / "optimum" / "solve.json").read_text())
+        traces[name] = OptimumRecord.from_dict(rec["result"]).trace
+        figures.draw_gantt(traces[name], tmp_path / name, name)
+    long, short, tr = saved["jobshop-6-seed0"], saved["paper-set-1"], traces["jobshop-6-seed0"]
+    period = tr["t1"] - tr["t0"]
+    assert len(tr["moves"]) > 2 * figures.GANTT_MAX_MOVES
+    shown = long.axes[0].get_xlim()[1]
+    assert 0 < shown < period
+    in_view = [s for s, e, *_ in tr["moves"] if tr["t0"] <= s < tr["t0"] + shown]
+    assert len(in_view) == figures.GANTT_MAX_MOVES
+    assert f"the first {shown:g} s of one period of {period} s" in long._suptitle.get_text()
+    assert "the first" not in short._suptitle.get_text()
+
+
+def test_figures_drawn_in_two_processes_are_those_drawn_in_one(store, tmp_path):
+    from mpcbench import figures
+    from mpcbench.report_data import load_store
+
+    data = load_store(store)
+    one, err1 = figures.draw_all(data, tmp_path / "one", store, jobs=1)
+    two, err2 = figures.draw_all(data, tmp_path / "two", store, jobs=2)
+    assert [p.name for p in one] == [p.name for p in two] and one and err1 == err2
+    assert all(p.is_file() and p.stat().st_size > 0 for p in two)
+
+
 def _write_run(out: Path, scenario: str, controller: str, seed: int, pph: float) -> None:
     from mpcbench.records import RunRecord
 

@@ -90,3 +90,14 @@ def test_check_trains_and_scores_the_adapter() -> None:
     assert row.trained_steps == BUDGET and row.train_wall_s > 0
     assert row.n_runs == 1 and row.pph is not None and row.pph > 0
     assert row.optimum is not None and row.optimum.pph == 72.0 and row.ratio == row.pph / 72.0
+
+
+def test_a_quiet_learn_leaves_no_log_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """With verbose 0, learning writes nothing: SB3's default logger would make an empty ``SB3-<date>``
+    folder in the temporary directory at every ``learn()``."""
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    sc = resolve_scenario("paper-set-1")
+    train_agent(make_agent(sc, n_envs=1), sc, 32, seed=0)
+    assert not list(tmp_path.glob("SB3-*"))

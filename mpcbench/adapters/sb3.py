@@ -143,6 +143,10 @@ class MaskablePPOAgent:
             self.model = sb3_contrib.MaskablePPO(
                 "MlpPolicy", venv, seed=seed, device=self.device, verbose=self.verbose, **kwargs
             )
+            if not self.verbose:  # SB3's default logger would leave an empty folder in the temp dir per learn()
+                from stable_baselines3.common.logger import Logger
+
+                self.model.set_logger(Logger(folder=None, output_formats=[]))
         else:
             self.model.set_env(venv)
         if budget > 0:

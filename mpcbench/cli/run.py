@@ -212,7 +212,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if not args.no_report:
         from ..report import write_report
 
-        written = write_report(out, figures=not args.no_figures)
+        written = write_report(out, figures=not args.no_figures, jobs=n_jobs)
     for line in closing_lines(out, written, outcome.done + outcome.skipped, command, figures=not args.no_figures):
         print(line)
     _warn_beats(out)
@@ -236,7 +236,9 @@ def _cmd_report(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if not (out / "records").is_dir():
         raise UserError(f"report: no records under {out}/records (run `mpcbench run` first)")
-    written = write_report(out, figures=not args.no_figures, allow_partial=args.allow_partial)
+    written = write_report(
+        out, figures=not args.no_figures, allow_partial=args.allow_partial, jobs=args.jobs or os.cpu_count() or 1
+    )
     for p in written:
         print(p)
     _warn_beats(out)
@@ -286,7 +288,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "-j",
         type=positive_int,
         default=None,
-        help="worker processes, or a local Ray instance's CPUs (default: all cores)",
+        help="worker processes, or a local Ray instance's CPUs; as many processes draw the figures (default: all cores)",
     )
     p.add_argument(
         "--executor",
@@ -350,6 +352,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", default=str(DEFAULT_OUT), help=f"results store (default {DEFAULT_OUT}/)")
     p.add_argument("--no-figures", action="store_true", help="tables only")
+    p.add_argument(
+        "--jobs", "-j", type=positive_int, default=None, help="processes drawing the figures (default: one per CPU)"
+    )
     p.add_argument(
         "--allow-partial",
         action="store_true",
