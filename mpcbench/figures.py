@@ -14,8 +14,9 @@
   controller: its PPH as % of the scenario's reference (the table's: the
   optimum, or the availability bound of a stochastic scenario), with its 95%
   interval; PPH where there is no optimum (cells outside the model's scope);
-* ``gantt-<scenario>``: one period of the optimal cycle: AGV moves and waits,
-  machine processing and blocking, buffer levels.
+* ``gantt-<scenario>``: one period of the reference's cycle: AGV moves and waits,
+  machine processing and blocking, buffer levels (a period of more than
+  :data:`GANTT_MAX_MOVES` moves from its start to that many moves).
 
 Each figure is written as PNG and PDF, at most :data:`MAX_WIDTH_IN` wide, so a
 PNG reads on a 1600 px screen: wide content grows downwards (panels in rows, a
