@@ -86,7 +86,7 @@ class SweepConfig:
     def quick_config(cls, **overrides: Any) -> SweepConfig:
         """``--quick``: fewer seeds and episodes, the learned agents on the paper's sets only, the same small
         cells and controllers, and of the scale tier the 6-station cells with their optimum row from the
-        cache only (about 2-3 min on 2 cores)."""
+        cache only (about 4 min on 2 cores)."""
         base = cls(
             seeds=3,
             episodes_scale=0.1,
