@@ -373,18 +373,19 @@ def draw_throughput(data: StoreData, stem: Path) -> list[Path]:
 # ----------------------------------------------------------------------------------
 
 
-GANTT_MAX_MOVES = 160  # a longer period is shown from its start up to this many AGV moves: beyond, nothing is legible
+GANTT_MAX_MOVES = 100  # a longer period is shown from its start up to this many AGV moves: beyond, nothing is legible
 
 
 def draw_gantt(trace: dict[str, Any], stem: Path, title: str) -> list[Path]:
     """One period of a cycle (``trace``, :mod:`mpcbench.cycles`): AGV moves and waits, machine processing and
     blocking, and the buffer levels below. A period of more than ``GANTT_MAX_MOVES`` moves (a long windowed
-    play's) is shown from its start to the end of its ``GANTT_MAX_MOVES``-th move, and the title says so."""
+    play's) is shown from its start until its first ``GANTT_MAX_MOVES`` moves have begun, and the title says so."""
     t0, period_end = trace["t0"], trace["t1"]
     starts = sorted(s for s, e, *_ in trace["moves"] if e > t0 and s < period_end)
     t1 = period_end
-    if len(starts) > GANTT_MAX_MOVES:
-        t1 = min(period_end, starts[GANTT_MAX_MOVES])
+    later = [s for s in starts[GANTT_MAX_MOVES:] if s > starts[GANTT_MAX_MOVES - 1]] if starts else []
+    if later:  # up to the next start after the first GANTT_MAX_MOVES moves (moves starting together stay together)
+        t1 = min(period_end, later[0])
     machines = trace["machines"]
     n_agv = len(trace["state"].get("agvs", [])) or 1
     lanes = [f"AGV {a + 1}" for a in range(n_agv)] + list(machines)

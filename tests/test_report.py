@@ -201,8 +201,9 @@ def test_a_long_period_gantt_shows_its_start_and_says_so(tmp_path, monkeypatch):
     assert len(tr["moves"]) > 2 * figures.GANTT_MAX_MOVES
     shown = long.axes[0].get_xlim()[1]
     assert 0 < shown < period
-    in_view = [s for s, e, *_ in tr["moves"] if tr["t0"] <= s < tr["t0"] + shown]
-    assert len(in_view) == figures.GANTT_MAX_MOVES
+    in_view = [s for s, e, *_ in tr["moves"] if e > tr["t0"] and s < tr["t0"] + shown]  # a bar in the chart
+    n_agv = len(tr["state"]["agvs"])  # moves that start at the same time are shown together
+    assert figures.GANTT_MAX_MOVES <= len(in_view) < figures.GANTT_MAX_MOVES + n_agv
     assert f"the first {shown:g} s of one period of {period} s" in long._suptitle.get_text()
     assert "the first" not in short._suptitle.get_text()
 
