@@ -15,6 +15,7 @@ scenario order, then ``sink``.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -145,8 +146,8 @@ class Scenario:
     def n_locations(self) -> int:
         return 2 * len(self.machines) + 2
 
-    @property
-    def locations(self) -> tuple[str, ...]:
+    @functools.cached_property
+    def locations(self) -> tuple[str, ...]:  # cached: the simulator's views ask for it at every decision
         names = ["source"]
         for m in self.machines:
             names += [f"{m.name}.IB", f"{m.name}.OB"]
