@@ -382,10 +382,8 @@ def draw_gantt(trace: dict[str, Any], stem: Path, title: str) -> list[Path]:
     play's) is shown from its start until its first ``GANTT_MAX_MOVES`` moves have begun, and the title says so."""
     t0, period_end = trace["t0"], trace["t1"]
     starts = sorted(s for s, e, *_ in trace["moves"] if e > t0 and s < period_end)
-    t1 = period_end
-    later = [s for s in starts[GANTT_MAX_MOVES:] if s > starts[GANTT_MAX_MOVES - 1]] if starts else []
-    if later:  # up to the next start after the first GANTT_MAX_MOVES moves (moves starting together stay together)
-        t1 = min(period_end, later[0])
+    # up to the next start after the first GANTT_MAX_MOVES moves (moves that start together stay together)
+    t1 = next((s for s in starts[GANTT_MAX_MOVES:] if s > starts[GANTT_MAX_MOVES - 1]), period_end)
     machines = trace["machines"]
     n_agv = len(trace["state"].get("agvs", [])) or 1
     lanes = [f"AGV {a + 1}" for a in range(n_agv)] + list(machines)
