@@ -1,6 +1,6 @@
 """`mpcbench run --all --quick` end to end, into a temporary folder (CI runs it).
 
-The longest test of the suite (about 4-6 minutes on 2 cores): the real command in
+The longest test of the suite (about 3-5 minutes on 2 cores): the real command in
 a subprocess, every small bundled scenario and the 6-station cells of the scale
 tier, the optimum (from the committed cache where it is current), every classical
 controller and both learned agents, then the report. The assertions check what the

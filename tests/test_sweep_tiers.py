@@ -37,6 +37,22 @@ def test_quick_keeps_the_small_cells_and_the_6_station_scale_cells():
     assert {solves[n] for n in bundled_names("small")} == {"solve"}
 
 
+def test_quick_trains_two_seeds_and_evaluates_three():
+    """``--quick`` evaluates every rule on 3 seeds but trains each learned agent on 2 (one per Fig. 5 panel)."""
+    q = SweepConfig.quick_config()
+    jobs = plan_jobs(["paper-set-1"], default_controllers(), q)
+    train = Counter(j.label for j in jobs if j.kind == "train")
+    assert train == {"ppo": 2, "ppo-paper": 2, "ppo-paper-envs2": 1, "ppo-paper-envs6": 1}
+    assert {j.seed for j in jobs if j.label == "ppo"} == {0, 1}
+    evals = Counter(j.label for j in jobs if j.kind == "evaluate")
+    assert set(evals.values()) == {3}
+    # the paper's agent still samples as many seeds as the rules are evaluated on
+    assert {j.config["sample_seeds"] for j in jobs if j.label == "ppo-paper"} == {3}
+    # train_seeds never exceeds seeds
+    few = SweepConfig.quick_config(seeds=1)
+    assert Counter(j.label for j in plan_jobs(["paper-set-1"], ["ppo"], few) if j.kind == "train") == {"ppo": 1}
+
+
 def test_learned_agents_on_the_scale_tier():
     cfg = SweepConfig()
     jobs = plan_jobs(bundled_names("scale"), default_controllers(), cfg)

@@ -109,7 +109,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise UserError("run: name at least one scenario, or --all for every bundled one")
     over: dict[str, Any] = {}
     if args.seeds is not None:
-        over["seeds"] = over["curve_seeds"] = args.seeds
+        over["seeds"] = over["train_seeds"] = over["curve_seeds"] = args.seeds
     if args.episodes is not None:
         over["episodes"] = args.episodes
         over["episodes_scale"] = 1.0
@@ -270,7 +270,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="controllers and agents, separated by spaces or commas (default: every classical rule, ppo-paper and "
         "ppo); e.g. fifo random ppo-paper ppo:PATH pkg.mod:callable or an external agent kind",
     )
-    p.add_argument("--seeds", type=positive_int, default=None, help="seeds per controller (default 10, --quick 3)")
+    p.add_argument(
+        "--seeds",
+        type=positive_int,
+        default=None,
+        help="seeds per controller and learned agent (default 10; --quick 3, learned agents 2)",
+    )
     p.add_argument(
         "--episodes",
         type=positive_int,
@@ -306,8 +311,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--quick",
         action="store_true",
-        help=f"3 seeds, a tenth of the training episodes, learned agents on the paper sets only, of the scale tier "
-        f"only the 6-station cells (optimum from the cache), into {QUICK_OUT}/ (a few minutes)",
+        help=f"3 seeds (learned agents 2), a tenth of the training episodes, learned agents on the paper sets only, "
+        f"of the scale tier only the 6-station cells (optimum from the cache), into {QUICK_OUT}/ (about 3 minutes)",
     )
     p.add_argument(
         "--optimum",

@@ -57,6 +57,7 @@ class SweepConfig:
     """Everything that decides what a sweep computes (not where, nor how fast)."""
 
     seeds: int = 10  # evaluation seeds per controller, training seeds per learned agent
+    train_seeds: int | None = None  # training seeds per learned agent on a small cell (at most ``seeds``); None: seeds
     episodes: int | None = None  # training episodes (updates) of every learned agent; None: each agent's default
     episodes_scale: float = 1.0  # ... times this (--quick trains shorter)
     envs: int | None = None  # parallel environments of every learned agent; None: each agent's default
@@ -84,13 +85,14 @@ class SweepConfig:
 
     @classmethod
     def quick_config(cls, **overrides: Any) -> SweepConfig:
-        """``--quick``: fewer seeds and episodes, the learned agents on the paper's sets only, the same small
-        cells and controllers, and of the scale tier the 6-station cells with their optimum row from the
-        cache only (about 4 min on 2 cores)."""
+        """``--quick``: fewer seeds and episodes (3 evaluation seeds, 2 training seeds, one per Fig. 5 panel), the
+        learned agents on the paper's sets only, the same small cells and controllers, and of the scale tier the
+        6-station cells with their optimum row from the cache only (about 3 min on 2 cores)."""
         base = cls(
             seeds=3,
+            train_seeds=2,
             episodes_scale=0.1,
-            curve_seeds=2,
+            curve_seeds=1,
             quick=True,
             learned_on="paper",
             scale_max_stations=6,
@@ -245,7 +247,7 @@ def plan_jobs(
                     env_counts += [n for n in cfg.curve_envs if n != envs]
                 overrides = train_overrides(spec, sc)
                 for n in env_counts:
-                    n_seeds = cfg.seeds if n == envs else cfg.curve_seeds
+                    n_seeds = min(cfg.train_seeds or cfg.seeds, cfg.seeds) if n == envs else cfg.curve_seeds
                     if scale:
                         n_seeds = min(n_seeds, cfg.scale_train_seeds)
                     for seed in range(n_seeds):
