@@ -112,6 +112,32 @@ def test_cache_round_trip_keeps_the_reference_and_finds_the_play(cell: Path, sol
             moved.rename(res.best_known_play)
 
 
+def test_play_out_keeps_the_certificate_without_the_cache(
+    cell: Path, solved, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``solve --no-cache --play-out FILE`` keeps nothing but FILE, which ``replay --actions`` re-checks; from the
+    cache, ``--play-out`` copies the entry's play."""
+    res, cache = solved
+    if res.reference != "windowed":
+        pytest.skip("the cyclic value is the reference on this cell with these budgets")
+    fresh = tmp_path / "fresh.play.json"
+    assert main(["solve", str(cell), "--json", "--no-cache", "--play-out", str(fresh), *SMALL_FLAGS]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["best_known_play"] == str(fresh) and d["best_known_pph"] == res.best_known_pph
+    assert main(["replay", str(cell), "--actions", str(fresh), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["pph"] == res.best_known_pph
+    copied = tmp_path / "copied.play.json"
+    assert main(["solve", str(cell), "--json", "--cache-dir", str(cache), "--play-out", str(copied), *SMALL_FLAGS]) == 0
+    assert json.loads(capsys.readouterr().out)["best_known_play"] == str(copied)
+    assert load_play(copied, str(cell)).actions == load_play(fresh, str(cell)).actions
+
+
+def test_play_out_says_when_there_is_no_play(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "none.play.json"
+    assert main(["solve", "paper-set-1", "--json", "--play-out", str(out)]) == 0
+    assert not out.exists() and "nothing written to" in capsys.readouterr().err
+
+
 def test_the_budget_is_deterministic(cell: Path, solved) -> None:
     res, _ = solved
     twice = solver.solve(str(cell), cache=False, **SMALL)

@@ -427,6 +427,7 @@ def solve(
     windowed_budget: int = DEFAULT_WINDOWED_BUDGET,
     heuristic_steps: int = DEFAULT_HEURISTIC_STEPS,
     progress: Callable[[str], None] | None = None,
+    play_out: str | os.PathLike[str] | None = None,
 ) -> OptimumResult:
     """The best K-cyclic schedule for ``K <= k_max`` release cycles per period, replayed and, where possible,
     proven; where not, the best-known reference (cyclic or windowed, module docstring).
@@ -439,8 +440,10 @@ def solve(
     ``cache`` reads and writes ``cache_dir``; by default it reads the user's cache
     (:func:`mpcbench.resources.user_cache_dir`), then the bundled one, and writes the user's; a windowed
     reference's play is written next to its entry (``best_known_play``: the path as found; with ``cache``
-    False no play is written and ``best_known_play`` is None). ``progress``, when given, is called with a
-    short message as each stage starts; it changes nothing else (neither the result nor the cache key).
+    False no play is written and ``best_known_play`` is None). ``play_out`` writes a windowed reference's play
+    to that file as well, with or without the cache (``best_known_play`` is then that path), so that a solve
+    that keeps nothing still leaves its certificate. ``progress``, when given, is called with a short message as
+    each stage starts; it changes nothing else (neither the result nor the cache key).
     """
     say = progress or _quiet
     sc = resolve_scenario(scenario)
@@ -452,7 +455,11 @@ def solve(
             res = _read_entry(path, sc.content_hash)
             if res is not None:
                 say(f"read from the cache ({path})")
-                return _renamed(res, sc.name)
+                res = _renamed(res, sc.name)
+                if play_out is not None and res.best_known_play is not None:
+                    stored = json.loads(Path(res.best_known_play).read_text(encoding="utf-8"))
+                    res = replace(res, best_known_play=str(write_json_atomic(play_out, stored, indent=None)))
+                return res
     cyclic = _compatible_cyclic(sc, settings, read_dirs) if cache else None
     if cyclic is not None:
         say("cyclic stage from a cache entry of a compatible model version; the reference is redone")
@@ -477,6 +484,8 @@ def solve(
             play_path = save_play(_play_path(path), sc, play)
             res = replace(res, best_known_play=str(play_path))
         write_json_atomic(path, _entry_dict(res))
+    if play_out is not None and play is not None:
+        res = replace(res, best_known_play=str(save_play(play_out, sc, play)))
     return res
 
 

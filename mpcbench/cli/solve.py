@@ -11,6 +11,8 @@ it is in is shown on stderr (:class:`mpcbench.progress.Progress`).
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 from typing import Any
 
 from ..errors import UserError
@@ -68,9 +70,18 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
         default=None,
         help="write the whole ramp-up and cycle (location names, as mpcbench replay takes them) to FILE as JSON",
     )
+    p.add_argument(
+        "--play-out",
+        metavar="FILE",
+        default=None,
+        help="write a windowed reference's play (its certificate: mpcbench replay SCENARIO --actions FILE) to FILE, "
+        "with or without the cache",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.add_argument(
-        "--no-cache", action="store_true", help="neither read nor write the cache (no windowed play is stored)"
+        "--no-cache",
+        action="store_true",
+        help="neither read nor write the cache (no windowed play is stored unless --play-out)",
     )
     p.add_argument(
         "--cache-dir",
@@ -112,11 +123,18 @@ def solve_main(args: argparse.Namespace) -> int:
             cache_dir=args.cache_dir,
             exact_states=args.exact_states,
             progress=stage,
+            play_out=args.play_out,
             **budgets,
         )
         bar.finish()
     if args.cycle_out:
         _write_cycle(args.cycle_out, res)
+    if args.play_out and (res.best_known_play is None or Path(res.best_known_play) != Path(args.play_out)):
+        print(
+            f"mpcbench solve: nothing written to {args.play_out}: the reference is {res.reference or 'none'}, "
+            "not a windowed play (--cycle-out writes a certified cycle)",
+            file=sys.stderr,
+        )
     if args.json:
         print_json(res.to_dict())
     else:
