@@ -38,7 +38,7 @@ def test_quick_keeps_the_small_cells_and_the_6_station_scale_cells():
 
 
 def test_quick_trains_two_seeds_and_evaluates_three():
-    """``--quick`` evaluates every rule on 3 seeds but trains each learned agent on 2 (one per Fig. 5 panel)."""
+    """``--quick`` evaluates every rule on 3 seeds but trains each learned agent on 2 (1 for each extra Fig. 5 panel)."""
     q = SweepConfig.quick_config()
     jobs = plan_jobs(["paper-set-1"], default_controllers(), q)
     train = Counter(j.label for j in jobs if j.kind == "train")

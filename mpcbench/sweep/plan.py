@@ -85,9 +85,9 @@ class SweepConfig:
 
     @classmethod
     def quick_config(cls, **overrides: Any) -> SweepConfig:
-        """``--quick``: fewer seeds and episodes (3 evaluation seeds, 2 training seeds, one per Fig. 5 panel), the
-        learned agents on the paper's sets only, the same small cells and controllers, and of the scale tier the
-        6-station cells with their optimum row from the cache only (about 3 min on 2 cores)."""
+        """``--quick``: fewer seeds and episodes (3 evaluation seeds, 2 training seeds, 1 for each extra Fig. 5
+        panel), the learned agents on the paper's sets only, the same small cells and controllers, and of the
+        scale tier the 6-station cells with their optimum row from the cache only (about 3 min on 2 cores)."""
         base = cls(
             seeds=3,
             train_seeds=2,
