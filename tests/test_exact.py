@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from mpcbench.baselines.optimum.exact import build_graph, exact_optimum, max_cycle_ratio
 
+from mpcbench.bounds import simple_bounds
 from mpcbench.replay import cycle_rate, policy_rate
 from mpcbench.scenario import Breakdowns, Dynamics, parse_scenario, resolve_scenario
 from mpcbench.sim import Cell
@@ -113,7 +114,6 @@ def test_every_run_deadlocks():
 
 def test_out_of_scope_gives_none():
     sc = resolve_scenario("paper-set-1")
-    assert exact_optimum(dataclasses.replace(sc, n_agv=2)) is None
     noisy = dataclasses.replace(sc, dynamics=Dynamics(Breakdowns(1000.0, 50.0)))
     assert exact_optimum(noisy) is None
     assert exact_optimum(sc, max_states=1000) is None
@@ -174,11 +174,13 @@ def random_walk_rate(sc, rng: random.Random, steps: int = 3000) -> tuple[int, in
     return 0, 1
 
 
-def test_exact_beats_every_random_play_on_random_cells():
+@pytest.mark.parametrize(("n_agv", "least"), [(1, 20), (2, 10)])
+def test_exact_beats_every_random_play_on_random_cells(n_agv, least):
+    """With one AGV and with two (the decision states then hold both AGVs and whose turn it is)."""
     checked = 0
     tight = 0
     for seed in range(30):
-        sc = random_cell(seed)
+        sc = dataclasses.replace(random_cell(seed), n_agv=n_agv)
         res = exact_optimum(sc, max_states=4000)
         if res is None:
             continue
@@ -193,7 +195,8 @@ def test_exact_beats_every_random_play_on_random_cells():
         # a long non-stationary walk can beat the optimum only by a boundary term (a few products)
         k, t = random_walk_rate(sc, rng)
         assert k <= res.rate * t + 3 * max(1, res.products), (seed, k, t, res.rate)
-    assert checked >= 20
+        assert res.pph <= simple_bounds(sc).best * (1 + 1e-9), (seed, res.pph)
+    assert checked >= least
     assert tight >= 1  # random play does find the optimum sometimes: the comparison is not vacuous
 
 
@@ -252,3 +255,24 @@ def test_max_cycle_ratio_matches_enumeration(seed):
         assert sum(edges[e][3] for e in sol.cycle) == sol.products
     else:
         assert sol.ratio == 0
+
+
+@pytest.mark.parametrize("name", ["tight-2wpc", "onebuf-3wpc", "reentrant-3m", "paper-set-5"])
+def test_a_second_agv_on_the_small_cells(name):
+    """The bundled one-AGV cells with a second AGV: the exact optimum is a valid reference (no rule's windowed
+    play beats it by more than the WPCs a window can open with) and the bounds stay above it."""
+    from mpcbench.bench import evaluate
+    from mpcbench.controllers import CLASSICAL, make_controller
+    from mpcbench.relaxation import fluid_bound_pph, window_bound_pph
+
+    sc = dataclasses.replace(resolve_scenario(name), n_agv=2)
+    res = exact_optimum(sc, max_states=50_000)
+    assert res is not None and res.rate > 0
+    assert res.pph <= fluid_bound_pph(sc) and res.pph <= simple_bounds(sc).best * (1 + 1e-9)
+    for rule in CLASSICAL:
+        ctl = make_controller(rule, sc)
+        if getattr(ctl, "stochastic", False):
+            continue
+        pph = evaluate(ctl, sc).pph
+        assert pph <= res.pph + sc.n_wpc / 10 + 1e-9, (rule, pph, res.pph)
+        assert pph <= window_bound_pph(sc)

@@ -1,9 +1,10 @@
-"""The exact optimum of a small deterministic one-AGV cell: maximum cycle ratio over the decision-state graph.
+"""The exact optimum of a small deterministic cell: maximum cycle ratio over the decision-state graph.
 
-With one AGV and deterministic dynamics the simulator is a finite deterministic
-automaton between action requests: from a request state every valid action leads
-to exactly one next request state, ``elapsed`` seconds later, with ``dropped``
-products finished on the way. :meth:`mpcbench.sim.Cell.state_key` identifies
+With deterministic dynamics the simulator is a finite deterministic automaton
+between action requests: from a request state (of whichever AGV asks) every valid
+action leads to exactly one next request state (of the same AGV or another, at
+the same instant or later), ``elapsed`` seconds later, with ``dropped`` products
+finished on the way. :meth:`mpcbench.sim.Cell.state_key` identifies
 states that behave identically from then on, so the reachable states form a
 finite graph (:func:`build_graph`: breadth-first from the empty cell, one
 ``Cell.clone()`` + ``step(a)`` per valid action; a deadlocked state has no
@@ -26,8 +27,10 @@ that no cycle beats its class ratio, hence the start's ratio is the maximum.
 :func:`exact_optimum` finally replays ramp-up + cycle with
 :func:`mpcbench.replay.cycle_rate` and refuses a result whose replayed rate differs.
 
-Scope: one AGV, deterministic scenario, at most ``max_states`` states
-(``None`` otherwise). The build runs at about 20 000 states per CPU second in
+Scope: a deterministic scenario with at most ``max_states`` states (``None``
+otherwise); several AGVs are in scope (the state key holds every AGV and the
+events it waits for), but their states multiply quickly, so the solver asks for it
+on one-AGV cells only. The build runs at about 20 000 states per CPU second in
 CPython (paper set 1: 310 755 states in 16 s) and holds about 2 kB per state; the
 solve takes a few percent of that (paper set 1: 13 iterations, 0.9 s).
 """
@@ -402,15 +405,15 @@ def _certify(
 def exact_optimum(
     scenario: Scenario | str, max_states: int = 1_000_000, time_limit: float | None = None, check: bool = True
 ) -> ExactResult | None:
-    """The best long-run rate of any sequence of valid actions (one AGV, deterministic; ``None`` out of scope).
+    """The best long-run rate of any sequence of valid actions (deterministic cells; ``None`` out of scope).
 
-    ``None`` when the cell has several AGVs or stochastic dynamics, has more than
+    ``None`` when the cell has stochastic dynamics, has more than
     ``max_states`` decision states, or the graph build exceeds ``time_limit``
     seconds. ``check`` replays ramp-up + cycle with :func:`mpcbench.replay.cycle_rate`
     and raises :class:`AssertionError` unless the replayed rate is the same.
     """
     sc = resolve_scenario(scenario)
-    if sc.n_agv != 1 or not sc.deterministic:
+    if not sc.deterministic:
         return None
     t0 = time.perf_counter()
     g = build_graph(sc, max_states=max_states, time_limit=time_limit)

@@ -833,7 +833,8 @@ def _solve_cyclic(
     exact_pph = None
     n_states = None
     exact_cycle: tuple[list[int], list[int], int, int] | None = None  # ramp-up, cycle, period, products
-    if exact_states > 0 and not (chosen and _meets_any(pph, bounds, fluid)):
+    # one AGV only: with several the decision states multiply past any useful limit on all but toy cells
+    if exact_states > 0 and sc.n_agv == 1 and not (chosen and _meets_any(pph, bounds, fluid)):
         say(f"exact certificate (at most {exact_states} states)")
         ex = exact_optimum(sc, max_states=exact_states)
         if ex is not None:
