@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     write_atomic(args.out / "cells.csv", buf.getvalue())
     cmd = "python experiments/bounds_vs_exact.py " + " ".join(sys.argv[1:] if argv is None else argv)
     lines = [
-        f"# Upper bounds vs the exact optimum ({' and '.join(map(str, args.agvs))} AGVs)", "",
+        f"# Upper bounds vs the exact optimum ({' and '.join(map(str, args.agvs))} AGV{'s' * (args.agvs != [1])})", "",
         f"Command: `{cmd}`", "",
         "| cell | AGVs | WPCs | states | exact PPH | simple bound | fluid bound | window bound | gap fluid | gap simple "
         "| fluid: machine / AGV / WPC use |",
