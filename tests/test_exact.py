@@ -12,6 +12,7 @@ import pytest
 from mpcbench.baselines.optimum.exact import build_graph, exact_optimum, max_cycle_ratio
 
 from mpcbench.bounds import simple_bounds
+from mpcbench.relaxation import fluid_bound_pph
 from mpcbench.replay import cycle_rate, policy_rate
 from mpcbench.scenario import Breakdowns, Dynamics, parse_scenario, resolve_scenario
 from mpcbench.sim import Cell
@@ -196,6 +197,7 @@ def test_exact_beats_every_random_play_on_random_cells(n_agv, least):
         k, t = random_walk_rate(sc, rng)
         assert k <= res.rate * t + 3 * max(1, res.products), (seed, k, t, res.rate)
         assert res.pph <= simple_bounds(sc).best * (1 + 1e-9), (seed, res.pph)
+        assert res.pph <= fluid_bound_pph(sc), (seed, res.pph)  # constraint 5 of the LP is the several-AGV one
     assert checked >= least
     assert tight >= 1  # random play does find the optimum sometimes: the comparison is not vacuous
 
