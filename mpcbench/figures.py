@@ -79,9 +79,9 @@ def _fit_width(fig: Any) -> Any:
     """Shrink ``fig`` until its tight bounding box (labels and legends outside the axes included) is at most
     ``MAX_WIDTH_IN`` wide: every saved figure stays within the width a 1600 px screen shows at ``DPI``.
     Returns that box with the saving pad around it, in inches, for both formats' ``bbox_inches``: each save
-    then draws once, instead of once more to find the box."""
-    pad = float(plt.rcParams["savefig.pad_inches"])
-    limit = MAX_WIDTH_IN - 2 * pad
+    then draws once, instead of once more to find the box. A layout engine's placement is kept from then on
+    (the engine is set to none), so neither save lays the figure out again."""
+    limit = _width_limit()
     for _ in range(4):
         fig.draw_without_rendering()  # lets a layout engine place everything at the current size
         box = fig.get_tightbbox(fig.canvas.get_renderer())
@@ -89,7 +89,15 @@ def _fit_width(fig: Any) -> Any:
             break
         w, h = fig.get_size_inches()
         fig.set_size_inches(w - (box.width - limit) - 0.02, h)
-    return box.padded(pad)
+    if fig.get_layout_engine() is not None:
+        fig.set_layout_engine("none")
+    return box.padded(float(plt.rcParams["savefig.pad_inches"]))
+
+
+def _width_limit() -> float:
+    """The widest tight box a figure may have, in inches: ``MAX_WIDTH_IN`` less the saving pad on both sides (a
+    figure made this wide with a layout engine fits at its first draw)."""
+    return MAX_WIDTH_IN - 2 * float(plt.rcParams["savefig.pad_inches"])
 
 
 def _save(fig: Any, stem: Path) -> list[Path]:
@@ -317,7 +325,7 @@ def draw_throughput(data: StoreData, stem: Path) -> list[Path]:
     nrow = math.ceil(len(scen) / ncol)
     panel_h = 0.75 + 0.24 * len(cols)
     fig, axes = plt.subplots(
-        nrow, ncol, figsize=(MAX_WIDTH_IN, panel_h * nrow + 0.4), squeeze=False, sharey=True, layout="constrained"
+        nrow, ncol, figsize=(_width_limit(), panel_h * nrow + 0.4), squeeze=False, sharey=True, layout="constrained"
     )
     colours = plt.get_cmap("tab10")
     ys = list(range(len(cols)))
