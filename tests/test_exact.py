@@ -175,7 +175,7 @@ def random_walk_rate(sc, rng: random.Random, steps: int = 3000) -> tuple[int, in
     return 0, 1
 
 
-@pytest.mark.parametrize(("n_agv", "least"), [(1, 20), (2, 10)])
+@pytest.mark.parametrize(("n_agv", "least"), [(1, 20), (2, 18)])
 def test_exact_beats_every_random_play_on_random_cells(n_agv, least):
     """With one AGV and with two (the decision states then hold both AGVs and whose turn it is)."""
     checked = 0
