@@ -11,8 +11,10 @@ import numpy as np
 import pytest
 from mpcbench.baselines.optimum.exact import build_graph, exact_optimum, max_cycle_ratio
 
+from mpcbench.bench import evaluate
 from mpcbench.bounds import simple_bounds
-from mpcbench.relaxation import fluid_bound_pph
+from mpcbench.controllers import CLASSICAL, make_controller
+from mpcbench.relaxation import fluid_bound_pph, window_bound_pph
 from mpcbench.replay import cycle_rate, policy_rate
 from mpcbench.scenario import Breakdowns, Dynamics, parse_scenario, resolve_scenario
 from mpcbench.sim import Cell
@@ -263,10 +265,6 @@ def test_max_cycle_ratio_matches_enumeration(seed):
 def test_a_second_agv_on_the_small_cells(name):
     """The bundled one-AGV cells with a second AGV: the exact optimum is a valid reference (no rule's windowed
     play beats it by more than the WPCs a window can open with) and the bounds stay above it."""
-    from mpcbench.bench import evaluate
-    from mpcbench.controllers import CLASSICAL, make_controller
-    from mpcbench.relaxation import fluid_bound_pph, window_bound_pph
-
     sc = dataclasses.replace(resolve_scenario(name), n_agv=2)
     res = exact_optimum(sc, max_states=50_000)
     assert res is not None and res.rate > 0

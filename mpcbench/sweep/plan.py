@@ -56,7 +56,7 @@ LARGE_CELL_STATIONS = 12  # ppo trains with its LARGE_CELL preset on cells of th
 class SweepConfig:
     """Everything that decides what a sweep computes (not where, nor how fast)."""
 
-    seeds: int = 10  # evaluation seeds per controller, training seeds per learned agent
+    seeds: int = 10  # evaluation seeds per controller, and training seeds per learned agent unless train_seeds
     train_seeds: int | None = None  # training seeds per learned agent on a small cell (at most ``seeds``); None: seeds
     episodes: int | None = None  # training episodes (updates) of every learned agent; None: each agent's default
     episodes_scale: float = 1.0  # ... times this (--quick trains shorter)
