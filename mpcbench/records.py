@@ -48,7 +48,7 @@ __all__ = [
 #: The optimum solver's model and result-format version (:mod:`mpcbench.baselines.optimum.solve`): its cache
 #: key and the sweep's solve-job configuration. Here, in the leaf module, so that planning a sweep does not
 #: import the solver. Bump when the model, the budgets' meaning or the result format changes.
-MODEL_VERSION = 8
+MODEL_VERSION = 9
 WITHIN = 0.01  # "came within 1% of the optimum" (docs/spec.md section 9)
 _SLACK = 1e-9  # a float PPH equal to the reference up to rounding counts as within
 ROUTE_MARKER = "@route:"  # the older format: a fleet schedule's route mode as the only ramp-up entry
@@ -77,6 +77,7 @@ class KStatus(enum.StrEnum):
     INFEASIBLE = "infeasible"  # no K-cyclic schedule at all
     UNKNOWN = "unknown"  # time limit, nothing found
     SKIPPED = "skipped"  # a simple bound was already met
+    ABANDONED = "abandoned"  # a smaller K ran out of time below the heuristics' certified value (several AGVs)
 
 
 def _json(value: Any) -> Any:
@@ -340,10 +341,11 @@ class OptimumRecord:
     replay_ok: bool = False
     per_k: tuple[KResult, ...] = ()
     solve_s: float = 0.0
-    message: str = ""
+    message: str = ""  # the cyclic stage's
     exact_states: int | None = None
     settings: dict[str, Any] = field(default_factory=dict)
     source: str = ""
+    reference_message: str = ""  # the reference stage's (since model version 9)
     # the reference (since model version 7; ``reference`` in the JSON is ``reference_kind``)
     best_known_pph: float | None = None
     reference_kind: ReferenceKind | None = None
@@ -477,7 +479,7 @@ class OptimumRecord:
             kw["deterministic"] = DeterministicTwin.from_dict(kw["deterministic"])
         if kw.get("status") is None:
             kw.pop("status", None)
-        for name in ("bounds", "settings", "message", "source"):
+        for name in ("bounds", "settings", "message", "source", "reference_message"):
             if kw.get(name) is None:
                 kw.pop(name, None)
         return cls(**kw)

@@ -3,16 +3,18 @@ schedules where the fleet model finds nothing good in time, and the cyclic-optim
 
 from __future__ import annotations
 
+import dataclasses
 import tomllib
 from fractions import Fraction
 
 import pytest
-from mpcbench.baselines.optimum import CyclicOptimumController, RouteController, solve
+from mpcbench.baselines.optimum import CyclicOptimumController, ReplayMismatch, RouteController, solve
 from mpcbench.baselines.optimum.heuristic import best_heuristic, long_route_rate, pipeline_routes, rule_cycles
 
 from mpcbench.families import generate
+from mpcbench.records import KStatus
 from mpcbench.replay import cycle_rate, parse_actions
-from mpcbench.scenario import Scenario, parse_scenario
+from mpcbench.scenario import Scenario, parse_scenario, resolve_scenario
 
 
 def _generated(family: str, n_agv: int) -> Scenario:
@@ -59,6 +61,23 @@ def test_heuristic_schedule_is_reported_and_played(tmp_path) -> None:
     assert ctrl.result.pph == res.pph  # from the cache
     ev = evaluate(ctrl, sc)
     assert ev.pph == pytest.approx(res.pph, abs=0.1 + sc.n_wpc / 10 + 1e-9)
+
+
+def test_larger_k_are_abandoned_when_cp_sat_runs_out_below_the_heuristic() -> None:
+    """Several AGVs: when a K's CP-SAT search runs out of its deterministic time below the heuristics' certified
+    rate, the larger K (larger models, the same budget) are not run; after a K it finishes, they are."""
+    said: list[str] = []
+    budget = {"cache": False, "k_max": 3, "deterministic_time": 0.2, "windowed_budget": 0, "heuristic_steps": 20_000}
+    res = solve(_generated("line-6", 2), progress=said.append, **budget)
+    first, *rest = res.per_k
+    assert first.status in (KStatus.FEASIBLE, KStatus.UNKNOWN) and (first.pph or 0.0) < res.pph
+    assert res.source.startswith("heuristic: ")
+    assert [k.status for k in rest] == [KStatus.ABANDONED] * 2 and all(k.solve_s == 0 for k in rest)
+    assert sum(m.startswith("K=") for m in said) == 1  # CP-SAT ran once
+    with pytest.warns(ReplayMismatch):  # the fleet model's value (52.2) replays at the exact optimum, 50.0
+        small = solve(dataclasses.replace(resolve_scenario("tight-2wpc"), n_agv=2), **budget)
+    assert small.per_k[0].status is KStatus.OPTIMAL
+    assert KStatus.ABANDONED not in [k.status for k in small.per_k[1:]]
 
 
 def test_best_heuristic_never_claims_above_the_bound() -> None:

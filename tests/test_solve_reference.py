@@ -247,19 +247,34 @@ def test_a_stored_play_of_the_same_search_is_reused(cell: Path, solved) -> None:
     assert other.windowed_decisions == res.windowed_decisions and other.settings != res.settings
 
 
-def test_an_entry_of_a_cyclic_compatible_version_gives_the_cyclic_stage(cell: Path, solved, tmp_path: Path) -> None:
-    """An entry of an older model version whose cyclic stage is unchanged (CYCLIC_COMPATIBLE) gives the cyclic
-    result; only the reference is redone, and the result is what solving from scratch gives."""
+def test_an_entry_of_a_cyclic_compatible_version_gives_the_cyclic_stage(
+    cell: Path, solved, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An entry of an older model version whose cyclic stage is unchanged (one listed in CYCLIC_COMPATIBLE) gives
+    the cyclic result; only the reference is redone (its message too), and the result is what solving from
+    scratch gives."""
     res, _ = solved
-    old_version = solver.CYCLIC_COMPATIBLE[0]
+    old_version = solver.MODEL_VERSION - 1
+    monkeypatch.setattr(solver, "CYCLIC_COMPATIBLE", (old_version,))
     old_settings = {**res.settings, "model_version": old_version}
     stale = {**res.to_dict(), "settings": old_settings, "best_known_play": None, "windowed_pph": 0.0}
-    stale["message"] = (
-        res.message + "; " if res.message else ""
-    ) + "windowed best-known play (an older search): 1.0 PPH"
+    stale["reference_message"] = "windowed best-known play (an older search): 1.0 PPH"
     solver._cache_path(tmp_path, res.content_hash, old_settings).write_text(json.dumps(stale))
     said: list[str] = []
     again = solver.solve(str(cell), cache_dir=tmp_path, progress=said.append, **SMALL)
     assert any("compatible model version" in m for m in said)
     assert not any(m.startswith("K=") for m in said)  # no CP-SAT
+    assert _values(again) == _values(res)
+    assert (again.message, again.reference_message) == (res.message, res.reference_message)
+
+
+def test_an_entry_of_another_model_version_is_solved_again(cell: Path, solved, tmp_path: Path) -> None:
+    """An older model version not listed as cyclic-compatible (the cyclic stage changed) is not read at all."""
+    res, _ = solved
+    old_settings = {**res.settings, "model_version": solver.MODEL_VERSION - 1}
+    stale = {**res.to_dict(), "settings": old_settings, "pph": 1.0}
+    solver._cache_path(tmp_path, res.content_hash, old_settings).write_text(json.dumps(stale))
+    said: list[str] = []
+    again = solver.solve(str(cell), cache_dir=tmp_path, progress=said.append, **SMALL)
+    assert not any("compatible model version" in m for m in said)
     assert _values(again) == _values(res)

@@ -88,9 +88,9 @@ _LP_REL = 1e-6  # the fluid LP bound carries a safety margin (relative 1e-7): "m
 PLAY_SUFFIX = ".play.json"
 #: Older model versions whose cyclic stage (bounds, K search, replay and exact certificates) this version
 #: computes unchanged: a cache entry of one of them for the same settings gives its cyclic result, and only
-#: the reference (the windowed search) is redone. Version 8 changed the windowed search only.
-CYCLIC_COMPATIBLE = (7,)
-_REFERENCE_MESSAGES = ("; WINDOW BOUND BELOW A PLAY on ", "; windowed best-known play (")
+#: the reference (the windowed search) is redone. Version 9 changed the cyclic stage (several AGVs: the larger K
+#: are abandoned when a smaller one runs out of time below the heuristics), so none is.
+CYCLIC_COMPATIBLE: tuple[int, ...] = ()
 
 
 class ReplayMismatch(UserWarning):
@@ -118,10 +118,11 @@ class OptimumResult:
     replay_ok: bool
     per_k: tuple[KResult, ...]
     solve_s: float
-    message: str = ""
+    message: str = ""  # what the cyclic stage found (bounds, K search, replay, exact certificate)
     exact_states: int | None = None
     settings: dict[str, Any] = field(default_factory=dict)
     source: str = ""  # what gave ``pph``: "cp-sat", "exact", or a heuristic (e.g. "heuristic: the fifo rule's ...")
+    reference_message: str = ""  # what the reference stage found (the windowed play, a window bound below a play)
     routes: RouteSchedule | None = None  # several AGVs: the certified fleet schedule (route following)
     # the reference (docs/spec.md section 5): the best known value, its kind, its bounds and gap
     best_known_pph: float | None = None  # proven optimum, else max(certified cyclic, windowed); None: nothing
@@ -492,7 +493,7 @@ def solve(
 def _compatible_cyclic(sc: Scenario, settings: dict[str, Any], dirs: list[Path]) -> OptimumResult | None:
     """The cyclic result of a cache entry whose cyclic stage is this one's: of this model version or one of
     :data:`CYCLIC_COMPATIBLE`, with the same settings but for the windowed budget (the cyclic stage does not
-    depend on it); its reference removed (its windowed messages too) and the settings made these. None when
+    depend on it); its reference (and the reference's message) removed and the settings made these. None when
     there is none. The cyclic stage is deterministic, so this is what solving it again gives."""
     versions = (MODEL_VERSION, *CYCLIC_COMPATIBLE)
     loose = ("model_version", "windowed_budget")
@@ -508,16 +509,9 @@ def _compatible_cyclic(sc: Scenario, settings: dict[str, Any], dirs: list[Path])
             got = {k: v for k, v in old.settings.items() if k not in loose}
             if old.content_hash != sc.content_hash or old.settings.get("model_version") not in versions or got != want:
                 continue
-            message = old.message
-            for marker in _REFERENCE_MESSAGES:
-                if message.startswith(marker[2:]):  # the reference's messages alone
-                    message = ""
-                cut = message.find(marker)
-                if cut >= 0:
-                    message = message[:cut]
             return replace(
                 old,
-                message=message,
+                reference_message="",
                 settings=settings,
                 best_known_pph=None,
                 reference=None,
@@ -648,7 +642,7 @@ def _with_reference(
 ) -> tuple[OptimumResult, WindowedResult | None]:
     """Add the reference to a cyclic result (docs/spec.md section 5): the windowed search where the value is
     not proven (deterministic cells), the window bound, the best known value, its kind and its gap."""
-    msgs = [res.message] if res.message else []
+    msgs: list[str] = []
     wres: WindowedResult | None = None
     window_bound = None
     if sc.deterministic:
@@ -691,7 +685,7 @@ def _with_reference(
         windowed_decisions=None if wres is None else wres.decisions,
         rule_pph={} if wres is None else dict(wres.rule_pph),
         best_rule=best_rule,
-        message="; ".join(msgs),
+        reference_message="; ".join(msgs),
         solve_s=round(time.perf_counter() - t_start, 3),
     )
     return res, (wres if ref is not None and ref.kind is ReferenceKind.WINDOWED else None)
@@ -952,7 +946,9 @@ def _solve_fleet(
 ) -> OptimumResult:
     """Several AGVs: the constructive heuristics (:mod:`mpcbench.baselines.optimum.heuristic`) first, then the fleet
     model per K (:mod:`mpcbench.baselines.optimum.fleet`), every kept solution replayed by route following in both
-    modes; the best certified rate (state repetition) is the value, CP-SAT's on a tie.
+    modes; the best certified rate (state repetition) is the value, CP-SAT's on a tie. When a K's search runs out
+    of its time (no optimum, no infeasibility proof) below the heuristics' certified rate, the larger K are
+    abandoned: their models are larger and get the same deterministic time.
 
     The heuristics get ``heuristic_steps`` simulated decisions, each K ``det_time`` of CP-SAT's deterministic
     time, the replays :data:`FLEET_REPLAY_STEPS` route-following requests together: no wall-clock budget."""
@@ -964,10 +960,14 @@ def _solve_fleet(
     per_k: list[KResult] = []
     cands: list[FleetSchedule] = []
     best_model: FleetSchedule | None = None
+    abandoned = False
     for rep in range(1, k_max + 1):
         k = rep * n_rel
         if best_model is not None and _meets_any(3600 * float(_frate(best_model)), bounds, fluid):
             per_k.append(KResult(k, KStatus.SKIPPED, None, None, None, 0.0))
+            continue
+        if abandoned:
+            per_k.append(KResult(k, KStatus.ABANDONED, None, None, None, 0.0))
             continue
         t0 = time.perf_counter()
         t_lb = _period_lb(k, best_bound)
@@ -1000,6 +1000,12 @@ def _solve_fleet(
         cands += pool.sols
         if sched is not None and (best_model is None or Fraction(sched.k, sched.period) > _frate(best_model)):
             best_model = sched
+        # the time ran out below the certified heuristic: a larger K's model is larger, at the same budget
+        abandoned = (
+            heur is not None
+            and status in (KStatus.FEASIBLE, KStatus.UNKNOWN)
+            and (best_model is None or _frate(best_model) < heur.rate)
+        )
         per_k.append(
             KResult(
                 k,

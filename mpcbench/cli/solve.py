@@ -219,5 +219,7 @@ def _text(res: Any) -> str:
         lines.append("  (every action: --json, or --cycle-out FILE)")
     if res.message:
         lines.append(f"  {res.message}")
+    if res.reference_message:
+        lines.append(f"  {res.reference_message}")
     lines.append(f"  {res.solve_s:.2f} s")
     return "\n".join(lines)
