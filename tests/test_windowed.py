@@ -13,6 +13,7 @@ from mpcbench.baselines.optimum.windowed import (
     replay_actions,
     rule_weights,
     save_play,
+    stored_search,
     windowed_search,
 )
 
@@ -103,6 +104,9 @@ def test_save_load_round_trip(tmp_path, cells, results):
     assert replay_actions(sc, play.actions) == play.pph
     with pytest.raises(ValueError):
         load_play(path, cells["paper-set-1"])  # another cell
+    stored = stored_search(play, res.budget, res.seed)
+    assert stored is not None and stored.rule_pph == res.rule_pph  # the search's order (JSON sorts the keys)
+    assert stored.best_rule == res.best_rule
 
 
 def test_deterministic(cells, results):

@@ -107,6 +107,7 @@ class WindowedResult:
 
     @property
     def best_rule(self) -> tuple[str, float]:
+        """The rule with the highest windowed PPH; on a tie the first in :data:`RULE_ORDER`."""
         return max(self.rule_pph, key=lambda x: x[1])
 
 
@@ -234,8 +235,16 @@ def stored_search(play: StoredPlay, budget: int, seed: int) -> WindowedResult | 
         0.0,
         budget,
         seed,
-        tuple((str(k), float(v)) for k, v in m["rule_pph"].items()),
+        _in_rule_order(m["rule_pph"]),
     )
+
+
+def _in_rule_order(rule_pph: dict[str, Any]) -> tuple[tuple[str, float], ...]:
+    """A stored play's rule values (JSON keeps them in key order) in the order the search plays the rules, so
+    that the result, ``best_rule`` on a tie included, is the search's."""
+    rank = {name: i for i, name in enumerate(RULE_ORDER)}
+    items = sorted(rule_pph.items(), key=lambda kv: (rank.get(kv[0], len(rank)), kv[0]))
+    return tuple((str(k), float(v)) for k, v in items)
 
 
 def load_play(path: str | Path, scenario: Scenario | str | None = None) -> StoredPlay:
@@ -459,14 +468,19 @@ class LinearPolicy:
         return best if best >= 0 else mask.index(1)
 
 
+#: The classical rules in the order the search plays them (ties between their plays go to the first).
+RULE_ORDER = ("fifo", "bottleneck-first", "nearest", "longest-queue")
+
+
 def _rule_policies(sc: Scenario) -> list[tuple[str, Policy]]:
     b = R.bottleneck(sc)
-    return [
-        ("fifo", R.choose_fifo),
-        ("bottleneck-first", lambda v, m: R.choose_bottleneck_first(v, m, b)),
-        ("nearest", R.choose_nearest),
-        ("longest-queue", R.choose_longest_queue),
-    ]
+    policies: dict[str, Policy] = {
+        "fifo": R.choose_fifo,
+        "bottleneck-first": lambda v, m: R.choose_bottleneck_first(v, m, b),
+        "nearest": R.choose_nearest,
+        "longest-queue": R.choose_longest_queue,
+    }
+    return [(name, policies[name]) for name in RULE_ORDER]
 
 
 # --------------------------------------------------------------------------------------------------
