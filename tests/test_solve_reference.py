@@ -268,9 +268,12 @@ def test_an_entry_of_a_cyclic_compatible_version_gives_the_cyclic_stage(
     assert (again.message, again.reference_message) == (res.message, res.reference_message)
 
 
-def test_an_entry_of_another_model_version_is_solved_again(cell: Path, solved, tmp_path: Path) -> None:
+def test_an_entry_of_another_model_version_is_solved_again(
+    cell: Path, solved, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """An older model version not listed as cyclic-compatible (the cyclic stage changed) is not read at all."""
     res, _ = solved
+    monkeypatch.setattr(solver, "CYCLIC_COMPATIBLE", ())
     old_settings = {**res.settings, "model_version": solver.MODEL_VERSION - 1}
     stale = {**res.to_dict(), "settings": old_settings, "pph": 1.0}
     solver._cache_path(tmp_path, res.content_hash, old_settings).write_text(json.dumps(stale))
