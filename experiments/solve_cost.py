@@ -116,8 +116,8 @@ def _summary(rows: list[SolveCost], extra: list[str]) -> str:
     return (
         f"# `mpcbench solve CELL --json {' '.join(extra)}`: cost and reference\n\n"
         f"Settings (the solver's defaults unless given): `{json.dumps(settings, sort_keys=True)}`.\n\n"
-        "CPU s: user + system time of the command (a child process, `os.wait4`); wall s on a shared "
-        "machine (other jobs running), informative only.\n\n" + head + body
+        "CPU s: user + system time of the command (a child process, `os.wait4`); wall s: the whole command, "
+        "which depends on the machine's speed and on what else ran (the folder's README says).\n\n" + head + body
     )
 
 
