@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import multiprocessing
 from pathlib import Path
 from typing import Any
 
@@ -145,6 +146,40 @@ def test_the_budget_is_deterministic(cell: Path, solved) -> None:
     assert _values(twice) == _values(res)
     for key in ("deterministic_time", "windowed_budget", "heuristic_steps", "bound_version", "model_version"):
         assert key in res.settings and "time_limit" not in res.settings
+
+
+def test_the_windowed_search_in_a_second_process_gives_the_same_result(cell: Path, solved) -> None:
+    """``jobs=2`` runs the windowed search beside the cyclic stage; every value is the one of ``jobs=1``, and
+    no child process is left behind."""
+    res, _ = solved
+    said: list[str] = []
+    beside = solver.solve(str(cell), cache=False, jobs=2, progress=said.append, **SMALL)
+    assert any("second process" in m for m in said)
+    assert _values(beside) == _values(res)
+    assert not multiprocessing.active_children()
+
+
+def test_a_proven_cell_stops_the_speculative_search() -> None:
+    """On a cell the cyclic stage proves, the windowed search started beside it is stopped, not waited for."""
+    said: list[str] = []
+    res = solver.solve("paper-set-1", cache=False, jobs=2, progress=said.append, windowed_budget=400)
+    assert res.proven and res.windowed_pph is None
+    assert any("second process" in m for m in said) and not any("waiting" in m for m in said)
+    assert not multiprocessing.active_children()
+
+
+def test_a_search_process_that_dies_is_replaced_by_the_same_search(cell: Path) -> None:
+    """A child killed before it answers (here at once): the parent runs the search itself, same result."""
+    from mpcbench.baselines.optimum.background import BackgroundSearch
+    from mpcbench.baselines.optimum.windowed import windowed_search
+
+    sc = resolve_scenario(str(cell))
+    with BackgroundSearch(sc, 2, 0) as search:
+        search._proc.kill()  # noqa: SLF001 (the test's way to kill the child)
+        got = search.result()
+    want = windowed_search(sc, budget=2, seed=0)
+    assert (got.pph, got.actions, got.decisions) == (want.pph, want.actions, want.decisions)
+    assert not multiprocessing.active_children()
 
 
 def test_solve_json_and_text_name_the_reference(cell: Path, solved, capsys: pytest.CaptureFixture[str]) -> None:

@@ -23,6 +23,7 @@ file, then :func:`os.replace`); a windowed reference's play is stored next to it
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -56,6 +57,7 @@ from mpcbench.resources import bundled_cache_dir, user_cache_dir
 from mpcbench.scenario import Scenario, resolve_scenario
 from mpcbench.sim import Cell
 
+from .background import BackgroundSearch, can_run_beside
 from .exact import exact_optimum
 from .fleet import FleetModel, FleetSchedule, RouteController, route_rate
 from .heuristic import HeuristicSchedule, best_heuristic
@@ -429,6 +431,7 @@ def solve(
     heuristic_steps: int = DEFAULT_HEURISTIC_STEPS,
     progress: Callable[[str], None] | None = None,
     play_out: str | os.PathLike[str] | None = None,
+    jobs: int = 1,
 ) -> OptimumResult:
     """The best K-cyclic schedule for ``K <= k_max`` release cycles per period, replayed and, where possible,
     proven; where not, the best-known reference (cyclic or windowed, module docstring).
@@ -444,7 +447,9 @@ def solve(
     False no play is written and ``best_known_play`` is None). ``play_out`` writes a windowed reference's play
     to that file as well, with or without the cache (``best_known_play`` is then that path), so that a solve
     that keeps nothing still leaves its certificate. ``progress``, when given, is called with a short message as
-    each stage starts; it changes nothing else (neither the result nor the cache key).
+    each stage starts; it changes nothing else (neither the result nor the cache key). ``jobs`` 2 or more runs
+    the windowed search in a second process alongside the cyclic stage (:mod:`.background`): the same result,
+    in about the longer stage's time instead of both stages' (1: one after the other, in this process).
     """
     say = progress or _quiet
     sc = resolve_scenario(scenario)
@@ -478,6 +483,7 @@ def solve(
             settings,
             say,
             read_dirs if cache else [],
+            jobs,
         )
     if cache:
         path = _cache_path(write_dir, sc.content_hash, settings)
@@ -614,20 +620,32 @@ def _solve_uncached(
     settings: dict[str, Any],
     say: Callable[[str], None] = _quiet,
     play_dirs: list[Path] | None = None,
+    jobs: int = 1,
 ) -> tuple[OptimumResult, WindowedResult | None]:
     """The cyclic search (one AGV or a fleet), then on a deterministic cell whose value is not proven the
     windowed search (or a stored play of the same search in ``play_dirs``, :func:`_stored_windowed`); the
-    result with its reference, and the windowed play when it is the reference."""
+    result with its reference, and the windowed play when it is the reference. With ``jobs`` > 1 the windowed
+    search starts first, in a second process, and is stopped if the cyclic stage proves the value."""
     t_start = time.perf_counter()
-    say("simple bounds and the fluid LP bound")
-    bounds = _bounds(sc)
-    fluid = _fluid(sc)
-    scope = model_scope(sc)
-    if scope is not None and sc.deterministic and sc.n_agv > 1:
-        res = _solve_fleet(sc, k_max, det_time, workers, seed, settings, bounds, fluid, heuristic_steps, t_start, say)
-    else:
-        res = _solve_cyclic(sc, k_max, det_time, workers, seed, exact_states, settings, bounds, fluid, t_start, say)
-    return _with_reference(sc, res, fluid, windowed_budget, seed, t_start, say, play_dirs or [])
+    play_dirs = play_dirs or []
+    windowed: WindowedResult | BackgroundSearch | None = None
+    if jobs > 1 and sc.deterministic and windowed_budget > 0 and can_run_beside():
+        windowed = _stored_windowed(sc, windowed_budget, seed, play_dirs)
+        if windowed is None:
+            say(f"windowed search ({windowed_budget} play equivalents) started in a second process")
+            windowed = BackgroundSearch(sc, windowed_budget, seed)
+    with windowed if isinstance(windowed, BackgroundSearch) else contextlib.nullcontext():
+        say("simple bounds and the fluid LP bound")
+        bounds = _bounds(sc)
+        fluid = _fluid(sc)
+        scope = model_scope(sc)
+        if scope is not None and sc.deterministic and sc.n_agv > 1:
+            res = _solve_fleet(
+                sc, k_max, det_time, workers, seed, settings, bounds, fluid, heuristic_steps, t_start, say
+            )
+        else:
+            res = _solve_cyclic(sc, k_max, det_time, workers, seed, exact_states, settings, bounds, fluid, t_start, say)
+        return _with_reference(sc, res, fluid, windowed_budget, seed, t_start, say, play_dirs, windowed)
 
 
 def _with_reference(
@@ -639,9 +657,12 @@ def _with_reference(
     t_start: float,
     say: Callable[[str], None],
     play_dirs: list[Path],
+    windowed: WindowedResult | BackgroundSearch | None = None,
 ) -> tuple[OptimumResult, WindowedResult | None]:
     """Add the reference to a cyclic result (docs/spec.md section 5): the windowed search where the value is
-    not proven (deterministic cells), the window bound, the best known value, its kind and its gap."""
+    not proven (deterministic cells), the window bound, the best known value, its kind and its gap.
+    ``windowed``: the search's result already found (a stored play), or the search running in a second
+    process; None: look for a stored play, else search here."""
     msgs: list[str] = []
     wres: WindowedResult | None = None
     window_bound = None
@@ -649,12 +670,16 @@ def _with_reference(
         say("window bound (LP)")
         window_bound = float(relaxation.window_bound_pph(sc))
         if not res.proven and windowed_budget > 0:
-            wres = _stored_windowed(sc, windowed_budget, seed, play_dirs)
-            if wres is None:
-                say(f"windowed search ({windowed_budget} play equivalents)")
-                wres = windowed_search(sc, budget=windowed_budget, seed=seed)
+            if isinstance(windowed, BackgroundSearch):
+                say("windowed search: waiting for its process")
+                wres = windowed.result()
             else:
-                say("windowed search: a stored play of the same search, replayed")
+                wres = windowed or _stored_windowed(sc, windowed_budget, seed, play_dirs)
+                if wres is None:
+                    say(f"windowed search ({windowed_budget} play equivalents)")
+                    wres = windowed_search(sc, budget=windowed_budget, seed=seed)
+                else:
+                    say("windowed search: a stored play of the same search, replayed")
             if wres.pph > window_bound + 1e-9:
                 msg = f"WINDOW BOUND BELOW A PLAY on {sc.name}: a play reaches {wres.pph:.1f}, bound {window_bound:.1f}"
                 warnings.warn(msg, stacklevel=3)

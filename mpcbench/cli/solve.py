@@ -11,6 +11,7 @@ it is in is shown on stderr (:class:`mpcbench.progress.Progress`).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -62,6 +63,13 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("--seed", type=nonnegative_int, default=0, help="CP-SAT random seed (default 0)")
     p.add_argument(
+        "--jobs",
+        type=positive_int,
+        default=min(2, os.cpu_count() or 1),
+        help="processes: 2 runs the windowed search beside the cyclic stage, 1 one after the other; the result "
+        "is the same (default: 2 on a machine with two cores or more)",
+    )
+    p.add_argument(
         "--exact-states", type=nonnegative_int, default=100_000, help="largest state graph for the exact check (0: off)"
     )
     p.add_argument(
@@ -100,8 +108,8 @@ def solve_main(args: argparse.Namespace) -> int:
 
     sc = resolve_scenario(args.scenario)
     # stages: the bounds, each K, the replay and the certificate (or the fleet's heuristics), the window bound,
-    # the windowed search
-    bar = Progress(args.k_max + 5, f"mpcbench solve {sc.name}", "stages", enabled=not (args.json or args.quiet))
+    # the windowed search (its start and the wait for it, when it runs in a second process)
+    bar = Progress(args.k_max + 6, f"mpcbench solve {sc.name}", "stages", enabled=not (args.json or args.quiet))
     seen = [0]
 
     def stage(message: str) -> None:
@@ -124,6 +132,7 @@ def solve_main(args: argparse.Namespace) -> int:
             exact_states=args.exact_states,
             progress=stage,
             play_out=args.play_out,
+            jobs=args.jobs,
             **budgets,
         )
         bar.finish()
