@@ -379,7 +379,8 @@ def solve_optimum(scenario: Scenario) -> OptimumRef:
 def optimum_record(scenario: Scenario, *, cached_only: bool = False) -> OptimumRecord | None:
     """The optimum row of ``scenario`` as the sweep stores it: :func:`mpcbench.baselines.optimum.solve`'s
     result (``cached_only``: only :func:`~mpcbench.baselines.optimum.cached_optimum`'s, None when there is
-    none), and on a stochastic cell its deterministic twin's optimum beside the availability bound
+    none; a solve uses :func:`~mpcbench.baselines.optimum.default_jobs` processes), and on a stochastic cell its
+    deterministic twin's optimum beside the availability bound
     (:meth:`~mpcbench.records.OptimumRecord.with_twin`). Its :attr:`~mpcbench.records.OptimumRecord.reference`
     is what ``evaluate`` and ``check`` compare with. Raises :class:`CheckError` when the solver is not installed."""
     from dataclasses import replace
@@ -390,7 +391,7 @@ def optimum_record(scenario: Scenario, *, cached_only: bool = False) -> OptimumR
         raise CheckError(f"the optimum solver (mpcbench.baselines.optimum) cannot be imported: {e}") from None
 
     def row(sc: Scenario) -> OptimumRecord | None:
-        res = solver.cached_optimum(sc) if cached_only else solver.solve(sc)
+        res = solver.cached_optimum(sc) if cached_only else solver.solve(sc, jobs=solver.default_jobs())
         return None if res is None else OptimumRecord.from_dict(json.loads(json.dumps(res.to_dict(), default=str)))
 
     rec = row(scenario)

@@ -346,7 +346,7 @@ def test_the_check_reads_the_optimum_as_a_typed_record(monkeypatch: pytest.Monke
         def to_dict(self) -> dict:
             return self.rec.to_dict()
 
-    monkeypatch.setattr(optimum_pkg, "solve", lambda sc: Solved(rows[sc.name]))
+    monkeypatch.setattr(optimum_pkg, "solve", lambda sc, **kw: Solved(rows[sc.name]))
     assert solve_optimum(resolve_scenario("paper-set-1")) == OptimumRef(72.0, True, None, kind=ReferenceKind.PROVEN)
     best = solve_optimum(resolve_scenario("paper-set-2"))
     assert (

@@ -15,6 +15,7 @@ from typing import Any
 from mpcbench.replay import SequenceController, parse_actions
 from mpcbench.scenario import Scenario, resolve_scenario
 
+from .background import default_jobs
 from .fleet import RouteController, route_rate
 from .solve import (
     KResult,
@@ -36,6 +37,7 @@ __all__ = [
     "RouteController",
     "RouteSchedule",
     "cached_optimum",
+    "default_jobs",
     "route_rate",
     "solve",
 ]

@@ -27,7 +27,12 @@ from mpcbench.worker import limit_threads, watch_parent
 
 from .windowed import WindowedResult, windowed_search
 
-__all__ = ["BackgroundSearch", "can_run_beside"]
+__all__ = ["BackgroundSearch", "can_run_beside", "default_jobs"]
+
+
+def default_jobs() -> int:
+    """The processes a solve uses where nobody says: 2 on a machine with two cores or more, else 1."""
+    return min(2, os.cpu_count() or 1)
 
 
 def can_run_beside() -> bool:

@@ -11,7 +11,6 @@ it is in is shown on stderr (:class:`mpcbench.progress.Progress`).
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -65,7 +64,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument(
         "--jobs",
         type=positive_int,
-        default=min(2, os.cpu_count() or 1),
+        default=None,
         help="processes: 2 runs the windowed search beside the cyclic stage, 1 one after the other; the result "
         "is the same (default: 2 on a machine with two cores or more)",
     )
@@ -102,7 +101,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
 
 def solve_main(args: argparse.Namespace) -> int:
     """Solve, print (text or ``--json``); exit status 0 when replay-certified, 1 on a replay mismatch."""
-    from ..baselines.optimum.solve import solve
+    from ..baselines.optimum import default_jobs, solve
     from ..progress import Progress
     from ..scenario import resolve_scenario
 
@@ -132,7 +131,7 @@ def solve_main(args: argparse.Namespace) -> int:
             exact_states=args.exact_states,
             progress=stage,
             play_out=args.play_out,
-            jobs=args.jobs,
+            jobs=default_jobs() if args.jobs is None else args.jobs,
             **budgets,
         )
         bar.finish()
