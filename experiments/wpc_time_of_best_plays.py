@@ -148,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
             "lp_agv_util": fb.agv_util,
             "lp_wpc_util": fb.wpc_util,
             "lp_machine_util": fb.machine_util,
-            "mean_processing_s": _mean_processing(sc),
+            "mean_processing_s": sum(sc.machine_loads()),  # processing seconds per released product
             **split_play(sc, play.actions),
         }
         # the LP's WPC time per product, less its processing and forced waits: its loaded moves
@@ -158,12 +158,6 @@ def main(argv: list[str] | None = None) -> int:
     write_json_atomic(args.out / "cells.json", rows)
     write_atomic(args.out / "summary.md", _summary(rows, argv))
     return 0
-
-
-def _mean_processing(sc: Scenario) -> float:
-    """Processing seconds per released product (the release sequence's mix)."""
-    seq = sc.release_sequence
-    return sum(sum(op.time for op in sc.products[t].ops) for t in seq) / len(seq)
 
 
 def _summary(rows: dict[str, dict[str, float]], argv: list[str] | None) -> str:
