@@ -101,7 +101,8 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
 
 def solve_main(args: argparse.Namespace) -> int:
     """Solve, print (text or ``--json``); exit status 0 when replay-certified, 1 on a replay mismatch."""
-    from ..baselines.optimum import default_jobs, solve
+    from ..baselines.optimum.background import default_jobs
+    from ..baselines.optimum.solve import solve
     from ..progress import Progress
     from ..scenario import resolve_scenario
 
