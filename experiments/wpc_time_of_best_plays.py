@@ -29,7 +29,7 @@ from mpcbench.atomic import write_atomic, write_json_atomic
 from mpcbench.bench import HORIZON_S, WARMUP_S
 from mpcbench.relaxation import fluid_bound
 from mpcbench.scenario import Scenario, resolve_scenario
-from mpcbench.sim import Cell, CellObserver
+from mpcbench.sim import Cell, CellObserver, DropTimes
 
 WPC_STATES = (
     "source_unclaimed",
@@ -97,19 +97,14 @@ def split_play(sc: Scenario, actions: tuple[int, ...]) -> dict[str, float]:
     cell = Cell(sc)
     obs = _Integrator(cell)
     cell.add_observer(obs)
-    drops = []
-
-    class _Drops(CellObserver):
-        def reached_sink(self, time: int, agv: int) -> None:
-            drops.append(time)
-
-    cell.add_observer(_Drops())
+    drops = DropTimes()
+    cell.add_observer(drops)
     for a in actions:
         if cell.time >= HORIZON_S:
             break
         cell.step(a)
     obs.mark(max(cell.time, HORIZON_S))
-    n = sum(1 for t in drops if WARMUP_S <= t < HORIZON_S)
+    n = sum(1 for t in drops.times if WARMUP_S <= t < HORIZON_S)
     window = HORIZON_S - WARMUP_S
     row: dict[str, float] = {"products": n}
     for k in WPC_STATES:
