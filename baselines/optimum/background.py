@@ -17,10 +17,10 @@ gone (:func:`mpcbench.worker.watch_parent`), so a parent killed with SIGKILL lea
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 from multiprocessing.connection import Connection
-from typing import Any
 
 from mpcbench.scenario import Scenario
 from mpcbench.worker import limit_threads, watch_parent
@@ -42,13 +42,13 @@ def can_run_beside() -> bool:
 
 
 def _child(conn: Connection, parent: int, sc: Scenario, budget: int, seed: int) -> None:
-    """The child's whole job: the search, its result (or the error's text) sent back through ``conn``."""
+    """The child's whole job: the search's result sent back through ``conn`` (None when it raised: the parent
+    then runs the search itself and meets the error there, with its own type and traceback)."""
     limit_threads(force=True)
     watch_parent(parent)
-    try:
-        res: Any = ("ok", windowed_search(sc, budget=budget, seed=seed))
-    except Exception as e:  # the parent runs the search itself and meets the error there
-        res = ("error", f"{type(e).__name__}: {e}")
+    res: WindowedResult | None = None
+    with contextlib.suppress(Exception):
+        res = windowed_search(sc, budget=budget, seed=seed)
     conn.send(res)
     conn.close()
 
@@ -73,18 +73,15 @@ class BackgroundSearch:
         self._sc, self._budget, self._seed = sc, budget, seed
 
     def result(self) -> WindowedResult:
-        """The search's result (waits for it). A child that died without one (killed, out of memory) is
-        replaced by the same search in this process: the result does not depend on where it ran."""
+        """The search's result (waits for it). A child that died without one (killed, out of memory) or whose
+        search raised is replaced by the same search in this process: the result does not depend on where it
+        ran, and an error is raised here."""
         try:
-            status, payload = self._conn.recv()
+            res = self._conn.recv()
         except (EOFError, OSError):
-            self.cancel()
-            return windowed_search(self._sc, budget=self._budget, seed=self._seed)
-        self._proc.join()
-        self._conn.close()
-        if status != "ok":  # the same call here raises the same error, with its own type and traceback
-            return windowed_search(self._sc, budget=self._budget, seed=self._seed)
-        return payload
+            res = None
+        self.cancel()
+        return res if res is not None else windowed_search(self._sc, budget=self._budget, seed=self._seed)
 
     def cancel(self) -> None:
         """Stop the child if it still runs (no-op once it has ended)."""
