@@ -60,7 +60,12 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
         default=1,
         help="CP-SAT workers (default 1: reproducible, and best on these small models; more are not reproducible)",
     )
-    p.add_argument("--seed", type=nonnegative_int, default=0, help="CP-SAT random seed (default 0)")
+    p.add_argument(
+        "--seed",
+        type=nonnegative_int,
+        default=0,
+        help="random seed of CP-SAT, the heuristics and the windowed search (default 0)",
+    )
     p.add_argument(
         "--jobs",
         type=positive_int,
