@@ -122,6 +122,22 @@ def test_deterministic(cells, results):
     )
 
 
+def test_the_best_linear_weights_play_the_best_linear_value(cells):
+    """``linear_weights`` are the best linear policy's: rebuilt, it plays ``linear_pph``; with no weight search they
+    are the best rule's weights and play that rule's value."""
+    sc = cells["line-6-seed0"]
+    res = windowed_search(sc, budget=30, seed=0, es_share=0.9, look_share=0.0)
+    pol = LinearPolicy.from_weights(sc, res.linear_weights)
+    assert pol.weights == res.linear_weights
+    assert evaluate(_Ctl(pol), sc).pph == res.linear_pph
+    assert res.linear_pph > max(dict(res.rule_pph).values())  # the search found a better one than every rule
+    bare = windowed_search(sc, budget=BUDGET, seed=0, es_share=0.0, look_share=0.0)
+    name, value = bare.best_rule
+    rule = LinearPolicy.from_weights(sc, bare.linear_weights)
+    assert (rule.pick, rule.drop) == rule_weights(name)
+    assert evaluate(_Ctl(rule), sc).pph == bare.linear_pph == value
+
+
 def test_the_lookahead_play_replays(cells):
     """The lookahead phase plays the best policy with a lookahead at its decisions; the result is a play."""
     sc = cells["line-6-seed0"]

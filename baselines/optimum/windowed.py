@@ -44,7 +44,7 @@ import math
 import random
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -104,6 +104,9 @@ class WindowedResult:
     rule_pph: tuple[tuple[str, float], ...] = ()  # the classical rules' windowed PPH
     linear_pph: float = 0.0  # the best linear policy's windowed PPH (before play improvement)
     lookahead_pph: float = 0.0  # the lookahead play's windowed PPH (0: none played)
+    #: the best linear policy's flat weights (:meth:`LinearPolicy.from_weights`; at the start the best rule's): what
+    #: a search of one's own can start from. Not stored with a play (empty from :func:`stored_search`), so not compared.
+    linear_weights: tuple[float, ...] = field(default=(), compare=False)
 
     @property
     def best_rule(self) -> tuple[str, float]:
@@ -220,7 +223,7 @@ def save_play(path: str | Path, scenario: Scenario | str, result: WindowedResult
 def stored_search(play: StoredPlay, budget: int, seed: int) -> WindowedResult | None:
     """The :class:`WindowedResult` a stored play records, when it is what :func:`windowed_search` gives for
     ``budget`` and ``seed`` with this version of the search (the search is deterministic, so a play stored
-    for them is its result); None otherwise. ``runtime_s``, ``linear_pph`` and ``lookahead_pph`` are not
+    for them is its result); None otherwise. ``runtime_s``, ``linear_pph``, ``lookahead_pph`` and ``linear_weights`` are not
     stored (0)."""
     m = play.meta
     if m.get("budget") != budget or m.get("seed") != seed or m.get("search_version", 1) != SEARCH_VERSION:
@@ -351,6 +354,19 @@ class LinearPolicy:
         self.mload = sc.machine_loads()
         self._ob = [sc.ob(k) for k in range(sc.n_machines)]
         self._ib = [sc.ib(k) for k in range(sc.n_machines)]
+
+    @classmethod
+    def from_weights(cls, sc: Scenario, w: Sequence[float]) -> LinearPolicy:
+        """The policy of a flat weight vector (:attr:`weights`): pick weights, drop weights, pick biases, drop
+        biases."""
+        n = sc.n_machines
+        a, b, c = _NP, _NP + _ND, _NP + _ND + n + 1
+        return cls(sc, w[:a], w[a:b], w[b:c], w[c:])
+
+    @property
+    def weights(self) -> tuple[float, ...]:
+        """The flat weight vector :meth:`from_weights` reads."""
+        return (*self.pick, *self.drop, *self.pick_bias, *self.drop_bias)
 
     def _backlog(self, m: Any, now: int) -> float:
         w = 0.0
@@ -634,13 +650,6 @@ class _Search:
         return _Play(n, acts, multi, segs, ckpts, base.source)
 
 
-def _linear(sc: Scenario, w: Sequence[float]) -> LinearPolicy:
-    """The policy of a flat weight vector: pick weights, drop weights, pick biases, drop biases."""
-    n = sc.n_machines
-    a, b, c = _NP, _NP + _ND, _NP + _ND + n + 1
-    return LinearPolicy(sc, w[:a], w[a:b], w[b:c], w[c:])
-
-
 def _mutate(rng: random.Random, w: list[float], bias_share: float) -> list[float]:
     """One to three changes to a weight vector ``sign * 10**level``: a level moved, a sign flipped, a
     weight switched off or on (a feature weight, or with probability ``bias_share`` a location bias)."""
@@ -712,6 +721,7 @@ def windowed_search(
             parent = ([*wp, *wd, *([0.0] * (2 * sc.n_machines + 1))], p.count)
     gen = 0
     best_linear = best.count
+    best_linear_w = parent[0]
     while S.decisions < es_end and S.left > 0:
         gen += 1
         kids = []
@@ -719,7 +729,7 @@ def windowed_search(
             if S.decisions >= es_end:
                 break
             w = _mutate(rng, parent[0], bias_share)
-            pid = S.add_policy(f"linear#{gen}", _linear(sc, w))
+            pid = S.add_policy(f"linear#{gen}", LinearPolicy.from_weights(sc, w))
             p = S.play(pid, f"linear policy (1+{lam}) generation {gen}")
             kids.append((p.count, w, pid, p))
         if not kids:
@@ -729,7 +739,8 @@ def windowed_search(
             parent = (w, c)
         if c > best.count:
             best = p
-        best_linear = max(best_linear, c)
+        if c > best_linear:
+            best_linear, best_linear_w = c, w
         pool.append((c, pid))
     pool.sort(key=lambda x: -x[0])
     switch_ids = list(range(len(rules))) + [pid for _, pid in pool[:4]]
@@ -783,4 +794,5 @@ def windowed_search(
         tuple(rule_pph),
         _pph(best_linear),
         look_pph,
+        tuple(best_linear_w),
     )
