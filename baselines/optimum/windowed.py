@@ -223,8 +223,8 @@ def save_play(path: str | Path, scenario: Scenario | str, result: WindowedResult
 def stored_search(play: StoredPlay, budget: int, seed: int) -> WindowedResult | None:
     """The :class:`WindowedResult` a stored play records, when it is what :func:`windowed_search` gives for
     ``budget`` and ``seed`` with this version of the search (the search is deterministic, so a play stored
-    for them is its result); None otherwise. ``runtime_s``, ``linear_pph``, ``lookahead_pph`` and ``linear_weights`` are not
-    stored (0)."""
+    for them is its result); None otherwise. ``runtime_s``, ``linear_pph``, ``lookahead_pph`` and
+    ``linear_weights`` are not stored (0, or empty)."""
     m = play.meta
     if m.get("budget") != budget or m.get("seed") != seed or m.get("search_version", 1) != SEARCH_VERSION:
         return None
