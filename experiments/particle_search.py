@@ -15,8 +15,8 @@ dispatching policy the default search found (``WindowedResult.linear_weights``):
 * the best particle at the end of the window is replayed from the empty cell
   (:func:`~mpcbench.baselines.optimum.windowed.replay_actions`): its windowed PPH is a value some play reaches.
 
-Deterministic (one ``random.Random(--seed)``). Rows already in ``cells.json`` of ``--out`` are kept, so the run can
-be split and resumed.
+Deterministic (one ``random.Random(--seed)``). Rows already in ``cells.json`` of ``--out`` (one per cell and
+settings) are kept, so the run can be split and resumed.
 
     python experiments/particle_search.py --out experiments/results/particle-search-on-the-best-policy \\
         --cells line-6-seed0 jobshop-12-seed0
@@ -132,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     rows: dict[str, dict[str, object]] = json.loads(store.read_text()) if store.is_file() else {}
     conf = {k: getattr(args, k) for k in ("particles", "children", "slice", "eps", "seed")}
     cells = [resolve_scenario(c) for c in args.cells]
-    todo = [sc for sc in cells if sc.name not in rows]
+    todo = [sc for sc in cells if _key(sc.name, conf) not in rows]
     bar = Progress(len(todo), "particle search", unit="cells")
     for sc in todo:
         t0 = time.process_time()
@@ -143,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
         t2 = time.process_time()
         pph = replay_actions(sc, acts)
         bound = float(window_bound_pph(sc))
-        rows[sc.name] = {
+        rows[_key(sc.name, conf)] = {
             "cell": sc.name,
             "conf": conf,
             "best_rule_pph": res.best_rule[1],
@@ -162,6 +162,11 @@ def main(argv: list[str] | None = None) -> int:
     bar.close()
     write_atomic(args.out / "summary.md", _summary(rows, sys.argv))
     return 0
+
+
+def _key(cell: str, conf: dict[str, object]) -> str:
+    """A row's key: the cell and the particle search's settings."""
+    return f"{cell}@{conf['particles']}x{conf['children']}/{conf['slice']}s/eps{conf['eps']}/seed{conf['seed']}"
 
 
 def _summary(rows: dict[str, dict[str, object]], argv: list[str]) -> str:
