@@ -73,10 +73,8 @@ def particle_search(
 ) -> tuple[list[int], int]:
     """The best play found (actions from the empty cell) and the decisions simulated (module docstring)."""
     rng = random.Random(seed)
-    cell = Cell(sc)
-    meter = _Meter()
-    cell.add_observer(meter)
-    alive: list[tuple[Cell, _Meter, list[int]]] = [(cell, meter, [])]
+    # a particle is only ever cloned (a clone has no observers), so it carries its meter beside it
+    alive: list[tuple[Cell, _Meter, list[int]]] = [(Cell(sc), _Meter(), [])]
     decisions = 0
     t = 0
     while t < HORIZON_S:
@@ -103,13 +101,12 @@ def particle_search(
                     kids.append(((mm.count, mm.work(t)), len(kids), cc, mm, aa))
         if not kids:
             raise RuntimeError(f"{sc.name}: every particle deadlocked before {t} s")
-        kids.sort(key=lambda k: (k[0][0], k[0][1], -k[1]), reverse=True)
+        kids.sort(key=lambda k: (k[0], -k[1]), reverse=True)
         seen: set[tuple[int, int]] = set()
         alive = []
         for key, _, cc, mm, aa in kids:
             if key not in seen:
                 seen.add(key)
-                cc.remove_observer(mm)
                 alive.append((cc, mm, aa))
                 if len(alive) == particles:
                     break
