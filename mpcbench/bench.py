@@ -36,7 +36,6 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-from scipy import stats
 
 from .env import ModularProductionEnv
 from .scenario import Scenario, resolve_scenario
@@ -157,6 +156,8 @@ def confidence_interval(values: list[float] | np.ndarray, level: float = 0.95, s
         return (float(x[0]), float(x[0]))
     if len(x) < 3:
         return (float(x.min()), float(x.max()))
+    from scipy import stats  # here, not at the top: its import costs a CLI run about 2 s
+
     res = stats.bootstrap((x,), np.mean, confidence_level=level, n_resamples=9999, method="BCa", random_state=seed)
     lo, hi = res.confidence_interval
     if not (np.isfinite(lo) and np.isfinite(hi)):

@@ -29,11 +29,13 @@ if "MPCBENCH_OPTIMUM_CACHE" not in os.environ:
 # also goes to the front
 LONGEST_FIRST = (
     "test_run_all_quick_end_to_end",
-    "test_ray_sweep_killed_with_sigkill_then_resumed_matches_an_uninterrupted_run",
-    "test_ray_sweep_gives_the_same_store_and_tables_as_the_local_pool",
+    "test_ray_sweep_killed_with_sigkill_then_resumed_matches_an_uninterrupted_local_run",
     "test_sweep_resumes_redoes_truncated_and_writes_report",
     "test_sigkill_mid_sweep_then_resume_matches_uninterrupted_run",
+    "test_keep_best_keeps_the_best_logged_evaluation",
     "test_heuristic_schedule_is_reported_and_played",
+    "test_play_out_keeps_the_certificate_without_the_cache",
+    "test_larger_k_are_abandoned_when_cp_sat_runs_out_below_the_heuristic",
     "test_a_windowed_reference_replays_from_its_stored_play",
     "test_best_known_is_at_least_every_rule_and_of_one_kind",
     "test_no_play_above_window_bound_on_random_6_station_cells",

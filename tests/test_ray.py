@@ -1,4 +1,4 @@
-"""``mpcbench run --executor ray``: the same store and tables as the local pool; killed with SIGKILL and resumed.
+"""``mpcbench run --executor ray``: killed with SIGKILL and resumed, the same store and tables as the local pool.
 
 Every sweep here runs the real command line in a subprocess, in its own session, on a local Ray instance
 that the subprocess starts (and stops). The Ray processes of a run are found by a marker in their
@@ -141,25 +141,8 @@ def _valid_records(out: Path) -> dict[str, str]:
     return {str(p.relative_to(out)): rec["checksum"] for p, st, rec in iter_records(out) if st is RecordStatus.OK}
 
 
-def test_ray_sweep_gives_the_same_store_and_tables_as_the_local_pool(tmp_path, ray_installed):
-    args = ["paper-set-1", "--controllers", "fifo", "nearest", "random", "--seeds", "2"]
-    args += ["--optimum", "none", "--no-figures", "--no-progress", "--jobs", "2"]
-    local, ray = tmp_path / "local", tmp_path / "ray"
-    with _sweep([*args, "--out", str(local)], tmp_path) as p:
-        _finish(p)
-    with _sweep([*args, "--executor", "ray", "--out", str(ray)], tmp_path) as p:
-        log = _finish(p)
-    assert "6 record(s) made" in log and "(ray)" in log
-    assert json.loads((ray / "manifest.json").read_text())["executor"] == "ray"
-    assert "--executor ray" in (ray / "report.md").read_text()
-    for name in TABLES:
-        assert (ray / name).read_text() == (local / name).read_text(), name
-    a, b = _valid_records(local), _valid_records(ray)
-    assert len(a) == 6 and a.keys() == b.keys()
-
-
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
-def test_ray_sweep_killed_with_sigkill_then_resumed_matches_an_uninterrupted_run(tmp_path, ray_installed):
+def test_ray_sweep_killed_with_sigkill_then_resumed_matches_an_uninterrupted_local_run(tmp_path, ray_installed):
     (tmp_path / "slowctl.py").write_text(SLOW_CONTROLLER)
     args = ["paper-set-1", "paper-set-5", "--controllers", "slowctl:Slow", "--seeds", "8"]
     args += ["--optimum", "none", "--no-figures", "--no-progress", "--jobs", "2"]
@@ -189,8 +172,11 @@ def test_ray_sweep_killed_with_sigkill_then_resumed_matches_an_uninterrupted_run
     # resumed, on Ray again
     with _sweep([*args, "--executor", "ray", "--out", str(killed)], tmp_path) as p:
         log = _finish(p)
-    assert f"{len(before)} of {n_records} records already in" in log
+    assert f"{len(before)} of {n_records} records already in" in log and "(ray)" in log
+    assert json.loads((killed / "manifest.json").read_text())["executor"] == "ray"
+    assert "--executor ray" in (killed / "report.md").read_text()
     after = _valid_records(killed)
+    assert after.keys() == _valid_records(clean).keys()
     files = [p for p in (killed / "records").rglob("*") if p.is_file()]
     assert len(after) == n_records == len(files), "every record exactly once, no temporary files"
     assert all(after[k] == v for k, v in before.items()), "a finished record was made again"

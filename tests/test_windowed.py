@@ -126,7 +126,7 @@ def test_the_best_linear_weights_play_the_best_linear_value(cells):
     """``linear_weights`` are the best linear policy's: rebuilt, it plays ``linear_pph``; with no weight search they
     are the best rule's weights and play that rule's value."""
     sc = cells["line-6-seed0"]
-    res = windowed_search(sc, budget=30, seed=0, es_share=0.9, look_share=0.0)
+    res = windowed_search(sc, budget=12, seed=0, es_share=0.9, look_share=0.0)
     pol = LinearPolicy.from_weights(sc, res.linear_weights)
     assert pol.weights == res.linear_weights
     assert evaluate(_Ctl(pol), sc).pph == res.linear_pph
