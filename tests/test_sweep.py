@@ -15,6 +15,7 @@ import subprocess
 import sys
 import time
 import types
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -388,3 +389,29 @@ def test_two_different_scenarios_of_one_name_are_refused(tmp_path, capsys):
 
     v = sweep.versions()
     assert v["mpcbench"] and v["python"] and "numpy" in v
+
+
+def test_a_deterministic_rule_is_played_once_and_its_run_given_for_every_seed(tmp_path):
+    """On a deterministic cell a deterministic rule plays the same run from every seed (checked here, action by
+    action), so a worker plays it once and gives that run for the other seeds; a stochastic controller is played
+    for each seed."""
+    from mpcbench.bench import evaluate
+    from mpcbench.controllers import make_controller
+
+    for name in ("paper-set-1", "line-6-seed0"):
+        sc = resolve_scenario(name)
+        for rule in ("fifo", "bottleneck-first", "nearest", "longest-queue"):
+            a, b = evaluate(make_controller(rule, sc), sc, seeds=[0, 3], trace=True).runs
+            assert a.trace and replace(a, seed=3) == b, (name, rule)
+    jobs = sweep.plan_jobs(["paper-set-1"], ["fifo", "random"], small_config(seeds=3))
+    assert sweep.run_sweep(jobs, tmp_path, 1, progress=False).failed == []
+    runs = {}
+    for c in ("fifo", "random"):
+        for s in range(3):
+            _, rec = read_record(record_path(tmp_path, RecordKey("paper-set-1", c, s)))
+            runs[c, s] = rec["result"]
+    fifo = [runs["fifo", s] for s in range(3)]
+    assert sum(r["eval_wall_s"] == 0.0 for r in fifo) >= 2, "played again for another seed"
+    assert all({**r, "eval_wall_s": 0.0} == {**fifo[0], "eval_wall_s": 0.0} for r in fifo)
+    assert all(runs["random", s]["eval_wall_s"] > 0.0 for s in range(3))
+    assert len({runs["random", s]["actions"] for s in range(3)}) > 1  # its seeds play different runs
