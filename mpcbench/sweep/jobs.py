@@ -193,7 +193,7 @@ def _finite(v: float) -> float | None:
 
 
 # -- evaluate -----------------------------------------------------------------------------------------------------------
-#: The runs this worker process has made of a deterministic suite controller on a deterministic scenario, by
+#: The runs this worker process has made of a deterministic classical rule on a deterministic scenario, by
 #: (scenario content hash, controller, warm-up, horizon): every evaluation seed plays the same run there.
 _SEED_FREE_RUNS: dict[tuple[str, str, int, int], RunRecord] = {}
 
@@ -201,16 +201,16 @@ _SEED_FREE_RUNS: dict[tuple[str, str, int, int], RunRecord] = {}
 def run_evaluate(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> RunRecord:
     """Score the controller ``job.spec`` on seed ``job.seed`` (a user's agent that learns learns first).
 
-    A deterministic suite controller (a rule of :data:`mpcbench.controllers.BUILTIN` without ``stochastic``) on
-    a deterministic scenario plays the same run from every seed, as :func:`mpcbench.bench.evaluate` assumes when
+    A deterministic classical rule (:data:`mpcbench.controllers.CLASSICAL` without ``stochastic``) on a
+    deterministic scenario plays the same run from every seed, as :func:`mpcbench.bench.evaluate` assumes when
     it runs such a pair once: a worker that has played it for one seed gives that run for the others (with
     ``eval_wall_s`` 0, since nothing was simulated)."""
     from ..bench import evaluate
     from ..check import train_agent
-    from ..controllers import BUILTIN, make_controller
+    from ..controllers import CLASSICAL, make_controller
 
     ctrl = make_controller(job.spec, sc)
-    seed_free = job.spec in BUILTIN and sc.deterministic and not getattr(ctrl, "stochastic", False)
+    seed_free = job.spec in CLASSICAL and sc.deterministic and not getattr(ctrl, "stochastic", False)
     key = (sc.content_hash, job.spec, int(cfg["warmup_s"]), int(cfg["horizon_s"]))
     if seed_free and key in _SEED_FREE_RUNS:
         return replace(_SEED_FREE_RUNS[key], eval_wall_s=0.0)
