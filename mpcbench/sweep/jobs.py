@@ -211,13 +211,13 @@ def run_evaluate(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> RunR
 
     ctrl = make_controller(job.spec, sc)
     seed_free = job.spec in CLASSICAL and sc.deterministic and not getattr(ctrl, "stochastic", False)
-    key = (sc.content_hash, job.spec, int(cfg["warmup_s"]), int(cfg["horizon_s"]))
-    if seed_free and key in _SEED_FREE_RUNS:
+    key = (sc.content_hash, job.spec, int(cfg["warmup_s"]), int(cfg["horizon_s"])) if seed_free else None
+    if key is not None and key in _SEED_FREE_RUNS:
         return replace(_SEED_FREE_RUNS[key], eval_wall_s=0.0)
     train_s = train_agent(ctrl, sc, cfg.get("budget", 0), seed=job.seed or 0)  # a no-op for agents that do not learn
     res = evaluate(ctrl, sc, seeds=[job.seed], name=job.label, warmup_s=cfg["warmup_s"], horizon_s=cfg["horizon_s"])
     rec = _run_record(res)
-    if seed_free:
+    if key is not None:
         _SEED_FREE_RUNS[key] = rec
     return rec if train_s is None else replace(rec, train_wall_s=round(train_s, 3))
 
