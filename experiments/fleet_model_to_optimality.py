@@ -35,7 +35,7 @@ from ortools.sat.python import cp_model
 
 from mpcbench.atomic import write_atomic, write_json_atomic
 from mpcbench.relaxation import fluid_bound_pph, window_bound_pph
-from mpcbench.scenario import resolve_scenario
+from mpcbench.scenario import Scenario, resolve_scenario
 
 
 class _Kept(cp_model.CpSolverSolutionCallback):
@@ -49,12 +49,10 @@ class _Kept(cp_model.CpSolverSolutionCallback):
         self.sols.append((round(time.perf_counter() - self.t0, 1), self.fm.extract(self)))
 
 
-def run_cell(cell: str, k: int | None, det_time: float, workers: int, replay_steps: int) -> dict:
-    """One cell: the fleet model at ``k`` products per period (default: one release cycle), solved for at most
-    ``det_time`` of CP-SAT's deterministic time; its best period, CP-SAT's bound on the period, and the best
-    replayed rate of its three best schedules."""
-    sc = resolve_scenario(cell)
-    k = k or len(sc.release_sequence)
+def run_cell(sc: Scenario, k: int, det_time: float, workers: int, replay_steps: int) -> dict:
+    """One cell: the fleet model at ``k`` products per period, solved for at most ``det_time`` of CP-SAT's
+    deterministic time; its best period, CP-SAT's bound on the period, and the replayed rates of its three best
+    schedules."""
     fluid = fluid_bound_pph(sc)
     t_lb = max(1, math.floor(3600 * k / fluid))  # no K-cyclic schedule is faster than the long-run bound
     t_ub = serial_period(sc) * k // len(sc.release_sequence)
@@ -130,12 +128,12 @@ def main(argv: list[str] | None = None) -> None:
     path = out / "cells.json"
     rows = json.loads(path.read_text()) if path.exists() else []
     for cell in a.cells:
-        name = resolve_scenario(cell).name
-        k = a.k or len(resolve_scenario(cell).release_sequence)
-        if any(r["cell"] == name and r["k"] == k and r["deterministic_time"] == a.det_time for r in rows):
+        sc = resolve_scenario(cell)
+        k = a.k or len(sc.release_sequence)
+        if any(r["cell"] == sc.name and r["k"] == k and r["deterministic_time"] == a.det_time for r in rows):
             continue
-        print(f"{name}: K = {k}, deterministic time {a.det_time:g}", flush=True)
-        rows.append(run_cell(cell, a.k, a.det_time, a.workers, a.replay_steps))
+        print(f"{sc.name}: K = {k}, deterministic time {a.det_time:g}", flush=True)
+        rows.append(run_cell(sc, k, a.det_time, a.workers, a.replay_steps))
         print(
             f"  {rows[-1]['status']}: model {rows[-1]['model_pph']} PPH, replay {rows[-1]['best_replay_pph']}",
             flush=True,
