@@ -50,6 +50,7 @@ __all__ = [
     "WINDOW_S",
     "confidence_interval",
     "evaluate",
+    "plays_the_same_run_from_every_seed",
     "run_once",
     "steady_state_window",
 ]
@@ -233,6 +234,18 @@ def run_once(
     )
 
 
+def plays_the_same_run_from_every_seed(
+    controller: Controller, scenario: Scenario, warmup_controller: Controller | None = None
+) -> bool:
+    """Whether every evaluation seed gives the same run: the scenario is deterministic and neither the controller
+    nor the warm-up controller declares ``stochastic`` (docs/spec.md section 7). :func:`evaluate` then runs once."""
+    return (
+        scenario.deterministic
+        and not getattr(controller, "stochastic", False)
+        and not getattr(warmup_controller, "stochastic", False)
+    )
+
+
 def evaluate(
     controller: Controller,
     scenario: str | Scenario,
@@ -267,11 +280,7 @@ def evaluate(
                 "one environment cannot serve both"
             )
     sc = resolve_scenario(scenario)
-    stochastic = (
-        bool(getattr(controller, "stochastic", False))
-        or bool(getattr(warmup_controller, "stochastic", False))
-        or not sc.deterministic
-    )
+    stochastic = not plays_the_same_run_from_every_seed(controller, sc, warmup_controller)
     if seeds is None:
         seed_list: list[int | None] = list(range(10)) if stochastic else [0]
     elif isinstance(seeds, int):

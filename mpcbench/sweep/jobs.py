@@ -202,15 +202,16 @@ def run_evaluate(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> RunR
     """Score the controller ``job.spec`` on seed ``job.seed`` (a user's agent that learns learns first).
 
     A deterministic classical rule (:data:`mpcbench.controllers.CLASSICAL` without ``stochastic``) on a
-    deterministic scenario plays the same run from every seed, as :func:`mpcbench.bench.evaluate` assumes when
-    it runs such a pair once: a worker that has played it for one seed gives that run for the others (with
-    ``eval_wall_s`` 0, since nothing was simulated)."""
-    from ..bench import evaluate
+    deterministic scenario plays the same run from every seed
+    (:func:`mpcbench.bench.plays_the_same_run_from_every_seed`; :func:`mpcbench.bench.evaluate` runs it once):
+    a worker that has played it for one seed gives that run for the others (with ``eval_wall_s`` 0, since
+    nothing was simulated)."""
+    from ..bench import evaluate, plays_the_same_run_from_every_seed
     from ..check import train_agent
     from ..controllers import CLASSICAL, make_controller
 
     ctrl = make_controller(job.spec, sc)
-    seed_free = job.spec in CLASSICAL and sc.deterministic and not getattr(ctrl, "stochastic", False)
+    seed_free = job.spec in CLASSICAL and plays_the_same_run_from_every_seed(ctrl, sc)
     key = (sc.content_hash, job.spec, int(cfg["warmup_s"]), int(cfg["horizon_s"])) if seed_free else None
     if key is not None and key in _SEED_FREE_RUNS:
         return replace(_SEED_FREE_RUNS[key], eval_wall_s=0.0)
