@@ -14,7 +14,7 @@ optimum. :func:`check` does that for one agent on several scenarios:
    deterministic scenarios, else several seeds, with a 95% interval);
 4. compare the mean PPH with the optimum of :func:`mpcbench.baselines.optimum.solve`
    (cached by the scenario's content hash): the cell's reference
-   (:attr:`mpcbench.records.OptimumRecord.reference`, worded as ``evaluate``, the sweep and
+   (:attr:`mpcbench.records.OptimumResult.reference`, worded as ``evaluate``, the sweep and
    the report word it). Where the solver did not prove its value optimal, the comparison
    is with the best known value, and the table says so together with the solver's upper
    bound. A stochastic cell's reference is an availability bound, not a value a schedule
@@ -46,7 +46,15 @@ from pathlib import Path
 from typing import Any
 
 from .errors import CheckError
-from .records import OptimumRecord, Reference, ReferenceKind, reference_fields, reference_text
+from .records import (
+    DeterministicTwin,
+    OptimumResult,
+    Reference,
+    ReferenceKind,
+    SweepPart,
+    reference_fields,
+    reference_text,
+)
 from .scenario import Scenario, ScenarioError, bundled_names, resolve_scenario
 
 __all__ = [
@@ -95,16 +103,14 @@ class OptimumRef:
         return Reference(self.pph, kind, upper_bound_pph=self.upper_bound_pph, window_bound_pph=self.window_bound_pph)
 
     @classmethod
-    def from_record(cls, rec: OptimumRecord) -> OptimumRef:
+    def from_record(cls, rec: OptimumResult) -> OptimumRef:
         """The reference an optimum row gives: its value when proven optimal, else when it is a best
-        known value with a certified schedule. Raises RuntimeError when there is none to compare with
-        (a cell outside the model's scope, a stochastic cell, nothing found); a row missing fields
-        reads with :meth:`OptimumRecord.from_dict`'s defaults (pph 0, not proven), so it has none."""
-        ub = rec.upper_bound_pph
+        known value with its certificate (a certified schedule or a stored play). Raises RuntimeError when
+        there is none to compare with (a cell outside the model's scope, a stochastic cell, nothing found)."""
+        ub = rec.bounds.long_run
         ref = rec.reference
-        certified = ref is not None and (ref.proven or ref.kind is ReferenceKind.WINDOWED or rec.has_schedule)
-        if ref is None or ref.is_bound or not certified:
-            why = rec.message or rec.status.value
+        if ref is None or ref.is_bound or rec.certificate is None:
+            why = rec.why or rec.cyclic.message
             bound = f"; upper bound {reference_text(ub)} PPH" if ub is not None else ""
             what = f": the cell's reference is the {ref.describe()}, not a value to check against" if ref else ""
             raise RuntimeError(f"no certified optimum ({why}{bound}){what}")
@@ -369,20 +375,20 @@ class CheckReport:
 # -- the optimum ---------------------------------------------------------------------
 def solve_optimum(scenario: Scenario) -> OptimumRef:
     """The optimum of :func:`mpcbench.baselines.optimum.solve` (cached there by content hash), read as an
-    :class:`~mpcbench.records.OptimumRecord` (:func:`optimum_record`) and made an :class:`OptimumRef`
+    :class:`~mpcbench.records.OptimumResult` (:func:`optimum_record`) and made an :class:`OptimumRef`
     (:meth:`OptimumRef.from_record`)."""
     rec = optimum_record(scenario)
     assert rec is not None  # solve always returns a row
     return OptimumRef.from_record(rec)
 
 
-def optimum_record(scenario: Scenario, *, cached_only: bool = False) -> OptimumRecord | None:
-    """The optimum row of ``scenario`` as the sweep stores it: :func:`mpcbench.baselines.optimum.solve`'s
+def optimum_record(scenario: Scenario, *, cached_only: bool = False) -> OptimumResult | None:
+    """The optimum row of ``scenario`` as the sweep compares with it: :func:`mpcbench.baselines.optimum.solve`'s
     result (``cached_only``: only :func:`~mpcbench.baselines.optimum.cached_optimum`'s, None when there is
     none; a solve uses :func:`~mpcbench.baselines.optimum.default_jobs` processes), and on a stochastic cell its
-    deterministic twin's optimum beside the availability bound
-    (:meth:`~mpcbench.records.OptimumRecord.with_twin`). Its :attr:`~mpcbench.records.OptimumRecord.reference`
-    is what ``evaluate`` and ``check`` compare with. Raises :class:`CheckError` when the solver is not installed."""
+    deterministic twin's optimum beside the availability bound (:class:`~mpcbench.records.SweepPart`). Its
+    :attr:`~mpcbench.records.OptimumResult.reference` is what ``evaluate`` and ``check`` compare with. Raises
+    :class:`CheckError` when the solver is not installed."""
     from dataclasses import replace
 
     try:
@@ -390,14 +396,14 @@ def optimum_record(scenario: Scenario, *, cached_only: bool = False) -> OptimumR
     except ImportError as e:
         raise CheckError(f"the optimum solver (mpcbench.baselines.optimum) cannot be imported: {e}") from None
 
-    def row(sc: Scenario) -> OptimumRecord | None:
-        res = solver.cached_optimum(sc) if cached_only else solver.solve(sc, jobs=solver.default_jobs())
-        return None if res is None else OptimumRecord.from_dict(json.loads(json.dumps(res.to_dict(), default=str)))
+    def row(sc: Scenario) -> OptimumResult | None:
+        return solver.cached_optimum(sc) if cached_only else solver.solve(sc, jobs=solver.default_jobs())
 
     rec = row(scenario)
     if rec is None or scenario.deterministic:
         return rec
-    return rec.with_twin(row(replace(scenario, name=f"{scenario.name} (deterministic)", dynamics=None)))
+    twin = row(replace(scenario, name=f"{scenario.name} (deterministic)", dynamics=None))
+    return rec.with_sweep(SweepPart(deterministic=None if twin is None else DeterministicTwin.of(twin)))
 
 
 def default_scenarios() -> list[str]:

@@ -8,6 +8,8 @@ simulating anything again.
   until the cell's decision state repeats (:meth:`Cell.state_key`); the actions
   between the two visits are the cycle the policy repeats forever (paper
   Figs. 6 and 7), the ones before it its ramp-up.
+* :func:`play_cycle`: the same for a stored play (a fixed action sequence): the first decision state it
+  visits twice closes a cycle the cell can repeat forever (the simulator is deterministic), within the play.
 * :func:`trace_cycle`: replay a ramp-up and a cycle with every AGV move, machine
   operation, blocked interval and buffer level logged, over one period.
 """
@@ -19,7 +21,7 @@ from typing import Any
 from .scenario import Scenario
 from .sim import Cell, CellObserver
 
-__all__ = ["cell_state", "policy_cycle", "rotate_to_sink", "trace_cycle"]
+__all__ = ["cell_state", "play_cycle", "policy_cycle", "rotate_to_sink", "trace_cycle"]
 
 
 def cell_state(cell: Cell) -> dict[str, Any]:
@@ -102,6 +104,18 @@ def policy_cycle(controller: Any, scenario: Scenario, seed: int | None = 0, max_
         if terminated and not cell.deadlock:
             break
     return {"found": False, "deadlock": bool(cell.deadlock), "ramp_up": [], "steps": len(actions)}
+
+
+def play_cycle(scenario: Scenario, actions: list[int]) -> dict[str, Any]:
+    """The first repeating cycle inside a play from the empty cell (:func:`policy_cycle`'s fields); ``found``
+    False when no decision state repeats within the play. The cycle is a certified one: from the state where
+    it starts, its actions bring the cell back to that state."""
+    from .replay import SequenceController
+
+    if not actions:
+        return {"found": False, "deadlock": False, "ramp_up": [], "steps": 0}
+    play = SequenceController(actions[:-1], actions[-1:], name="play")
+    return policy_cycle(play, scenario, seed=0, max_steps=len(actions))
 
 
 class _Tracer(CellObserver):

@@ -25,8 +25,9 @@ from pathlib import Path
 from typing import Any, Protocol, TypeVar
 
 from .errors import ExecutorUnavailable
+from .processes import limit_threads, watch_parent
 from .store import record_path
-from .worker import Task, execute, init_worker, limit_threads, watch_parent
+from .worker import Task, execute, init_worker
 
 __all__ = ["EXECUTORS", "Executor", "ExecutorUnavailable", "LocalPoolExecutor", "RayExecutor", "make_executor"]
 

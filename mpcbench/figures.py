@@ -44,7 +44,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from .records import OptimumRecord  # noqa: E402
+from .records import OptimumResult, Reference, reference_text  # noqa: E402
 from .report_data import (  # noqa: E402
     StoreData,
     StoredRun,
@@ -280,6 +280,8 @@ def draw_strategy(
                 bbox={"boxstyle": "circle,pad=0.18", "fc": "#c22", "ec": "none"},
             )
             prev = loc
+        if strat.get("note"):
+            ax.text(0.5, 0.5, strat["note"], transform=ax.transAxes, ha="center", va="center", fontsize=8, color="#333")
         sub = (
             " → ".join(cycle)
             if len(cycle) <= 8
@@ -304,12 +306,20 @@ def draw_strategy(
 # ----------------------------------------------------------------------------------
 
 
-def _reference_name(o: OptimumRecord | None) -> str:
-    """How a panel names what its % is of: the availability bound, the optimum, or the best known value."""
+def reference_label(ref: Reference) -> str:
+    """How a figure names a cell's reference, with the tables' number: ``optimum 72.00``, ``best known 73.30
+    (windowed)``, ``availability bound 67.50``."""
+    kind = f" ({ref.kind.value})" if ref.best_known else ""
+    return f"{ref.name} {reference_text(ref.pph)}{kind}"
+
+
+def _reference_name(o: OptimumResult | None) -> str:
+    """How a panel names what its % is of: the availability bound, the optimum, or the best known value and
+    its kind."""
     ref = None if o is None else o.reference
-    if ref is not None and ref.is_bound:
-        return "availability bound"
-    return "optimum" if o is not None and o.proven else "best known"
+    if ref is None:
+        return "reference"
+    return ref.name + (f" ({ref.kind.value})" if ref.best_known else "")
 
 
 def draw_throughput(data: StoreData, stem: Path) -> list[Path]:
@@ -361,9 +371,9 @@ def draw_throughput(data: StoreData, stem: Path) -> list[Path]:
         ax.set_xlim(0, xmax)
         if ref:
             ax.axvline(100, color="black", lw=0.8, ls="--")
-            ax.set_xlabel(f"% of {_reference_name(o)} ({ref:.4g} PPH)", fontsize=8)
+            ax.set_xlabel(f"% of {_reference_name(o)} ({reference_text(ref)} PPH)", fontsize=8)
         else:
-            ax.set_xlabel("PPH (no optimum)", fontsize=8)
+            ax.set_xlabel("PPH (no reference)", fontsize=8)
         ax.set_title(s, fontsize=9, weight="bold")
         ax.grid(axis="x", alpha=0.3)
         ax.tick_params(labelsize=8)
@@ -648,17 +658,37 @@ def figure_tasks(data: StoreData, figdir: Path, out: Path) -> tuple[list[FigureT
                 )
                 spread = (agent, strategy_spread(data.runs[(s, agent)]))
         o = data.optimum.get(s)
-        if o is not None and o.schedule_moves:
-            tr = o.trace or {}
-            tag = "optimum" if o.proven else "best known"
-            cyc = o.display_cycle or o.schedule_moves
-            panels.append((tag, {"cycle": list(cyc), "state": tr.get("state"), "pph": o.pph}))
-            if tr:
-                tasks.append((f"gantt-{s}", draw_gantt, (tr, figdir / f"gantt-{s}", f"{s}: {tag} cycle")))
+        ref = None if o is None else o.reference
+        if o is not None and ref is not None and not ref.is_bound:
+            panel, trace = reference_panel(o, ref)
+            panels.append(panel)
+            if trace:
+                tag = reference_label(ref)
+                tasks.append((f"gantt-{s}", draw_gantt, (trace, figdir / f"gantt-{s}", f"{s}: {tag}, its cycle")))
         if panels:
             args = (info, panels, figdir / f"strategy-{s}", f"{s}: the repeating cycle", spread)
             tasks.append((f"strategy-{s}", draw_strategy, args))
     return tasks, errors
+
+
+def reference_panel(o: OptimumResult, ref: Reference) -> tuple[tuple[str, dict[str, Any]], dict[str, Any] | None]:
+    """The strategy figure's panel of a cell's reference and the trace of its cycle (None without one): the
+    certified cycle (proven or cyclic), the cycle a windowed reference's play repeats, or, where there is no
+    cycle to draw, a panel that says so."""
+    part = o.sweep
+    label = reference_label(ref)
+    if part is not None and part.display_cycle:
+        what = "its certified cycle" if part.cycle_source == "schedule" else "the cycle its play repeats"
+        strat = {"cycle": list(part.display_cycle), "state": (part.trace or {}).get("state"), "pph": part.cycle_pph}
+        return (f"{label}: {what}", strat), part.trace
+    if o.certificate == "play":
+        note = "the reference is a stored play from the empty cell\nwithout a repeating cycle (no cycle to draw)"
+    elif o.schedule is not None and o.schedule.routes is not None:
+        n = len({m.split(":", 1)[0] for m in o.schedule.routes.moves})
+        note = f"the reference is a fleet schedule: {n} AGVs following their routes\n(no single cycle to draw)"
+    else:
+        note = "no cycle of the reference to draw"
+    return (label, {"cycle": [], "state": None, "pph": None, "note": note}), None
 
 
 def _attempt(task: FigureTask) -> tuple[list[Path], str | None]:

@@ -1,20 +1,19 @@
 """The typed results a sweep stores and everything downstream reads (the ``result`` of a store record).
 
-* :class:`OptimumRecord`: the optimum row of a scenario (what :func:`mpcbench.baselines.optimum.solve`
-  found, plus what the sweep adds: the cycle as read from the sink, its trace, and on a stochastic
-  cell the deterministic twin's optimum and the availability-adjusted bound);
+* :class:`OptimumResult`: a cell's reference and what each stage of the optimum found (:class:`CyclicStage`,
+  :class:`WindowedStage`, :class:`Bounds`, the rules' PPH): the one result type of
+  :func:`mpcbench.baselines.optimum.solve`, of its cache and of the store's optimum row (with the sweep's
+  :class:`SweepPart`); :func:`migrate_optimum` reads the older layout;
 * :class:`RunRecord`: one evaluation or training run of a controller on one seed;
-* :class:`Reference` (:attr:`OptimumRecord.reference`): the one reference of a cell, its kind (``proven``,
+* :class:`Reference` (:attr:`OptimumResult.reference`): the one reference of a cell, its kind (``proven``,
   ``cyclic``, ``windowed``, ``availability``), value and bound, and its one wording (:meth:`Reference.describe`);
-  :func:`reference_fields` its JSON; :func:`pph_text` and :func:`reference_text` how PPH (0.1) and
-  references (two decimals) are printed;
+  :func:`best_known_reference` the one rule that decides it; :func:`reference_fields` its JSON;
+  :func:`pph_text` and :func:`reference_text` how PPH (0.1) and references (two decimals) are printed;
 * :func:`within_tolerance` and :data:`WITHIN`: the one definition of "came within 1% of the reference".
 
-Why a module of its own: the store writes these records as JSON and the report, the figures, the
-checks and the console summary read them back. Each record's ``from_dict`` reads every record already
-in a store (older formats included), ``to_dict`` writes the JSON the sweep has always written, so the
-records' checksums and the store's resumption do not depend on this module. It imports nothing of the
-suite (a leaf): the optimum solver uses its status types too.
+Why a module of its own: the solver writes these results to its cache, the store writes them as JSON and
+the report, the figures, the checks and the console summary read them back. It imports nothing of the
+suite (a leaf), so the optimum solver and the sweep's planning can both use it.
 """
 
 from __future__ import annotations
@@ -28,17 +27,28 @@ __all__ = [
     "MODEL_VERSION",
     "ROUTE_MARKER",
     "WITHIN",
+    "ALIASES",
+    "OPTIMUM_LAYOUT",
+    "Bounds",
+    "CertifiedSchedule",
+    "CyclicStage",
     "DeterministicTwin",
     "KResult",
     "KStatus",
-    "OptimumRecord",
+    "LayoutError",
+    "OptimumResult",
     "OptimumStatus",
     "Reference",
     "ReferenceKind",
+    "ReplayStatus",
     "RouteSchedule",
+    "RuleScores",
     "RunRecord",
+    "SweepPart",
     "TrainInfo",
+    "WindowedStage",
     "best_known_reference",
+    "migrate_optimum",
     "pph_text",
     "reference_fields",
     "reference_text",
@@ -47,8 +57,9 @@ __all__ = [
 
 #: The optimum solver's model and result-format version (:mod:`mpcbench.baselines.optimum.solve`): its cache
 #: key and the sweep's solve-job configuration. Here, in the leaf module, so that planning a sweep does not
-#: import the solver. Bump when the model, the budgets' meaning or the result format changes.
-MODEL_VERSION = 9
+#: import the solver. Bump when the model, the budgets' meaning or the result format changes. 10: the result's
+#: layout 2 (:data:`OPTIMUM_LAYOUT`), the reference at its top level.
+MODEL_VERSION = 10
 WITHIN = 0.01  # "came within 1% of the optimum" (docs/spec.md section 9)
 _SLACK = 1e-9  # a float PPH equal to the reference up to rounding counts as within
 ROUTE_MARKER = "@route:"  # the older format: a fleet schedule's route mode as the only ramp-up entry
@@ -146,6 +157,19 @@ class DeterministicTwin:
 
     def to_dict(self) -> dict[str, Any]:
         return {f.name: _json(getattr(self, f.name)) for f in fields(self)}
+
+    @classmethod
+    def of(cls, twin: OptimumResult) -> DeterministicTwin:
+        """The twin's row from its solve: its reference value (the optimum, or its best known value)."""
+        sched = twin.cyclic.schedule
+        return cls(
+            pph=twin.pph,
+            proven=twin.proven,
+            status=twin.cyclic.status,
+            upper_bound_pph=twin.bounds.long_run,
+            content_hash=twin.content_hash,
+            period_s=None if sched is None else sched.period_s,
+        )
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> DeterministicTwin:
@@ -311,178 +335,493 @@ def reference_fields(ref: Reference | None, pph: float | None = None) -> dict[st
     }
 
 
+class ReplayStatus(enum.StrEnum):
+    """What replaying the cyclic stage's best model schedule in the simulator showed."""
+
+    OK = "ok"  # the schedule replays at the model's value: certified
+    MISMATCH = "mismatch"  # one AGV: it replays at another rate, a model bug (the certificate fails)
+    BELOW_MODEL = "below model"  # several AGVs: route following replays below the relaxed fleet model's value
+    NOT_CERTIFIED = "not certified"  # no repeating state within the replay budget: no value either way
+    NOT_RUN = "not run"  # no model schedule to replay
+
+    @property
+    def failed(self) -> bool:
+        """Whether a replay disagrees with its claimed value (``solve`` exits 1)."""
+        return self is ReplayStatus.MISMATCH
+
+
 @dataclass(frozen=True)
-class OptimumRecord:
-    """The optimum row of a scenario, as the store holds it.
+class CertifiedSchedule:
+    """A replay-certified repeating schedule: a ramp-up from the empty cell and the cycle repeated after it
+    (location names, one per action), or with several AGVs the fleet's routes (``routes``; ``ramp_up`` and
+    ``cycle`` empty); its steady period and the products finished per period."""
 
-    The fields up to ``source`` are :class:`mpcbench.baselines.optimum.OptimumResult`'s; the sweep adds
-    ``display_cycle`` (the same cycle read from a drop at the sink, as in the paper), ``trace`` (one
-    period of it, :func:`mpcbench.cycles.trace_cycle`, for the figures) or ``trace_error``, and on a
-    stochastic cell ``deterministic`` and the availability-adjusted bounds. A fleet schedule is
-    ``routes`` (its ``cycle`` and ``ramp_up`` are then empty); older records that hid it in ``cycle``
-    with a ``"@route:<mode>"`` ramp-up are read into ``routes``.
-    """
-
-    scenario: str = ""
-    content_hash: str = ""
-    pph: float = 0.0  # best certified value (0 when none)
-    cpsat_pph: float | None = None
-    exact_pph: float | None = None
-    period_s: int | None = None
-    products_per_cycle: int | None = None
-    status: OptimumStatus = OptimumStatus.NOT_SOLVED
-    proven: bool = False
-    upper_bound_pph: float | None = None
-    bounds: dict[str, float] = field(default_factory=dict)  # simple bounds: machine, agv, wpc
-    cycle: tuple[str, ...] = ()  # location names, one per action
+    period_s: int
+    products: int
     ramp_up: tuple[str, ...] = ()
-    routes: RouteSchedule | None = None  # the fleet schedule, when several AGVs follow routes
-    replay_pph: float | None = None
-    replay_ok: bool = False
-    per_k: tuple[KResult, ...] = ()
-    solve_s: float = 0.0
-    message: str = ""  # the cyclic stage's
-    exact_states: int | None = None
-    settings: dict[str, Any] = field(default_factory=dict)
-    source: str = ""
-    reference_message: str = ""  # the reference stage's (since model version 9)
-    # the reference (since model version 7; ``reference`` in the JSON is ``reference_kind``)
-    best_known_pph: float | None = None
-    reference_kind: ReferenceKind | None = None
-    fluid_bound_pph: float | None = None
-    window_bound_pph: float | None = None
-    gap: float | None = None
-    best_known_play: str | None = None
-    windowed_pph: float | None = None
-    windowed_source: str = ""
-    windowed_evaluations: int | None = None
-    windowed_decisions: int | None = None
-    rule_pph: dict[str, float] = field(default_factory=dict)
-    best_rule: str | None = None
-    # added by the sweep
-    display_cycle: tuple[str, ...] | None = None
-    trace: dict[str, Any] | None = None  # plain lists, as trace_cycle returns them
-    trace_error: str | None = None
-    deterministic: DeterministicTwin | None = None
-    availability_bounds: dict[str, float | None] | None = None  # machine, agv, wpc, best; stochastic cells only
-    availability_bound_pph: float | None = None
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "status", OptimumStatus(self.status))
-        if self.reference_kind is not None:
-            object.__setattr__(self, "reference_kind", ReferenceKind(self.reference_kind))
+    cycle: tuple[str, ...] = ()
+    routes: RouteSchedule | None = None
 
     @property
-    def stochastic(self) -> bool:
-        """Whether this is the row of a stochastic cell (availability-adjusted bounds, no schedule)."""
-        return self.availability_bounds is not None
-
-    @property
-    def has_schedule(self) -> bool:
-        """Whether a certified schedule comes with the value (a cycle to replay, or a fleet's routes)."""
-        return bool(self.cycle) or self.routes is not None
-
-    @property
-    def schedule_moves(self) -> tuple[str, ...]:
-        """The schedule's actions as listed: the cycle, or a fleet's ``"g:location"`` moves (empty when none)."""
+    def moves(self) -> tuple[str, ...]:
+        """The schedule's actions as listed: the cycle, or a fleet's ``"g:location"`` moves."""
         return self.routes.moves if self.routes is not None else self.cycle
 
     @property
-    def reference(self) -> Reference | None:
-        """What the cell's controllers are compared with (:class:`Reference`, the one place that decides it);
-        None when there is nothing to compare with.
-
-        A stochastic row: its availability-adjusted bound, with the deterministic twin's optimum beside it;
-        a proven value: the optimum; else the best known value (:func:`best_known_reference`): the larger of
-        the certified cyclic value (``pph``) and the windowed play's (``windowed_pph``), ``windowed`` when
-        the windowed one is the larger, else ``cyclic``. Rows of an older format without ``windowed_pph``:
-        ``windowed`` when the value is a stored play's (``source`` ``windowed...``).
-        """
-        if self.stochastic or self.availability_bound_pph is not None:
-            if self.availability_bound_pph is None:
-                return None
-            twin = self.deterministic
-            bound = float(self.availability_bound_pph)
-            return Reference(
-                bound,
-                ReferenceKind.AVAILABILITY,
-                upper_bound_pph=bound,
-                deterministic_pph=None if twin is None or not twin.pph else float(twin.pph),
-                deterministic_proven=None if twin is None else twin.proven,
-            )
-        old_play = self.windowed_pph is None and self.source.startswith("windowed")
-        return best_known_reference(
-            proven=self.proven,
-            cyclic_pph=None if old_play else self.pph,
-            windowed_pph=self.pph if old_play else self.windowed_pph,
-            upper_bound_pph=self.upper_bound_pph,
-            window_bound_pph=self.window_bound_pph,
-        )
-
-    def with_twin(self, twin: OptimumRecord | None) -> OptimumRecord:
-        """The row of a stochastic cell: this row (the solver's, whose bounds on a stochastic cell are the
-        availability-adjusted ones, :func:`mpcbench.bounds.availability_bounds`) with the availability
-        bounds and the deterministic twin's optimum (``twin``: the same cell solved without its dynamics)."""
-        bounds = {k: (float(v) if math.isfinite(float(v)) else None) for k, v in self.bounds.items()}
-        det = None
-        if twin is not None:
-            det = DeterministicTwin(
-                twin.pph, twin.proven, twin.status, twin.upper_bound_pph, twin.content_hash, twin.period_s
-            )
-        return replace(
-            self,
-            availability_bounds={**bounds, "best": self.upper_bound_pph},
-            availability_bound_pph=self.upper_bound_pph,
-            deterministic=det,
-        )
-
-    _SWEEP = ("display_cycle", "trace", "trace_error", "deterministic")
-    _STOCHASTIC = ("availability_bounds", "availability_bound_pph")
+    def pph(self) -> float:
+        """Its steady rate."""
+        return 3600 * self.products / self.period_s
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON the store holds: the solver's fields always (``routes`` None without a fleet schedule),
-        the sweep's only where they were made."""
-        d: dict[str, Any] = {}
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if f.name in self._SWEEP:
-                if v is None:
-                    continue
-            elif f.name in self._STOCHASTIC and not self.stochastic:
-                continue
-            d["reference" if f.name == "reference_kind" else f.name] = _json(v)
-        return d
+        return {
+            "period_s": self.period_s,
+            "products": self.products,
+            "ramp_up": list(self.ramp_up),
+            "cycle": list(self.cycle),
+            "routes": None if self.routes is None else self.routes.to_dict(),
+        }
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> OptimumRecord:
-        """Read an optimum row of any store or cache file (unknown keys ignored, missing ones defaulted)."""
-        known = {f.name for f in fields(cls)} - {"reference_kind"}
-        kw: dict[str, Any] = {k: v for k, v in d.items() if k in known}
-        if isinstance(d.get("reference"), str):
-            kw["reference_kind"] = d["reference"]
-        if kw.get("rule_pph") is None:
-            kw.pop("rule_pph", None)
-        if kw.get("windowed_source") is None:
-            kw.pop("windowed_source", None)
-        cycle = tuple(str(a) for a in kw.get("cycle") or ())
-        ramp = tuple(str(a) for a in kw.get("ramp_up") or ())
-        routes = kw.get("routes")
-        kw["routes"] = RouteSchedule.from_dict(routes) if isinstance(routes, dict) else None
-        if ramp and ramp[0].startswith(ROUTE_MARKER):
-            kw["routes"] = RouteSchedule(ramp[0][len(ROUTE_MARKER) :], cycle)
-            cycle, ramp = (), ()
-        kw["cycle"], kw["ramp_up"] = cycle, ramp
-        kw["per_k"] = tuple(KResult.from_dict(k) for k in kw.get("per_k") or ())
+    def from_dict(cls, d: dict[str, Any]) -> CertifiedSchedule:
+        routes = d.get("routes")
+        return cls(
+            period_s=int(d["period_s"]),
+            products=int(d["products"]),
+            ramp_up=tuple(str(a) for a in d.get("ramp_up") or ()),
+            cycle=tuple(str(a) for a in d.get("cycle") or ()),
+            routes=None if routes is None else RouteSchedule.from_dict(routes),
+        )
+
+
+@dataclass(frozen=True)
+class CyclicStage:
+    """What the cyclic stage found: the best replay-certified repeating schedule and whether a bound proves it.
+
+    ``pph`` is its certified steady rate, None when it certified nothing (``message`` says why: a cell outside
+    the model's scope, a stochastic cell, the time ran out); never 0 for "nothing found" (0 only as a proven
+    optimum: every run deadlocks). ``cpsat_pph`` is the CP-SAT model's own best value, ``replay_pph`` what its
+    best schedule replays at, ``replay`` the verdict; ``exact_pph`` the exact maximum cycle ratio where the
+    state graph was small enough (``exact_states`` states); ``source`` what gave the value (``cp-sat``,
+    ``exact``, ``heuristic: ...``)."""
+
+    status: OptimumStatus
+    pph: float | None
+    message: str = ""
+    source: str = ""
+    schedule: CertifiedSchedule | None = None
+    cpsat_pph: float | None = None
+    replay_pph: float | None = None
+    replay: ReplayStatus = ReplayStatus.NOT_RUN
+    exact_pph: float | None = None
+    exact_states: int | None = None
+    per_k: tuple[KResult, ...] = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "status", OptimumStatus(self.status))
+        object.__setattr__(self, "replay", ReplayStatus(self.replay))
+
+    @property
+    def proven(self) -> bool:
+        return self.status is OptimumStatus.OPTIMAL
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: _json(getattr(self, f.name)) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> CyclicStage:
+        kw = dict(d)
+        kw["schedule"] = None if d.get("schedule") is None else CertifiedSchedule.from_dict(d["schedule"])
+        kw["per_k"] = tuple(KResult.from_dict(k) for k in d.get("per_k") or ())
+        return cls(**kw)
+
+
+@dataclass(frozen=True)
+class WindowedStage:
+    """What the windowed search found (docs/spec.md section 5): the best windowed PPH of a play from the
+    empty cell, None when it did not run (``message`` says why: the value is proven, a stochastic cell, a
+    budget of 0). ``budget`` is what it was given (play equivalents), ``evaluations`` and ``decisions`` what it
+    used; ``play`` the stored play (a path) when it is the cell's reference and was kept."""
+
+    pph: float | None
+    message: str = ""
+    source: str = ""
+    budget: int = 0
+    evaluations: int | None = None
+    decisions: int | None = None
+    play: str | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: _json(getattr(self, f.name)) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> WindowedStage:
+        return cls(**d)
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """The valid upper bounds of a cell (docs/bounds.md): the simple per-resource bounds (``simple``:
+    ``machine``, ``agv``, ``wpc``; availability-adjusted on a stochastic cell), the fluid LP's, the best
+    long-run bound of all (``long_run``: the simple and fluid bounds and the exact maximum cycle ratio; the
+    optimum itself once proven) and the bound on every play's windowed PPH (``window``). None: not computed."""
+
+    simple: dict[str, float] = field(default_factory=dict)
+    fluid: float | None = None
+    long_run: float | None = None
+    window: float | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: _json(getattr(self, f.name)) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Bounds:
+        return cls(simple={k: float(v) for k, v in (d.get("simple") or {}).items()}, **{
+            k: d.get(k) for k in ("fluid", "long_run", "window")
+        })
+
+
+@dataclass(frozen=True)
+class RuleScores:
+    """Each classical rule's windowed PPH on the cell, as the windowed search played them (empty where it did
+    not run), and the best of them (``best``: the first in the search's order on a tie)."""
+
+    pph: dict[str, float] = field(default_factory=dict)
+    best: str | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"pph": dict(self.pph), "best": self.best}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> RuleScores:
+        return cls({str(k): float(v) for k, v in (d.get("pph") or {}).items()}, d.get("best"))
+
+
+@dataclass(frozen=True)
+class SweepPart:
+    """What only the sweep adds to a cell's optimum row in the store: the reference's repeating cycle read
+    from a drop at the sink (``display_cycle``, as the paper draws it; for a windowed reference the cycle the
+    play repeats, where it has one: ``cycle_source``), one traced period of it for the figures (``trace``, or
+    ``trace_error``), and on a stochastic cell the optimum of its deterministic twin (no bound on it)."""
+
+    display_cycle: tuple[str, ...] | None = None
+    cycle_source: str | None = None  # "schedule" (the certified cycle) or "play" (the windowed play's own cycle)
+    cycle_pph: float | None = None  # the displayed cycle's steady rate
+    trace: dict[str, Any] | None = None  # plain lists, as mpcbench.cycles.trace_cycle returns them
+    trace_error: str | None = None
+    deterministic: DeterministicTwin | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: _json(getattr(self, f.name)) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> SweepPart:
+        kw = dict(d)
         if kw.get("display_cycle") is not None:
             kw["display_cycle"] = tuple(str(a) for a in kw["display_cycle"])
         if kw.get("deterministic") is not None:
             kw["deterministic"] = DeterministicTwin.from_dict(kw["deterministic"])
-        if kw.get("status") is None:
-            kw.pop("status", None)
-        for name in ("bounds", "settings", "message", "source", "reference_message"):
-            if kw.get(name) is None:
-                kw.pop(name, None)
         return cls(**kw)
+
+
+#: The top-level keys of :meth:`OptimumResult.to_dict` that repeat a nested value under the name an older
+#: layout gave it (documented aliases, read by nobody here; :meth:`OptimumResult.from_dict` ignores them).
+ALIASES = (
+    "cpsat_pph",
+    "exact_pph",
+    "replay_pph",
+    "upper_bound_pph",
+    "window_bound_pph",
+    "best_known_pph",
+    "best_known_play",
+    "proven",
+    "reference",
+)
+
+
+@dataclass(frozen=True)
+class OptimumResult:
+    """A cell's reference and what each stage of :func:`mpcbench.baselines.optimum.solve` found: the one
+    result type of the optimum, returned by ``solve``, kept in its cache and, with the sweep's
+    :class:`SweepPart`, in the results store; every table, figure and command reads it.
+
+    The top level is the reference (docs/spec.md section 5), decided in one place from the stages
+    (:func:`best_known_reference`): :attr:`kind` (``proven``, ``cyclic``, ``windowed``, ``availability``, or
+    None when there is nothing to compare with, :attr:`why` then says why), :attr:`pph`, :attr:`bound_pph` (the
+    bound of that kind), :attr:`gap` and :attr:`certificate` (``cycle``: the cyclic stage's certified schedule;
+    ``play``: the windowed stage's stored play). The stages: :attr:`cyclic`, :attr:`windowed`, :attr:`bounds`
+    and :attr:`rules` (each classical rule's windowed PPH, measured by the windowed search).
+    """
+
+    scenario: str
+    content_hash: str
+    stochastic: bool
+    cyclic: CyclicStage
+    windowed: WindowedStage
+    bounds: Bounds
+    rules: RuleScores = field(default_factory=lambda: RuleScores())
+    settings: dict[str, Any] = field(default_factory=dict)  # the solver's settings (its cache key), as solved
+    solve_s: float = 0.0
+    messages: tuple[str, ...] = ()  # warnings of the reference stage (a play above the window bound)
+    sweep: SweepPart | None = None
+
+    # -- the reference --------------------------------------------------------------------------------------
+    @property
+    def reference(self) -> Reference | None:
+        """The reference as a :class:`Reference` (its wording, :meth:`Reference.describe`; its comparisons);
+        None when there is nothing to compare with. A stochastic cell's is its availability bound, with the
+        deterministic twin's optimum (from :attr:`sweep`) beside it."""
+        twin = None if self.sweep is None else self.sweep.deterministic
+        ref = best_known_reference(
+            proven=self.cyclic.proven,
+            cyclic_pph=self.cyclic.pph if self.cyclic.schedule is not None or self.cyclic.proven else None,
+            windowed_pph=self.windowed.pph,
+            upper_bound_pph=self.bounds.long_run,
+            window_bound_pph=self.bounds.window,
+            stochastic=self.stochastic,
+        )
+        if ref is not None and ref.is_bound and twin is not None:
+            ref = replace(
+                ref,
+                deterministic_pph=twin.pph or None,
+                deterministic_proven=twin.proven,
+            )
+        return ref
+
+    @property
+    def kind(self) -> ReferenceKind | None:
+        ref = self.reference
+        return None if ref is None else ref.kind
+
+    @property
+    def pph(self) -> float | None:
+        """The reference value: what a controller's PPH is a percentage of (None: there is none)."""
+        ref = self.reference
+        return None if ref is None else ref.pph
+
+    @property
+    def proven(self) -> bool:
+        return self.kind is ReferenceKind.PROVEN
+
+    @property
+    def bound_pph(self) -> float | None:
+        """The bound of the reference's kind (:attr:`Reference.bound_pph`)."""
+        ref = self.reference
+        return None if ref is None else ref.bound_pph
+
+    @property
+    def gap(self) -> float | None:
+        ref = self.reference
+        return None if ref is None or ref.gap is None else round(ref.gap, 6)
+
+    @property
+    def certificate(self) -> str | None:
+        """What certifies the reference: ``cycle`` (:attr:`CyclicStage.schedule`, replayed), ``play``
+        (:attr:`WindowedStage.play`, replayable with ``mpcbench replay``), ``bound`` (a proven value met by a
+        bound without a schedule: every run deadlocks) or None (an availability bound, or no reference)."""
+        kind = self.kind
+        if kind is ReferenceKind.WINDOWED:
+            return "play"
+        if kind in (ReferenceKind.PROVEN, ReferenceKind.CYCLIC):
+            return "cycle" if self.cyclic.schedule is not None else "bound"
+        return None
+
+    @property
+    def schedule(self) -> CertifiedSchedule | None:
+        """The cyclic stage's certified schedule (what ``cyclic-optimum`` plays), whatever the reference."""
+        return self.cyclic.schedule
+
+    @property
+    def play(self) -> str | None:
+        """The windowed reference's stored play (a path), else None."""
+        return self.windowed.play if self.kind is ReferenceKind.WINDOWED else None
+
+    @property
+    def why(self) -> str:
+        """Why there is no reference (empty when there is one): the stages' own words."""
+        if self.kind is not None:
+            return ""
+        parts = [self.cyclic.message or f"cyclic stage: {self.cyclic.status.value}"]
+        if self.windowed.message and self.windowed.pph is None:
+            parts.append(self.windowed.message)
+        return "; ".join(parts)
+
+    def _certificate_dict(self) -> dict[str, Any] | None:
+        """The certificate as the JSON shows it: its kind and the cycle (``period_s``, ``products``,
+        ``ramp_up``, ``cycle``, ``routes``) or the play (its path and windowed PPH)."""
+        kind = self.certificate
+        if kind == "cycle" and self.cyclic.schedule is not None:
+            return {"kind": kind, **self.cyclic.schedule.to_dict()}
+        if kind == "play":
+            return {"kind": kind, "play": self.windowed.play, "pph": self.windowed.pph}
+        return None if kind is None else {"kind": kind}
+
+    def with_sweep(self, part: SweepPart) -> OptimumResult:
+        """This result with what the sweep adds (:class:`SweepPart`)."""
+        return replace(self, sweep=part)
+
+    # -- JSON -----------------------------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON of the cache, the store and ``solve --json``: the reference first (``kind``, ``pph``,
+        ``bound_pph``, ``gap``, ``certificate``, ``why``), the stages, then the documented :data:`ALIASES`."""
+        d: dict[str, Any] = {
+            "layout": OPTIMUM_LAYOUT,
+            "scenario": self.scenario,
+            "content_hash": self.content_hash,
+            "kind": None if self.kind is None else self.kind.value,
+            "pph": self.pph,
+            "bound_pph": self.bound_pph,
+            "gap": self.gap,
+            "certificate": self._certificate_dict(),
+            "why": self.why,
+            "stochastic": self.stochastic,
+            "cyclic": self.cyclic.to_dict(),
+            "windowed": self.windowed.to_dict(),
+            "bounds": self.bounds.to_dict(),
+            "rules": self.rules.to_dict(),
+            "settings": _json(self.settings),
+            "solve_s": self.solve_s,
+            "messages": list(self.messages),
+        }
+        if self.sweep is not None:
+            d["sweep"] = self.sweep.to_dict()
+        ref = self.reference
+        d.update(
+            cpsat_pph=self.cyclic.cpsat_pph,
+            exact_pph=self.cyclic.exact_pph,
+            replay_pph=self.cyclic.replay_pph,
+            upper_bound_pph=self.bounds.long_run,
+            window_bound_pph=self.bounds.window,
+            best_known_pph=None if ref is None or ref.is_bound else ref.pph,
+            best_known_play=self.play,
+            proven=self.proven,
+            reference=d["kind"],
+        )
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> OptimumResult:
+        """Read a result of this layout; an older one through :func:`migrate_optimum` (which refuses what it
+        cannot read, with what to do)."""
+        d = migrate_optimum(d)
+        return cls(
+            scenario=str(d["scenario"]),
+            content_hash=str(d["content_hash"]),
+            stochastic=bool(d["stochastic"]),
+            cyclic=CyclicStage.from_dict(d["cyclic"]),
+            windowed=WindowedStage.from_dict(d["windowed"]),
+            bounds=Bounds.from_dict(d["bounds"]),
+            rules=RuleScores.from_dict(d.get("rules") or {}),
+            settings=dict(d.get("settings") or {}),
+            solve_s=float(d.get("solve_s") or 0.0),
+            messages=tuple(str(m) for m in d.get("messages") or ()),
+            sweep=None if d.get("sweep") is None else SweepPart.from_dict(d["sweep"]),
+        )
+
+
+#: The layout of :meth:`OptimumResult.to_dict` (``layout`` in the JSON). 2: the reference at the top level,
+#: each stage nested; 1 (no ``layout`` key): the flat layout of model versions 7-9.
+OPTIMUM_LAYOUT = 2
+
+
+class LayoutError(ValueError):
+    """An optimum result of a layout that cannot be read: the message says to solve (or run) again."""
+
+
+def migrate_optimum(d: dict[str, Any]) -> dict[str, Any]:
+    """An optimum result's JSON in this layout (:data:`OPTIMUM_LAYOUT`): the one migration of older cache
+    entries and store rows. Layout 2 is returned as it is. The flat layout 1 (model versions 7-9: the
+    cyclic stage's value in ``pph``, the reference in ``best_known_pph`` and ``reference`` beside it, the
+    sweep's fields at the top) is nested into the stages; the reference is then decided again from the
+    stages, by the same rule. Anything older (no ``reference`` key: before model version 7) raises
+    :class:`LayoutError`: it holds no windowed search or window bound to migrate."""
+    layout = d.get("layout", 1)
+    if layout == OPTIMUM_LAYOUT:
+        return d
+    if layout != 1 or "reference" not in d or "cyclic" in d:
+        raise LayoutError(
+            f"an optimum result of layout {layout!r} (model version {d.get('settings', {}).get('model_version')}) "
+            "cannot be read by this version: solve the cell again (mpcbench solve), or run the sweep again"
+        )
+    cycle = tuple(d.get("cycle") or ())
+    ramp = tuple(d.get("ramp_up") or ())
+    routes = d.get("routes")
+    if ramp and str(ramp[0]).startswith(ROUTE_MARKER):  # the oldest fleet layout: the route mode as the ramp-up
+        routes, cycle, ramp = {"mode": ramp[0][len(ROUTE_MARKER) :], "moves": list(cycle)}, (), ()
+    cyclic_value = d.get("pph") or None
+    windowed_play = str(d.get("source", "")).startswith("windowed") and d.get("windowed_pph") is None
+    if windowed_play:  # model version 7: the play's value stood in ``pph``
+        cyclic_value = None
+    status = OptimumStatus(d.get("status") or OptimumStatus.NOT_SOLVED)
+    schedule = None
+    if (cycle or routes) and d.get("period_s") and d.get("products_per_cycle") and not windowed_play:
+        schedule = {
+            "period_s": d["period_s"],
+            "products": d["products_per_cycle"],
+            "ramp_up": list(ramp),
+            "cycle": list(cycle),
+            "routes": routes,
+        }
+    if d.get("cpsat_pph") is None:
+        replay = ReplayStatus.NOT_RUN
+    elif d.get("replay_ok"):
+        replay = ReplayStatus.OK
+    elif d.get("replay_pph") is None:
+        replay = ReplayStatus.NOT_CERTIFIED
+    else:
+        replay = ReplayStatus.MISMATCH if len(routes or ()) == 0 else ReplayStatus.BELOW_MODEL
+    if status is OptimumStatus.OPTIMAL and cyclic_value is None and d.get("exact_pph") == 0.0:
+        cyclic_value = 0.0  # every run deadlocks: 0 is the proven optimum
+    stochastic = d.get("availability_bound_pph") is not None or d.get("availability_bounds") is not None
+    wpph = d.get("pph") if windowed_play else d.get("windowed_pph")
+    new: dict[str, Any] = {
+        "layout": OPTIMUM_LAYOUT,
+        "scenario": d.get("scenario", ""),
+        "content_hash": d.get("content_hash", ""),
+        "stochastic": stochastic,
+        "cyclic": {
+            "status": status.value,
+            "pph": cyclic_value,
+            "message": d.get("message") or "",
+            "source": "" if windowed_play else d.get("source") or "",
+            "schedule": schedule,
+            "cpsat_pph": d.get("cpsat_pph"),
+            "replay_pph": d.get("replay_pph"),
+            "replay": replay.value,
+            "exact_pph": d.get("exact_pph"),
+            "exact_states": d.get("exact_states"),
+            "per_k": d.get("per_k") or [],
+        },
+        "windowed": {
+            "pph": wpph,
+            "message": "" if wpph is not None else "not run",
+            "source": d.get("windowed_source") or (d.get("source", "") if windowed_play else ""),
+            "budget": int((d.get("settings") or {}).get("windowed_budget") or 0),
+            "evaluations": d.get("windowed_evaluations"),
+            "decisions": d.get("windowed_decisions"),
+            "play": d.get("best_known_play"),
+        },
+        "bounds": {
+            "simple": d.get("bounds") or {},
+            "fluid": d.get("fluid_bound_pph"),
+            "long_run": d.get("upper_bound_pph"),
+            "window": d.get("window_bound_pph"),
+        },
+        "rules": {"pph": d.get("rule_pph") or {}, "best": d.get("best_rule")},
+        "settings": d.get("settings") or {},
+        "solve_s": d.get("solve_s") or 0.0,
+        "messages": [m for m in [d.get("reference_message") or ""] if m],
+    }
+    sweep_keys = ("display_cycle", "trace", "trace_error", "deterministic")
+    if any(d.get(k) is not None for k in sweep_keys):
+        new["sweep"] = {
+            "display_cycle": d.get("display_cycle"),
+            "cycle_source": None if d.get("display_cycle") is None else "schedule",
+            "cycle_pph": None,
+            "trace": d.get("trace"),
+            "trace_error": d.get("trace_error"),
+            "deterministic": d.get("deterministic"),
+        }
+    return new
 
 
 @dataclass(frozen=True)

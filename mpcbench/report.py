@@ -37,7 +37,7 @@ import pandas as pd
 
 from .errors import UserError
 from .paper import PAPER, published
-from .records import OptimumRecord, pph_text, reference_text
+from .records import OptimumResult, pph_text, reference_text
 from .report_data import (
     CellStats,
     StoreData,
@@ -45,7 +45,6 @@ from .report_data import (
     best_classical,
     cell_stats,
     load_store,
-    optimum_pph,
     primary_learned,
     reference_pph,
     reference_warnings,
@@ -76,10 +75,13 @@ __all__ = [
 
 
 def controller_table(data: StoreData) -> pd.DataFrame:
-    """Long form: one row per (scenario, controller) with the numbers of :func:`cell_stats`."""
+    """Long form: one row per (scenario, controller) with the cell's reference (its value, kind, the bound of
+    its kind and the gap; the cyclic stage's certified value beside it, named so) and the numbers of
+    :func:`cell_stats`, whose ``pct`` is of the reference."""
     rows = []
     for s in data.scenarios:
         opt = data.optimum.get(s)
+        ref = None if opt is None else opt.reference
         for c in data.controllers:
             recs = data.runs.get((s, c))
             if not recs:
@@ -89,12 +91,12 @@ def controller_table(data: StoreData) -> pd.DataFrame:
                     "scenario": s,
                     "controller": c,
                     "kind": "learned" if recs[0].learned else "rule",
-                    "optimum_pph": optimum_pph(opt),
-                    "optimum_proven": None if opt is None else opt.proven,
-                    "availability_bound_pph": _availability_bound(opt),
-                    # pct: of the optimum; on stochastic scenarios of the availability-adjusted bound
-                    "pct_of": "optimum" if _availability_bound(opt) is None else "availability bound",
-                    **dataclasses.asdict(cell_stats(recs, reference_pph(opt))),
+                    "reference_pph": None if ref is None else ref.pph,
+                    "reference_kind": None if ref is None else ref.kind.value,
+                    "reference_bound": None if ref is None else ref.bound_pph,
+                    "gap": None if opt is None else opt.gap,
+                    "cyclic_stage_pph": None if opt is None else opt.cyclic.pph,
+                    **dataclasses.asdict(cell_stats(recs, None if ref is None else ref.pph)),
                 }
             )
     return pd.DataFrame(rows)
@@ -114,27 +116,31 @@ def _environment(i: dict[str, Any]) -> str:
     )
 
 
-def _availability_bound(o: OptimumRecord | None) -> float | None:
+def _availability_bound(o: OptimumResult | None) -> float | None:
     """The availability-adjusted bound of a stochastic scenario's optimum row; None on a deterministic one."""
-    return None if o is None or o.availability_bound_pph is None else float(o.availability_bound_pph)
+    ref = None if o is None else o.reference
+    return None if ref is None or not ref.is_bound else ref.pph
 
 
-def _optimal_text(o: OptimumRecord | None) -> str:
+def _optimal_text(o: OptimumResult | None) -> str:
+    """The reference as a table cell: a proven value plain, a best known value marked ``*`` with its kind and
+    the bound of that kind, a stochastic cell's deterministic twin and availability bound, both labelled."""
     if o is None:
         return "—"
-    ab = o.availability_bound_pph
-    if ab is not None:  # stochastic: the deterministic twin's optimum and the availability bound, both labelled
-        det = o.deterministic
+    ref = o.reference
+    if ref is None:
+        ub = o.bounds.long_run
+        return "—" if ub is None else f"— (≤ {reference_text(ub)})"
+    if ref.is_bound:
+        det = None if o.sweep is None else o.sweep.deterministic
         dv = None if det is None else det.pph
-        dtxt = "det. —" if not dv else f"det. {float(dv):.4g}{'' if det.proven else '*'}"
-        return f"{dtxt} · ≤ {float(ab):.4g} (avail.)"
-    v = optimum_pph(o)
-    ub = o.upper_bound_pph
-    if v is None:
-        return "—" if ub is None else f"— (≤ {float(ub):.4g})"
-    if o.proven:
-        return f"{v:.4g}"
-    return f"{v:.4g}* (≤ {float(ub):.4g})" if ub is not None else f"{v:.4g}*"
+        dtxt = "det. —" if not dv else f"det. {reference_text(float(dv))}{'' if det.proven else '*'}"
+        return f"{dtxt} · ≤ {reference_text(ref.pph)} (avail.)"
+    if ref.proven:
+        return reference_text(ref.pph)
+    b = ref.bound_pph
+    bound = "" if b is None else f"; ≤ {reference_text(b)}"
+    return f"{reference_text(ref.pph)}* ({ref.kind.value}{bound})"
 
 
 def _cell_text(st: CellStats, optimum: bool = True, of_bound: bool = False) -> str:
@@ -189,27 +195,29 @@ def table4(data: StoreData) -> tuple[pd.DataFrame, pd.DataFrame]:
     text_rows, num_rows = [], []
     for s in data.scenarios:
         i, o = data.info.get(s, {}), data.optimum.get(s)
-        opt = optimum_pph(o)
+        reference = None if o is None else o.reference
         ab = _availability_bound(o)
-        ref = reference_pph(o)  # % column: of the optimum, or of the availability bound
+        ref = reference_pph(o)  # % column: of the reference (the optimum, best known, or the availability bound)
+        opt = None if reference is None or reference.is_bound else reference.pph  # learned "within 1%" counts
         t: dict[str, Any] = {
             "Set": s,
             "Environment": _environment(i),
             "Product": "; ".join(i.get("products", [])),
             "Agent": _agent_text(data, s, agent),
-            "Optimal PPH": _optimal_text(o),
+            "Reference PPH": _optimal_text(o),
         }
         n: dict[str, Any] = {
             "set": s,
             "environment": t["Environment"],
             "product": t["Product"],
             "agent": t["Agent"],
-            "optimal_pph": opt,
-            "optimal_proven": None if o is None else o.proven,
-            "optimal_bound_pph": None if o is None else round_or_none(o.upper_bound_pph),
+            "reference_pph": None if reference is None else reference.pph,
+            "reference_kind": None if reference is None else reference.kind.value,
+            "reference_bound": None if reference is None else round_or_none(reference.bound_pph),
+            "gap": None if o is None else o.gap,
             "deterministic_optimum_pph": None
-            if o is None or o.deterministic is None
-            else round_or_none(o.deterministic.pph),
+            if o is None or o.sweep is None or o.sweep.deterministic is None
+            else round_or_none(o.sweep.deterministic.pph),
             "availability_bound_pph": round_or_none(ab),
         }
         pub = published(s)
@@ -248,11 +256,12 @@ def table4(data: StoreData) -> tuple[pd.DataFrame, pd.DataFrame]:
 COMPARISON_DOC = "docs/paper-comparison.md"  # why the measured learned PPH differs from the paper's, set by set
 
 LEGEND = (
-    "Optimal PPH: the optimum of the cyclic CP-SAT model, replayed in the simulator. Controller columns: mean PPH "
-    "over seeds [95% bootstrap interval] · % of the optimum · seeds within 1% of the optimum / seeds. "
+    "Reference PPH: the optimum where it is proven (a certified cycle that a valid bound meets), else the best known "
+    "value (`*`). Controller columns: mean PPH over seeds [95% bootstrap interval] · % of the reference · seeds "
+    "within 1% of it / seeds. "
     f"published: the paper's Learned PPH ({PAPER}, Table 4; `mpcbench/paper.py` gives each value's source). "
     "Learned PPH: the agent of the Agent column, its greedy policy from the empty cell, mean over training seeds "
-    "[95% interval] · training seeds within 1% of the optimum (99% of it reached) / training seeds; "
+    "[95% interval] · training seeds within 1% of the reference (99% of it reached) / training seeds; "
     "Learned PPH, sampled: the same checkpoints sampling their actions (as the paper's agent plays), from the "
     "empty cell, per checkpoint the mean over its sampling seeds, then as the greedy column (— where the store's "
     f"records have no sampled evaluation). Why measured and published differ: {COMPARISON_DOC}."
@@ -269,17 +278,22 @@ def footnotes(text: pd.DataFrame, num: pd.DataFrame) -> list[str]:
     ``DL``, ``det.``/``avail.``, and the values above 100% of a proven optimum (with why). A symbol that
     does not appear gets no note."""
     cells = [str(v) for col in text.columns for v in text[col]]
-    optimal = [str(v) for v in text["Optimal PPH"]] if "Optimal PPH" in text else []
+    optimal = [str(v) for v in text["Reference PPH"]] if "Reference PPH" in text else []
     controllers = [c for c in text.columns if c not in _DESCRIPTIVE]
     notes = []
+    notes.append(
+        "Reference PPH: the cell's reference (the paper's Optimal PPH where it is proven); every % column of a row is "
+        "of it."
+    )
     if any("*" in v for v in optimal):
         notes.append(
-            "`*`: best known value, not proven optimal (the steady rate of a certified cycle), with its upper bound "
-            "`(≤ …)`; the % columns of its row are of the best known value."
+            "`*`: best known value, not proven optimal, with its kind and the upper bound of that kind `(…; ≤ …)`: "
+            "`cyclic`, the steady rate of a certified cycle, below the long-run bound; `windowed`, the windowed PPH "
+            "of a stored replayable play, below the window bound. The optimum lies between the two."
         )
     empty = []
     if any(v.startswith("—") for v in optimal):
-        empty.append("under Optimal PPH, the scenario has no reference (no optimum solved, or none with a value)")
+        empty.append("under Reference PPH, the scenario has no reference (no optimum solved, or none with a value)")
     if "published" in text and any(str(v) == "—" for v in text["published"]):
         empty.append("under published, the paper has no such cell (only its five parameter sets)")
     if "Learned PPH, sampled" in text and any(
@@ -313,7 +327,7 @@ _DESCRIPTIVE = (
     "Environment",
     "Product",
     "Agent",
-    "Optimal PPH",
+    "Reference PPH",
     "published",
     "Learned PPH",
     "Learned PPH, sampled",
@@ -324,14 +338,14 @@ def _above_proven(text: pd.DataFrame, num: pd.DataFrame, controllers: list[str])
     """The cells of ``text`` whose % is above 100 of a proven optimum: ``set, controller PPH > optimum``."""
     out = []
     for (_, t), (_, n) in zip(text.iterrows(), num.iterrows(), strict=True):
-        if _missing(n.get("optimal_proven")) or not bool(n["optimal_proven"]):
+        if n.get("reference_kind") != "proven":
             continue
         if not _missing(n.get("availability_bound_pph")):
             continue
         for c in controllers:
             pct = n.get(f"{c}_pct")
             if not _missing(pct) and pct > 100:
-                out.append(f"{t['Set']}, {c} {pph_text(n[f'{c}_pph'])} > {reference_text(n['optimal_pph'])}")
+                out.append(f"{t['Set']}, {c} {pph_text(n[f'{c}_pph'])} > {reference_text(n['reference_pph'])}")
     return out
 
 
@@ -472,12 +486,9 @@ def _report_md(data: StoreData, out: Path, figs: list[Path], errors: list[str]) 
     lines += ["## Table 4, regenerated", "", to_markdown(text), _notes_md(text, num)]
     for s in small.scenarios:
         o = data.optimum.get(s)
-        ref = None if o is None else o.reference
-        if o is not None and ref is not None and o.schedule_moves:
-            lines.append(
-                f"- {s}: {ref.describe()}, cycle "
-                f"{' → '.join(o.schedule_moves)} ({o.products_per_cycle} product(s) per {o.period_s} s)"
-            )
+        line = None if o is None else certificate_line(o)
+        if line:
+            lines.append(f"- {s}: {line}")
     lines.append("")
     scale = scale_markdown(data)
     if scale:
@@ -512,6 +523,25 @@ def _report_md(data: StoreData, out: Path, figs: list[Path], errors: list[str]) 
     return "\n".join(lines)
 
 
+def certificate_line(o: OptimumResult) -> str | None:
+    """One line naming a cell's reference and its certificate: the cycle (whole when short, else its length,
+    period and first actions) or the stored play; None without a reference."""
+    ref = o.reference
+    if ref is None:
+        return None
+    if o.certificate == "play":
+        return f"{ref.describe()}, certified by the stored play `{o.play}` (`mpcbench replay` re-checks it)"
+    sched = o.schedule
+    if o.certificate != "cycle" or sched is None:
+        return ref.describe()
+    moves = list(sched.moves)
+    shown = " → ".join(moves) if len(moves) <= CYCLE_SHOWN else " → ".join(moves[:CYCLE_SHOWN]) + " → …"
+    return f"{ref.describe()}, cycle of {len(moves)} actions, {sched.products} product(s) per {sched.period_s} s: {shown}"
+
+
+CYCLE_SHOWN = 24  # actions of a cycle report.md lists; the whole cycle is in the store's optimum record
+
+
 # ----------------------------------------------------------------------------------
 # The short table of the README
 # ----------------------------------------------------------------------------------
@@ -533,7 +563,7 @@ def summary_table(data: StoreData) -> pd.DataFrame:
         rows.append(
             {
                 "scenario": s,
-                "optimum PPH": _optimal_text(o),
+                "reference PPH": _optimal_text(o),
                 "best classical rule": summary_cell(stats.get(best), best or ""),
                 "random": summary_cell(stats.get("random")),
                 "ppo-paper (the paper's PPO)": summary_cell(stats.get("ppo-paper")),

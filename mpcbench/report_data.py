@@ -30,7 +30,7 @@ import pandas as pd
 
 from .bench import confidence_interval
 from .errors import UserError
-from .records import OptimumRecord, Reference, ReferenceKind, RunRecord, pph_text, within_tolerance
+from .records import OptimumResult, Reference, ReferenceKind, RunRecord, pph_text, within_tolerance
 from .scenario import bundled_tier
 from .store import RecordStatus, iter_records
 
@@ -44,7 +44,6 @@ __all__ = [
     "beat_allowance",
     "cell_stats",
     "load_store",
-    "optimum_pph",
     "primary_learned",
     "read_curves",
     "reference_beats",
@@ -108,7 +107,7 @@ class StoreData:
 
     scenarios: list[str]
     info: dict[str, dict[str, Any]]
-    optimum: dict[str, OptimumRecord]
+    optimum: dict[str, OptimumResult]
     runs: dict[tuple[str, str], list[StoredRun]]
     controllers: list[str]
     manifest: dict[str, Any] | None = None
@@ -140,7 +139,7 @@ class StoreData:
         return [s for s in self.scenarios if self.tier(s) == tier]
 
     def reference(self, scenario: str) -> Reference | None:
-        """The scenario's reference (:attr:`mpcbench.records.OptimumRecord.reference`); None without one."""
+        """The scenario's reference (:attr:`mpcbench.records.OptimumResult.reference`); None without one."""
         o = self.optimum.get(scenario)
         return None if o is None else o.reference
 
@@ -160,7 +159,7 @@ class StoreData:
         )
 
 
-def _typed(path: Path, rec: dict[str, Any], kind: type[OptimumRecord] | type[RunRecord]) -> Any:
+def _typed(path: Path, rec: dict[str, Any], kind: type[OptimumResult] | type[RunRecord]) -> Any:
     try:
         return kind.from_dict(rec["result"])
     except (TypeError, ValueError, KeyError, AttributeError) as e:
@@ -174,7 +173,7 @@ def load_store(out: str | Path) -> StoreData:
     """Read every valid record under ``out`` (those of the manifest's plan when there is one).
 
     Raises :class:`RecordFormatError` for a record whose result cannot be read as an
-    :class:`~mpcbench.records.OptimumRecord` or :class:`~mpcbench.records.RunRecord`.
+    :class:`~mpcbench.records.OptimumResult` or :class:`~mpcbench.records.RunRecord`.
     """
     outp = Path(out)
     manifest = None
@@ -188,7 +187,7 @@ def load_store(out: str | Path) -> StoreData:
     if manifest and manifest.get("plan"):
         planned = {(s, c, seed, sh, ch) for s, c, seed, _, sh, ch in manifest["plan"]}
     info: dict[str, dict[str, Any]] = {}
-    optimum: dict[str, OptimumRecord] = {}
+    optimum: dict[str, OptimumResult] = {}
     runs: dict[tuple[str, str], list[StoredRun]] = defaultdict(list)
     ignored: dict[str, int] = defaultdict(int)
     for path, status, rec in iter_records(outp):
@@ -201,7 +200,7 @@ def load_store(out: str | Path) -> StoreData:
             continue
         info.setdefault(rec["scenario"], rec.get("scenario_info") or {"name": rec["scenario"]})
         if rec["kind"] == "solve":
-            optimum[rec["scenario"]] = _typed(path, rec, OptimumRecord)
+            optimum[rec["scenario"]] = _typed(path, rec, OptimumResult)
         else:
             run = StoredRun(
                 rec["scenario"],
@@ -320,13 +319,8 @@ def cell_stats(runs: list[StoredRun], optimum: float | None) -> CellStats:
     )
 
 
-def optimum_pph(o: OptimumRecord | None) -> float | None:
-    """The optimal (or best known) PPH; None when there is no row or the solver certified no value (pph 0)."""
-    return float(o.pph) if o is not None and o.pph else None
-
-
-def reference_pph(o: OptimumRecord | None) -> float | None:
-    """What a controller's PPH is a percentage of (:attr:`OptimumRecord.reference`): the availability
+def reference_pph(o: OptimumResult | None) -> float | None:
+    """What a controller's PPH is a percentage of (:attr:`OptimumResult.reference`): the availability
     bound of a stochastic scenario, else the optimum (or best known value); None when there is neither."""
     ref = None if o is None else o.reference
     return None if ref is None else ref.pph

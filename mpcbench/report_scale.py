@@ -271,7 +271,7 @@ def write_scale_tables(data: StoreData, out: str | Path) -> list[Path]:
 
 SUMMARY_COLUMNS = (
     "scenario",
-    "optimum PPH",
+    "reference PPH",
     "best classical rule",
     "random",
     "ppo-paper (the paper's PPO)",

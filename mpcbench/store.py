@@ -65,7 +65,10 @@ __all__ = [
     "write_record",
 ]
 
-SCHEMA = 1
+SCHEMA = 2  # 2: a solve record's result is the optimum's layout 2 (:class:`mpcbench.records.OptimumResult`)
+#: The envelopes this version reads. Schema 1 differs only in a solve record's result, which
+#: :meth:`mpcbench.records.OptimumResult.from_dict` reads through :func:`mpcbench.records.migrate_optimum`.
+READABLE_SCHEMAS = (1, 2)
 REQUIRED_KEYS = (
     "schema",
     "kind",
@@ -229,7 +232,7 @@ def read_record(path: str | os.PathLike[str]) -> tuple[RecordStatus, dict[str, A
         return RecordStatus.CORRUPT, None
     if not isinstance(rec, dict) or any(k not in rec for k in REQUIRED_KEYS):
         return RecordStatus.CORRUPT, None
-    if rec.get("schema") != SCHEMA or rec.get("checksum") != _checksum(rec):
+    if rec.get("schema") not in READABLE_SCHEMAS or rec.get("checksum") != _checksum(rec):
         return RecordStatus.CORRUPT, None
     if rec.get("config_hash") != config_hash(rec["config"]):
         return RecordStatus.CORRUPT, None

@@ -16,28 +16,22 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
-import threading
-import time
 import traceback
 from pathlib import Path
 from typing import Any, Protocol
 
+from .processes import limit_threads, watch_parent
 from .store import RecordKey
 
 __all__ = [
     "JobError",
     "Task",
     "Unavailable",
-    "alive",
     "execute",
     "init_worker",
-    "limit_threads",
     "limit_torch_threads",
-    "watch_parent",
 ]
 
-# one thread for torch and BLAS in a worker: the sweep's parallelism is the jobs
-_ONE_THREAD = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 
 
 class Unavailable(RuntimeError):
@@ -67,49 +61,6 @@ def execute(task: Task, out: str, versions: dict[str, Any]) -> tuple[str, Any]:
         return "error", str(e)
     except Exception:
         return "error", traceback.format_exc(limit=8)
-
-
-def alive(pid: int) -> bool:
-    """Whether process ``pid`` runs (a zombie, killed but not yet reaped, counts as dead)."""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    try:
-        with open(f"/proc/{pid}/stat", "rb") as f:
-            return f.read().rsplit(b")", 1)[-1].split()[0] != b"Z"
-    except OSError:
-        return True
-
-
-_WATCHING: set[int] = set()
-
-
-def watch_parent(pid: int, name: str = "mpcbench-parent-watch") -> None:
-    """End this process (exit status 1) within half a second once process ``pid`` is gone (once per pid)."""
-    if pid in _WATCHING:
-        return
-    _WATCHING.add(pid)
-
-    def watch() -> None:
-        while True:
-            time.sleep(0.5)
-            if not alive(pid):
-                os._exit(1)
-
-    threading.Thread(target=watch, name=name, daemon=True).start()
-
-
-def limit_threads(force: bool) -> None:
-    """One thread for torch and BLAS in this process (``force``: also over values already set)."""
-    for var, value in _ONE_THREAD.items():
-        if force:
-            os.environ[var] = value
-        else:
-            os.environ.setdefault(var, value)
-    os.environ.setdefault("MPCBENCH_TORCH_THREADS", "1")
 
 
 def limit_torch_threads() -> None:

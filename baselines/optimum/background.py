@@ -12,7 +12,7 @@ started speculatively and stopped (:meth:`BackgroundSearch.cancel`) when the val
 The child is a fresh interpreter (``spawn``: never a fork of a parent that may hold threads, CP-SAT's or a
 watchdog's), a direct child of this process, so that its CPU time counts in this process's children
 (``os.wait4`` of the whole command, ``/usr/bin/time``). It ends itself within half a second once its parent is
-gone (:func:`mpcbench.worker.watch_parent`), so a parent killed with SIGKILL leaves no search behind.
+gone (:func:`mpcbench.processes.watch_parent`), so a parent killed with SIGKILL leaves no search behind.
 """
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ import multiprocessing
 import os
 from multiprocessing.connection import Connection
 
+from mpcbench.processes import limit_threads, watch_parent
 from mpcbench.scenario import Scenario
-from mpcbench.worker import limit_threads, watch_parent
 
 from .windowed import WindowedResult, windowed_search
 

@@ -1,6 +1,6 @@
 """``mpcbench evaluate``: score one controller on one scenario with the protocol of docs/spec.md section 4.
 
-The score is compared with the cell's reference (:attr:`mpcbench.records.OptimumRecord.reference`, as
+The score is compared with the cell's reference (:attr:`mpcbench.records.OptimumResult.reference`, as
 ``check``, the sweep and the report word it), read from the optimum caches only (never solved here); a
 cell with none says so and names the ``mpcbench solve`` command that would give one.
 
@@ -27,7 +27,7 @@ from typing import Any
 from ..check import optimum_record
 from ..controllers import LEARNED
 from ..errors import CheckError, UserError
-from ..records import OptimumRecord, pph_text, reference_fields, reference_text
+from ..records import OptimumResult, pph_text, reference_fields, reference_text
 from ..scenario import resolve_scenario
 from .common import nonnegative_int, positive_int, print_json
 
@@ -119,7 +119,7 @@ def _warmup_controller(args: argparse.Namespace, sc: Any, ctrl: Any) -> tuple[An
         raise UserError(f"--warmup-controller: {e}") from None
 
 
-def _cached_record(sc: Any) -> OptimumRecord | None:
+def _cached_record(sc: Any) -> OptimumResult | None:
     """The scenario's optimum row from the caches only (never solves): :func:`mpcbench.check.optimum_record`."""
     try:
         return optimum_record(sc, cached_only=True)
@@ -127,13 +127,13 @@ def _cached_record(sc: Any) -> OptimumRecord | None:
         return None
 
 
-def _no_reference(scenario: str, rec: OptimumRecord | None) -> str:
+def _no_reference(scenario: str, rec: OptimumResult | None) -> str:
     """Why there is no reference, and the command that would give one."""
     solve = f"`mpcbench solve {shlex.quote(scenario)}`"
     if rec is None:
         return f"no optimum of this cell is cached; {solve} computes one"
-    why = rec.message or rec.status.value
-    bound = "" if rec.upper_bound_pph is None else f"; upper bound {reference_text(rec.upper_bound_pph)}"
+    why = rec.why or rec.cyclic.message
+    bound = "" if rec.bounds.long_run is None else f"; upper bound {reference_text(rec.bounds.long_run)}"
     return f"the cached optimum has no value ({why}{bound})"
 
 

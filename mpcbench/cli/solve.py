@@ -1,16 +1,22 @@
 """``mpcbench solve SCENARIO``: the optimum of a scenario, or its best-known reference
 (:func:`mpcbench.baselines.optimum.solve`).
 
-The text output names the reference (:meth:`mpcbench.records.Reference.describe`) and its gap, rounds PPH to
-two decimals and summarises a long cycle (its length, period, products and first actions); ``--json`` prints
-every field (``best_known_pph``, ``reference``, ``gap``, ``best_known_play`` ...), ``--cycle-out FILE`` writes
-the whole ramp-up and cycle. Every budget is deterministic (no wall-clock limit). While it solves, the stage
-it is in is shown on stderr (:class:`mpcbench.progress.Progress`).
+The text output names the reference (:meth:`mpcbench.records.Reference.describe`) and its gap, then what each
+stage found (a stage that found nothing says why, never a 0), rounds PPH to two decimals and summarises a long
+cycle (its length, period, products and first actions); ``--json`` prints the result
+(:meth:`mpcbench.records.OptimumResult.to_dict`: the reference at the top, each stage nested), ``--cycle-out
+FILE`` writes the cyclic stage's whole ramp-up and cycle. Every budget is deterministic (no wall-clock limit).
+While it solves, the stage it is in is shown on stderr (:class:`mpcbench.progress.Progress`).
+
+Exit status: 0 when a reference was produced; 1 when a certificate fails (the best CP-SAT schedule replays at
+another rate than the model's, :attr:`mpcbench.records.ReplayStatus.MISMATCH`) or when no reference at all
+could be produced; 2 for bad input.
 """
 
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 from pathlib import Path
 from typing import Any
@@ -105,7 +111,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def solve_main(args: argparse.Namespace) -> int:
-    """Solve, print (text or ``--json``); exit status 0 when replay-certified, 1 on a replay mismatch."""
+    """Solve, print (text or ``--json``); the exit status of the module docstring."""
     from ..baselines.optimum.background import default_jobs
     from ..baselines.optimum.solve import solve
     from ..progress import Progress
@@ -143,33 +149,37 @@ def solve_main(args: argparse.Namespace) -> int:
         bar.finish()
     if args.cycle_out:
         _write_cycle(args.cycle_out, res)
-    if args.play_out and (res.best_known_play is None or Path(res.best_known_play) != Path(args.play_out)):
+    if args.play_out and (res.play is None or Path(res.play) != Path(args.play_out)):
+        kind = "none" if res.kind is None else res.kind.value
         print(
-            f"mpcbench solve: nothing written to {args.play_out}: the reference is {res.reference or 'none'}, "
+            f"mpcbench solve: nothing written to {args.play_out}: the reference is {kind}, "
             "not a windowed play (--cycle-out writes a certified cycle)",
             file=sys.stderr,
         )
     if args.json:
         print_json(res.to_dict())
     else:
-        print(_text(res))
-    return 1 if res.cpsat_pph is not None and not res.replay_ok else 0
+        print(_text(res, args.scenario))
+    return 1 if res.cyclic.replay.failed or res.kind is None else 0
 
 
 def _write_cycle(path: str, res: Any) -> None:
-    """The certified schedule's actions, whole, as JSON (atomically): the ramp-up, the cycle, or a fleet's routes."""
+    """The cyclic stage's certified schedule, whole, as JSON (atomically): the ramp-up, the cycle, or a fleet's
+    routes; ``UserError`` when it has none."""
     from ..atomic import write_json_atomic
 
-    routes = res.routes
+    sched = res.schedule
+    if sched is None:
+        raise UserError(f"--cycle-out {path}: the cyclic stage certified no schedule ({res.cyclic.message})")
     data = {
         "scenario": res.scenario,
         "content_hash": res.content_hash,
-        "pph": res.pph,
-        "period_s": res.period_s,
-        "products_per_cycle": res.products_per_cycle,
-        "ramp_up": list(res.ramp_up),
-        "cycle": list(res.cycle),
-        "routes": None if routes is None else {"mode": routes.mode, "moves": list(routes.moves)},
+        "pph": sched.pph,
+        "period_s": sched.period_s,
+        "products_per_cycle": sched.products,
+        "ramp_up": list(sched.ramp_up),
+        "cycle": list(sched.cycle),
+        "routes": None if sched.routes is None else sched.routes.to_dict(),
     }
     try:
         write_json_atomic(path, data)
@@ -188,52 +198,72 @@ def actions_text(actions: tuple[str, ...] | list[str], shown: int = SHOWN_ACTION
     return head + (", ..." if len(actions) > shown else "")
 
 
-def _text(res: Any) -> str:
-    ref = res.reference_value
+def _replay_text(res: Any) -> str:
+    """The replay's verdict as the text output words it."""
+    from ..records import ReplayStatus
+
+    c = res.cyclic
+    if c.replay is ReplayStatus.NOT_RUN:
+        return "replay - (no model schedule)"
+    words = {
+        ReplayStatus.OK: "ok",
+        ReplayStatus.MISMATCH: "MISMATCH",
+        ReplayStatus.BELOW_MODEL: "below the relaxed model's value",
+        ReplayStatus.NOT_CERTIFIED: "not certified: no repeating state within the replay budget",
+    }
+    return f"replay {_fmt(c.replay_pph)} ({words[c.replay]})"
+
+
+def _text(res: Any, given: str) -> str:
+    """The text output: the reference, then each stage (module docstring)."""
+    ref = res.reference
     if ref is None:
-        lines = [f"{res.scenario}: no reference ({res.status})"]
+        lines = [f"{res.scenario}: no reference ({res.why})"]
     else:
         gap = "" if ref.gap is None or ref.proven else f", gap {100 * ref.gap:.2f}%"
         lines = [f"{res.scenario}: {ref.describe()}{gap}"]
-    lines.append(f"  certified cyclic {res.pph:.2f} PPH ({res.status}{', proven' if res.proven else ''})")
-    period = f"period {res.period_s} s, {res.products_per_cycle} product(s)" if res.period_s else ""
-    if period and not res.has_schedule:
-        lines.append(f"  {period} per cycle")
-    replay = "" if res.cpsat_pph is None else f" ({'ok' if res.replay_ok else 'MISMATCH'})"
+    c = res.cyclic
+    value = "nothing certified" if c.pph is None else f"{c.pph:.2f} PPH"
+    lines.append(f"  cyclic stage: {value} ({c.status}{', proven' if c.proven else ''})")
+    sched = c.schedule
+    period = "" if sched is None else f"period {sched.period_s} s, {sched.products} product(s)"
     lines.append(
-        f"  CP-SAT {_fmt(res.cpsat_pph)}, replay {_fmt(res.replay_pph)}{replay}, "
-        f"exact {_fmt(res.exact_pph)}, upper bound {_fmt(res.upper_bound_pph)}"
+        f"  CP-SAT {_fmt(c.cpsat_pph)}, {_replay_text(res)}, exact {_fmt(c.exact_pph)}, "
+        f"long-run bound {_fmt(res.bounds.long_run)}"
     )
-    if res.bounds:
-        lines.append("  simple bounds: " + ", ".join(f"{k} {v:.2f}" for k, v in res.bounds.items()))
-    if res.fluid_bound_pph is not None or res.window_bound_pph is not None:
-        lines.append(f"  fluid LP bound {_fmt(res.fluid_bound_pph)}, window bound {_fmt(res.window_bound_pph)}")
-    if res.windowed_pph is not None:
-        rule = f"; best rule {res.best_rule} {res.rule_pph[res.best_rule]:.1f}" if res.best_rule else ""
+    b = res.bounds
+    if b.simple:
+        lines.append("  simple bounds: " + ", ".join(f"{k} {v:.2f}" for k, v in b.simple.items()))
+    if b.fluid is not None or b.window is not None:
+        lines.append(f"  fluid LP bound {_fmt(b.fluid)}, window bound {_fmt(b.window)}")
+    w = res.windowed
+    if w.pph is None:
+        lines.append(f"  windowed search: {w.message}")
+    else:
+        best = res.rules.best
+        rule = f"; best rule {best} {res.rules.pph[best]:.1f}" if best else ""
         lines.append(
-            f"  windowed search: {res.windowed_pph:.1f} PPH ({res.windowed_source}; {res.windowed_evaluations} "
-            f"evaluations, {res.windowed_decisions} decisions{rule})"
+            f"  windowed search: {w.pph:.1f} PPH ({w.source}; {w.evaluations} evaluations, {w.decisions} "
+            f"decisions{rule})"
         )
-    if res.best_known_play:
-        lines.append(f"  play: {res.best_known_play} (mpcbench replay {res.scenario} --actions FILE re-checks it)")
-    for k in res.per_k:
+    if res.play:
+        lines.append(f"  play: {res.play} (mpcbench replay {shlex.quote(given)} --actions FILE re-checks it)")
+    for k in c.per_k:
         lines.append(f"  K={k.k}: {k.status}, {_fmt(k.pph)} PPH, bound {_fmt(k.bound_pph)}, {k.solve_s:.2f} s")
     long = False
-    if res.cycle:
-        lines.append(f"  cycle: {len(res.cycle)} actions{', ' + period if period else ''}: {actions_text(res.cycle)}")
-        lines.append(f"  ramp-up: {len(res.ramp_up)} actions")
-        long = len(res.cycle) > SHOWN_ACTIONS or len(res.ramp_up) > 0
-    if res.routes is not None:
-        moves = res.routes.moves
-        lines.append(
-            f"  routes ({res.routes.mode}): {len(moves)} actions{', ' + period if period else ''}: {actions_text(moves)}"
-        )
+    if sched is not None and sched.cycle:
+        lines.append(f"  cycle: {len(sched.cycle)} actions, {period}: {actions_text(sched.cycle)}")
+        lines.append(f"  ramp-up: {len(sched.ramp_up)} actions")
+        long = len(sched.cycle) > SHOWN_ACTIONS or len(sched.ramp_up) > 0
+    if sched is not None and sched.routes is not None:
+        moves = sched.routes.moves
+        lines.append(f"  routes ({sched.routes.mode}): {len(moves)} actions, {period}: {actions_text(moves)}")
         long = long or len(moves) > SHOWN_ACTIONS
     if long:
         lines.append("  (every action: --json, or --cycle-out FILE)")
-    if res.message:
-        lines.append(f"  {res.message}")
-    if res.reference_message:
-        lines.append(f"  {res.reference_message}")
+    if c.message:
+        lines.append(f"  {c.message}")
+    for m in res.messages:
+        lines.append(f"  {m}")
     lines.append(f"  {res.solve_s:.2f} s")
     return "\n".join(lines)

@@ -1,9 +1,9 @@
 """One job of a sweep and how it runs: a solve, an evaluation or a training, each giving one typed record.
 
 * ``solve``: the optimum of a scenario (:func:`mpcbench.baselines.optimum.solve`, or only a cached
-  value with ``--optimum cache``) as an :class:`~mpcbench.records.OptimumRecord`, with its cycle read
-  from the sink and traced for the figures; on a stochastic cell also the deterministic twin's optimum
-  and the availability-adjusted bound;
+  value with ``--optimum cache``) as an :class:`~mpcbench.records.OptimumResult` with the sweep's part: the
+  reference's cycle read from the sink and traced for the figures; on a stochastic cell the deterministic
+  twin's optimum;
 * ``train``: train a learned agent (:func:`mpcbench.agents.train`), score it greedily
   (:func:`mpcbench.bench.evaluate`; ppo-paper also sampling, :data:`SAMPLE_SEEDS`) and find the action
   cycle its policy repeats, as a :class:`~mpcbench.records.RunRecord` with the paths of its checkpoint and
@@ -18,7 +18,6 @@ imported the job raises :class:`~mpcbench.worker.Unavailable` and is skipped, no
 from __future__ import annotations
 
 import json
-import math
 import re
 import shutil
 import time
@@ -27,7 +26,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from ..records import DeterministicTwin, OptimumRecord, RunRecord, TrainInfo
+from ..records import DeterministicTwin, OptimumResult, RunRecord, SweepPart, TrainInfo
 from ..scenario import Scenario, resolve_scenario
 from ..store import RecordKey, config_hash, make_record, run_dir, write_curves, write_record
 from ..worker import JobError, Unavailable, limit_torch_threads
@@ -122,13 +121,13 @@ def _plain(d: dict[str, Any]) -> dict[str, Any]:
     return json.loads(json.dumps(d, default=str))
 
 
-def run_solve(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> OptimumRecord:
-    """The optimum row of ``sc``: solved (cached by content hash), or with ``--optimum cache`` only a cached one.
+def run_solve(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> OptimumResult:
+    """The optimum row of ``sc``: :func:`~mpcbench.baselines.optimum.solve`'s result (cached by content hash), or
+    with ``--optimum cache`` only a cached one, with what the sweep adds (:class:`~mpcbench.records.SweepPart`).
 
-    The row carries the reference :func:`~mpcbench.baselines.optimum.solve` found (the best known value, its
-    kind, bounds, gap; a windowed reference's play is copied to the run's folder and named relative to the
-    store, as checkpoints are); the conf's ``model_version``
-    (:data:`mpcbench.records.MODEL_VERSION`) makes a sweep redo the rows of an older solver."""
+    A windowed reference's play is copied to the run's folder and named relative to the store, as checkpoints
+    are; the conf's ``model_version`` (:data:`mpcbench.records.MODEL_VERSION`) makes a sweep redo the rows of
+    another solver version."""
     try:
         from ..baselines.optimum import cached_optimum, solve
     except ImportError as e:
@@ -147,49 +146,46 @@ def run_solve(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> Optimum
         if cfg.get("k_max") is not None:
             kw["k_max"] = cfg["k_max"]
         res = solve(sc, **kw)
-    rec = OptimumRecord.from_dict(_plain(res.to_dict()))
-    if rec.best_known_play:  # a windowed reference: its play goes into the store, named relative to it
+    if res.play is not None:  # a windowed reference: its play goes into the store, named relative to it
         from ..atomic import write_atomic
 
         play = run_dir(out, job.key) / "best-known.play.json"
-        write_atomic(play, Path(rec.best_known_play).read_bytes())
-        rec = replace(rec, best_known_play=_rel(play, out))
-    if not sc.deterministic:
-        twin = replace(sc, name=f"{sc.name} (deterministic)", dynamics=None)
-        det = cached_optimum(twin) if job.mode == "cache" else solve(twin, **kw)
-        rec = _stochastic(rec, None if det is None else OptimumRecord.from_dict(_plain(det.to_dict())))
-    if rec.cycle:
-        from ..cycles import rotate_to_sink, trace_cycle
-
-        try:
-            ramp_d, cycle_d = rotate_to_sink(list(rec.ramp_up), list(rec.cycle))
-            # the same cycle, read from a drop at the sink (as in the paper)
-            rec = replace(rec, display_cycle=tuple(cycle_d))
-            rec = replace(rec, trace=_plain(trace_cycle(sc, ramp_d, cycle_d)))
-        except Exception as e:  # the figure is lost, not the optimum
-            rec = replace(rec, trace_error=f"{type(e).__name__}: {e}")
-    return rec
-
-
-def _stochastic(rec: OptimumRecord, det: OptimumRecord | None) -> OptimumRecord:
-    """The optimum row of a stochastic scenario: the optimum of its deterministic twin (same cell, no
-    ``[dynamics]``) and the availability-adjusted bounds, which ``solve`` already reports as the bounds of
-    a stochastic scenario (:func:`mpcbench.bounds.availability_bounds`). Both are labelled as what they are:
-    the first is no bound on the stochastic cell, the second is one."""
-    bounds = {k: _finite(float(v)) for k, v in rec.bounds.items()}
+        write_atomic(play, Path(res.play).read_bytes())
+        res = replace(res, windowed=replace(res.windowed, play=_rel(play, out)))
     twin = None
-    if det is not None:
-        twin = DeterministicTwin(det.pph, det.proven, det.status, det.upper_bound_pph, det.content_hash, det.period_s)
-    return replace(
-        rec,
-        availability_bounds={**bounds, "best": rec.upper_bound_pph},
-        availability_bound_pph=rec.upper_bound_pph,
-        deterministic=twin,
-    )
+    if not sc.deterministic:
+        det_sc = replace(sc, name=f"{sc.name} (deterministic)", dynamics=None)
+        det = cached_optimum(det_sc) if job.mode == "cache" else solve(det_sc, **kw)
+        twin = None if det is None else DeterministicTwin.of(det)
+    return OptimumResult.from_dict(_plain(res.with_sweep(_sweep_part(sc, res, out, twin)).to_dict()))
 
 
-def _finite(v: float) -> float | None:
-    return float(v) if math.isfinite(v) else None
+def _sweep_part(sc: Scenario, res: OptimumResult, out: Path, twin: DeterministicTwin | None) -> SweepPart:
+    """The reference's repeating cycle read from a drop at the sink and one traced period of it, for the
+    figures: the certified schedule's cycle (a proven or cyclic reference; one AGV), or for a windowed
+    reference the cycle its play repeats, where it has one."""
+    from ..cycles import play_cycle, rotate_to_sink, trace_cycle
+
+    ramp: list[str] = []
+    cycle: list[str] = []
+    source = None
+    pph = None
+    try:
+        if res.certificate == "cycle" and res.schedule is not None and res.schedule.cycle:
+            ramp, cycle = rotate_to_sink(list(res.schedule.ramp_up), list(res.schedule.cycle))
+            source, pph = "schedule", res.schedule.pph
+        elif res.certificate == "play" and res.play is not None:
+            from ..baselines.optimum.windowed import load_play
+
+            found = play_cycle(sc, list(load_play(out / res.play, sc).actions))
+            if found.get("found"):
+                ramp, cycle, source, pph = found["ramp_up"], found["cycle"], "play", float(found["pph"])
+        if not cycle:
+            return SweepPart(deterministic=twin)
+        trace = _plain(trace_cycle(sc, ramp, cycle))
+        return SweepPart(tuple(cycle), source, pph, trace, None, twin)
+    except Exception as e:  # the figure is lost, not the optimum
+        return SweepPart(tuple(cycle) or None, source, pph, None, f"{type(e).__name__}: {e}", twin)
 
 
 # -- evaluate -----------------------------------------------------------------------------------------------------------
@@ -331,7 +327,7 @@ def run_train(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> RunReco
     return RunRecord.from_dict(_plain(rec.to_dict()))  # JSON values throughout, as the store reads them back
 
 
-RUNNERS: dict[str, Callable[[Job, Scenario, Path, dict[str, Any]], OptimumRecord | RunRecord]] = {
+RUNNERS: dict[str, Callable[[Job, Scenario, Path, dict[str, Any]], OptimumResult | RunRecord]] = {
     "solve": run_solve,
     "evaluate": run_evaluate,
     "train": run_train,

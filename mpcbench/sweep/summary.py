@@ -1,7 +1,7 @@
 """The console line a sweep prints when every seed of a (scenario, controller) cell is done.
 
 The optimum row's line is the cell's reference as every command words it (:attr:`mpcbench.records.
-OptimumRecord.reference`, :meth:`~mpcbench.records.Reference.describe`: proven optimal, best known with
+OptimumResult.reference`, :meth:`~mpcbench.records.Reference.describe`: proven optimal, best known with
 its kind and bound, or on a stochastic cell the availability-adjusted bound and the deterministic twin's
 optimum); a controller's line gives its mean PPH with a 95% interval (to 0.1), the share of the reference
 and how many seeds came within 1% of it (:func:`mpcbench.records.within_tolerance`, the report's
@@ -13,26 +13,26 @@ from __future__ import annotations
 from typing import Any
 
 from ..bench import confidence_interval
-from ..records import OptimumRecord, Reference, RunRecord, pph_text, reference_text, within_tolerance
+from ..records import OptimumResult, Reference, RunRecord, pph_text, reference_text, within_tolerance
 
 __all__ = ["cell_line", "optimum_line", "reference"]
 
 
 def reference(solve_record: dict[str, Any]) -> Reference | None:
     """What a scenario's controllers are compared with, from its stored optimum record."""
-    return OptimumRecord.from_dict(solve_record["result"]).reference
+    return OptimumResult.from_dict(solve_record["result"]).reference
 
 
 def optimum_line(scenario: str, solve_record: dict[str, Any]) -> str:
     """The line of a scenario's optimum row: its reference as every command words it
     (:meth:`mpcbench.records.Reference.describe`), or why there is none."""
-    r = OptimumRecord.from_dict(solve_record["result"])
+    r = OptimumResult.from_dict(solve_record["result"])
     wall = solve_record["wall_s"]
     ref = r.reference
     if ref is not None:
         return f"{scenario} · {ref.describe()}, {wall:.1f} s"
-    bound = "" if r.upper_bound_pph is None else f"; upper bound {reference_text(r.upper_bound_pph)}"
-    return f"{scenario} · no reference ({r.message or r.status.value}{bound}), {wall:.1f} s"
+    bound = "" if r.bounds.long_run is None else f"; upper bound {reference_text(r.bounds.long_run)}"
+    return f"{scenario} · no reference ({r.why}{bound}), {wall:.1f} s"
 
 
 def cell_line(cell: tuple[str, str], records: list[dict[str, Any]], ref: Reference | None, total: int) -> str:
