@@ -85,10 +85,10 @@ def main(argv: list[str] | None = None) -> int:
     for name in a.bundled:
         sc = resolve_scenario(name)
         res = cached_optimum(sc)
-        if res is None or res.gap is None or res.best_known_pph is None or res.reference is None:
+        if res is None or res.gap is None or res.pph is None or res.kind is None:
             print(f"{name}: no reference with a gap in the cache", file=sys.stderr)
             return 2
-        rows.append(_row(sc, res.gap, res.best_known_pph, res.reference, "the committed optimum cache"))
+        rows.append(_row(sc, res.gap, res.pph, res.kind.value, "the committed optimum cache"))
     for path in a.solved:
         for r in json.loads(path.read_text()):
             sc = resolve_scenario(path.parent / "scenarios" / f"{r['cell']}.toml")

@@ -13,7 +13,7 @@ dispatching policy the default search found (``WindowedResult.linear_weights``):
   by the processing work done so far (a dense measure of progress: the long-run rate is the machines' work rate
   over the work of a product); equal children are kept once and the best ``--particles`` go on.
 * the best particle at the end of the window is replayed from the empty cell
-  (:func:`~mpcbench.baselines.optimum.windowed.replay_actions`): its windowed PPH is a value some play reaches.
+  (:func:`~mpcbench.baselines.optimum.play.replay_actions`): its windowed PPH is a value some play reaches.
 
 Deterministic (one ``random.Random(--seed)``). Rows already in ``cells.json`` of ``--out`` (one per cell and
 settings) are kept, so the run can be split and resumed.
@@ -31,7 +31,9 @@ import sys
 import time
 from pathlib import Path
 
-from mpcbench.baselines.optimum.windowed import LinearPolicy, replay_actions, windowed_search
+from mpcbench.baselines.optimum.linear_policy import LinearPolicy
+from mpcbench.baselines.optimum.play import replay_actions
+from mpcbench.baselines.optimum.windowed import windowed_search
 
 from mpcbench.atomic import write_atomic, write_json_atomic
 from mpcbench.bench import HORIZON_S, WARMUP_S

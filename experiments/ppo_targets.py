@@ -67,7 +67,7 @@ def optimum_of(scenario: str) -> float:
     sc = resolve_scenario(scenario)
     res = cached_optimum(sc) or solve(sc)
     if res.pph is None:
-        raise SystemExit(f"no optimum for {scenario}: {res.status} {res.message}")
+        raise SystemExit(f"no reference for {scenario}: {res.why}")
     return float(res.pph)
 
 

@@ -73,8 +73,8 @@ def _solve(path: str, extra: list[str], tmp: Path) -> SolveCost:
     from mpcbench.scenario import resolve_scenario
 
     sc = resolve_scenario(path)
-    rules = d.get("rule_pph") or {}
-    best = d.get("best_rule")
+    rules = d["rules"]["pph"]
+    best = d["rules"]["best"]
     return SolveCost(
         cell=sc.name,
         stations=sc.n_machines,
@@ -82,16 +82,16 @@ def _solve(path: str, extra: list[str], tmp: Path) -> SolveCost:
         exit_code=code,
         cpu_s=round(cpu, 1),
         wall_s=round(wall, 1),
-        pph=d["pph"],
-        windowed_pph=d.get("windowed_pph"),
-        best_known_pph=d.get("best_known_pph"),
-        reference=d.get("reference"),
-        upper_bound_pph=d.get("upper_bound_pph"),
-        window_bound_pph=d.get("window_bound_pph"),
-        gap=d.get("gap"),
+        pph=d["cyclic"]["pph"],
+        windowed_pph=d["windowed"]["pph"],
+        best_known_pph=d["pph"],
+        reference=d["kind"],
+        upper_bound_pph=d["bounds"]["long_run"],
+        window_bound_pph=d["bounds"]["window"],
+        gap=d["gap"],
         best_rule=best,
         best_rule_pph=rules.get(best) if best else None,
-        windowed_source=d.get("windowed_source") or "",
+        windowed_source=d["windowed"]["source"],
         settings=d["settings"],
     )
 

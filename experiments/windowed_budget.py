@@ -4,7 +4,7 @@ The family cells' gap (window bound - best known) / window bound is 10-15% on li
 jobshop-20 seed 0. If the schedule side were loose, a search given several times the default budget
 (:data:`mpcbench.baselines.optimum.windowed.DEFAULT_BUDGET` play equivalents) should find better plays. For each
 cell budget and seed this runs :func:`~mpcbench.baselines.optimum.windowed.windowed_search` (deterministic),
-replays the play it returns from the empty cell (:func:`~mpcbench.baselines.optimum.windowed.replay_actions`),
+replays the play it returns from the empty cell (:func:`~mpcbench.baselines.optimum.play.replay_actions`),
 and writes the windowed PPH, its gain over the default budget and the gap to the window bound.
 
 Rows already in ``cells.json`` of ``--out`` are kept, so the run can be split and resumed.
@@ -21,7 +21,8 @@ import sys
 import time
 from pathlib import Path
 
-from mpcbench.baselines.optimum.windowed import DEFAULT_BUDGET, replay_actions, windowed_search
+from mpcbench.baselines.optimum.play import replay_actions
+from mpcbench.baselines.optimum.windowed import DEFAULT_BUDGET, windowed_search
 
 from mpcbench.atomic import write_atomic, write_json_atomic
 from mpcbench.progress import Progress

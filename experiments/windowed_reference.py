@@ -19,7 +19,8 @@ import time
 from pathlib import Path
 
 from mpcbench.baselines.optimum import cached_optimum
-from mpcbench.baselines.optimum.windowed import DEFAULT_BUDGET, replay_actions, save_play, windowed_search
+from mpcbench.baselines.optimum.play import replay_actions, save_play
+from mpcbench.baselines.optimum.windowed import DEFAULT_BUDGET, windowed_search
 
 from mpcbench.atomic import write_atomic, write_json_atomic
 from mpcbench.bounds import simple_bounds
@@ -81,7 +82,7 @@ def run_cell(name: str, budget: int, seed: int) -> dict:
         "windowed_pph": res.pph,
         "replayed_pph": replayed,
         "source": res.source,
-        "certified_cyclic": None if opt is None or not opt.has_schedule else round(opt.pph, 2),
+        "certified_cyclic": None if opt is None or opt.schedule is None else round(opt.cyclic.pph, 2),
         "upper_bound": round(simple_bounds(sc).best, 2),
         "evaluations": res.evaluations,
         "decisions": res.decisions,

@@ -22,8 +22,8 @@ import sys
 from collections import Counter
 from pathlib import Path
 
+from mpcbench.baselines.optimum.play import load_play, replay_actions
 from mpcbench.baselines.optimum.solve import cached_optimum
-from mpcbench.baselines.optimum.windowed import load_play, replay_actions
 
 from mpcbench.atomic import write_atomic, write_json_atomic
 from mpcbench.bench import HORIZON_S, WARMUP_S
@@ -125,10 +125,10 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.cells:
         sc = resolve_scenario(name)
         res = cached_optimum(sc)
-        if res is None or res.best_known_play is None:
+        if res is None or res.play is None:
             print(f"{name}: no windowed reference in the cache", file=sys.stderr)
             return 2
-        play = load_play(res.best_known_play, sc)
+        play = load_play(res.play, sc)
         pph = replay_actions(sc, play.actions)
         fb = fluid_bound(sc)
         row = {
@@ -136,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
             "n_wpc": sc.n_wpc,
             "n_agv": sc.n_agv,
             "play_pph": pph,
-            "window_bound_pph": res.window_bound_pph,
+            "window_bound_pph": res.bounds.window,
             "fluid_bound_pph": fb.pph,
             "lp_wpc_cycle_s": sc.n_wpc * 3600 / fb.pph,
             "lp_forced_wait_s": fb.forced_wait_s,

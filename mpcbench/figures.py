@@ -100,11 +100,39 @@ def _width_limit() -> float:
     return MAX_WIDTH_IN - 2 * float(plt.rcParams["savefig.pad_inches"])
 
 
+def figure_titles(fig: Any) -> list[str]:
+    """Every title the figure shows: its suptitle, then each panel's title (one line each, in panel order)."""
+    out = []
+    sup = getattr(fig, "_suptitle", None)
+    if sup is not None and sup.get_text():
+        out.append(sup.get_text())
+    for ax in fig.axes:
+        for loc in ("center", "left", "right"):
+            t = ax.get_title(loc=loc)
+            if t:
+                out.append(t)
+    return [" ".join(t.split()) for t in out]
+
+
+TITLES_KEY = "Description"  # the PNG text chunk that holds the figure's titles (read back by read_titles)
+
+
+def read_titles(png: Path) -> list[str]:
+    """The titles a PNG of this module shows (:func:`figure_titles`, kept in its metadata): what the report
+    records of each figure."""
+    from PIL import Image
+
+    with Image.open(png) as im:
+        text = im.text.get(TITLES_KEY, "")  # type: ignore[attr-defined]
+    return [t for t in text.split("\n") if t]
+
+
 def _save(fig: Any, stem: Path) -> list[Path]:
     stem.parent.mkdir(parents=True, exist_ok=True)
     box = _fit_width(fig)
     png, pdf = stem.with_suffix(".png"), stem.with_suffix(".pdf")
-    fig.savefig(png, dpi=DPI, bbox_inches=box, metadata={"Software": None})
+    titles = "\n".join(figure_titles(fig))
+    fig.savefig(png, dpi=DPI, bbox_inches=box, metadata={"Software": None, TITLES_KEY: titles})
     fig.savefig(pdf, bbox_inches=box, metadata=_PDF_META)
     plt.close(fig)
     return [png, pdf]
@@ -505,14 +533,17 @@ def draw_gantt(trace: dict[str, Any], stem: Path, title: str) -> list[Path]:
 def fig5_reached(data: StoreData, scen: str, agent: str) -> dict[int, str]:
     """Per number of environments of the Fig. 5 runs: how many training seeds' greedy policies came within 1%
     of the optimum from the empty cell (:func:`mpcbench.report_data.cell_stats`), as a panel's note."""
-    ref = reference_pph(data.optimum.get(scen))
+    o = data.optimum.get(scen)
+    reference = None if o is None else o.reference
     notes: dict[int, str] = {}
-    if not ref:
+    if reference is None or not reference.pph:
         return notes
     for (s, label), recs in data.runs.items():
         if s == scen and (label == agent or label.startswith(agent + "-envs")) and recs:
-            st = cell_stats(recs, ref)
-            notes[int(recs[0].config.get("envs", 0))] = f"greedy at the optimum: {st.within_1pct}/{st.seeds} seeds"
+            st = cell_stats(recs, reference.pph)
+            notes[int(recs[0].config.get("envs", 0))] = (
+                f"greedy at the {reference.name}: {st.within_1pct}/{st.seeds} seeds"
+            )
     return notes
 
 

@@ -475,9 +475,10 @@ class Bounds:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Bounds:
-        return cls(simple={k: float(v) for k, v in (d.get("simple") or {}).items()}, **{
-            k: d.get(k) for k in ("fluid", "long_run", "window")
-        })
+        return cls(
+            simple={k: float(v) for k, v in (d.get("simple") or {}).items()},
+            **{k: d.get(k) for k in ("fluid", "long_run", "window")},
+        )
 
 
 @dataclass(frozen=True)
@@ -771,7 +772,11 @@ def migrate_optimum(d: dict[str, Any]) -> dict[str, Any]:
         replay = ReplayStatus.MISMATCH if len(routes or ()) == 0 else ReplayStatus.BELOW_MODEL
     if status is OptimumStatus.OPTIMAL and cyclic_value is None and d.get("exact_pph") == 0.0:
         cyclic_value = 0.0  # every run deadlocks: 0 is the proven optimum
-    stochastic = d.get("availability_bound_pph") is not None or d.get("availability_bounds") is not None
+    stochastic = (
+        d.get("reference") == ReferenceKind.AVAILABILITY.value
+        or d.get("availability_bound_pph") is not None
+        or d.get("availability_bounds") is not None
+    )
     wpph = d.get("pph") if windowed_play else d.get("windowed_pph")
     new: dict[str, Any] = {
         "layout": OPTIMUM_LAYOUT,

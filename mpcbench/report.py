@@ -419,7 +419,7 @@ def write_report(out: str | Path, *, figures: bool = True, allow_partial: bool =
 
             drawn, fig_errors = draw_all(data, Path(scratch) / "figures", outp, jobs=jobs)
         figs = [outp / "figures" / p.name for p in drawn]
-        md = _report_md(data, outp, figs, fig_errors)
+        md = _report_md(data, outp, figs, fig_errors, titles=_titles(drawn))
         lost = _figures_lost(outp / "report.md", md)
         if lost and not allow_partial:
             raise ReportWouldDegrade(_degrade_message(outp, lost, fig_errors, figures))
@@ -460,7 +460,16 @@ def _degrade_message(out: Path, lost: list[str], errors: list[str], figures: boo
     )
 
 
-def _report_md(data: StoreData, out: Path, figs: list[Path], errors: list[str]) -> str:
+def _titles(drawn: list[Path]) -> dict[str, list[str]]:
+    """Each drawn PNG's titles (:func:`mpcbench.figures.read_titles`), by file name: what report.md records."""
+    from .figures import read_titles
+
+    return {p.name: read_titles(p) for p in drawn if p.suffix == ".png"}
+
+
+def _report_md(
+    data: StoreData, out: Path, figs: list[Path], errors: list[str], titles: dict[str, list[str]] | None = None
+) -> str:
     m = data.manifest or {}
     small = data.restricted("small")
     text, num = table4(small)
@@ -510,7 +519,8 @@ def _report_md(data: StoreData, out: Path, figs: list[Path], errors: list[str]) 
         for p in figs:
             if p.suffix == ".png":
                 rel = p.relative_to(out).as_posix()
-                lines += [f"![{p.stem}]({rel})", ""]
+                shown = " · ".join((titles or {}).get(p.name, []))
+                lines += [f"![{p.stem}]({rel})", "", f"`{p.name}`: {shown}" if shown else f"`{p.name}`", ""]
     if errors:
         lines += ["Figures not drawn:", ""] + [f"- {e}" for e in errors] + [""]
     lines += [
@@ -536,7 +546,9 @@ def certificate_line(o: OptimumResult) -> str | None:
         return ref.describe()
     moves = list(sched.moves)
     shown = " → ".join(moves) if len(moves) <= CYCLE_SHOWN else " → ".join(moves[:CYCLE_SHOWN]) + " → …"
-    return f"{ref.describe()}, cycle of {len(moves)} actions, {sched.products} product(s) per {sched.period_s} s: {shown}"
+    return (
+        f"{ref.describe()}, cycle of {len(moves)} actions, {sched.products} product(s) per {sched.period_s} s: {shown}"
+    )
 
 
 CYCLE_SHOWN = 24  # actions of a cycle report.md lists; the whole cycle is in the store's optimum record

@@ -33,7 +33,6 @@ __all__ = [
 ]
 
 
-
 class Unavailable(RuntimeError):
     """A part of the suite that a job needs is not installed (the job is skipped, not recorded)."""
 

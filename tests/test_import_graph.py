@@ -156,3 +156,28 @@ def test_the_checker_sees_function_level_type_checking_and_package_edges(tmp_pat
     assert frozenset({"mpcbench.a", "mpcbench.b"}) in cycles
     assert frozenset({"mpcbench.sub", "mpcbench.sub.loop", "mpcbench.executor"}) in cycles
     assert not any("mpcbench.leaf" in c for c in cycles)
+
+
+def _reachable(graph: dict[str, set[str]], start: str) -> set[str]:
+    seen, todo = set(), [start]
+    while todo:
+        m = todo.pop()
+        for n in graph.get(m, ()):
+            if n not in seen:
+                seen.add(n)
+                todo.append(n)
+    return seen
+
+
+def test_the_optimum_does_not_reach_the_results_store():
+    """The solver sits below the sweep (scenario -> sim -> ... -> bench -> store): no module of the optimum package
+    reaches the store, the sweep or its workers, at any depth; the process helpers it needs live in a leaf."""
+    graph = import_graph()
+    forbidden = {"mpcbench.store", "mpcbench.worker", "mpcbench.sweep", "mpcbench.executors"}
+    optimum = [m for m in graph if m.startswith("mpcbench.baselines.optimum")]
+    assert "mpcbench.baselines.optimum.solve" in optimum
+    for m in optimum:
+        bad = {n for n in _reachable(graph, m) if n in forbidden or n.startswith("mpcbench.sweep.")}
+        assert not bad, (m, sorted(bad))
+    assert _reachable(graph, "mpcbench.processes") == set()
+    assert _reachable(graph, "mpcbench.records") == set()

@@ -6,16 +6,9 @@ import json
 
 import pytest
 from mpcbench.baselines import rules as R
-from mpcbench.baselines.optimum.windowed import (
-    InvalidPlayError,
-    LinearPolicy,
-    load_play,
-    replay_actions,
-    rule_weights,
-    save_play,
-    stored_search,
-    windowed_search,
-)
+from mpcbench.baselines.optimum.linear_policy import LinearPolicy, rule_weights
+from mpcbench.baselines.optimum.play import InvalidPlayError, load_play, replay_actions, save_play
+from mpcbench.baselines.optimum.windowed import stored_search, windowed_search
 
 from mpcbench.bench import evaluate
 from mpcbench.families import generate

@@ -22,8 +22,9 @@ from mpcbench.records import OptimumResult, ReferenceKind
 from mpcbench.resources import bundled_cache_dir, user_cache_dir
 from mpcbench.scenario import Scenario, resolve_scenario
 
+from .play import save_play
 from .settings import SolveSettings
-from .windowed import WindowedResult, save_play
+from .windowed import WindowedResult
 
 __all__ = ["PLAY_SUFFIX", "CacheDirs", "cached_optimum"]
 
@@ -72,11 +73,10 @@ class CacheDirs:
         if play is not None:
             stored = save_play(_play_path(path), sc, play)
             res = replace(res, windowed=replace(res.windowed, play=str(stored)))
-        d = res.to_dict()
+        named = res  # the entry names its play by file name (everywhere: the certificate too), no machine path
         if res.windowed.play is not None:
-            d["windowed"]["play"] = Path(res.windowed.play).name
-            d["best_known_play"] = d["windowed"]["play"] if d["best_known_play"] else None
-        write_json_atomic(path, d)
+            named = replace(res, windowed=replace(res.windowed, play=Path(res.windowed.play).name))
+        write_json_atomic(path, named.to_dict())
         return res
 
     def plays(self, sc: Scenario) -> Iterator[Path]:

@@ -56,82 +56,121 @@ class FleetSchedule:
         return [(g, mv) for g, r in enumerate(self.routes) for mv in r]
 
 
+def _enforce(ct: cp_model.Constraint, *conds: object) -> None:
+    """Enforce ``ct`` by the conjunction ``conds`` (True / literals); it must not be false."""
+    e = enforcement(*conds)
+    if e is None:
+        raise AssertionError
+    if e:
+        ct.OnlyEnforceIf(e)
+
+
 class FleetModel:
-    """The conservative fleet model for ``k`` products per period, ``t_lb <= T <= t_ub``."""
+    """The conservative fleet model for ``k`` products per period, ``t_lb <= T <= t_ub``.
+
+    ``__init__`` builds the model one family at a time (each ``_add_*`` method declares its variables and posts
+    one family of constraints, with the rule of docs/spec.md it encodes). The order of the calls is the order of
+    the variables and constraints in the model, which CP-SAT's deterministic search depends on.
+    """
 
     def __init__(self, sc: Scenario, k: int, t_lb: int, t_ub: int, h_max: int | None = None) -> None:
         self.sc, self.k = sc, k
         self.moves, self.ops = build_moves(sc, k)
-        self.model = m = cp_model.CpModel()
-        moves, ops = self.moves, self.ops
-        nm, no = len(moves), len(ops)
-        tr = sc.travel
-        nloc = sc.n_locations
-        hand = sc.load_time + sc.unload_time
-        tmax = max(max(row) for row in tr)
-        H = h_max if h_max is not None else max(1, min(sc.n_wpc, 3 * len(ops) // max(1, k) + 2))
-        horizon = (H + 2) * t_ub
-        T = self.T = m.NewIntVar(t_lb, t_ub, "T")
+        self.model = cp_model.CpModel()
+        self._H = h_max if h_max is not None else max(1, min(sc.n_wpc, 3 * len(self.ops) // max(1, k) + 2))
+        self._horizon = (self._H + 2) * t_ub
+        self._tmax = max(max(row) for row in sc.travel)
+        self.T = self.model.NewIntVar(t_lb, t_ub, "T")
+        self.choice = machine_choice(self.model, self.ops)
+        self._add_frames(t_ub)
+        self._add_agv_times()
+        self._add_op_times()
+        self._add_routes()
+        self._add_route_times(t_ub)
+        self._add_occupancies(t_ub)
+        self._add_machine_capacities(t_ub)
+        self._add_wpcs_and_fleet_work()
+        self.t_obj = self.T
+        self.model.Minimize(self.T)
 
-        # machine choice per op
-        self.choice = machine_choice(m, ops)
+    def _picks(self, x: int) -> list[tuple[Any, int]]:
+        """The pickup alternatives of move ``x``: (condition, location)."""
+        mv = self.moves[x]
+        if mv.pick_op is None:
+            return [(True, self.sc.source)]
+        return [(self.choice[mv.pick_op][q], self.sc.ob(q)) for q in self.ops[mv.pick_op].alts]
 
-        def picks(x: int) -> list[tuple[Any, int]]:
-            mv = moves[x]
-            if mv.pick_op is None:
-                return [(True, sc.source)]
-            return [(self.choice[mv.pick_op][q], sc.ob(q)) for q in ops[mv.pick_op].alts]
+    def _drops(self, x: int) -> list[tuple[Any, int]]:
+        """The drop alternatives of move ``x``: (condition, location)."""
+        mv = self.moves[x]
+        if mv.drop_op is None:
+            return [(True, self.sc.sink)]
+        return [(self.choice[mv.drop_op][q], self.sc.ib(q)) for q in self.ops[mv.drop_op].alts]
 
-        def drops(x: int) -> list[tuple[Any, int]]:
-            mv = moves[x]
-            if mv.drop_op is None:
-                return [(True, sc.sink)]
-            return [(self.choice[mv.drop_op][q], sc.ib(q)) for q in ops[mv.drop_op].alts]
-
-        def enforce(ct, *cs) -> None:
-            e = enforcement(*cs)
-            if e is None:
-                raise AssertionError
-            if e:
-                ct.OnlyEnforceIf(e)
-
-        # per move: frame decision d in [0, T), height h, absolute times
-        d = self.d = [m.NewIntVar(0, t_ub - 1, f"d{x}") for x in range(nm)]
-        h = self.h = [m.NewIntVar(0, 0 if mv.stage == 0 else H, f"h{x}") for x, mv in enumerate(moves)]
-        hT = [m.NewIntVar(0, H * t_ub, f"hT{x}") for x in range(nm)]
+    def _add_frames(self, t_ub: int) -> None:
+        """Per move: the frame decision ``d`` in ``[0, T)`` and the height ``h`` (absolute decision ``d + h T``;
+        source moves ``h = 0``). docs/spec.md section 5 (a cyclic schedule of one period)."""
+        m, T, moves, H = self.model, self.T, self.moves, self._H
+        nm = len(moves)
+        self.d = d = [m.NewIntVar(0, t_ub - 1, f"d{x}") for x in range(nm)]
+        self.h = h = [m.NewIntVar(0, 0 if mv.stage == 0 else H, f"h{x}") for x, mv in enumerate(moves)]
+        self._hT = hT = [m.NewIntVar(0, H * t_ub, f"hT{x}") for x in range(nm)]
         for x in range(nm):
             if moves[x].stage == 0:
                 m.Add(hT[x] == 0)
             else:
                 m.AddMultiplicationEquality(hT[x], [h[x], T])
             m.Add(d[x] <= T - 1)
-        D = [m.NewIntVar(0, horizon, f"D{x}") for x in range(nm)]
-        A = [m.NewIntVar(0, horizon, f"A{x}") for x in range(nm)]
-        U = [m.NewIntVar(0, horizon, f"U{x}") for x in range(nm)]
-        R = [m.NewIntVar(0, horizon, f"R{x}") for x in range(nm)]
-        emp = [m.NewIntVar(0, tmax, f"emp{x}") for x in range(nm)]
-        ld = [m.NewIntVar(0, tmax + hand, f"ld{x}") for x in range(nm)]
+
+    def _add_agv_times(self) -> None:
+        """Per move, absolute times: decision ``D``, arrival ``A = D + empty travel``, drop ``R = U + loaded
+        travel`` (load + travel + unload, under the choices of its pickup and drop).
+
+        docs/spec.md section 1 ("AGVs": travel times and handling durations) and section 2 ("Time")."""
+        m, nm, horizon, tmax, tr = self.model, len(self.moves), self._horizon, self._tmax, self.sc.travel
+        hand = self.sc.load_time + self.sc.unload_time
+        self._D = D = [m.NewIntVar(0, horizon, f"D{x}") for x in range(nm)]
+        self._A = A = [m.NewIntVar(0, horizon, f"A{x}") for x in range(nm)]
+        self._U = U = [m.NewIntVar(0, horizon, f"U{x}") for x in range(nm)]
+        self._R = R = [m.NewIntVar(0, horizon, f"R{x}") for x in range(nm)]
+        self._emp = emp = [m.NewIntVar(0, tmax, f"emp{x}") for x in range(nm)]
+        self._ld = ld = [m.NewIntVar(0, tmax + hand, f"ld{x}") for x in range(nm)]
         for x in range(nm):
-            m.Add(D[x] == d[x] + hT[x])
+            m.Add(D[x] == self.d[x] + self._hT[x])
             m.Add(A[x] == D[x] + emp[x])
             m.Add(R[x] == U[x] + ld[x])
-            for cp_, lp in picks(x):
-                for cd, ldl in drops(x):
-                    enforce(m.Add(ld[x] == tr[lp][ldl] + hand), cp_, cd)
-        S = [m.NewIntVar(0, horizon, f"S{o}") for o in range(no)]
-        F = [m.NewIntVar(0, horizon, f"F{o}") for o in range(no)]
-        for oi, o in enumerate(ops):
+            for cp_, lp in self._picks(x):
+                for cd, ldl in self._drops(x):
+                    _enforce(m.Add(ld[x] == tr[lp][ldl] + hand), cp_, cd)
+
+    def _add_op_times(self) -> None:
+        """Per op: start ``S >= R`` (its drop), finish ``F = S + p``; the pickup ``U = max(A, F)`` (the AGV waits
+        at the parking), decided only once the product is in the slot or the OB (``S <= D``) and after its drop;
+        at the source ``U = A``.
+
+        docs/spec.md section 1 ("Machines") and section 2 (valid actions of an empty AGV: ``Mk.OB`` needs a
+        product in OB or the slot; the AGV waits at the parking until it reaches OB)."""
+        m, horizon, no = self.model, self._horizon, len(self.ops)
+        D, A, U, R = self._D, self._A, self._U, self._R
+        self._S = S = [m.NewIntVar(0, horizon, f"S{o}") for o in range(no)]
+        self._F = F = [m.NewIntVar(0, horizon, f"F{o}") for o in range(no)]
+        for oi, o in enumerate(self.ops):
             xd, xp = o.drop_move, o.pick_move
             m.Add(S[oi] >= R[xd])
             m.Add(F[oi] == S[oi] + o.time)
             m.AddMaxEquality(U[xp], [A[xp], F[oi]])
             m.Add(S[oi] <= D[xp])  # the product is in the slot or the OB when the AGV decides to fetch it
             m.Add(D[xp] >= R[xd])  # a product is fetched after it was dropped
-        for x in range(nm):
-            if moves[x].pick_op is None:
+        for x in range(len(self.moves)):
+            if self.moves[x].pick_op is None:
                 m.Add(U[x] == A[x])
 
-        # -- routes: multi-vehicle circuit through a depot (node 0); one route = one AGV's period ---------
+    def _add_routes(self) -> None:
+        """The routes: a multi-vehicle circuit through a depot (node 0), at most ``n_agv`` routes (one route one
+        AGV's period), at least one.
+
+        docs/spec.md section 1 ("AGVs": ``n_agv`` of them, each carrying at most one product)."""
+        m, nm = self.model, len(self.moves)
         arcs: list[tuple[int, int, Any]] = []
         self.arc: dict[tuple[int, int], Any] = {}
         for x in range(nm):
@@ -145,11 +184,20 @@ class FleetModel:
             arcs.append((x + 1, 0, self.arc[(x, -1)]))
         m.AddMultipleCircuit(arcs)
         n_routes = sum(self.arc[(-1, x)] for x in range(nm))
-        m.Add(n_routes <= sc.n_agv)
+        m.Add(n_routes <= self.sc.n_agv)
         m.Add(n_routes >= 1)
-        rf = [m.NewIntVar(0, horizon, f"rf{x}") for x in range(nm)]  # drop in the frame of the decision
+
+    def _add_route_times(self, t_ub: int) -> None:
+        """Along a route the next decision follows the drop (idle time between) with the empty travel between
+        them; a route's first move travels from the route's last drop, and the last drop is back at the first
+        decision one period later.
+
+        docs/spec.md section 2 ("When an AGV is asked": after a drop the empty AGV asks for its next action)."""
+        m, T, nm, tmax, tr = self.model, self.T, len(self.moves), self._tmax, self.sc.travel
+        nloc, d, emp = self.sc.n_locations, self.d, self._emp
+        rf = [m.NewIntVar(0, self._horizon, f"rf{x}") for x in range(nm)]  # drop in the frame of the decision
         for x in range(nm):
-            m.Add(rf[x] == R[x] - hT[x])
+            m.Add(rf[x] == self._R[x] - self._hT[x])
         first = [m.NewIntVar(0, t_ub - 1, f"first{x}") for x in range(nm)]  # the route's first decision
         last_drop = [m.NewIntVar(0, nloc - 1, f"ldl{x}") for x in range(nm)]  # the route's last drop location
         idle = [m.NewIntVar(0, t_ub, f"idle{x}") for x in range(nm)]
@@ -158,51 +206,65 @@ class FleetModel:
                 m.Add(d[x] == rf[y] + idle[x]).OnlyEnforceIf(lit)
                 m.Add(first[x] == first[y]).OnlyEnforceIf(lit)
                 m.Add(last_drop[y] == last_drop[x]).OnlyEnforceIf(lit)
-                for cd, ldl in drops(y):
-                    for cp_, lp in picks(x):
-                        enforce(m.Add(emp[x] == tr[ldl][lp]), lit, cd, cp_)
+                for cd, ldl in self._drops(y):
+                    for cp_, lp in self._picks(x):
+                        _enforce(m.Add(emp[x] == tr[ldl][lp]), lit, cd, cp_)
             elif y < 0:  # depot -> x: x opens the route
                 m.Add(first[x] == d[x]).OnlyEnforceIf(lit)
-                for cp_, lp in picks(x):
+                for cp_, lp in self._picks(x):
                     col = [tr[i][lp] for i in range(nloc)]
                     v = m.NewIntVar(0, tmax, f"wrapemp{x}_{lp}")
                     m.AddElement(last_drop[x], col, v)
-                    enforce(m.Add(emp[x] == v), lit, cp_)
+                    _enforce(m.Add(emp[x] == v), lit, cp_)
             else:  # y -> depot: y closes the route, the AGV is back at the route's first move one period later
                 m.Add(rf[y] <= first[y] + T).OnlyEnforceIf(lit)
-                for cd, ldl in drops(y):
-                    enforce(m.Add(last_drop[y] == ldl), lit, cd)
+                for cd, ldl in self._drops(y):
+                    _enforce(m.Add(last_drop[y] == ldl), lit, cd)
 
-        # -- machines: cyclic slot, IB, OB (and n_dl) occupancy ------------------------------------------
-        per_q: dict[int, dict[str, list[tuple[Any, Any, Any, Any]]]] = {}
+    def _add_occupancy(self, q: int, kind: str, start: Any, end: Any, present: Any, name: str, t_ub: int) -> None:
+        """Occupancy ``[start, end)`` of machine ``q`` (absolute, at most one period long), read in the frame: a
+        height g, frame start s' in [0, T), and (posted by :meth:`_add_machine_capacities`) the copy one period
+        later."""
+        m, T, H = self.model, self.T, self._H
+        g = m.NewIntVar(0, H + 1, f"g{name}")
+        gT = m.NewIntVar(0, (H + 1) * t_ub, f"gT{name}")
+        m.AddMultiplicationEquality(gT, [g, T])
+        sf = m.NewIntVar(0, t_ub - 1, f"sf{name}")
+        m.Add(sf == start - gT)
+        m.Add(sf <= T - 1)
+        size = m.NewIntVar(0, t_ub, f"len{name}")
+        m.Add(size == end - start)
+        m.Add(size <= T)
+        self._per_q.setdefault(q, {}).setdefault(kind, []).append((sf, size, present, name))
 
-        def cyclic(q: int, kind: str, start, end, present, name: str) -> None:
-            """Occupancy [start, end) (absolute, at most one period long), read in the frame: a height g,
-            frame start s' in [0, T), and the copy one period later."""
-            g = m.NewIntVar(0, H + 1, f"g{name}")
-            gT = m.NewIntVar(0, (H + 1) * t_ub, f"gT{name}")
-            m.AddMultiplicationEquality(gT, [g, T])
-            sf = m.NewIntVar(0, t_ub - 1, f"sf{name}")
-            m.Add(sf == start - gT)
-            m.Add(sf <= T - 1)
-            size = m.NewIntVar(0, t_ub, f"len{name}")
-            m.Add(size == end - start)
-            m.Add(size <= T)
-            per_q.setdefault(q, {}).setdefault(kind, []).append((sf, size, present, name))
+    def _add_occupancies(self, t_ub: int) -> None:
+        """Per op and machine it may run on: the slot holds the product over ``[S, F)``, the IB over ``[D, S)``
+        from the decision of the move that brings it, the OB over ``[F, U)``, the machine over ``[D, U)`` when
+        ``n_dl`` caps (optional under the choice of the machine).
 
-        for oi, o in enumerate(ops):
+        docs/spec.md section 1 ("Machines": one slot, IB and OB of ``n_buf`` places, the cap ``n_dl``) and
+        section 2 (``Mk.IB`` claims an IB place and a unit of ``n_dl`` until the drop)."""
+        self._per_q: dict[int, dict[str, list[tuple[Any, Any, Any, Any]]]] = {}
+        D, U, S, F = self._D, self._U, self._S, self._F
+        for oi, o in enumerate(self.ops):
             xd, xp = o.drop_move, o.pick_move
             for q in o.alts:
                 c = self.choice[oi][q]
                 pres = True if c is True else c
-                cyclic(q, "slot", S[oi], F[oi], pres, f"s{oi}_{q}")
-                cyclic(q, "ib", D[xd], S[oi], pres, f"i{oi}_{q}")
-                cyclic(q, "ob", F[oi], U[xp], pres, f"o{oi}_{q}")
-                mach = sc.machines[q]
+                self._add_occupancy(q, "slot", S[oi], F[oi], pres, f"s{oi}_{q}", t_ub)
+                self._add_occupancy(q, "ib", D[xd], S[oi], pres, f"i{oi}_{q}", t_ub)
+                self._add_occupancy(q, "ob", F[oi], U[xp], pres, f"o{oi}_{q}", t_ub)
+                mach = self.sc.machines[q]
                 if mach.n_dl < 2 * mach.n_buf + 1:
-                    cyclic(q, "dl", D[xd], U[xp], pres, f"n{oi}_{q}")
-        for q, kinds in per_q.items():
-            mach = sc.machines[q]
+                    self._add_occupancy(q, "dl", D[xd], U[xp], pres, f"n{oi}_{q}", t_ub)
+
+    def _add_machine_capacities(self, t_ub: int) -> None:
+        """Per machine, cyclic over the period (each interval and its copy one period later): the slot holds one
+        product (``NoOverlap``), IB and OB ``n_buf`` (``Cumulative``), the machine ``n_dl``; its work fits in
+        ``T``. docs/spec.md section 1 ("Machines")."""
+        m, T = self.model, self.T
+        for q, kinds in self._per_q.items():
+            mach = self.sc.machines[q]
             caps = {"slot": 1, "ib": mach.n_buf, "ob": mach.n_buf, "dl": mach.n_dl}
             for kind, items in kinds.items():
                 ivs = []
@@ -224,20 +286,24 @@ class FleetModel:
                     m.AddCumulative(ivs, [1] * len(ivs), caps[kind])
             work = [
                 o.time * (1 if self.choice[oi][q] is True else self.choice[oi][q])
-                for oi, o in enumerate(ops)
+                for oi, o in enumerate(self.ops)
                 if q in o.alts
             ]
             m.Add(sum(work) <= T)
 
-        # -- WPCs (Little's law) and the fleet's work --------------------------------------------------
+    def _add_wpcs_and_fleet_work(self) -> None:
+        """The WPCs (Little's law: the products' total time in the cell is at most ``n_wpc T``), the fleet's
+        travel fits in ``n_agv T``, and the slots are released in order.
+
+        docs/spec.md section 1 ("Workpiece carriers": a product holds its WPC until the sink; "AGVs") and
+        section 1 ("Products": the release sequence)."""
+        m, T, sc, moves = self.model, self.T, self.sc, self.moves
         src = [x for x, mv in enumerate(moves) if mv.stage == 0]
         snk = [x for x, mv in enumerate(moves) if mv.drop_op is None]
-        m.Add(sum(R[y] for y in snk) - sum(D[x] for x in src) <= sc.n_wpc * T)
-        m.Add(sum(ld) + sum(emp) <= sc.n_agv * T)
+        m.Add(sum(self._R[y] for y in snk) - sum(self._D[x] for x in src) <= sc.n_wpc * T)
+        m.Add(sum(self._ld) + sum(self._emp) <= sc.n_agv * T)
         for i in range(len(src) - 1):
-            m.Add(d[src[i + 1]] >= d[src[i]] + 1)  # slots released in order
-        self.t_obj = T
-        m.Minimize(T)
+            m.Add(self.d[src[i + 1]] >= self.d[src[i]] + 1)  # slots released in order
 
     def add_serial_hint(self, period: int, deterministic_time: float = 10.0) -> bool:
         """Hint one route through all moves in product order (one product at a time, one AGV, the first

@@ -19,8 +19,9 @@ from mpcbench.scenario import Scenario
 
 from .background import BackgroundSearch
 from .cache import CacheDirs
+from .play import load_play, replay_actions
 from .settings import SolveSettings
-from .windowed import WindowedResult, load_play, replay_actions, stored_search, windowed_search
+from .windowed import WindowedResult, stored_search, windowed_search
 
 __all__ = ["ReferenceStage", "stored_windowed", "windowed_stage"]
 

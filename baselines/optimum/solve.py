@@ -37,6 +37,7 @@ from .certify import fluid_bound, long_run_bound, resource_bounds
 from .cyclic import cyclic_stage
 from .fleet_search import fleet_stage
 from .model import model_scope
+from .play import save_play
 from .reference import stored_windowed, windowed_stage
 from .settings import (
     DEFAULT_DETERMINISTIC_TIME,
@@ -44,7 +45,7 @@ from .settings import (
     DEFAULT_WINDOWED_BUDGET,
     SolveSettings,
 )
-from .windowed import WindowedResult, save_play
+from .windowed import WindowedResult
 
 __all__ = ["solve"]
 

@@ -2,20 +2,20 @@
 
 Where no certified cycle meets a valid bound, the suite may report the section-4 PPH of a stored,
 replayable play from the empty cell: the deterministic simulator makes the play (the action sequence)
-its own certificate. :func:`windowed_search` looks for such a play; :func:`replay_actions` recomputes the
-windowed PPH of a stored play through :func:`mpcbench.bench.evaluate` (the same protocol every controller
-is scored by); :func:`save_play` / :func:`load_play` keep one in a small JSON file.
+its own certificate. :func:`windowed_search` looks for such a play; the play's file format and its replay
+through the scoring protocol are :mod:`mpcbench.baselines.optimum.play`, the policy space of step 2
+:mod:`mpcbench.baselines.optimum.linear_policy`.
 
 The search (deterministic: its budget counts simulated decisions, never wall time)
 -------------------------------------------------------------------------------
 1. **The classical rules** (fifo, bottleneck-first, nearest, longest-queue) are played; their plays are
    candidates, so the reference is never below any of them.
-2. **Linear dispatching policies** (:class:`LinearPolicy`): a state-only (clock-free) score ``w . f`` over
+2. **Linear dispatching policies** (:class:`~mpcbench.baselines.optimum.linear_policy.LinearPolicy`): a state-only (clock-free) score ``w . f`` over
    features of each valid action (pickups: ready or not, request age or wait, travel, queue, the
    bottleneck's feed and unblocking, the product's remaining work, its next machine's load and backlog,
    ...; drops: the machine's load, backlog, travel, ...), the valid action with the largest score taken
    (ties in location order). Weight vectors that reproduce each classical rule exactly (lexicographic
-   weights, :func:`rule_weights`) seed a (1+lambda) evolution strategy over the weights (a weight is
+   weights, :func:`~mpcbench.baselines.optimum.linear_policy.rule_weights`) seed a (1+lambda) evolution strategy over the weights (a weight is
    ``sign * 10**level``: mutations move levels, flip or switch off signs, switch features on), each
    candidate scored by its windowed PPH.
 3. **Lookahead (policy improvement)** on the best policy so far: at a decision with more than one valid
@@ -39,54 +39,34 @@ the scenario, the budget and the seed only.
 
 from __future__ import annotations
 
-import json
 import math
 import random
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from mpcbench.baselines import rules as R
 
-from mpcbench.atomic import write_json_atomic
-from mpcbench.bench import HORIZON_S, WARMUP_S, evaluate
+from mpcbench.bench import HORIZON_S, WARMUP_S
 from mpcbench.scenario import Scenario, resolve_scenario
 from mpcbench.sim import Cell, CellObserver, CellView
 
-__all__ = [
-    "DEFAULT_BUDGET",
-    "DROP_FEATURES",
-    "PICK_FEATURES",
-    "InvalidPlayError",
-    "LinearPolicy",
-    "StoredPlay",
-    "WindowedResult",
-    "load_play",
-    "replay_actions",
-    "rule_weights",
-    "save_play",
-    "stored_search",
-    "windowed_search",
-]
+from .linear_policy import DROP_FEATURES, PICK_FEATURES, RULE_ORDER, LinearPolicy, rule_weights
+from .play import StoredPlay
+
+__all__ = ["DEFAULT_BUDGET", "SEARCH_VERSION", "WindowedResult", "stored_search", "windowed_search"]
 
 DEFAULT_BUDGET = 120  # play equivalents (see the module docstring)
-PLAY_FORMAT = 1
 SEARCH_VERSION = 2  # bump when the search can give another play for the same cell, budget and seed
 WINDOW_H = (HORIZON_S - WARMUP_S) / 3600
 _CKPT_EVERY = 250  # decisions between two checkpoints of the best play
-_FAR = 1e6  # a wait with no known end (a machine down): far away
 
 Policy = Callable[[CellView, Sequence[int]], int]  # called only when more than one action is valid
 
 
-class InvalidPlayError(ValueError):
-    """A stored play does not replay: an action is not valid where it is played, or it ends too early."""
-
-
 # --------------------------------------------------------------------------------------------------
-# Results and stored plays
+# Results
 # --------------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class WindowedResult:
@@ -104,27 +84,19 @@ class WindowedResult:
     rule_pph: tuple[tuple[str, float], ...] = ()  # the classical rules' windowed PPH
     linear_pph: float = 0.0  # the best linear policy's windowed PPH (before play improvement)
     lookahead_pph: float = 0.0  # the lookahead play's windowed PPH (0: none played)
-    #: the best linear policy's flat weights (:meth:`LinearPolicy.from_weights`; at the start the best rule's): what
+    #: the best linear policy's flat weights (:meth:`.LinearPolicy.from_weights`; at the start the best rule's): what
     #: a search of one's own can start from. Not stored with a play (empty from :func:`stored_search`), so not compared.
     linear_weights: tuple[float, ...] = field(default=(), compare=False)
 
     @property
     def best_rule(self) -> tuple[str, float]:
-        """The rule with the highest windowed PPH; on a tie the first in :data:`RULE_ORDER`."""
+        """The rule with the highest windowed PPH; on a tie the first in :data:`~mpcbench.baselines.optimum.linear_policy.RULE_ORDER`."""
         return max(self.rule_pph, key=lambda x: x[1])
 
-
-@dataclass(frozen=True)
-class StoredPlay:
-    """A play read back by :func:`load_play`."""
-
-    scenario: str
-    scenario_hash: str
-    pph: float
-    source: str
-    actions: tuple[int, ...]
-    locations: tuple[str, ...]
-    meta: dict[str, Any]
+    @property
+    def search_version(self) -> int:
+        """The version of the search that gives this result (:data:`SEARCH_VERSION`), stored with its play."""
+        return SEARCH_VERSION
 
 
 class _WindowCounter(CellObserver):
@@ -155,71 +127,6 @@ def _pph(count: int) -> float:
     return round(count / WINDOW_H, 6)  # exactly as mpcbench.bench.run_once rounds it
 
 
-class _PlayController:
-    """Plays a stored action list (the suite's controller protocol); raises on an invalid action."""
-
-    name = "stored-play"
-    stochastic = False
-
-    def __init__(self, actions: Sequence[int]) -> None:
-        self.actions = [int(a) for a in actions]
-        self.i = 0
-
-    def reset(self, seed: int | None = None) -> None:
-        self.i = 0
-
-    def act(self, observation: Any, info: dict[str, Any]) -> int:
-        i = self.i
-        if i >= len(self.actions):
-            raise InvalidPlayError(f"the play ends after {i} actions, before the end of the window")
-        a = self.actions[i]
-        mask = info["action_mask"]
-        if not (0 <= a < len(mask)) or not mask[a]:
-            valid = [j for j, v in enumerate(mask) if v]
-            raise InvalidPlayError(f"action {i} ({a}) is not valid (valid there: {valid})")
-        self.i = i + 1
-        return a
-
-
-def replay_actions(scenario: Scenario | str, actions: Sequence[int]) -> float:
-    """The windowed PPH of a stored play, by :func:`mpcbench.bench.evaluate` from the empty cell.
-
-    Raises :class:`InvalidPlayError` when an action is not valid where it is played, when the play ends
-    before the window does, or when it has actions left over after it."""
-    sc = resolve_scenario(scenario)
-    if not sc.deterministic:
-        raise ValueError(f"{sc.name}: a stored play certifies only a deterministic scenario")
-    ctl = _PlayController(actions)
-    res = evaluate(ctl, sc, name="stored-play", max_invalid=1)
-    if ctl.i != len(ctl.actions):
-        raise InvalidPlayError(f"the play has {len(ctl.actions) - ctl.i} actions left after the window")
-    return res.pph
-
-
-def save_play(path: str | Path, scenario: Scenario | str, result: WindowedResult) -> Path:
-    """Write ``result``'s play as JSON (atomically): scenario name and content hash, PPH, source, the
-    location list and the actions as location indices."""
-    sc = resolve_scenario(scenario)
-    obj = {
-        "format": PLAY_FORMAT,
-        "kind": "windowed",
-        "scenario": sc.name,
-        "scenario_hash": sc.content_hash,
-        "pph": result.pph,
-        "source": result.source,
-        "window_s": [WARMUP_S, HORIZON_S],
-        "budget": result.budget,
-        "seed": result.seed,
-        "search_version": SEARCH_VERSION,
-        "evaluations": result.evaluations,
-        "decisions": result.decisions,
-        "rule_pph": dict(result.rule_pph),
-        "locations": list(sc.locations),
-        "actions": list(result.actions),
-    }
-    return write_json_atomic(path, obj, indent=None)
-
-
 def stored_search(play: StoredPlay, budget: int, seed: int) -> WindowedResult | None:
     """The :class:`WindowedResult` a stored play records, when it is what :func:`windowed_search` gives for
     ``budget`` and ``seed`` with this version of the search (the search is deterministic, so a play stored
@@ -248,244 +155,6 @@ def _in_rule_order(rule_pph: dict[str, Any]) -> tuple[tuple[str, float], ...]:
     rank = {name: i for i, name in enumerate(RULE_ORDER)}
     items = sorted(rule_pph.items(), key=lambda kv: (rank.get(kv[0], len(rank)), kv[0]))
     return tuple((str(k), float(v)) for k, v in items)
-
-
-def load_play(path: str | Path, scenario: Scenario | str | None = None) -> StoredPlay:
-    """Read a play written by :func:`save_play`; with ``scenario``, check that it is the same cell
-    (content hash and locations)."""
-    d = json.loads(Path(path).read_text())
-    if d.get("format") != PLAY_FORMAT or d.get("kind") != "windowed":
-        raise ValueError(f"{path}: not a windowed play of format {PLAY_FORMAT}")
-    locs = tuple(d["locations"])
-    acts = []
-    for a in d["actions"]:
-        acts.append(a if isinstance(a, int) else locs.index(a))
-    meta = {k: v for k, v in d.items() if k not in ("scenario", "scenario_hash", "pph", "source", "actions")}
-    play = StoredPlay(d["scenario"], d["scenario_hash"], float(d["pph"]), d["source"], tuple(acts), locs, meta)
-    if scenario is not None:
-        sc = resolve_scenario(scenario)
-        if sc.content_hash != play.scenario_hash or tuple(sc.locations) != locs:
-            raise ValueError(f"{path}: the play is for another cell ({play.scenario}, {play.scenario_hash})")
-    return play
-
-
-# --------------------------------------------------------------------------------------------------
-# Linear dispatching policies
-# --------------------------------------------------------------------------------------------------
-PICK_FEATURES = (
-    "ready",  # the pickup's product is a request now
-    "t_rel",  # request time - now (minus the age) when ready; the expected wait when not
-    "ready_travel",  # ready * travel time from the AGV to the pickup
-    "ready_queue",  # ready * unclaimed products waiting there
-    "dry_feed",  # ready * it feeds the bottleneck * the bottleneck runs dry
-    "unblock_b",  # it is the bottleneck's OB, blocked or full (and no dry feed is possible)
-    "ready_source",  # ready * it is the source (a release)
-    "ready_to_sink",  # ready * the product is done (it goes to the sink)
-    "ready_next_load",  # ready * products at (and promised to) its least loaded next machine
-    "ready_next_backlog",  # ready * seconds of work waiting at that machine (IB work + slot left)
-    "ready_work_left",  # ready * processing seconds the product has left
-    "ready_blocked",  # ready * the pickup's machine is blocked (taking the product restarts it)
-    "ready_next_travel",  # ready * travel from the pickup to the product's next destination
-    "ready_next_idle",  # ready * its next machine has nothing at all (it is starving)
-    "wait_travel",  # not ready * travel time to the pickup
-    "ready_ob_full",  # ready * the pickup's OB is full
-)
-DROP_FEATURES = (
-    "load",  # products at the machine plus IB places promised (mpcbench.sim.Cell.load)
-    "travel",  # travel time from the AGV to the IB
-    "backlog",  # seconds of work waiting there (IB work + slot left)
-    "static_load",  # the machine's processing load per released product (Scenario.machine_loads)
-    "ob_fill",  # products in its OB
-)
-_NP, _ND = len(PICK_FEATURES), len(DROP_FEATURES)
-
-
-def rule_weights(name: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    """(pick weights, drop weights) with which :class:`LinearPolicy` plays the classical rule ``name``
-    exactly (lexicographic keys as widely spaced weights; ties in location order, as the rules break them)."""
-    p = dict.fromkeys(PICK_FEATURES, 0.0)
-    p["ready"], p["t_rel"] = 1e12, -1.0
-    if name == "nearest":
-        p["ready_travel"] = -1e6
-    elif name == "longest-queue":
-        p["ready_queue"] = 1e6
-    elif name == "bottleneck-first":
-        p["dry_feed"], p["unblock_b"] = 1e15, 1e14
-    elif name != "fifo":
-        raise ValueError(f"no weights for {name!r}")
-    d = dict.fromkeys(DROP_FEATURES, 0.0)
-    d["load"] = -1.0
-    return tuple(p[f] for f in PICK_FEATURES), tuple(d[f] for f in DROP_FEATURES)
-
-
-class LinearPolicy:
-    """Valid action with the largest ``w . features`` plus a per-location bias (ties: the first in
-    location order).
-
-    State-only: every feature is a function of the present state relative to the present time."""
-
-    def __init__(
-        self,
-        sc: Scenario,
-        pick: Sequence[float],
-        drop: Sequence[float],
-        pick_bias: Sequence[float] | None = None,
-        drop_bias: Sequence[float] | None = None,
-    ) -> None:
-        n = sc.n_machines
-        pick_bias = [0.0] * (n + 1) if pick_bias is None else pick_bias
-        drop_bias = [0.0] * n if drop_bias is None else drop_bias
-        if len(pick) != _NP or len(drop) != _ND or len(pick_bias) != n + 1 or len(drop_bias) != n:
-            raise ValueError("wrong number of weights")
-        self.sc = sc
-        self.pick = tuple(float(w) for w in pick)
-        self.drop = tuple(float(w) for w in drop)
-        # per-location preferences: a ready pickup at the source / at Mk.OB; a drop at Mk.IB
-        self.pick_bias = tuple(float(w) for w in pick_bias)
-        self.drop_bias = tuple(float(w) for w in drop_bias)
-        self._pick_on = [i for i, w in enumerate(self.pick) if w != 0.0]
-        self._drop_on = [i for i, w in enumerate(self.drop) if w != 0.0]
-        self.b = R.bottleneck(sc)
-        self.travel = sc.travel
-        self.sink = sc.sink
-        self.loc_index = {n: i for i, n in enumerate(sc.locations)}
-        self.op_time = [[op.time for op in p.ops] for p in sc.products]
-        self.work_left = [[sum(t[j:]) for j in range(len(t) + 1)] for t in self.op_time]
-        self.mload = sc.machine_loads()
-        self._ob = [sc.ob(k) for k in range(sc.n_machines)]
-        self._ib = [sc.ib(k) for k in range(sc.n_machines)]
-
-    @classmethod
-    def from_weights(cls, sc: Scenario, w: Sequence[float]) -> LinearPolicy:
-        """The policy of a flat weight vector (:attr:`weights`): pick weights, drop weights, pick biases, drop
-        biases."""
-        n = sc.n_machines
-        a, b, c = _NP, _NP + _ND, _NP + _ND + n + 1
-        return cls(sc, w[:a], w[a:b], w[b:c], w[c:])
-
-    @property
-    def weights(self) -> tuple[float, ...]:
-        """The flat weight vector :meth:`from_weights` reads."""
-        return (*self.pick, *self.drop, *self.pick_bias, *self.drop_bias)
-
-    def _backlog(self, m: Any, now: int) -> float:
-        w = 0.0
-        for p in m.ib:
-            w += self.op_time[p.type_index][p.next_op]
-        if m.finish is not None:
-            w += m.finish - now
-        elif m.suspended_s is not None:
-            w += m.suspended_s
-        return w
-
-    def __call__(self, view: CellView, mask: Sequence[int]) -> int:
-        a = view.requesting_agv
-        agv = view.agvs[a]
-        here = self.loc_index[agv.location]
-        now = view.time
-        machines = view.machines
-        trav = self.travel[here]
-        best, best_s = -1, -math.inf
-        if agv.load is not None:
-            if mask[self.sink]:
-                return self.sink
-            wd, on = self.drop, self._drop_on
-            for k, ib in enumerate(self._ib):
-                if not mask[ib]:
-                    continue
-                m = machines[k]
-                if not on:
-                    s = 0.0
-                else:
-                    f = (
-                        len(m.ib) + (m.slot is not None) + len(m.ob) + m.ib_claims,
-                        trav[ib],
-                        self._backlog(m, now) if wd[2] else 0.0,
-                        self.mload[k],
-                        len(m.ob),
-                    )
-                    s = sum(wd[i] * f[i] for i in on)
-                s += self.drop_bias[k]
-                if s > best_s:
-                    best, best_s = ib, s
-            return best if best >= 0 else mask.index(1)
-        wp, on = self.pick, self._pick_on
-        b = self.b
-        mb = machines[b]
-        b_dry = len(mb.ib) + mb.ib_claims == 0
-        cands = []  # (action, ready, time, queue, next machines, ptype, done, machine or None)
-        sc = self.sc
-        if mask[0]:
-            src = view.source
-            claims = view.source_claims
-            wpc = src[min(claims, len(src) - 1)]
-            t = view.next_release()
-            cands.append((0, True, float(wpc.returned), len(src) - claims, sc.products[t].ops[0].machines, t, 0, None))
-        for k, m in enumerate(machines):
-            ob = self._ob[k]
-            if not mask[ob]:
-                continue
-            if len(m.ob) > m.ob_claims:
-                p = m.ob[m.ob_claims]
-                cands.append(
-                    (ob, True, float(p.ready), len(m.ob) - m.ob_claims, p.next_machines, p.type_index, p.next_op, k)
-                )
-            elif m.slot is not None:
-                p = m.slot
-                if m.blocked:
-                    t = float(now)
-                elif m.finish is not None:
-                    t = float(m.finish)
-                else:
-                    t = now + _FAR
-                cands.append((ob, False, t, 0, p.next_machines, p.type_index, p.next_op, k))
-        dry_any = b_dry and any(c[1] and b in c[4] for c in cands)
-        unblock_ok = (mb.blocked or len(mb.ob) >= mb.n_buf) and not dry_any
-        b_ob = self._ob[b]
-        for act, ready, t, queue, nxt, ptype, done, k in cands:
-            f = [0.0] * _NP
-            r = 1.0 if ready else 0.0
-            f[0] = r
-            f[1] = t - now
-            if act == b_ob and unblock_ok:
-                f[5] = 1.0
-            if ready:
-                f[2] = trav[act]
-                f[3] = queue
-                f[4] = 1.0 if (b_dry and b in nxt) else 0.0
-                f[6] = 1.0 if act == 0 else 0.0
-                if not nxt:
-                    f[7] = 1.0
-                    f[12] = self.travel[act][self.sink]
-                else:
-                    loads = []
-                    for q in nxt:
-                        mq = machines[q]
-                        loads.append((len(mq.ib) + (mq.slot is not None) + len(mq.ob) + mq.ib_claims, q))
-                    nl, q = min(loads)
-                    f[8] = nl
-                    if wp[9]:
-                        f[9] = self._backlog(machines[q], now)
-                    f[12] = self.travel[act][self._ib[q]]
-                    f[13] = 1.0 if nl == 0 else 0.0
-                done_i = done if done is not None else len(self.op_time[ptype])
-                f[10] = self.work_left[ptype][done_i]
-                if k is not None:
-                    mk = machines[k]
-                    f[11] = 1.0 if mk.blocked else 0.0
-                    f[15] = 1.0 if len(mk.ob) >= mk.n_buf else 0.0
-            else:
-                f[14] = trav[act]
-            s = sum(wp[i] * f[i] for i in on)
-            if ready:
-                s += self.pick_bias[0 if k is None else k + 1]
-            if s > best_s:
-                best, best_s = act, s
-        return best if best >= 0 else mask.index(1)
-
-
-#: The classical rules in the order the search plays them (ties between their plays go to the first).
-RULE_ORDER = ("fifo", "bottleneck-first", "nearest", "longest-queue")
 
 
 def _rule_policies(sc: Scenario) -> list[tuple[str, Policy]]:
@@ -654,7 +323,7 @@ def _mutate(rng: random.Random, w: list[float], bias_share: float) -> list[float
     """One to three changes to a weight vector ``sign * 10**level``: a level moved, a sign flipped, a
     weight switched off or on (a feature weight, or with probability ``bias_share`` a location bias)."""
     w = list(w)
-    nf = _NP + _ND
+    nf = len(PICK_FEATURES) + len(DROP_FEATURES)
     for _ in range(rng.choice((1, 1, 2, 3))):
         i = rng.randrange(nf, len(w)) if (len(w) > nf and rng.random() < bias_share) else rng.randrange(nf)
         x = w[i]

@@ -124,7 +124,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 
 def _replay_play(sc: Scenario, path: str, as_json: bool) -> int:
     """Recompute the windowed PPH of a stored play (its own certificate: the simulator is deterministic)."""
-    from ..baselines.optimum.windowed import InvalidPlayError, load_play, replay_actions
+    from ..baselines.optimum.play import InvalidPlayError, load_play, replay_actions
 
     if not Path(path).is_file():
         raise UserError(f"--actions {path}: the file does not exist")

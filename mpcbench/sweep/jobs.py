@@ -175,7 +175,7 @@ def _sweep_part(sc: Scenario, res: OptimumResult, out: Path, twin: Deterministic
             ramp, cycle = rotate_to_sink(list(res.schedule.ramp_up), list(res.schedule.cycle))
             source, pph = "schedule", res.schedule.pph
         elif res.certificate == "play" and res.play is not None:
-            from ..baselines.optimum.windowed import load_play
+            from ..baselines.optimum.play import load_play
 
             found = play_cycle(sc, list(load_play(out / res.play, sc).actions))
             if found.get("found"):
