@@ -309,15 +309,16 @@ def draw_strategy(
             )
             prev = loc
         if strat.get("note"):
-            ax.text(0.5, 0.5, strat["note"], transform=ax.transAxes, ha="center", va="center", fontsize=8, color="#333")
-        sub = (
-            " → ".join(cycle)
-            if len(cycle) <= 8
-            else f"{len(cycle)} actions" + (" (first 24 drawn)" if len(cycle) > 24 else "")
-        )
+            sub = strat["note"]
+        else:
+            sub = (
+                " → ".join(cycle)
+                if len(cycle) <= 8
+                else f"{len(cycle)} actions" + (" (first 24 drawn)" if len(cycle) > 24 else "")
+            )
         extra = ""
         if strat.get("pph") is not None:
-            extra = f"\n{float(strat['pph']):g} PPH in steady state"
+            extra = f"\n{reference_text(float(strat['pph']))} PPH in steady state"
         ax.set_title(f"{ptitle}{extra}\n{sub}", fontsize=8.5)
         xs = [p[0] for p in pos.values()]
         ax.set_xlim(min(xs) - 0.6, max(xs) + 0.6)
@@ -713,10 +714,10 @@ def reference_panel(o: OptimumResult, ref: Reference) -> tuple[tuple[str, dict[s
         strat = {"cycle": list(part.display_cycle), "state": (part.trace or {}).get("state"), "pph": part.cycle_pph}
         return (f"{label}: {what}", strat), part.trace
     if o.certificate == "play":
-        note = "the reference is a stored play from the empty cell\nwithout a repeating cycle (no cycle to draw)"
+        note = "the reference is a stored play from the empty cell without a repeating cycle: no cycle to draw"
     elif o.schedule is not None and o.schedule.routes is not None:
         n = len({m.split(":", 1)[0] for m in o.schedule.routes.moves})
-        note = f"the reference is a fleet schedule: {n} AGVs following their routes\n(no single cycle to draw)"
+        note = f"the reference is a fleet schedule, {n} AGVs following their routes: no single cycle to draw"
     else:
         note = "no cycle of the reference to draw"
     return (label, {"cycle": [], "state": None, "pph": None, "note": note}), None

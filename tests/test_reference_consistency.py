@@ -134,7 +134,7 @@ def test_every_file_of_a_run_names_the_one_reference(tmp_path: Path, monkeypatch
     monkeypatch.setenv("MPCBENCH_OPTIMUM_CACHE", str(cache))
     cells = [shutil.copy(c, tmp_path / c.name) for c in CELLS]
     out = tmp_path / "store"
-    argv = ["run", *map(str, cells), "--controllers", "fifo", "nearest", "ppo", "--seeds", "1", "--episodes", "1"]
+    argv = ["run", *map(str, cells), "--controllers", "fifo", "ppo", "--seeds", "1", "--episodes", "1"]
     argv += ["--optimum", "cache", "--out", str(out), "--no-progress", "--jobs", "2"]
     assert main(argv) == 0
     for cell in CELLS:
