@@ -407,7 +407,9 @@ def write_report(out: str | Path, *, figures: bool = True, allow_partial: bool =
     would leave out (the learning curves of a store whose ``runs/`` folder is not there, or every figure
     with ``figures=False``), nothing is written and :class:`ReportWouldDegrade` says what and why, unless
     ``allow_partial``. The figures are drawn into a scratch folder first and moved into ``figures/``
-    only when the report is written; ``jobs`` processes draw them (:func:`mpcbench.figures.draw_all`).
+    only when the report is written; ``jobs`` processes draw them (:func:`mpcbench.figures.draw_all`). The
+    report owns ``figures/``: a PNG or PDF there that it did not draw this time is removed, so every figure in
+    the folder is one ``report.md`` shows.
     """
     outp = Path(out)
     data = load_store(outp)
@@ -428,6 +430,9 @@ def write_report(out: str | Path, *, figures: bool = True, allow_partial: bool =
             figs[0].parent.mkdir(parents=True, exist_ok=True)
         for src, dst in zip(drawn, figs, strict=True):
             os.replace(src, dst)
+        if figures:  # the report owns its figure folder: a figure it did not draw this time is stale
+            for stale in sorted(set((outp / "figures").glob("*.p[nd][gf]")) - set(figs)):
+                stale.unlink()
     written += figs
     (outp / "report.md").write_text(md, encoding="utf-8")
     written.append(outp / "report.md")
