@@ -40,7 +40,7 @@ def _solved(cell: Path) -> OptimumResult:
 def _row_md(md: str, scenario: str) -> list[str]:
     """The cells of a Markdown table row whose first cell is ``scenario``."""
     for line in md.splitlines():
-        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        cells = [c.strip() for c in re.split(r"(?<!\\)\|", line.strip().strip("|"))]
         if cells and cells[0] == scenario:
             return cells
     raise AssertionError(f"no row for {scenario}")
@@ -71,10 +71,10 @@ def _check_files(out: Path, scenario: str, ref: Reference, tables: tuple[str, ..
         assert reference_text(ref.pph) in line, (scenario, line)
     if "scale" in tables:
         md = (out / "table-scale.md").read_text(encoding="utf-8")
-        header = _row_md(md, "cell") if "| cell |" in md else _row_md(md, "Cell")
-        row = _row_md(md, scenario)
-        assert reference_text(ref.pph) in row[1], (scenario, row)
-        assert ref.kind.value in " ".join(row[1:3]), (scenario, row, header)
+        header = _row_md(md, "Cell")
+        row = dict(zip(header, _row_md(md, scenario), strict=True))
+        assert row["Best known"] == reference_text(ref.pph), (scenario, row)
+        assert row["Kind"] == ref.kind.value, (scenario, row)
     results = pd.read_csv(out / "results.csv")
     rows = results[results["scenario"] == scenario]
     assert len(rows) > 0
