@@ -321,49 +321,57 @@ def test_train_agent_helper() -> None:
 
 
 def test_the_check_reads_the_optimum_as_a_typed_record(monkeypatch: pytest.MonkeyPatch) -> None:
-    """solve_optimum reads what the solver returns through OptimumRecord: a proven value, a best known one
-    with its schedule (a fleet's routes count), and no value where the record has none to compare with."""
+    """solve_optimum reads what the solver returns, an OptimumResult: a proven value, a best known one with its
+    schedule (a fleet's routes count), and no value where the result has none to compare with."""
     import mpcbench.baselines.optimum as optimum_pkg
 
     from mpcbench.check import solve_optimum
-    from mpcbench.records import OptimumRecord, OptimumStatus, ReferenceKind, RouteSchedule
+    from mpcbench.records import (
+        Bounds,
+        CertifiedSchedule,
+        CyclicStage,
+        OptimumResult,
+        OptimumStatus,
+        ReferenceKind,
+        RouteSchedule,
+        WindowedStage,
+    )
 
+    def row(name: str, cyclic: CyclicStage, long_run: float | None) -> OptimumResult:
+        return OptimumResult(name, "hash", False, cyclic, WindowedStage(None), Bounds(long_run=long_run))
+
+    fleet = CertifiedSchedule(360, 7, routes=RouteSchedule("ready", ("0:M1.IB", "1:sink")))  # 70 PPH
     rows = {
-        "paper-set-1": OptimumRecord(pph=72.0, proven=True, status=OptimumStatus.OPTIMAL, cycle=("M1.IB",)),
-        "paper-set-2": OptimumRecord(
-            pph=70.0,
-            status=OptimumStatus.FEASIBLE,
-            upper_bound_pph=72.0,
-            routes=RouteSchedule("ready", ("0:M1.IB", "1:sink")),
+        "paper-set-1": row(
+            "paper-set-1",
+            CyclicStage(OptimumStatus.OPTIMAL, 72.0, schedule=CertifiedSchedule(50, 1, (), ("M1.IB",))),
+            None,
         ),
-        "paper-set-3": OptimumRecord(pph=30.0, status=OptimumStatus.FEASIBLE, upper_bound_pph=36.0),  # no schedule
+        "paper-set-2": row("paper-set-2", CyclicStage(OptimumStatus.FEASIBLE, 70.0, schedule=fleet), 72.0),
+        "paper-set-3": row("paper-set-3", CyclicStage(OptimumStatus.FEASIBLE, 30.0), 36.0),  # no schedule
     }
-
-    class Solved:
-        def __init__(self, rec: OptimumRecord) -> None:
-            self.rec = rec
-
-        def to_dict(self) -> dict:
-            return self.rec.to_dict()
-
-    monkeypatch.setattr(optimum_pkg, "solve", lambda sc, **kw: Solved(rows[sc.name]))
+    monkeypatch.setattr(optimum_pkg, "solve", lambda sc, **kw: rows[sc.name])
     assert solve_optimum(resolve_scenario("paper-set-1")) == OptimumRef(72.0, True, None, kind=ReferenceKind.PROVEN)
     best = solve_optimum(resolve_scenario("paper-set-2"))
     assert (
         best == OptimumRef(70.0, False, 72.0, kind=ReferenceKind.CYCLIC)
         and best.label == "best known 70.00 (cyclic; bound 72.00)"
     )
-    with pytest.raises(RuntimeError, match=r"no certified optimum \(feasible; upper bound 36.00 PPH\)"):
+    with pytest.raises(RuntimeError, match=r"no certified optimum \(cyclic stage: feasible; upper bound 36.00 PPH\)"):
         solve_optimum(resolve_scenario("paper-set-3"))
 
 
 def test_an_optimum_row_missing_fields_has_no_value_to_compare_with() -> None:
-    """A row that lacks its value reads with the documented defaults (pph 0, not proven, not solved)."""
-    from mpcbench.records import OptimumRecord
+    """A row whose stages found nothing (null values) has no value to compare with; a row without the fields of
+    a readable layout is refused, saying to solve again; a stochastic row's bound is no value to check against."""
+    from mpcbench.records import LayoutError, OptimumResult
 
-    rec = OptimumRecord.from_dict({"scenario": "paper-set-1"})
-    with pytest.raises(RuntimeError, match=r"no certified optimum \(not solved\)"):
+    empty = {"layout": 2, "scenario": "paper-set-1", "content_hash": "h", "stochastic": False, "bounds": {}}
+    rec = OptimumResult.from_dict({**empty, "cyclic": {"status": "not solved", "pph": None}, "windowed": {"pph": None}})
+    with pytest.raises(RuntimeError, match=r"no certified optimum \(cyclic stage: not solved\)"):
         OptimumRef.from_record(rec)
+    with pytest.raises(LayoutError, match="solve the cell again"):
+        OptimumResult.from_dict({"scenario": "paper-set-1"})
     stochastic = json.loads((REPO / "results/records/paper-set-1-breakdowns/optimum/solve.json").read_text())
     with pytest.raises(RuntimeError, match="stochastic dynamics.*upper bound 67.50 PPH"):
-        OptimumRef.from_record(OptimumRecord.from_dict(stochastic["result"]))
+        OptimumRef.from_record(OptimumResult.from_dict(stochastic["result"]))

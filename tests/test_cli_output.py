@@ -83,18 +83,29 @@ def test_train_log_prints_plain_lines_when_stderr_is_no_terminal(capsys: pytest.
 
 # -- solve ----------------------------------------------------------------------------------------------------------
 def test_solve_reports_its_stages_and_keeps_result_and_cache_key(tmp_path: Path) -> None:
-    solver = importlib.import_module("mpcbench.baselines.optimum.solve")
+    from mpcbench.baselines.optimum import settings, solve
+    from mpcbench.baselines.optimum.cache import CacheDirs
 
     said: list[str] = []
-    res = solver.solve("paper-set-1", cache_dir=tmp_path, progress=said.append)
+    res = solve("paper-set-1", cache_dir=tmp_path, progress=said.append)
     assert said[0].startswith("simple bounds") and said[1].startswith("K=1 of 3: CP-SAT")
     assert any("replay" in m for m in said) and said[-1].startswith("window bound")
-    defaults = (solver.DEFAULT_DETERMINISTIC_TIME, 1, 0, 100_000, solver.DEFAULT_WINDOWED_BUDGET)
-    assert res.settings == solver._settings(3, *defaults, solver.DEFAULT_HEURISTIC_STEPS)  # the cache key's settings
-    assert [p.name for p in tmp_path.iterdir()] == [solver._cache_path(tmp_path, res.content_hash, res.settings).name]
+    key = settings.SolveSettings(
+        3,
+        settings.DEFAULT_DETERMINISTIC_TIME,
+        1,
+        0,
+        100_000,
+        settings.DEFAULT_WINDOWED_BUDGET,
+        settings.DEFAULT_HEURISTIC_STEPS,
+    )
+    assert res.settings == key.to_dict()  # the cache key's settings
+    entry = CacheDirs.entry(tmp_path, resolve_scenario("paper-set-1"), key)
+    assert [p.name for p in tmp_path.iterdir()] == [entry.name]
     again: list[str] = []
-    cached = solver.solve("paper-set-1", cache_dir=tmp_path, progress=again.append)
-    assert cached.pph == res.pph == 72.0 and len(again) == 1 and again[0].startswith("read from the cache")
+    cached = solve("paper-set-1", cache_dir=tmp_path, progress=again.append)
+    assert cached.pph == res.pph == res.cyclic.pph == 72.0 and len(again) == 1
+    assert again[0].startswith("read from the cache")
 
 
 def test_solve_summarises_a_long_cycle_and_writes_it_whole(
@@ -103,8 +114,10 @@ def test_solve_summarises_a_long_cycle_and_writes_it_whole(
     solver = importlib.import_module("mpcbench.baselines.optimum.solve")
 
     real = solver.solve("paper-set-1")
-    long_cycle = real.cycle * 865 + real.cycle[:2]  # 5192 actions, as a 6-station cell's optimum has
-    fake = dataclasses.replace(real, cycle=long_cycle, period_s=43_260, products_per_cycle=865)
+    cycle = real.schedule.cycle
+    long_cycle = cycle * 865 + cycle[:2]  # 5192 actions, as a 6-station cell's optimum has
+    sched = dataclasses.replace(real.schedule, cycle=long_cycle, period_s=43_260, products=865)
+    fake = dataclasses.replace(real, cyclic=dataclasses.replace(real.cyclic, schedule=sched))
     monkeypatch.setattr(solver, "solve", lambda *a, **kw: fake)
     out_file = tmp_path / "sub" / "cycle.json"
     assert main(["solve", "paper-set-1", "--cycle-out", str(out_file)]) == 0
@@ -115,10 +128,115 @@ def test_solve_summarises_a_long_cycle_and_writes_it_whole(
     assert cycle_line.endswith(", ".join(long_cycle[:12]) + ", ...")
     assert "72.00 PPH" in out and "--cycle-out" in out
     written = json.loads(out_file.read_text())
-    assert written["cycle"] == list(long_cycle) and written["ramp_up"] == list(real.ramp_up)
+    assert written["cycle"] == list(long_cycle) and written["ramp_up"] == list(real.schedule.ramp_up)
     assert [p.name for p in out_file.parent.iterdir()] == ["cycle.json"]  # atomic: no temporary file left
     assert main(["solve", "paper-set-1", "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["cycle"] == list(long_cycle)
+    d = json.loads(capsys.readouterr().out)
+    assert d["cyclic"]["schedule"]["cycle"] == d["certificate"]["cycle"] == list(long_cycle)
+
+
+@pytest.mark.parametrize(("cell", "kind"), [("paper-set-1", "proven"), ("paper-set-1-breakdowns", "availability")])
+def test_solve_exits_0_with_a_reference(cell: str, kind: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """A bundled cell with a reference (proven; a stochastic cell's availability bound): exit 0, text and JSON."""
+    assert main(["solve", cell, "-q"]) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first.startswith(f"{cell}: ") and "no reference" not in first
+    assert main(["solve", cell, "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["kind"] == d["reference"] == kind and d["pph"] and d["why"] == ""
+
+
+def _pph_values(d: object, path: str = "") -> list[tuple[str, object]]:
+    """Every value of a key that names a PPH (``pph``, ``*_pph``) in a JSON document, with its path."""
+    out: list[tuple[str, object]] = []
+    if isinstance(d, dict):
+        for k, v in d.items():
+            if k == "pph" or k.endswith("_pph"):
+                out.append((f"{path}.{k}", v))
+            out += _pph_values(v, f"{path}.{k}")
+    elif isinstance(d, list):
+        for i, v in enumerate(d):
+            out += _pph_values(v, f"{path}[{i}]")
+    return out
+
+
+def test_solve_json_has_null_never_0_for_a_stage_that_found_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A stage that found nothing reports null and says why, never 0: the windowed search of a proven cell, both
+    stages of a stochastic cell, and (tiny CP-SAT budget, one AGV) the cyclic stage of a generated cell whose
+    reference is then the windowed play."""
+    from mpcbench.families import generate
+
+    cell = tmp_path / "line-6-seed2-1agv.toml"
+    cell.write_text(generate("line-6", 2, n_agv=1))
+    tiny = ["--k-max", "1", "--deterministic-time", "0.01", "--exact-states", "0", "--windowed-budget", "1"]
+    cases = {
+        "paper-set-1": (["paper-set-1", "--json"], ("windowed",)),
+        "paper-set-1-breakdowns": (["paper-set-1-breakdowns", "--json"], ("cyclic", "windowed")),
+        "generated": ([str(cell), "--json", "--no-cache", "--jobs", "1", *tiny], ("cyclic",)),
+    }
+    for name, (argv, empty) in cases.items():
+        assert main(["solve", *argv]) == 0, name  # a reference was produced
+        d = json.loads(capsys.readouterr().out)
+        for stage in empty:
+            assert d[stage]["pph"] is None and d[stage]["message"].strip(), (name, stage, d[stage])
+        zeros = [(k, v) for k, v in _pph_values(d) if v == 0]
+        assert not zeros, (name, zeros)
+    assert d["kind"] == "windowed" and d["pph"] == d["windowed"]["pph"] and d["cyclic"]["status"] == "not solved"
+    assert d["cyclic"]["replay"] == "not run" and d["cpsat_pph"] is None  # the alias is null too
+
+
+def _with_cyclic(res: object, **changes: object) -> object:
+    return dataclasses.replace(res, cyclic=dataclasses.replace(res.cyclic, **changes))  # type: ignore[attr-defined]
+
+
+def test_solve_exits_1_only_on_a_mismatch_or_without_a_reference(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Exit 1 when a certificate fails (a replay that disagrees with the model: MISMATCH) or when there is no
+    reference; a replay without a repeating state is "not certified", not a mismatch, and the windowed
+    reference beside it still exits 0."""
+    from mpcbench.records import OptimumStatus, ReplayStatus, WindowedStage
+
+    solver = importlib.import_module("mpcbench.baselines.optimum.solve")
+    real = solver.solve("paper-set-1")
+    assert real.kind is not None
+    results = {
+        "mismatch": _with_cyclic(real, replay=ReplayStatus.MISMATCH, replay_pph=70.0),
+        "not certified": dataclasses.replace(
+            _with_cyclic(
+                real,
+                status=OptimumStatus.NOT_SOLVED,
+                pph=None,
+                schedule=None,
+                replay=ReplayStatus.NOT_CERTIFIED,
+                replay_pph=None,
+                message="not certified: CP-SAT K=1 T=50 (72.0000 PPH) reached no repeating state in the replay",
+            ),
+            windowed=WindowedStage(71.5, "best play: rule fifo, 71.5 PPH", "rule fifo"),
+        ),
+        "nothing": dataclasses.replace(
+            _with_cyclic(real, status=OptimumStatus.NOT_SOLVED, pph=None, schedule=None, message="not solved: x"),
+            windowed=WindowedStage(None, "not run: a windowed budget of 0"),
+        ),
+    }
+    chosen = ["mismatch"]
+    monkeypatch.setattr(solver, "solve", lambda *a, **kw: results[chosen[0]])
+    assert main(["solve", "paper-set-1", "-q"]) == 1
+    out = capsys.readouterr().out
+    assert "MISMATCH" in out and "optimum 72.00" in out  # the reference is there, its certificate failed
+    chosen[0] = "not certified"
+    assert main(["solve", "paper-set-1", "-q"]) == 0
+    out = capsys.readouterr().out
+    assert "not certified" in out and "MISMATCH" not in out and "best known 71.50 (windowed" in out
+    chosen[0] = "nothing"
+    assert main(["solve", "paper-set-1", "-q"]) == 1
+    out = capsys.readouterr().out
+    assert out.startswith("paper-set-1: no reference (not solved: x; not run: a windowed budget of 0)")
+    assert main(["solve", "paper-set-1", "--json"]) == 1
+    d = json.loads(capsys.readouterr().out)
+    assert d["kind"] is None and d["pph"] is None and d["cyclic"]["pph"] is None and d["why"]
 
 
 # -- run ------------------------------------------------------------------------------------------------------------

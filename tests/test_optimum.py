@@ -9,8 +9,9 @@ from fractions import Fraction
 
 import pytest
 from mpcbench.baselines.optimum import CyclicOptimumController, OptimumResult, RouteController, route_rate, solve
-from mpcbench.baselines.optimum.solve import parse_routes
+from mpcbench.baselines.optimum.fleet_search import parse_routes
 
+from mpcbench.records import OptimumStatus, ReferenceKind, ReplayStatus
 from mpcbench.replay import cycle_rate, parse_actions, policy_rate
 from mpcbench.scenario import Machine, Operation, Product, Scenario, bundled_names, resolve_scenario
 from mpcbench.sim import Cell
@@ -66,33 +67,36 @@ def random_cell(seed: int, multi: bool = False) -> Scenario:
 @pytest.mark.parametrize("name", sorted(PAPER))
 def test_paper_sets_replayed(name: str, cache_dir) -> None:
     res = solve(name, cache_dir=cache_dir)
-    assert res.pph == pytest.approx(PAPER[name], abs=1e-9)
-    assert res.cpsat_pph == pytest.approx(PAPER[name], abs=1e-9)
-    assert res.replay_ok and res.replay_pph == pytest.approx(res.pph, abs=1e-9)
-    assert res.proven and res.status == "optimal"
+    assert res.cyclic.pph == pytest.approx(PAPER[name], abs=1e-9) and res.pph == res.cyclic.pph
+    assert res.cyclic.cpsat_pph == pytest.approx(PAPER[name], abs=1e-9)
+    assert res.cyclic.replay is ReplayStatus.OK and res.cyclic.replay_pph == pytest.approx(res.cyclic.pph, abs=1e-9)
+    assert res.proven and res.cyclic.status == "optimal" and res.kind is ReferenceKind.PROVEN
     sc = resolve_scenario(name)
-    rate = cycle_rate(sc, parse_actions(sc, res.ramp_up), parse_actions(sc, res.cycle))
-    assert rate.rate == Fraction(res.products_per_cycle, res.period_s)
+    sched = res.schedule
+    rate = cycle_rate(sc, parse_actions(sc, sched.ramp_up), parse_actions(sc, sched.cycle))
+    assert rate.rate == Fraction(sched.products, sched.period_s)
 
 
 def test_paper_set_1_one_wpc_is_25(cache_dir) -> None:
     sc = dataclasses.replace(resolve_scenario("paper-set-1"), n_wpc=1)
     res = solve(sc, cache_dir=cache_dir)
-    assert res.pph == 25.0 and res.cpsat_pph == 25.0 and res.replay_ok
-    assert (res.period_s, res.products_per_cycle) == (144, 1)
+    c = res.cyclic
+    assert c.pph == 25.0 and c.cpsat_pph == 25.0 and c.replay is ReplayStatus.OK
+    assert (res.schedule.period_s, res.schedule.products) == (144, 1)
     # proven: no simple bound is tight here; the exact method or the one-AGV fluid bound meets the value
-    assert res.proven and not any(abs(b - 25.0) < 1e-6 for b in res.bounds.values())
-    assert res.exact_pph == 25.0 or abs(res.upper_bound_pph - 25.0) < 1e-6
+    assert res.proven and not any(abs(b - 25.0) < 1e-6 for b in res.bounds.simple.values())
+    assert c.exact_pph == 25.0 or abs(res.bounds.long_run - 25.0) < 1e-6
 
 
 def test_replay_equals_model_on_every_bundled_scenario(cache_dir) -> None:
     for name in bundled_names():  # K = 1 only, to keep the test short; the benchmark runs the full search
         res = solve(name, k_max=1, deterministic_time=0.7, windowed_budget=0, cache_dir=cache_dir, exact_states=0)
-        if res.cpsat_pph is None:
-            assert res.status == "not solved"
+        c = res.cyclic
+        if c.cpsat_pph is None:
+            assert c.status == "not solved" and c.pph is None and c.message  # null, and why
             continue
-        assert res.replay_ok, f"{name}: {res.message}"
-        assert res.replay_pph == pytest.approx(res.cpsat_pph, abs=1e-9)
+        assert c.replay is ReplayStatus.OK, f"{name}: {c.message}"
+        assert c.replay_pph == pytest.approx(c.cpsat_pph, abs=1e-9)
 
 
 def test_result_json_and_cache(cache_dir, tmp_path) -> None:
@@ -100,50 +104,42 @@ def test_result_json_and_cache(cache_dir, tmp_path) -> None:
     files = list(tmp_path.glob("*.json"))
     assert len(files) == 1
     d = json.loads(files[0].read_text())
-    for key in (
-        "scenario",
-        "pph",
-        "cpsat_pph",
-        "exact_pph",
-        "period_s",
-        "products_per_cycle",
-        "status",
-        "proven",
-        "upper_bound_pph",
-        "bounds",
-        "cycle",
-        "ramp_up",
-        "replay_pph",
-        "replay_ok",
-        "per_k",
-        "solve_s",
-        "content_hash",
-    ):
-        assert key in d
-    assert set(d["bounds"]) >= {"machine", "agv", "wpc"}
-    assert d["per_k"][0].keys() >= {"k", "status", "pph", "bound_pph", "solve_s"}
+    # the reference at the top, each stage nested, and the documented aliases of the older layout
+    top = {"layout", "scenario", "content_hash", "kind", "pph", "bound_pph", "gap", "certificate", "why", "solve_s"}
+    aliases = {"cpsat_pph", "exact_pph", "replay_pph", "upper_bound_pph", "window_bound_pph", "proven", "reference"}
+    assert d.keys() >= top | aliases | {"cyclic", "windowed", "bounds", "rules", "settings"}
+    assert (d["kind"], d["pph"], d["reference"], d["proven"], d["gap"]) == ("proven", 72.0, "proven", True, 0.0)
+    cyc = d["cyclic"]
+    assert cyc.keys() >= {"status", "pph", "cpsat_pph", "exact_pph", "replay_pph", "replay", "schedule", "per_k"}
+    assert cyc["schedule"].keys() >= {"period_s", "products", "cycle", "ramp_up", "routes"}
+    assert (cyc["status"], cyc["replay"], d["cpsat_pph"]) == ("optimal", "ok", cyc["cpsat_pph"])
+    assert set(d["bounds"]["simple"]) >= {"machine", "agv", "wpc"} and d["upper_bound_pph"] == d["bounds"]["long_run"]
+    assert cyc["per_k"][0].keys() >= {"k", "status", "pph", "bound_pph", "solve_s"}
     again = solve("paper-set-1", cache_dir=tmp_path)
     assert again == res and OptimumResult.from_dict(d) == res
-    assert res.cycle == ("source", "M1.IB", "M1.OB", "M2.IB", "M2.OB", "sink")  # paper Fig. 6
+    assert res.schedule.cycle == ("source", "M1.IB", "M1.OB", "M2.IB", "M2.OB", "sink")  # paper Fig. 6
 
 
 def test_stochastic_is_not_solved(tmp_path) -> None:
     res = solve("paper-set-1-noise", cache_dir=tmp_path)
-    assert res.status == "not solved" and not res.proven and res.cpsat_pph is None
-    assert res.bounds and res.upper_bound_pph is not None
+    assert res.cyclic.status == "not solved" and not res.proven and res.cyclic.cpsat_pph is None
+    assert res.cyclic.pph is None and res.bounds.simple and res.bounds.long_run is not None
     bd = solve("paper-set-1-breakdowns", cache_dir=tmp_path)  # availability 1800 / 1920 on both machines
-    assert bd.status == "not solved" and bd.upper_bound_pph == pytest.approx(72 * 1800 / 1920, abs=1e-3)
-    assert "availability-adjusted" in bd.message
+    assert bd.cyclic.status == "not solved" and bd.bounds.long_run == pytest.approx(72 * 1800 / 1920, abs=1e-3)
+    assert "availability-adjusted" in bd.cyclic.message
+    assert bd.kind is ReferenceKind.AVAILABILITY and bd.pph == bd.bounds.long_run
 
 
 # -- alternative machines (one AGV) ------------------------------------------------------------------
 def test_flex_alt_reaches_the_exact_optimum(tmp_path) -> None:
     # exact (576 712 states): 85.71 = 2 per 84 s; the cyclic CP-SAT stage alone (no windowed search)
     res = solve("flex-alt", cache_dir=tmp_path, exact_states=0, windowed_budget=0)
-    assert res.cpsat_pph == pytest.approx(3600 * 2 / 84, abs=1e-9)
-    assert res.pph == pytest.approx(3600 * 2 / 84, abs=1e-9) and res.replay_ok, res.message
-    assert res.status == "feasible" and not res.proven  # no simple bound meets it; the exact check is off
-    assert any(c in ("M2.IB", "M3.IB") for c in res.cycle)
+    c = res.cyclic
+    assert c.cpsat_pph == pytest.approx(3600 * 2 / 84, abs=1e-9)
+    assert c.pph == pytest.approx(3600 * 2 / 84, abs=1e-9) and c.replay is ReplayStatus.OK, c.message
+    assert c.status == "feasible" and not res.proven  # no simple bound meets it; the exact check is off
+    assert res.kind is ReferenceKind.CYCLIC and res.pph == c.pph  # the windowed search is off
+    assert any(a in ("M2.IB", "M3.IB") for a in res.schedule.cycle)
 
 
 def alt_cell(seed: int) -> Scenario:
@@ -172,8 +168,9 @@ def test_alternatives_agree_with_exact(seed: int, k_max: int, tmp_path) -> None:
     ex = exact_optimum(sc, max_states=200_000)
     assert ex is not None
     res = solve(sc, cache_dir=tmp_path, exact_states=0, k_max=k_max, deterministic_time=0.7, windowed_budget=0)
-    assert res.cpsat_pph == pytest.approx(ex.pph, abs=1e-9), res.per_k
-    assert res.pph == pytest.approx(ex.pph, abs=1e-9) and res.replay_ok, res.message
+    c = res.cyclic
+    assert c.cpsat_pph == pytest.approx(ex.pph, abs=1e-9), c.per_k
+    assert c.pph == pytest.approx(ex.pph, abs=1e-9) and c.replay is ReplayStatus.OK, c.message
 
 
 # -- several AGVs ------------------------------------------------------------------------------------
@@ -206,30 +203,35 @@ def test_two_agv_schedule_is_certified_and_beats_the_rules(name: str, tmp_path) 
 
     sc = _two_agv(name)
     res = solve(sc, cache_dir=tmp_path, deterministic_time=0.7, windowed_budget=0)
-    assert res.routes is not None and res.routes.moves and not res.cycle and not res.ramp_up
-    assert res.routes.mode in ("ready", "order") and res.has_schedule
+    sched = res.schedule
+    assert sched is not None and sched.routes is not None  # a certified schedule
+    assert sched.routes.moves and not sched.cycle and not sched.ramp_up and sched.routes.mode in ("ready", "order")
     assert OptimumResult.from_dict(res.to_dict()) == res
-    routes = parse_routes(sc, res.routes.moves)
-    rr = route_rate(sc, RouteController(routes, sc.n_agv, res.routes.mode))
+    c = res.cyclic
+    routes = parse_routes(sc, sched.routes.moves)
+    rr = route_rate(sc, RouteController(routes, sc.n_agv, sched.routes.mode))
     assert rr.rate is not None and not rr.deadlock
-    assert rr.pph == pytest.approx(res.pph, abs=1e-9)  # the reported value is the certified replay
-    assert Fraction(res.products_per_cycle, res.period_s) == rr.rate
+    assert rr.pph == pytest.approx(c.pph, abs=1e-9)  # the reported value is the certified replay
+    assert Fraction(sched.products, sched.period_s) == rr.rate
     b = simple_bounds(sc)
-    assert res.pph <= min(b.machine, b.agv, b.wpc) * (1 + 1e-9)
+    assert c.pph <= min(b.machine, b.agv, b.wpc) * (1 + 1e-9)
     best_rule = max(_rule_rate(sc, r) for r in ["fifo", "bottleneck-first", "nearest", "longest-queue"])
-    assert Fraction(res.pph) >= 3600 * best_rule * (1 - Fraction(1, 10**9)), (res.pph, float(3600 * best_rule))
+    assert Fraction(c.pph) >= 3600 * best_rule * (1 - Fraction(1, 10**9)), (c.pph, float(3600 * best_rule))
     if res.proven:
-        assert res.replay_ok and res.pph == pytest.approx(res.cpsat_pph, abs=1e-9)
-        assert res.pph == pytest.approx(min(b.machine, b.agv, b.wpc), abs=1e-9)
-    assert res.pph == pytest.approx(72.0, abs=1e-9) and res.proven  # both cells reach the bottleneck bound
+        assert c.replay is ReplayStatus.OK and c.pph == pytest.approx(c.cpsat_pph, abs=1e-9)
+        assert c.pph == pytest.approx(min(b.machine, b.agv, b.wpc), abs=1e-9)
+    assert c.pph == pytest.approx(72.0, abs=1e-9) and res.proven  # both cells reach the bottleneck bound
 
 
 def test_fleet_result_keys_unchanged(tmp_path) -> None:
     one = solve("paper-set-1", cache_dir=tmp_path).to_dict()
     fleet = solve("line-4m-2agv", cache_dir=tmp_path, deterministic_time=0.7, windowed_budget=0).to_dict()
     assert set(fleet) == set(one)
+    for part in ("cyclic", "windowed", "bounds", "rules", "certificate"):
+        assert set(fleet[part]) == set(one[part]), part
+    assert set(fleet["cyclic"]["schedule"]) == set(one["cyclic"]["schedule"])
     assert OptimumResult.from_dict(json.loads(json.dumps(fleet))).to_dict() == fleet
-    assert fleet["per_k"][0].keys() == one["per_k"][0].keys()
+    assert fleet["cyclic"]["per_k"][0].keys() == one["cyclic"]["per_k"][0].keys()
 
 
 def test_fleet_controller_plays_the_schedule(tmp_path) -> None:
@@ -238,7 +240,7 @@ def test_fleet_controller_plays_the_schedule(tmp_path) -> None:
     sc = resolve_scenario("line-4m-2agv")
     ctrl = CyclicOptimumController(sc, cache_dir=tmp_path, deterministic_time=0.7, windowed_budget=0)
     ev = evaluate(ctrl, sc)
-    assert ev.pph == pytest.approx(ctrl.result.pph, abs=0.1 + sc.n_wpc / 10 + 1e-9)
+    assert ev.pph == pytest.approx(ctrl.result.cyclic.pph, abs=0.1 + sc.n_wpc / 10 + 1e-9)
 
 
 # -- the independent certificate ---------------------------------------------------------------------
@@ -253,8 +255,9 @@ def test_cpsat_agrees_with_exact(seed: int, tmp_path) -> None:
     ex = exact_optimum(sc, max_states=200_000)
     assert ex is not None
     res = solve(sc, cache_dir=tmp_path, exact_states=0, windowed_budget=0)  # CP-SAT's cycle, not a windowed play
-    assert res.cpsat_pph == pytest.approx(ex.pph, abs=1e-9), res.per_k
-    assert res.pph == pytest.approx(ex.pph, abs=1e-9) and res.replay_ok, res.message
+    c = res.cyclic
+    assert c.cpsat_pph == pytest.approx(ex.pph, abs=1e-9), c.per_k
+    assert c.pph == pytest.approx(ex.pph, abs=1e-9) and c.replay is ReplayStatus.OK, c.message
 
 
 # -- nothing beats it ---------------------------------------------------------------------------------
@@ -304,7 +307,7 @@ def test_random_play_never_beats_the_optimum(cell, seed: int) -> None:
     assert res.proven
     rate = _stationary_policy_rate(_property_cell(cell), seed)
     assert rate is not None
-    assert 3600 * rate <= Fraction(res.pph) * (1 + Fraction(1, 10**9))
+    assert 3600 * rate <= Fraction(res.cyclic.pph) * (1 + Fraction(1, 10**9))
 
 
 @pytest.mark.parametrize("rule", ["fifo", "bottleneck-first", "nearest", "longest-queue", "random"])
@@ -318,7 +321,7 @@ def test_no_rule_beats_the_optimum(rule: str) -> None:
         ev = evaluate(make_controller(rule, sc), sc, seeds=1)
         # a 10 h window can hold a few products more than rate * 10 h (those already in the cell when it
         # opens, finishing in a burst): allow the 0.1 PPH step plus one product per WPC
-        assert ev.pph <= res.pph + 0.1 + sc.n_wpc / 10 + 1e-9, (rule, ref, ev.pph, res.pph)
+        assert ev.pph <= res.cyclic.pph + 0.1 + sc.n_wpc / 10 + 1e-9, (rule, ref, ev.pph, res.cyclic.pph)
 
 
 def test_controller_plays_the_optimum(cache_dir) -> None:
@@ -331,10 +334,10 @@ def test_controller_plays_the_optimum(cache_dir) -> None:
 
 
 def test_committed_cache_reads_fleet_schedules_as_routes() -> None:
-    """Cache files read a fleet schedule into ``routes``, from today's ``routes`` field or from the older format
-    (routes in ``cycle`` behind a ``"@route:<mode>"`` ramp-up); every status is an OptimumStatus whose JSON is today's string."""
-    from mpcbench.baselines.optimum import OptimumStatus
-
+    """Cache files read a fleet schedule into the certified schedule's ``routes`` (never a ``"@route:<mode>"``
+    ramp-up); every status is an OptimumStatus whose JSON is the stored string, and a result of this layout
+    writes back exactly the JSON it was read from."""
+    from mpcbench.records import OPTIMUM_LAYOUT, migrate_optimum
     from mpcbench.resources import bundled_cache_dir
 
     fleets = 0
@@ -343,17 +346,15 @@ def test_committed_cache_reads_fleet_schedules_as_routes() -> None:
             continue  # a windowed reference's stored play, not a result
         raw = json.loads(path.read_text())
         res = OptimumResult.from_dict(raw)
-        assert isinstance(res.status, OptimumStatus) and res.to_dict()["status"] == raw["status"]
-        assert all(not a.startswith("@route:") for a in res.ramp_up)
-        if res.routes is not None:
+        stored = migrate_optimum(raw)  # as layout 2 (a committed entry of the older layout until re-solved)
+        assert isinstance(res.cyclic.status, OptimumStatus)
+        assert res.to_dict()["cyclic"]["status"] == stored["cyclic"]["status"]
+        sched = res.schedule
+        assert sched is None or all(not a.startswith("@route:") for a in sched.ramp_up)
+        if sched is not None and sched.routes is not None:
             fleets += 1
-            if raw.get("routes") is not None:  # today's format: its own field
-                assert raw["routes"] == res.routes.to_dict() and not raw["cycle"] and not raw["ramp_up"]
-            else:  # the older one
-                assert raw["ramp_up"] == [f"@route:{res.routes.mode}"] and list(res.routes.moves) == raw["cycle"]
-            assert res.has_schedule and not res.cycle
-        else:
-            d = res.to_dict()
-            assert d.pop("routes") is None and raw.pop("routes", None) is None
-            assert d == raw  # the other results keep their JSON
+            assert stored["cyclic"]["schedule"]["routes"] == sched.routes.to_dict()
+            assert not sched.cycle and not sched.ramp_up
+        if raw.get("layout") == OPTIMUM_LAYOUT:
+            assert res.to_dict() == raw  # the results keep their JSON
     assert fleets >= 1

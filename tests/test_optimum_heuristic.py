@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import tomllib
+import warnings
 from fractions import Fraction
 
 import pytest
@@ -12,7 +13,7 @@ from mpcbench.baselines.optimum import CyclicOptimumController, ReplayMismatch, 
 from mpcbench.baselines.optimum.heuristic import best_heuristic, long_route_rate, pipeline_routes, rule_cycles
 
 from mpcbench.families import generate
-from mpcbench.records import KStatus
+from mpcbench.records import KStatus, ReplayStatus
 from mpcbench.replay import cycle_rate, parse_actions
 from mpcbench.scenario import Scenario, parse_scenario, resolve_scenario
 
@@ -49,18 +50,20 @@ def test_heuristic_schedule_is_reported_and_played(tmp_path) -> None:
 
     sc = _generated("line-6", 2)
     res = solve(sc, cache_dir=tmp_path, k_max=1, deterministic_time=0.7, windowed_budget=0)
-    assert res.source.startswith("heuristic: ") and res.status in ("feasible", "optimal")
-    assert 0 < res.pph <= res.upper_bound_pph * (1 + 1e-9)
-    assert res.source[len("heuristic: ") :] in res.message
-    if res.routes is not None:
-        pytest.skip("a route schedule: covered by the fleet tests")
-    cr = cycle_rate(sc, parse_actions(sc, res.ramp_up), parse_actions(sc, res.cycle))
-    assert cr.pph == pytest.approx(res.pph, abs=1e-9)
-    assert Fraction(res.products_per_cycle, res.period_s) == cr.rate
+    c = res.cyclic
+    assert c.source.startswith("heuristic: ") and c.status in ("feasible", "optimal")
+    assert 0 < c.pph <= res.bounds.long_run * (1 + 1e-9)
+    assert c.source[len("heuristic: ") :] in c.message
+    assert res.pph == c.pph and res.kind is not None and res.certificate == "cycle"  # no windowed search
+    sched = res.schedule
+    assert sched is not None and sched.routes is None  # a rule's cycle on this cell (routes: the fleet tests)
+    cr = cycle_rate(sc, parse_actions(sc, sched.ramp_up), parse_actions(sc, sched.cycle))
+    assert cr.pph == pytest.approx(c.pph, abs=1e-9)
+    assert Fraction(sched.products, sched.period_s) == cr.rate
     ctrl = CyclicOptimumController(sc, cache_dir=tmp_path, k_max=1, deterministic_time=0.7, windowed_budget=0)
-    assert ctrl.result.pph == res.pph  # from the cache
+    assert ctrl.result.cyclic.pph == c.pph  # from the cache
     ev = evaluate(ctrl, sc)
-    assert ev.pph == pytest.approx(res.pph, abs=0.1 + sc.n_wpc / 10 + 1e-9)
+    assert ev.pph == pytest.approx(c.pph, abs=0.1 + sc.n_wpc / 10 + 1e-9)
 
 
 def test_larger_k_are_abandoned_when_cp_sat_runs_out_below_the_heuristic() -> None:
@@ -69,15 +72,21 @@ def test_larger_k_are_abandoned_when_cp_sat_runs_out_below_the_heuristic() -> No
     said: list[str] = []
     budget = {"cache": False, "k_max": 3, "deterministic_time": 0.2, "windowed_budget": 0, "heuristic_steps": 20_000}
     res = solve(_generated("line-6", 2), progress=said.append, **budget)
-    first, *rest = res.per_k
-    assert first.status in (KStatus.FEASIBLE, KStatus.UNKNOWN) and (first.pph or 0.0) < res.pph
-    assert res.source.startswith("heuristic: ")
+    first, *rest = res.cyclic.per_k
+    assert first.status in (KStatus.FEASIBLE, KStatus.UNKNOWN) and (first.pph or 0.0) < res.cyclic.pph
+    assert res.cyclic.source.startswith("heuristic: ")
     assert [k.status for k in rest] == [KStatus.ABANDONED] * 2 and all(k.solve_s == 0 for k in rest)
     assert sum(m.startswith("K=") for m in said) == 1  # CP-SAT ran once
-    with pytest.warns(ReplayMismatch):  # the fleet model's value (52.2) replays at the exact optimum, 50.0
+    # the fleet model's value (52.2) replays at the exact optimum, 50.0: below the relaxed model, which is no
+    # failed certificate (a warning of its own only for a one-AGV mismatch), and the replayed value counts
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ReplayMismatch)
         small = solve(dataclasses.replace(resolve_scenario("tight-2wpc"), n_agv=2), **budget)
-    assert small.per_k[0].status is KStatus.OPTIMAL
-    assert KStatus.ABANDONED not in [k.status for k in small.per_k[1:]]
+    c = small.cyclic
+    assert c.replay is ReplayStatus.BELOW_MODEL and not c.replay.failed and "replays by route following" in c.message
+    assert c.cpsat_pph == pytest.approx(52.17, abs=0.01) and c.replay_pph == c.pph == pytest.approx(50.0)
+    assert small.cyclic.per_k[0].status is KStatus.OPTIMAL
+    assert KStatus.ABANDONED not in [k.status for k in small.cyclic.per_k[1:]]
 
 
 def test_best_heuristic_never_claims_above_the_bound() -> None:

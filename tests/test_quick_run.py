@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 
 from mpcbench.controllers import CLASSICAL
-from mpcbench.records import OptimumRecord
+from mpcbench.records import OptimumResult
 from mpcbench.scenario import bundled_cells, bundled_names, resolve_scenario
 
 PAPER_OPTIMA = {"paper-set-1": 72.0, "paper-set-2": 72.0, "paper-set-3": 36.0, "paper-set-4": 36.0, "paper-set-5": 72.0}
@@ -54,12 +54,14 @@ def test_run_all_quick_end_to_end(tmp_path: Path) -> None:
     opt, best = {}, {}
     for p in (out / "records").glob("*/optimum/*.json"):
         rec = json.loads(p.read_text())
-        opt[rec["scenario"]] = rec["result"]["pph"]
-        ref = OptimumRecord.from_dict(rec["result"]).reference
+        res = OptimumResult.from_dict(rec["result"])
+        assert rec["result"]["pph"] == res.pph  # the row's top-level value is its reference
+        opt[rec["scenario"]] = (res.pph, res.proven)
+        ref = res.reference
         if ref is not None and not ref.is_bound:  # a value some play reaches: no rule may score above it
             best[rec["scenario"]] = ref.pph
     for sc, value in PAPER_OPTIMA.items():
-        assert opt.get(sc) == pytest.approx(value), f"optimum of {sc}"
+        assert opt.get(sc) == (pytest.approx(value), True), f"optimum of {sc}"
     # every classical record once per seed (3 with --quick), and no rule above its scenario's reference
     for sc in names + scale:
         for c in CLASSICAL:

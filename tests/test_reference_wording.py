@@ -1,5 +1,5 @@
 """One reference per cell, one wording: ``evaluate``, ``check``, the sweep's console lines and the report
-say the same thing for the same cell (:attr:`mpcbench.records.OptimumRecord.reference`); JSON carries
+say the same thing for the same cell (:attr:`mpcbench.records.OptimumResult.reference`); JSON carries
 the reference's kind and values with null where one is missing and a ``schema_version``; the exit
 codes; the report's computed footnotes; a report that would lose figures is refused."""
 
@@ -19,7 +19,19 @@ from mpcbench import report
 from mpcbench.check import CheckReport, OptimumRef, ScenarioCheck, check
 from mpcbench.cli import main
 from mpcbench.cli.common import SCHEMA_VERSION
-from mpcbench.records import DeterministicTwin, OptimumRecord, Reference, ReferenceKind, reference_fields
+from mpcbench.records import (
+    Bounds,
+    CertifiedSchedule,
+    CyclicStage,
+    DeterministicTwin,
+    OptimumResult,
+    OptimumStatus,
+    Reference,
+    ReferenceKind,
+    SweepPart,
+    WindowedStage,
+    reference_fields,
+)
 from mpcbench.sweep.summary import cell_line, optimum_line
 
 REPO = Path(__file__).resolve().parent.parent
@@ -47,27 +59,45 @@ def test_each_kind_has_one_wording() -> None:
     assert avail.compare(63.3) == f"93.8% of the {BREAKDOWNS}"
 
 
+def _result(cyclic_pph: float | None, windowed_pph: float | None = None, **kw) -> OptimumResult:
+    """A row whose cyclic stage certified ``cyclic_pph`` (a schedule of 6 products per 252 s: 85.71 PPH) or
+    nothing, and whose windowed stage found ``windowed_pph``."""
+    status = kw.pop("status", OptimumStatus.FEASIBLE if cyclic_pph else OptimumStatus.NOT_SOLVED)
+    sched = CertifiedSchedule(252, 6, cycle=("source", "sink")) if cyclic_pph else None
+    return OptimumResult(
+        "cell",
+        "h",
+        kw.pop("stochastic", False),
+        CyclicStage(status, cyclic_pph, schedule=sched),
+        WindowedStage(windowed_pph),
+        Bounds(long_run=kw.pop("long_run", 90.0), window=91.0),
+        **kw,
+    )
+
+
 def test_the_record_decides_the_kind() -> None:
-    assert OptimumRecord(pph=72.0, proven=True, status="optimal").reference.kind is ReferenceKind.PROVEN
-    best = OptimumRecord(pph=85.7, status="feasible", upper_bound_pph=90.0, cycle=("source", "sink"))
-    assert best.reference.kind is ReferenceKind.CYCLIC and best.reference.upper_bound_pph == 90.0
-    play = OptimumRecord(pph=85.7, status="feasible", upper_bound_pph=90.0, source="windowed: a stored play")
-    assert play.reference.kind is ReferenceKind.WINDOWED
+    assert _result(72.0, status=OptimumStatus.OPTIMAL).kind is ReferenceKind.PROVEN
+    best = _result(85.7)
+    assert best.kind is ReferenceKind.CYCLIC and best.reference.upper_bound_pph == 90.0 and best.bound_pph == 90.0
+    assert _result(85.7, 85.7).kind is ReferenceKind.CYCLIC  # a tie keeps the certified cycle
+    play = _result(80.0, 85.7)
+    assert play.kind is ReferenceKind.WINDOWED and play.pph == 85.7 and play.bound_pph == 91.0
+    assert _result(None, 85.7).kind is ReferenceKind.WINDOWED
     twin = DeterministicTwin(72.0, True, None, 72.0, "h", 50)
-    sto = OptimumRecord(availability_bounds={"best": 67.5}, availability_bound_pph=67.5, deterministic=twin)
-    assert sto.reference.kind is ReferenceKind.AVAILABILITY and sto.reference.deterministic_pph == 72.0
-    assert OptimumRecord().reference is None
+    sto = _result(None, stochastic=True, long_run=67.5, sweep=SweepPart(deterministic=twin))
+    assert sto.kind is ReferenceKind.AVAILABILITY and sto.reference.deterministic_pph == 72.0 and sto.pph == 67.5
+    assert _result(None).reference is None and _result(None).pph is None
 
 
 def test_the_sweep_and_the_report_read_the_stored_rows_the_same_way() -> None:
     flex, brk = _solve_record("flex-alt"), _solve_record("paper-set-1-breakdowns")
-    assert OptimumRecord.from_dict(flex["result"]).reference.describe() == FLEX
-    assert OptimumRecord.from_dict(brk["result"]).reference.describe() == BREAKDOWNS
+    assert OptimumResult.from_dict(flex["result"]).reference.describe() == FLEX
+    assert OptimumResult.from_dict(brk["result"]).reference.describe() == BREAKDOWNS
     line = optimum_line("flex-alt", flex)
     assert line.startswith(f"flex-alt · {FLEX}") and not RAW_FLOAT.search(line)
     assert optimum_line("paper-set-1-breakdowns", brk).startswith(f"paper-set-1-breakdowns · {BREAKDOWNS}")
     seeds = [json.loads(p.read_text()) for p in sorted((RESULTS / "records" / "flex-alt" / "nearest").glob("*.json"))]
-    ref = OptimumRecord.from_dict(flex["result"]).reference
+    ref = OptimumResult.from_dict(flex["result"]).reference
     cell = cell_line(("flex-alt", "nearest"), seeds, ref, len(seeds))
     assert f"90.0% of the {FLEX}" in cell and not RAW_FLOAT.search(cell)
     md = report._report_md(report.load_store(RESULTS), RESULTS, [], [])
@@ -136,7 +166,7 @@ def test_check_words_the_reference_as_evaluate_does() -> None:
 
 
 def test_check_names_a_stochastic_cells_reference() -> None:
-    rec = OptimumRecord.from_dict(_solve_record("paper-set-1-breakdowns")["result"])
+    rec = OptimumResult.from_dict(_solve_record("paper-set-1-breakdowns")["result"])
     with pytest.raises(RuntimeError, match=re.escape(BREAKDOWNS)):
         OptimumRef.from_record(rec)
 
@@ -191,18 +221,20 @@ def store(tmp_path) -> Path:
 def test_footnotes_explain_the_symbols_a_table_uses_and_only_those(store) -> None:
     text, num = report.table4(report.load_store(store))
     notes = report.footnotes(text, num)
-    assert [n.split(":")[0] for n in notes] == ["`*`", "`—`", "`DL`"]
+    # the reference column's note (always: every % is of it), then one per symbol used
+    assert [n.split(":")[0] for n in notes] == ["Reference PPH", "`*`", "`—`", "`DL`"]
     shutil.rmtree(store / "records" / "paper-set-3")  # the deadlocks' scenario
     shutil.rmtree(store / "records" / "hard-cell")  # the best known value's
     (store / "manifest.json").unlink()
     text, num = report.table4(report.load_store(store))
     # no symbol left but the sampled column's dash (this store's ppo-paper records predate the sampled evaluation)
     notes = report.footnotes(text, num)
-    assert [n.split(":")[0] for n in notes] == ["`—`"] and "Learned PPH, sampled" in notes[0], notes
-    assert "Optimal PPH" not in notes[0] and "DL" not in notes[0]
+    assert [n.split(":")[0] for n in notes] == ["Reference PPH", "`—`"] and "Learned PPH, sampled" in notes[1], notes
+    assert "Reference PPH" not in notes[1] and "DL" not in notes[1]
     report.write_tables(store)
     md = (store / "table4.md").read_text()
-    assert md.endswith(notes[0] + "\n") and "`DL`" not in md and "`*`" not in md
+    # no footnote of a symbol the table does not use (the legend above them names the column's `*` marker)
+    assert md.endswith(notes[1] + "\n") and "`DL`" not in md and "\n- `*`" not in md
 
 
 def test_a_value_above_a_proven_optimum_is_explained() -> None:

@@ -22,7 +22,7 @@ def store(tmp_path) -> Path:
     return out
 
 
-@pytest.mark.parametrize("name", ["table4.md", "table4.csv", "table4.tex", "results.csv"])
+@pytest.mark.parametrize("name", ["table4.md", "table4.csv", "table4.tex", "results.csv", "summary.md"])
 def test_tables_from_the_fixed_store_equal_the_expected(store, name):
     report.write_tables(store)
     assert (store / name).read_text(encoding="utf-8") == (EXPECTED / name).read_text(encoding="utf-8")
@@ -31,10 +31,15 @@ def test_tables_from_the_fixed_store_equal_the_expected(store, name):
 def test_what_the_table_says(store):
     text, num = report.table4(report.load_store(store))
     row = num.set_index("set").loc["paper-set-1"]
-    assert row["optimal_pph"] == 72 and row["learned_pph"] == pytest.approx(60.4667, abs=1e-3)
+    assert row["reference_pph"] == 72 and row["reference_kind"] == "proven" and row["gap"] == 0
+    assert row["learned_pph"] == pytest.approx(60.4667, abs=1e-3)
     assert row["ppo-paper_within_1pct"] == 2 and row["fifo_pct"] == pytest.approx(80.69)
     t = text.set_index("Set")
-    assert t.loc["hard-cell", "Optimal PPH"] == "43.2* (≤ 45.5)"  # best known, with its bound
+    assert t.loc["paper-set-1", "Reference PPH"] == "72.00"  # proven: plain, two decimals
+    assert t.loc["hard-cell", "Reference PPH"] == "43.20* (cyclic; ≤ 45.50)"  # best known, its kind and bound
+    hard = num.set_index("set").loc["hard-cell"]
+    assert (hard["reference_kind"], hard["reference_bound"]) == ("cyclic", 45.5)
+    assert hard["gap"] == pytest.approx((45.5 - 43.2) / 45.5, abs=1e-6)
     assert t.loc["paper-set-3", "fifo"].endswith("3 DL")  # deadlocks shown
     assert t.loc["paper-set-1", "fifo"] == "58.1 [58.1, 58.1] · 80.7% · 0/3"  # every seed the same: a point
 
@@ -94,11 +99,12 @@ def _png_size(path: Path) -> tuple[int, int]:
 
 
 def test_the_report_reads_typed_records(store):
-    from mpcbench.records import OptimumRecord, OptimumStatus, RunRecord
+    from mpcbench.records import OptimumResult, OptimumStatus, ReferenceKind, RunRecord
 
     data = report.load_store(store)
     opt = data.optimum["hard-cell"]
-    assert isinstance(opt, OptimumRecord) and opt.status is OptimumStatus.FEASIBLE and not opt.proven
+    assert isinstance(opt, OptimumResult) and opt.cyclic.status is OptimumStatus.FEASIBLE and not opt.proven
+    assert opt.kind is ReferenceKind.CYCLIC and opt.pph == pytest.approx(43.2) and opt.certificate == "cycle"
     run = data.runs[("paper-set-3", "fifo")][0]
     assert isinstance(run.result, RunRecord) and run.result.deadlock and run.seed == 0 and not run.learned
     assert data.runs[("paper-set-1", "ppo-paper")][0].learned
@@ -131,23 +137,27 @@ def test_within_one_percent_is_the_records_definition(store):
 
 
 def test_every_figure_of_the_report_is_at_most_1560_px_wide(store, tmp_path):
-    """Every kind of figure, on screen at 1600 px: the throughput of the fixed store, the strategy and
-    Gantt figures of committed optimum records (a short cell and a long one) and Fig. 5's three panels."""
+    """Every kind of figure, on screen at 1600 px: the throughput and the strategy figures of the fixed store (its
+    cells' certified cycles, no trace: no Gantt chart), the strategy and Gantt figures of committed optimum records
+    (a short cell and a long one) and Fig. 5's three panels."""
     import json
 
     import pandas as pd
 
     from mpcbench import figures
-    from mpcbench.records import OptimumRecord
+    from mpcbench.records import OptimumResult
 
     pngs = [p for p in report.write_report(store) if p.suffix == ".png"]
-    assert pngs == [store / "figures" / "throughput.png"]
+    cells = ["paper-set-1", "paper-set-3", "hard-cell"]
+    assert pngs == [store / "figures" / f"{n}.png" for n in ["throughput", *(f"strategy-{c}" for c in cells)]]
     root = Path(__file__).resolve().parent.parent / "results" / "records"
     for name in ("paper-set-1", "line-4m-2agv"):
         rec = json.loads((root / name / "optimum" / "solve.json").read_text())
-        o = OptimumRecord.from_dict(rec["result"])
-        trace = o.trace or {}
-        panel = {"cycle": list(o.display_cycle or o.schedule_moves), "state": trace.get("state"), "pph": o.pph}
+        o = OptimumResult.from_dict(rec["result"])
+        sweep = o.sweep
+        trace = (None if sweep is None else sweep.trace) or {}
+        cycle = (None if sweep is None else sweep.display_cycle) or o.schedule.moves
+        panel = {"cycle": list(cycle), "state": trace.get("state"), "pph": o.pph}
         pngs += figures.draw_strategy(
             rec["scenario_info"], [("learned", panel), ("optimum", panel)], tmp_path / name, name
         )
@@ -157,7 +167,8 @@ def test_every_figure_of_the_report_is_at_most_1560_px_wide(store, tmp_path):
     groups = {n: [[curve.assign(env=e) for e in range(n)]] for n in (2, 4, 6)}
     pngs += figures.draw_learning_curves(groups, tmp_path / "learning-curves", "Fig. 5")
     pngs = [p for p in pngs if p.suffix == ".png"]
-    assert len(pngs) == 5  # throughput, two strategy figures, one Gantt chart, Fig. 5
+    # the store's throughput and 3 strategy figures; two strategy figures, one Gantt chart; Fig. 5
+    assert len(pngs) == 8
     for p in pngs:
         width, height = _png_size(p)
         assert width <= round(figures.MAX_WIDTH_IN * figures.DPI) == 1560, (p.name, width, height)
@@ -181,24 +192,31 @@ def test_labels_past_the_axes_do_not_widen_a_saved_figure(tmp_path):
 
 
 def test_a_long_period_gantt_shows_its_start_and_says_so(tmp_path, monkeypatch):
-    """The committed jobshop-6-seed0 reference repeats a period of thousands of moves: its Gantt chart shows
-    the period's first ``GANTT_MAX_MOVES`` moves, and the title says how much of how long a period that is;
-    a short period (paper-set-1) is shown whole, with no such words."""
+    """The committed reference with the longest traced period (a windowed play's cycle, or a long certified one:
+    thousands of moves) has a Gantt chart showing the period's first ``GANTT_MAX_MOVES`` moves, and the title
+    says how much of how long a period that is; a short period (paper-set-1) is shown whole, with no such words."""
     import json
 
     from mpcbench import figures
-    from mpcbench.records import OptimumRecord
+    from mpcbench.records import OptimumResult
 
     saved, traces = {}, {}
     monkeypatch.setattr(figures, "_save", lambda fig, stem: saved.setdefault(stem.name, fig) and [])
     root = Path(__file__).resolve().parent.parent / "results" / "records"
-    for name in ("jobshop-6-seed0", "paper-set-1"):
-        rec = json.loads((root / name / "optimum" / "solve.json").read_text())
-        traces[name] = OptimumRecord.from_dict(rec["result"]).trace
-        figures.draw_gantt(traces[name], tmp_path / name, name)
-    long, short, tr = saved["jobshop-6-seed0"], saved["paper-set-1"], traces["jobshop-6-seed0"]
+    for path in sorted(root.glob("*/optimum/solve.json")):
+        sweep = OptimumResult.from_dict(json.loads(path.read_text())["result"]).sweep
+        if sweep is not None and sweep.trace:
+            traces[path.parent.parent.name] = sweep.trace
+
+    def in_period(tr: dict) -> int:
+        return sum(1 for s, e, *_ in tr["moves"] if e > tr["t0"] and s < tr["t1"])
+
+    name = max(traces, key=lambda n: in_period(traces[n]))
+    for n in (name, "paper-set-1"):
+        figures.draw_gantt(traces[n], tmp_path / n, n)
+    long, short, tr = saved[name], saved["paper-set-1"], traces[name]
     period = tr["t1"] - tr["t0"]
-    assert len(tr["moves"]) > 2 * figures.GANTT_MAX_MOVES
+    assert in_period(tr) > 2 * figures.GANTT_MAX_MOVES, name
     shown = long.axes[0].get_xlim()[1]
     assert 0 < shown < period
     in_view = [s for s, e, *_ in tr["moves"] if e > tr["t0"] and s < tr["t0"] + shown]  # a bar in the chart
@@ -265,7 +283,7 @@ def test_throughput_figure_has_a_panel_per_scenario_and_stays_readable(store, mo
     png = draw_throughput(data, store / "figures" / "throughput")[0]
     assert sorted(titles) == sorted(data.scenarios) and len(titles) == 15
     by = dict(zip(titles, labels, strict=True))
-    assert by["line-20-seed0"] == "PPH (no optimum)" and by["paper-set-1"] == "% of optimum (72 PPH)"
-    assert by["hard-cell"] == "% of best known (43.2 PPH)"
+    assert by["line-20-seed0"] == "PPH (no reference)" and by["paper-set-1"] == "% of optimum (72.00 PPH)"
+    assert by["hard-cell"] == "% of best known (cyclic) (43.20 PPH)"  # the table's value, named by its kind
     width, height = _png_size(png)
     assert width <= 1600 and height > 1000  # five rows of three panels, not one long row

@@ -13,7 +13,16 @@ from pathlib import Path
 import pytest
 
 from mpcbench.bench import confidence_interval
-from mpcbench.records import OptimumRecord, RunRecord, TrainInfo
+from mpcbench.records import (
+    Bounds,
+    CertifiedSchedule,
+    CyclicStage,
+    OptimumResult,
+    OptimumStatus,
+    RunRecord,
+    TrainInfo,
+    WindowedStage,
+)
 from mpcbench.report_data import beat_allowance, load_store, reference_beats, reference_warnings
 from mpcbench.report_scale import SCALE_FILES, scale_rows, scale_summary_rows, scale_tables, write_scale_tables
 from mpcbench.scenario import resolve_scenario
@@ -27,9 +36,25 @@ def _info(name: str) -> dict:
     return scenario_info(resolve_scenario(name))
 
 
-def _optimum(out: Path, name: str, **result) -> None:
+def _optimum(
+    out: Path,
+    name: str,
+    cyclic: tuple[int, int] | None,
+    bounds: Bounds,
+    *,
+    proven: bool = False,
+    windowed: float | None = None,
+) -> None:
+    """An optimum row: the cyclic stage's certified schedule (``cyclic``: period s, products) or nothing, the
+    windowed stage's value, and the bounds."""
     sc = resolve_scenario(name)
-    res = OptimumRecord(scenario=name, content_hash=sc.content_hash, **result).to_dict()
+    if cyclic is None:
+        stage = CyclicStage(OptimumStatus.NOT_SOLVED, None, "not solved: no replay-certified K-cyclic schedule")
+    else:
+        sched = CertifiedSchedule(*cyclic, cycle=("source", "sink"))
+        stage = CyclicStage(OptimumStatus.OPTIMAL if proven else OptimumStatus.FEASIBLE, sched.pph, schedule=sched)
+    w = WindowedStage(windowed, "" if windowed is not None else "not run")
+    res = OptimumResult(name, sc.content_hash, False, stage, w, bounds).to_dict()
     key = RecordKey(name, "optimum", None)
     rec = make_record("solve", key, sc.content_hash, {"kind": "solve"}, {}, 1.0, res, scenario_info=_info(name))
     write_record(out, rec)
@@ -59,17 +84,9 @@ def _run(out: Path, name: str, label: str, seed: int, pph: float, kind: str = "e
 @pytest.fixture(scope="module")
 def store(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("scale-store")
-    _optimum(out, "line-6-seed0", pph=80.0, status="feasible", upper_bound_pph=90.0, window_bound_pph=91.2)
-    _optimum(
-        out,
-        "jobshop-6-seed0",
-        pph=70.0,
-        status="feasible",
-        upper_bound_pph=74.0,
-        window_bound_pph=75.0,
-        source="windowed search",
-    )
-    _optimum(out, "paper-set-1", pph=72.0, status="optimal", proven=True, upper_bound_pph=72.0)
+    _optimum(out, "line-6-seed0", (90, 2), Bounds(long_run=90.0, window=91.2))  # 80 PPH, cyclic
+    _optimum(out, "jobshop-6-seed0", None, Bounds(long_run=74.0, window=75.0), windowed=70.0)
+    _optimum(out, "paper-set-1", (50, 1), Bounds(long_run=72.0), proven=True)
     for seed in range(3):
         _run(out, "line-6-seed0", "fifo", seed, 75.0)
         _run(out, "line-6-seed0", "random", seed, RANDOM[seed])
@@ -169,5 +186,5 @@ def test_summary_rows_join_the_summary_table(store):
     assert list(rows.columns) == list(summary_table(data.restricted("small")).columns)
     assert list(rows["scenario"]) == data.scenarios_in("scale")
     line6 = rows[rows["scenario"] == "line-6-seed0"].iloc[0]
-    assert line6["optimum PPH"] == f"80.00* (cyclic; gap {100 * 10 / 90:.1f}%)"
+    assert line6["reference PPH"] == f"80.00* (cyclic; gap {100 * 10 / 90:.1f}%)"
     assert line6["best classical rule"].startswith("nearest 81.0")

@@ -22,6 +22,15 @@ import pytest
 
 from mpcbench import sweep
 from mpcbench.agents.common import TrainResult
+from mpcbench.records import (
+    Bounds,
+    CertifiedSchedule,
+    CyclicStage,
+    OptimumResult,
+    OptimumStatus,
+    ReplayStatus,
+    WindowedStage,
+)
 from mpcbench.replay import SequenceController, parse_actions
 from mpcbench.scenario import BUNDLED_DIR, resolve_scenario
 from mpcbench.store import RecordKey, RecordStatus, iter_records, read_record, record_path
@@ -32,20 +41,18 @@ RAMP_1 = ["source", "M1.IB", "source", "M1.IB", "M1.OB", "M2.IB"]
 
 
 # -- fakes --------------------------------------------------------------------------------------------------------------
-class FakeOptimum:
-    """What mpcbench.baselines.optimum.solve returns, for the cell of paper set 1 (and its variants)."""
-
-    def __init__(self, scenario):
-        self.pph, self.proven, self.upper_bound_pph = 72.0, True, 72.0
-        self.cycle, self.ramp_up = list(CYCLE_1), list(RAMP_1)
-        self.period_s, self.products_per_cycle, self.status = 50, 1, "optimal"
-
-    def to_dict(self):
-        return dict(vars(self))
+def fake_optimum(scenario) -> OptimumResult:
+    """What mpcbench.baselines.optimum.solve returns, for the cell of paper set 1 (and its variants): the proven
+    optimum 72, its certified cycle."""
+    sc = resolve_scenario(scenario)
+    sched = CertifiedSchedule(50, 1, tuple(RAMP_1), tuple(CYCLE_1))
+    stage = CyclicStage(OptimumStatus.OPTIMAL, 72.0, schedule=sched, replay=ReplayStatus.OK)
+    windowed = WindowedStage(None, "not run: the cyclic stage proved its value optimal")
+    return OptimumResult(sc.name, sc.content_hash, False, stage, windowed, Bounds(long_run=72.0))
 
 
 def fake_solve(scenario, time_limit=None, cache=True, k_max=None):
-    return FakeOptimum(scenario)
+    return fake_optimum(scenario)
 
 
 def fake_train(kind, scenario, seed, episodes=10, n_envs=4, out=None, progress=True):
@@ -82,7 +89,7 @@ def fakes(monkeypatch):
         return fake_train(*a, **k)
 
     opt = types.ModuleType("mpcbench.baselines.optimum")
-    opt.solve, opt.cached_optimum = solve, lambda sc: FakeOptimum(sc)
+    opt.solve, opt.cached_optimum = solve, lambda sc: fake_optimum(sc)
     agents = types.ModuleType("mpcbench.agents")
     agents.train, agents.load_agent, agents.KINDS = train, fake_load_agent, ("ppo-paper", "ppo")
     monkeypatch.setitem(sys.modules, "mpcbench.baselines.optimum", opt)
@@ -177,12 +184,13 @@ def test_stochastic_row_shows_the_deterministic_optimum_and_the_availability_bou
     assert any("nearest:" in s and f"% of the {ref}" in s and "10/10 seeds" in s for s in lines)
     _, rec = read_record(record_path(tmp_path, RecordKey("paper-set-1-breakdowns", "optimum", None)))
     r = rec["result"]
-    assert r["deterministic"]["pph"] == 72.0 and r["deterministic"]["proven"]
-    assert r["availability_bound_pph"] == pytest.approx(72 * 1800 / 1920, abs=1e-3)
+    assert r["sweep"]["deterministic"]["pph"] == 72.0 and r["sweep"]["deterministic"]["proven"]
+    assert r["kind"] == "availability" and r["pph"] == pytest.approx(72 * 1800 / 1920, abs=1e-3)
+    assert r["bounds"]["long_run"] == r["pph"] and r["cyclic"]["pph"] is None  # no 0 for "nothing certified"
     write_tables(tmp_path)
     text, num = table4(load_store(tmp_path))
     row = text.set_index("Set").loc["paper-set-1-breakdowns"]
-    assert row["Optimal PPH"] == "det. 72 · ≤ 67.5 (avail.)"
+    assert row["Reference PPH"] == "det. 72.00 · ≤ 67.50 (avail.)"
     assert row["nearest"].endswith("% of bound · 10 seeds")
     n = num.set_index("set").loc["paper-set-1-breakdowns"]
     assert n["deterministic_optimum_pph"] == 72.0 and n["nearest_pct"] < 100

@@ -2,7 +2,8 @@
 
     python tests/data/make_report_store.py
 
-Writes ``tests/data/report_store/`` (records whose results are :mod:`mpcbench.records`' ``to_dict``, and a
+Writes ``tests/data/report_store/`` (records whose results are :mod:`mpcbench.records`' ``to_dict``: the
+optimum rows :class:`~mpcbench.records.OptimumResult`, the runs :class:`~mpcbench.records.RunRecord`; and a
 manifest) and the expected tables beside it in
 ``tests/data/report_expected/``. Check the expected tables by eye before committing them: they are
 the reference the report is tested against.
@@ -13,7 +14,16 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from mpcbench.records import OptimumRecord, OptimumStatus, RunRecord
+from mpcbench.records import (
+    Bounds,
+    CertifiedSchedule,
+    CyclicStage,
+    OptimumResult,
+    OptimumStatus,
+    ReplayStatus,
+    RunRecord,
+    WindowedStage,
+)
 from mpcbench.report import write_tables
 from mpcbench.store import RecordKey, make_record, write_json_atomic, write_record
 
@@ -38,17 +48,46 @@ def info(name: str, ops: str, n_wpc: int = 10, n_buf: int = 3, n_dl: int = 4) ->
     }
 
 
+# name -> (scenario info, the cyclic stage's certified schedule (period s, products per period), proven, the
+# long-run bound): the reference is the schedule's steady rate, 3600 * products / period
 SCENARIOS = {
-    "paper-set-1": (info("paper-set-1", "M1 50 s → M2 50 s"), {"pph": 72.0, "proven": True, "upper_bound_pph": 72.0}),
-    "paper-set-3": (
-        info("paper-set-3", "M1 50 s → M2 50 s → M1 50 s → M2 50 s"),
-        {"pph": 36.0, "proven": True, "upper_bound_pph": 36.0},
-    ),
-    "hard-cell": (
-        info("hard-cell", "M1 40 s → M2 60 s", n_wpc=2, n_buf=1, n_dl=3),
-        {"pph": 43.2, "proven": False, "upper_bound_pph": 45.5},
-    ),
+    "paper-set-1": (info("paper-set-1", "M1 50 s → M2 50 s"), (50, 1), True, 72.0),
+    "paper-set-3": (info("paper-set-3", "M1 50 s → M2 50 s → M1 50 s → M2 50 s"), (100, 1), True, 36.0),
+    "hard-cell": (info("hard-cell", "M1 40 s → M2 60 s", n_wpc=2, n_buf=1, n_dl=3), (250, 3), False, 45.5),
 }
+TWO_OPS = ("source", "M1.IB", "M1.OB", "M2.IB", "M2.OB", "sink")
+# the schedule's cycle: one product's route through the cell, each drop of it after its pickup
+CYCLES = {
+    "paper-set-1": TWO_OPS,
+    "paper-set-3": ("source", "M1.IB", "M1.OB", "M2.IB", "M2.OB", "M1.IB", "M1.OB", "M2.IB", "M2.OB", "sink"),
+    "hard-cell": TWO_OPS * 3,
+}
+
+
+def optimum(name: str) -> OptimumResult:
+    """The optimum row of ``name``: a replay-certified cycle, proven or best known below its bound (cyclic)."""
+    inf, (period, products), proven, bound = SCENARIOS[name]
+    sched = CertifiedSchedule(period, products, cycle=CYCLES[name])
+    cyclic = CyclicStage(
+        status=OptimumStatus.OPTIMAL if proven else OptimumStatus.FEASIBLE,
+        pph=sched.pph,
+        source="cp-sat",
+        schedule=sched,
+        cpsat_pph=sched.pph,
+        replay_pph=sched.pph,
+        replay=ReplayStatus.OK,
+    )
+    why = "not run: the cyclic stage proved its value optimal" if proven else "not run: a windowed budget of 0"
+    return OptimumResult(
+        scenario=name,
+        content_hash=inf["content_hash"],
+        stochastic=False,
+        cyclic=cyclic,
+        windowed=WindowedStage(None, why),
+        bounds=Bounds(long_run=bound),
+    )
+
+
 # (scenario, controller, kind) -> per-seed (pph, deadlock)
 RUNS = {
     ("paper-set-1", "fifo", "evaluate"): [(58.1, False)] * 3,
@@ -65,10 +104,9 @@ RUNS = {
 def main() -> None:
     shutil.rmtree(STORE, ignore_errors=True)
     plan = []
-    for name, (inf, opt) in SCENARIOS.items():
-        status = OptimumStatus.OPTIMAL if opt["proven"] else OptimumStatus.FEASIBLE
+    for name, (inf, *_) in SCENARIOS.items():
         cfg = {"kind": "solve", "time_limit": None, "k_max": None}
-        res = OptimumRecord(scenario=name, content_hash=inf["content_hash"], status=status, **opt).to_dict()
+        res = optimum(name).to_dict()
         rec = make_record(
             "solve", RecordKey(name, "optimum", None), inf["content_hash"], cfg, VERSIONS, 1.0, res, scenario_info=inf
         )
