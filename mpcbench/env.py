@@ -9,12 +9,12 @@ import numpy as np
 from gymnasium import spaces
 
 from .action_features import CONTEXT, FEATURES, ActionFeatures
+from .registration import ENV_ID, register_env
 from .scenario import Scenario, resolve_scenario
 from .sim import Cell
 
 __all__ = ["ENV_ID", "ModularProductionEnv"]
 
-ENV_ID = "mpcbench/ModularProduction-v0"
 _CACHE_MAX = 200_000  # distinct observations kept before the memo is cleared
 
 
@@ -373,3 +373,6 @@ def render_text(cell: Cell) -> str:
     if cell.deadlock:
         lines.append("  DEADLOCK")
     return "\n".join(lines)
+
+
+register_env()  # gym.make("mpcbench/ModularProduction-v0") after any import of this module

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -320,3 +322,16 @@ def test_least_loaded_drops_narrows_a_loaded_agvs_alternatives() -> None:
         obs, _, term, _, info = env.step(int(rng.choice(np.flatnonzero(info["action_mask"]))))
         assert not term
     assert narrowed > 50
+
+
+@pytest.mark.parametrize(
+    "code",
+    [
+        "import sys, mpcbench.sim; assert 'gymnasium' not in sys.modules, 'mpcbench.sim imported gymnasium'",
+        "import gymnasium as gym, mpcbench; gym.make(mpcbench.ENV_ID, scenario='paper-set-1').reset(seed=0)",
+        "import mpcbench; import gymnasium as gym; gym.make(mpcbench.ENV_ID, scenario='paper-set-1').reset(seed=0)",
+    ],
+    ids=["sim-without-gymnasium", "gymnasium-first", "mpcbench-first"],
+)
+def test_the_simulator_imports_without_gymnasium_and_the_id_is_registered_either_way(code: str) -> None:
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)

@@ -8,17 +8,15 @@ import random
 from fractions import Fraction
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from mpcbench.baselines.optimum import CyclicOptimumController, OptimumResult, RouteController, route_rate, solve
+from mpcbench.baselines.optimum.exact import exact_optimum
 from mpcbench.baselines.optimum.solve import parse_routes
 
 from mpcbench.replay import cycle_rate, parse_actions, policy_rate
 from mpcbench.scenario import Machine, Operation, Product, Scenario, bundled_names, resolve_scenario
 from mpcbench.sim import Cell
-
-try:
-    from mpcbench.baselines.optimum.exact import exact_optimum
-except ImportError:  # pragma: no cover
-    exact_optimum = None
 
 PAPER = {"paper-set-1": 72.0, "paper-set-2": 72.0, "paper-set-3": 36.0, "paper-set-4": 36.0, "paper-set-5": 72.0}
 
@@ -164,7 +162,6 @@ def alt_cell(seed: int) -> Scenario:
 ALT_AGREE = [(0, 3), (2, 3), (3, 3), (5, 3), (6, 6), (8, 3), (11, 3), (14, 3), (19, 3), (21, 3)]
 
 
-@pytest.mark.skipif(exact_optimum is None, reason="mpcbench.baselines.optimum.exact not available")
 @pytest.mark.parametrize(("seed", "k_max"), ALT_AGREE)
 def test_alternatives_agree_with_exact(seed: int, k_max: int, tmp_path) -> None:
     sc = alt_cell(seed)
@@ -246,7 +243,6 @@ def test_fleet_controller_plays_the_schedule(tmp_path) -> None:
 AGREE = [0, 2, 4, 9, 10, 11, 100, 103, 106, 110, 124, 126, 128]
 
 
-@pytest.mark.skipif(exact_optimum is None, reason="mpcbench.baselines.optimum.exact not available")
 @pytest.mark.parametrize("seed", AGREE)
 def test_cpsat_agrees_with_exact(seed: int, tmp_path) -> None:
     sc = random_cell(seed)
@@ -283,10 +279,6 @@ def _property_cell(ref) -> Scenario:
         return dataclasses.replace(resolve_scenario("paper-set-1"), n_wpc=2)
     return random_cell(ref)
 
-
-hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
 
 _OPT: dict = {}
 

@@ -16,17 +16,15 @@ from pathlib import Path
 
 import pytest
 
-pytest.importorskip("torch")
-
-from mpcbench import bench, paper, report  # noqa: E402
-from mpcbench.agents import load_agent, train  # noqa: E402
-from mpcbench.cli import main  # noqa: E402
-from mpcbench.controllers import make_controller  # noqa: E402
-from mpcbench.figures import DPI, MAX_WIDTH_IN, draw_all, kept_curves, strategy_spread  # noqa: E402
-from mpcbench.records import RunRecord  # noqa: E402
-from mpcbench.report_data import load_store  # noqa: E402
-from mpcbench.scenario import resolve_scenario  # noqa: E402
-from mpcbench.store import RecordKey, curve_files, make_record, write_curves, write_record  # noqa: E402
+from mpcbench import bench, paper, report
+from mpcbench.agents import load_agent, train
+from mpcbench.cli import main
+from mpcbench.controllers import make_controller
+from mpcbench.figures import DPI, MAX_WIDTH_IN, draw_all, kept_curves, strategy_spread
+from mpcbench.records import RunRecord
+from mpcbench.report_data import load_store
+from mpcbench.scenario import resolve_scenario
+from mpcbench.store import RecordKey, curve_files, make_record, write_curves, write_record
 
 DATA = Path(__file__).resolve().parent / "data"
 

@@ -8,7 +8,9 @@ import math
 import tomllib
 
 import pytest
+from mpcbench.baselines.optimum import exact
 
+from mpcbench import bounds
 from mpcbench.scenario import BUNDLED_DIR, ScenarioError, bundled_names, load_scenario, resolve_scenario
 from mpcbench.sim import Cell
 
@@ -280,8 +282,6 @@ HARD = {
 
 @pytest.mark.parametrize("name", sorted(HARD))
 def test_hard_cells_stay_below_the_bottleneck_bound(name):
-    exact = pytest.importorskip("mpcbench.baselines.optimum.exact")
-    bounds = pytest.importorskip("mpcbench.bounds")
     from reference_sim import RefCell
 
     sc = resolve_scenario(name)

@@ -14,6 +14,7 @@ import random
 import pytest
 from reference_sim import RefCell, random_scenario_dict
 
+from mpcbench.env import ModularProductionEnv
 from mpcbench.scenario import bundled_names, parse_scenario, resolve_scenario
 from mpcbench.sim import Cell
 
@@ -136,11 +137,22 @@ def test_generator_covers_the_brief():
     assert all(flags.values()), flags
 
 
-@pytest.mark.parametrize("name", bundled_names())
+def _modelled_by_the_reference(name: str) -> bool:
+    """The reference models neither handling times nor dynamics: the bundled cells without them."""
+    sc = resolve_scenario(name)
+    return not (sc.load_time or sc.unload_time or not sc.deterministic)
+
+
+MODELLED = [n for n in bundled_names() if _modelled_by_the_reference(n)]
+
+
+def test_the_paper_sets_are_among_the_cells_compared():
+    assert {f"paper-set-{i}" for i in range(1, 6)} <= set(MODELLED), MODELLED
+
+
+@pytest.mark.parametrize("name", MODELLED)
 def test_bundled_scenarios_agree(name):
     sc = resolve_scenario(name)
-    if sc.load_time or sc.unload_time or not sc.deterministic:
-        pytest.skip("the reference models neither handling times nor dynamics")
     doc_rng = random.Random(name)
     cell, ref = Cell(sc), RefCell(sc)
     for _ in range(1500):
@@ -156,11 +168,10 @@ def test_bundled_scenarios_agree(name):
 @pytest.mark.parametrize("block", range(2))
 def test_env_observation_and_reward_match_reference(block):
     """The official env (mpcbench/env.py) against the reference: observation, reward (paper Eq. 24), invalid actions."""
-    env_mod = pytest.importorskip("mpcbench.env")
     for seed in range(2000 + block * 10, 2000 + block * 10 + 10):
         rng = random.Random(seed)
         sc = parse_scenario(random_scenario_dict(rng))
-        env = env_mod.ModularProductionEnv(sc)
+        env = ModularProductionEnv(sc)
         obs, info = env.reset(seed=seed)
         ref = RefCell(sc)
         for _ in range(500):

@@ -82,9 +82,7 @@ def test_best_known_is_at_least_every_rule_and_of_one_kind(cell: Path, solved) -
 
 def test_a_windowed_reference_replays_from_its_stored_play(cell: Path, solved) -> None:
     res, cache = solved
-    if res.reference != "windowed":
-        assert res.best_known_play is None  # a cyclic reference needs no play
-        pytest.skip("the cyclic value is the reference on this cell with these budgets")
+    assert res.reference == "windowed"  # with these budgets the windowed play beats the cycle on this cell
     play = Path(res.best_known_play)
     entry = solver._cache_path(cache, res.content_hash, res.settings)
     assert play.parent == cache and play.name == entry.name[: -len(".json")] + ".play.json"
@@ -119,8 +117,7 @@ def test_play_out_keeps_the_certificate_without_the_cache(
     """``solve --no-cache --play-out FILE`` keeps nothing but FILE, which ``replay --actions`` re-checks; from the
     cache, ``--play-out`` copies the entry's play."""
     res, cache = solved
-    if res.reference != "windowed":
-        pytest.skip("the cyclic value is the reference on this cell with these budgets")
+    assert res.reference == "windowed"
     fresh = tmp_path / "fresh.play.json"
     assert main(["solve", str(cell), "--json", "--no-cache", "--play-out", str(fresh), *SMALL_FLAGS]) == 0
     d = json.loads(capsys.readouterr().out)
@@ -250,8 +247,7 @@ def test_the_sweep_keeps_a_windowed_play_in_its_store(
     cell: Path, solved, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     res, _ = solved
-    if res.best_known_play is None:
-        pytest.skip("a cyclic reference: no play to keep")
+    assert res.best_known_play is not None  # a windowed reference keeps its play
     from mpcbench.baselines import optimum
 
     from mpcbench.sweep import jobs
@@ -269,8 +265,7 @@ def test_a_stored_play_of_the_same_search_is_reused(cell: Path, solved) -> None:
     """Other settings (here the heuristics' budget; in practice a new bound version) miss the entry but not
     the windowed search, which does not depend on them: its stored play is replayed instead of searched."""
     res, cache = solved
-    if res.best_known_play is None:
-        pytest.skip("a cyclic reference: no play stored")
+    assert res.best_known_play is not None
     said: list[str] = []
     other = solver.solve(str(cell), cache_dir=cache, progress=said.append, **{**SMALL, "heuristic_steps": 5_000})
     assert any("stored play of the same search" in m for m in said)
