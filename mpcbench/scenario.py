@@ -488,9 +488,15 @@ def load_scenario(path: str | os.PathLike[str]) -> Scenario:
     p = Path(path)
     file = str(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        raw = p.read_bytes()
     except OSError as e:
         raise ScenarioError(file, "(file)", "a readable scenario file", e.strerror, has_got=True) from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = raw.count(b"\n", 0, e.start) + 1
+        expected = f"UTF-8 text, as TOML is; byte 0x{raw[e.start]:02x} on line {line} is not (save the file as UTF-8)"
+        raise ScenarioError(file, "(encoding)", expected, has_got=False) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

@@ -167,6 +167,16 @@ def test_invalid_toml_is_refused_naming_the_file(tmp_path):
         load_scenario(p)
 
 
+def test_a_file_that_is_not_utf8_is_refused_naming_the_file_the_byte_and_the_line(tmp_path):
+    text = (BUNDLED_DIR / "paper-set-1.toml").read_text(encoding="utf-8")
+    p = tmp_path / "latin1.toml"
+    p.write_bytes(("# cell\n" + text.replace('name = "paper-set-1"', 'name = "caf\u00e9"', 1)).encode("latin-1"))
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(p)
+    assert info.value.field == "(encoding)" and str(p) in str(info.value)
+    assert "UTF-8" in str(info.value) and "0xe9 on line 2" in str(info.value)
+
+
 def test_unknown_bundled_name_is_refused():
     with pytest.raises(ScenarioError, match="paper-set-1"):  # the message lists the bundled names
         resolve_scenario("no-such-cell")
