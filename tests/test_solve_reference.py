@@ -10,6 +10,7 @@ from __future__ import annotations
 import importlib
 import json
 import multiprocessing
+import shlex
 from pathlib import Path
 from typing import Any
 
@@ -311,3 +312,15 @@ def test_an_entry_of_another_model_version_is_solved_again(
     again = solver.solve(str(cell), cache_dir=tmp_path, progress=said.append, **SMALL)
     assert not any("compatible model version" in m for m in said)
     assert _values(again) == _values(res)
+
+
+def test_the_replay_hint_is_a_command_that_runs(cell: Path, solved, capsys: pytest.CaptureFixture[str]) -> None:
+    """The text output's replay hint names the scenario as it was given (here a generated file's path, which is
+    no bundled name) and the play by its path: the command, run as printed, re-checks the play."""
+    res, cache = solved
+    assert main(["solve", str(cell), "--cache-dir", str(cache), *SMALL_FLAGS]) == 0
+    (line,) = [ln for ln in capsys.readouterr().out.splitlines() if ln.strip().startswith("play:")]
+    argv = shlex.split(line.split("`")[1])
+    assert argv == ["mpcbench", "replay", str(cell), "--actions", res.best_known_play]
+    assert main([*argv[1:], "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["agrees"]

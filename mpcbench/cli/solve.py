@@ -11,6 +11,7 @@ it is in is shown on stderr (:class:`mpcbench.progress.Progress`).
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 from pathlib import Path
 from typing import Any
@@ -152,7 +153,7 @@ def solve_main(args: argparse.Namespace) -> int:
     if args.json:
         print_json(res.to_dict())
     else:
-        print(_text(res))
+        print(_text(res, args.scenario))
     return 1 if res.cpsat_pph is not None and not res.replay_ok else 0
 
 
@@ -188,7 +189,8 @@ def actions_text(actions: tuple[str, ...] | list[str], shown: int = SHOWN_ACTION
     return head + (", ..." if len(actions) > shown else "")
 
 
-def _text(res: Any) -> str:
+def _text(res: Any, scenario: str) -> str:
+    """The text output; ``scenario`` as the user named it (a bundled name or a path), for the replay command."""
     ref = res.reference_value
     if ref is None:
         lines = [f"{res.scenario}: no reference ({res.status})"]
@@ -215,7 +217,8 @@ def _text(res: Any) -> str:
             f"evaluations, {res.windowed_decisions} decisions{rule})"
         )
     if res.best_known_play:
-        lines.append(f"  play: {res.best_known_play} (mpcbench replay {res.scenario} --actions FILE re-checks it)")
+        replay = shlex.join(["mpcbench", "replay", scenario, "--actions", str(res.best_known_play)])
+        lines.append(f"  play: {res.best_known_play} (`{replay}` re-checks it)")
     for k in res.per_k:
         lines.append(f"  K={k.k}: {k.status}, {_fmt(k.pph)} PPH, bound {_fmt(k.bound_pph)}, {k.solve_s:.2f} s")
     long = False
