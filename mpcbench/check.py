@@ -555,10 +555,12 @@ def check(
 def _make_agent(agent_spec: str, scenario: Scenario) -> Any:
     """``ppo`` / ``ppo-paper``: the suite's agent, trained by the check; anything else: :func:`make_controller`."""
     from .adapters.suite import KINDS, SuiteAgent
-    from .controllers import make_controller
+    from .controllers import BUILTIN, make_controller, unknown_controller
 
     if agent_spec in KINDS:
         return SuiteAgent(scenario, agent_spec)
+    if agent_spec not in BUILTIN and ":" not in agent_spec:
+        raise ValueError(unknown_controller(agent_spec, trainable=KINDS))
     return make_controller(agent_spec, scenario)
 
 

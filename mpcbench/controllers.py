@@ -25,7 +25,16 @@ from typing import Any
 from .errors import did_you_mean
 from .scenario import Scenario
 
-__all__ = ["BUILTIN", "CLASSICAL", "FAMILY_AGENTS", "LEARNED", "load_factory", "make_controller"]
+__all__ = [
+    "BUILTIN",
+    "CLASSICAL",
+    "FAMILY_AGENTS",
+    "LEARNED",
+    "SPEC_FORMS",
+    "load_factory",
+    "make_controller",
+    "unknown_controller",
+]
 
 # name -> "module:attribute" of a factory taking the scenario (imported lazily)
 BUILTIN: dict[str, str] = {
@@ -117,7 +126,21 @@ def make_controller(spec: str, scenario: Scenario, **kwargs: Any) -> Any:
             if not callable(getattr(controller, method, None)):
                 raise ValueError(f"{spec!r} returned {type(controller).__name__}, which has no {method}() method")
         return controller
-    raise ValueError(
-        f"unknown controller {spec!r}: expected one of {', '.join(BUILTIN)}, ppo:PATH, ppo-paper:PATH, dispatch:PATH or "
-        f"package.module:callable{did_you_mean(spec, [*BUILTIN, *LEARNED])}"
+    raise ValueError(unknown_controller(spec))
+
+
+# what a controller spec may be besides a name: a checkpoint of each learned kind, a shipped family policy, a factory
+SPEC_FORMS = (*(f"{kind}:PATH" for kind in (*LEARNED, *FAMILY_AGENTS)), "package.module:callable")
+
+
+def unknown_controller(spec: str, trainable: tuple[str, ...] = ()) -> str:
+    """Why ``spec`` names no controller: every name and form it could be, and the closest names (case ignored).
+
+    ``trainable``: the agent kinds that the command trains itself (``run`` and ``check`` train ``ppo``), which are
+    then names too."""
+    names = [*BUILTIN, *trainable]
+    agents = f"; agents it trains: {', '.join(trainable)}" if trainable else ""
+    return (
+        f"unknown controller {spec!r}: expected a classical rule ({', '.join(CLASSICAL)}), cyclic-optimum{agents}; "
+        f"or {', '.join(SPEC_FORMS[:-1])} or {SPEC_FORMS[-1]}{did_you_mean(spec, names)}"
     )

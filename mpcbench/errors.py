@@ -15,8 +15,13 @@ __all__ = ["CheckError", "CheckpointError", "ExecutorUnavailable", "ScenarioErro
 
 
 def did_you_mean(word: str, names: Iterable[str]) -> str:
-    """``"; did you mean 'x'?"`` naming the closest of ``names`` (:func:`difflib.get_close_matches`), or ``""``."""
-    close = difflib.get_close_matches(word, [n for n in names if n != word], n=3)
+    """``"; did you mean 'x'?"`` naming the closest of ``names`` (:func:`difflib.get_close_matches`, case ignored:
+    ``FIFO`` gets ``fifo``), or ``""``."""
+    folded: dict[str, str] = {}
+    for n in names:
+        if n != word:
+            folded.setdefault(n.lower(), n)
+    close = [folded[c] for c in difflib.get_close_matches(word.lower(), list(folded), n=3)]
     return f"; did you mean {' or '.join(map(repr, close))}?" if close else ""
 
 

@@ -16,6 +16,7 @@ from mpcbench.agents.ppo import Config as PPOConfig
 from mpcbench.agents.ppo_paper import Config as PaperConfig
 from mpcbench.cli import build_parser, main
 from mpcbench.cli.common import split_list
+from mpcbench.controllers import CLASSICAL, SPEC_FORMS
 from mpcbench.errors import ScenarioError
 from mpcbench.scenario import resolve_scenario
 
@@ -242,6 +243,10 @@ def test_a_missing_file_says_it_does_not_exist(tmp_path: Path, capsys: pytest.Ca
         (["generate", "line6"], "'line-6'"),
         (["train", "--agent", "ppo-papr", "--scenario", "paper-set-1"], "'ppo-paper'"),
         (["run", "paper-set-1", "--controllers", "nearst"], "'nearest'"),
+        (["evaluate", "--controller", "FIFO", "--scenario", "paper-set-1"], "'fifo'"),  # case ignored
+        (["run", "paper-set-1", "--controllers", "FIFO"], "'fifo'"),
+        (["check", "--agent", "Nearest", "--scenarios", "paper-set-1"], "'nearest'"),
+        (["check", "--agent", "PPO", "--scenarios", "paper-set-1"], "'ppo'"),
     ],
 )
 def test_a_misspelled_name_gets_did_you_mean(argv: list[str], suggestion: str, tmp_path: Path, capsys) -> None:
@@ -251,6 +256,28 @@ def test_a_misspelled_name_gets_did_you_mean(argv: list[str], suggestion: str, t
     err = capsys.readouterr().err
     assert f"did you mean {suggestion}" in err and "Traceback" not in err
     assert not (tmp_path / "store").exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "trains"),
+    [
+        (["run", "paper-set-1", "--controllers", "fifoo"], True),
+        (["evaluate", "--controller", "fifoo", "--scenario", "paper-set-1"], False),
+        (["check", "--agent", "fifoo", "--scenarios", "paper-set-1"], True),
+    ],
+)
+def test_an_unknown_controller_lists_the_rules_and_every_form(
+    argv: list[str], trains: bool, tmp_path: Path, capsys
+) -> None:
+    """Every classical rule is listed as a candidate (not only the learned agents), with the spec forms; the agents
+    the command trains itself where it does (run, check)."""
+    if argv[0] == "run":
+        argv = [*argv, "--out", str(tmp_path / "store")]
+    assert main(argv) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert all(rule in line for rule in CLASSICAL) and "cyclic-optimum" in line and "did you mean 'fifo'" in line
+    assert all(form in line for form in SPEC_FORMS)
+    assert ("ppo-paper" in line.replace("ppo-paper:PATH", "")) is trains
 
 
 # -- a closed pipe ---------------------------------------------------------------------------------------------------

@@ -12,8 +12,7 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
-from ..controllers import BUILTIN, LEARNED
-from ..errors import ExecutorUnavailable, UserError, did_you_mean
+from ..errors import ExecutorUnavailable, UserError
 from ..executors import EXECUTORS, make_executor
 from ..resources import TIERS
 from ..scenario import bundled_cells, resolve_scenario
@@ -147,7 +146,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         for c in controllers:
             why = available(c, first)
             if why:
-                raise UserError(f"--controllers {c}: {why}{did_you_mean(c, [*BUILTIN, *LEARNED])}")
+                raise UserError(f"--controllers {c}: {why}")
     else:
         controllers = []
         for c in default_controllers():

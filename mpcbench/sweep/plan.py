@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from ..bench import HORIZON_S, WARMUP_S
-from ..controllers import BUILTIN, CLASSICAL, LEARNED, make_controller
+from ..controllers import BUILTIN, CLASSICAL, LEARNED, make_controller, unknown_controller
 from ..records import MODEL_VERSION
 from ..scenario import Scenario, bundled_cells, bundled_tier, resolve_scenario
 from .family_policies import FAMILY_POLICY_LABEL, FamilyPolicy
@@ -296,7 +296,7 @@ def available(spec: str, sc: Scenario) -> str | None:
         except ImportError as e:
             return f"learned agents (mpcbench.agents) are not installed ({e})"
         if spec not in KINDS:
-            return f"unknown agent {spec!r}: expected one of {', '.join(KINDS)}"
+            return unknown_controller(spec, trainable=KINDS)
         return None
     try:
         make_controller(spec, sc)
