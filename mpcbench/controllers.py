@@ -18,6 +18,7 @@ import importlib
 import inspect
 import os
 import sys
+import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -33,6 +34,7 @@ __all__ = [
     "SPEC_FORMS",
     "load_factory",
     "make_controller",
+    "trained_elsewhere",
     "unknown_controller",
 ]
 
@@ -119,7 +121,11 @@ def make_controller(spec: str, scenario: Scenario, **kwargs: Any) -> Any:
     if sep and head in (*LEARNED, *FAMILY_AGENTS):
         from .agents import load_agent
 
-        return load_agent(tail, scenario, kind=head, **kwargs)
+        with warnings.catch_warnings():
+            # torch warns that a raw pickle's protocol is not its own before the file is refused (CheckpointError):
+            # the refusal says what the file is, the warning only startles
+            warnings.filterwarnings("ignore", message="Detected pickle protocol", category=UserWarning)
+            return load_agent(tail, scenario, kind=head, **kwargs)
     if sep:
         controller = _call_factory(load_factory(spec), scenario)
         for method in ("reset", "act"):
@@ -127,6 +133,29 @@ def make_controller(spec: str, scenario: Scenario, **kwargs: Any) -> Any:
                 raise ValueError(f"{spec!r} returned {type(controller).__name__}, which has no {method}() method")
         return controller
     raise ValueError(unknown_controller(spec))
+
+
+def trained_elsewhere(spec: str, scenario: Scenario) -> str | None:
+    """For a checkpoint of an agent trained per cell (``ppo:PATH``, ``ppo-paper:PATH``) made on another cell than
+    ``scenario`` (another content hash): a line saying so, since its score is then a test on a cell it never saw.
+    None for every other spec (a family policy, ``dispatch:PATH``, is made to run on any cell) and for a file that
+    does not load (:func:`make_controller` says why)."""
+    head, sep, tail = spec.partition(":")
+    if not sep or head not in LEARNED:
+        return None
+    from .agents.checkpoint import load_checkpoint
+    from .errors import CheckpointError
+
+    try:
+        on = load_checkpoint(tail).scenario
+    except (CheckpointError, OSError, ValueError):
+        return None
+    if on.hash == scenario.content_hash:
+        return None
+    return (
+        f"{spec} was trained on {on.name} ({on.hash}), not on {scenario.name} ({scenario.content_hash}): "
+        "its score here is on a cell it never saw"
+    )
 
 
 # what a controller spec may be besides a name: a checkpoint of each learned kind, a shipped family policy, a factory

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import os
 import pathlib
+import pickle
+import warnings
 import zipfile
 from pathlib import Path
 
@@ -20,7 +22,7 @@ from mpcbench.agents.checkpoint import (
     resume_path,
 )
 from mpcbench.bench import evaluate
-from mpcbench.controllers import make_controller
+from mpcbench.controllers import make_controller, trained_elsewhere
 from mpcbench.errors import CheckpointError, UserError
 from mpcbench.scenario import resolve_scenario
 
@@ -245,3 +247,32 @@ def test_cli_train_resume_without_its_resume_file_exits_2(paper_half, tmp_path, 
     rc = main(["train", "--agent", "ppo-paper", "--scenario", SET1, "--resume", str(alone), "--episodes", "4",
                "--quiet"])  # fmt: skip
     assert rc == 2 and "no training-resume file" in capsys.readouterr().err
+
+
+def test_a_raw_pickle_is_refused_in_one_line_without_a_torch_warning(tmp_path, capsys):
+    from mpcbench.cli import main
+
+    raw = tmp_path / "raw.pt"
+    raw.write_bytes(pickle.dumps({"format": CHECKPOINT_FORMAT}, protocol=4))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["evaluate", "--controller", f"ppo:{raw}", "--scenario", SET1]) == 2
+    assert not caught, [str(w.message) for w in caught]
+    (line,) = capsys.readouterr().err.splitlines()
+    assert str(raw) in line and "refused" in line
+
+
+def test_a_checkpoint_scored_on_another_cell_gets_a_warning(paper_half, capsys):
+    from mpcbench.cli import main
+
+    spec = f"ppo-paper:{paper_half}"
+    assert trained_elsewhere(spec, resolve_scenario(SET1)) is None
+    assert main(["evaluate", "--controller", spec, "--scenario", "paper-set-2", "--json"]) == 0
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith("mpcbench evaluate: warning:") and "trained on paper-set-1" in line and "paper-set-2" in line
+    assert main(["check", "--agent", spec, "--scenarios", "paper-set-2", "--budget", "0", "--json"]) in (
+        0,
+        1,
+    )
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith("mpcbench check: warning:") and "not on paper-set-2" in line

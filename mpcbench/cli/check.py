@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..check import DEFAULT_BUDGET, DEFAULT_MIN_RATIO, check
+from ..check import DEFAULT_BUDGET, DEFAULT_MIN_RATIO, check, default_scenarios
 from ..errors import CheckError, UserError
 from .common import ListOption, min_ratio, nonnegative_int, positive_int, print_json
 from .progress import ScenarioProgress
@@ -13,7 +13,24 @@ from .progress import ScenarioProgress
 __all__ = ["register"]
 
 
+def _warn_trained_elsewhere(agent: str, scenarios: list[str] | None) -> None:
+    """A line on stderr for every scenario that a per-cell checkpoint (``ppo:PATH``) was not trained on."""
+    from ..controllers import trained_elsewhere
+    from ..scenario import resolve_scenario
+
+    if not agent.partition(":")[1]:
+        return
+    for name in scenarios or default_scenarios():
+        try:
+            line = trained_elsewhere(agent, resolve_scenario(name))
+        except UserError:
+            return  # a bad scenario: check() says so
+        if line:
+            print(f"mpcbench check: warning: {line}", file=sys.stderr)
+
+
 def _cmd_check(args: argparse.Namespace) -> int:
+    _warn_trained_elsewhere(args.agent, args.scenarios)
     progress = None if args.json or args.quiet else ScenarioProgress("mpcbench check", args.scenarios)
     try:
         report = check(

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import shlex
+import sys
 from typing import Any
 
 from ..check import optimum_record
@@ -37,7 +38,7 @@ __all__ = ["register"]
 # -- evaluate -----------------------------------------------------------------------
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from ..bench import evaluate, steady_state_window
-    from ..controllers import make_controller
+    from ..controllers import make_controller, trained_elsewhere
 
     sc = resolve_scenario(args.scenario)
     learned = _learned(args.controller)
@@ -54,6 +55,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         ctrl = make_controller(args.controller, sc, **({"greedy": False} if args.sample else {}))
     except (ValueError, FileNotFoundError) as e:
         raise UserError(str(e)) from None
+    elsewhere = trained_elsewhere(args.controller, sc)
+    if elsewhere:
+        print(f"mpcbench evaluate: warning: {elsewhere}", file=sys.stderr)
     lead, lead_name = _warmup_controller(args, sc, ctrl)
     kw: dict[str, Any] = {}
     if args.warmup_s is not None:

@@ -123,6 +123,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         over["solve_time_limit"] = args.time_limit
     if args.budget is not None:
         over["budget"] = args.budget
+    from ..controllers import trained_elsewhere
     from ..sweep import SweepConfig, available, default_controllers, plan_jobs, run_sweep
     from ..sweep.family_policies import load_family_policies
     from ..sweep.loop import SweepInterrupted
@@ -155,6 +156,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 print(f"mpcbench run: leaving out {c}: {why}", file=sys.stderr)
             else:
                 controllers.append(c)
+    for c in controllers:  # a per-cell checkpoint on a cell it was not trained on
+        for s in scenarios if c.partition(":")[1] else ():
+            line = trained_elsewhere(c, resolve_scenario(s))
+            if line:
+                print(f"mpcbench run: warning: {line}", file=sys.stderr)
     n_jobs = args.jobs or os.cpu_count() or 1
     try:
         executor = make_executor(args.executor, jobs=n_jobs, address=args.address)
