@@ -32,6 +32,7 @@ __all__ = [
     "FAMILY_AGENTS",
     "LEARNED",
     "SPEC_FORMS",
+    "controller_kind",
     "load_factory",
     "make_controller",
     "trained_elsewhere",
@@ -133,6 +134,23 @@ def make_controller(spec: str, scenario: Scenario, **kwargs: Any) -> Any:
                 raise ValueError(f"{spec!r} returned {type(controller).__name__}, which has no {method}() method")
         return controller
     raise ValueError(unknown_controller(spec))
+
+
+def controller_kind(spec: str) -> str:
+    """What an evaluated controller is, in the words of the tables' ``kind`` column: ``rule`` (a classical rule),
+    ``optimum`` (``cyclic-optimum``, the optimum's schedule replayed), ``checkpoint`` (``ppo:PATH`` and the other
+    checkpoint forms), ``family policy`` (``family:NAME``) or ``user`` (``package.module:callable``, one's own agent,
+    whether it learns or not). An agent the sweep trains is ``learned``; its record says so, not its spec."""
+    if spec in CLASSICAL:
+        return "rule"
+    if spec in BUILTIN:
+        return "optimum"
+    head, sep, _ = spec.partition(":")
+    if sep and head in (*LEARNED, *FAMILY_AGENTS):
+        return "checkpoint"
+    if sep and head == "family":
+        return "family policy"
+    return "user"
 
 
 def trained_elsewhere(spec: str, scenario: Scenario) -> str | None:

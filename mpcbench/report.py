@@ -52,7 +52,7 @@ from .report_data import (
     round_or_none,
     summary_cell,
 )
-from .report_scale import scale_markdown, scale_summary_rows, write_scale_tables
+from .report_scale import run_kind, scale_markdown, scale_summary_rows, write_scale_tables
 from .table_formats import to_latex, to_markdown
 
 __all__ = [
@@ -88,7 +88,7 @@ def controller_table(data: StoreData) -> pd.DataFrame:
                 {
                     "scenario": s,
                     "controller": c,
-                    "kind": "learned" if recs[0].learned else "rule",
+                    "kind": run_kind(recs[0]),
                     "optimum_pph": optimum_pph(opt),
                     "optimum_proven": None if opt is None else opt.proven,
                     "availability_bound_pph": _availability_bound(opt),

@@ -24,9 +24,11 @@ from pathlib import Path
 import pandas as pd
 
 from .atomic import write_atomic
+from .controllers import controller_kind
 from .records import Reference, reference_text
 from .report_data import (
     StoreData,
+    StoredRun,
     best_classical,
     cell_stats,
     reference_warnings,
@@ -39,6 +41,7 @@ from .table_formats import to_latex, to_markdown
 __all__ = [
     "SCALE_FILES",
     "ScaleRow",
+    "run_kind",
     "scale_notes",
     "scale_markdown",
     "scale_rows",
@@ -59,12 +62,21 @@ LEGEND = (
 )
 
 
+def run_kind(run: StoredRun) -> str:
+    """The ``kind`` column of ``results.csv`` and ``table-scale.csv`` for a (cell, controller)'s runs: ``family
+    policy`` (its job evaluated a family policy), ``learned`` (trained on this cell), else what the controller is
+    (:func:`mpcbench.controllers.controller_kind`: ``rule``, ``optimum``, ``checkpoint``, ``user`` ...)."""
+    if run.family_policy is not None:
+        return "family policy"
+    return "learned" if run.learned else controller_kind(run.controller)
+
+
 @dataclass(frozen=True)
 class ScaleRow:
     """One (scale cell, controller) of the scale table; the field order is the column order of the CSV.
 
-    ``kind`` is ``rule`` (an evaluated controller), ``learned`` (trained on this cell) or ``family policy``
-    (trained on cells of the family, :attr:`training_seeds`; ``zero_shot`` when ``test_seed`` is none of them)."""
+    ``kind``: :func:`run_kind`; a ``family policy`` was trained on cells of the family (:attr:`training_seeds`;
+    ``zero_shot`` when ``test_seed`` is none of them)."""
 
     cell: str
     family: str | None
@@ -119,7 +131,7 @@ def scale_rows(data: StoreData) -> list[ScaleRow]:
                 continue
             st = cell_stats(recs, None if ref is None else ref.pph)
             fp = recs[0].family_policy
-            kind = "family policy" if fp is not None else "learned" if recs[0].learned else "rule"
+            kind = run_kind(recs[0])
             test_seed = fp.test_seed if fp is not None else cell.seed if cell is not None else None
             rows.append(
                 ScaleRow(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import shutil
 from pathlib import Path
 
@@ -269,3 +270,31 @@ def test_throughput_figure_has_a_panel_per_scenario_and_stays_readable(store, mo
     assert by["hard-cell"] == "% of best known (43.2 PPH)"
     width, height = _png_size(png)
     assert width <= 1600 and height > 1000  # five rows of three panels, not one long row
+
+
+def test_results_csv_says_what_each_controller_is(tmp_path):
+    """``kind``: a classical rule, the optimum's replay, a checkpoint, a user's agent, an agent trained here and a
+    family policy each get their own word (a user's agent was once a "rule")."""
+    from mpcbench.records import RunRecord
+
+    store = tmp_path / "store"
+    kinds = {
+        "fifo": "rule",
+        "cyclic-optimum": "optimum",
+        "ppo:runs/mine/checkpoint.pt": "checkpoint",
+        "examples.greedy_agent:make_agent": "user",
+        "ppo": "learned",
+        "family-policy": "family policy",
+    }
+    for controller in kinds:
+        job = "train" if controller == "ppo" else "evaluate"
+        cfg = {"kind": job, "controller": controller, "seed": 0}
+        if controller == "family-policy":
+            cfg.update(controller="family:line-6", family="line-6", training_seeds=[1], test_seed=0)
+        result = RunRecord(50.0, 500, 550, 39600, 1000, 0, False, None, False, 0.1).to_dict()
+        rec = make_record(job, RecordKey("paper-set-1", controller, 0), "hash", cfg, {}, 0.1, result)
+        write_record(store, rec)
+    report.write_tables(store)
+    with (store / "results.csv").open(encoding="utf-8") as f:
+        got = {row["controller"]: row["kind"] for row in csv.DictReader(f)}
+    assert got == kinds
