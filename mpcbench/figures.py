@@ -672,18 +672,30 @@ def _attempt(task: FigureTask) -> tuple[list[Path], str | None]:
         return [], f"{name}: {type(e).__name__}: {e}"
 
 
-def draw_all(data: StoreData, figdir: Path, out: Path, jobs: int = 1) -> tuple[list[Path], list[str]]:
+def draw_all(
+    data: StoreData, figdir: Path, out: Path, jobs: int = 1, progress: Callable[[int, int], None] | None = None
+) -> tuple[list[Path], list[str]]:
     """Every figure the store has data for; returns (files written, reasons for those left out). With
     ``jobs`` > 1 the figures are drawn in that many processes (each figure is independent of the others;
-    the files and their order are the same)."""
+    the files and their order are the same). ``progress(done, total)`` is called before the first figure and
+    after each one."""
     tasks, errors = figure_tasks(data, figdir, out)
+    results: list[tuple[list[Path], str | None]] = []
+    if progress is not None:
+        progress(0, len(tasks))
     if jobs > 1 and len(tasks) > 1:
         # spawn, not fork: the parent may hold threads (a sweep's pool, torch's) that a forked child inherits
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx) as pool:
-            results = list(pool.map(_attempt, tasks))
+            for r in pool.map(_attempt, tasks):
+                results.append(r)
+                if progress is not None:
+                    progress(len(results), len(tasks))
     else:
-        results = [_attempt(t) for t in tasks]
+        for t in tasks:
+            results.append(_attempt(t))
+            if progress is not None:
+                progress(len(results), len(tasks))
     written = [f for files, _ in results for f in files]
     errors += [e for _, e in results if e]
     return written, errors

@@ -30,6 +30,7 @@ import os
 import re
 import statistics
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -386,8 +387,18 @@ class ReportWouldDegrade(UserError):
     would lose it. Names what, and how to proceed (another ``--out``, or ``allow_partial``)."""
 
 
-def write_report(out: str | Path, *, figures: bool = True, allow_partial: bool = False, jobs: int = 1) -> list[Path]:
+def write_report(
+    out: str | Path,
+    *,
+    figures: bool = True,
+    allow_partial: bool = False,
+    jobs: int = 1,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> list[Path]:
     """Tables, figures and ``report.md`` from the store at ``out``; returns the files written.
+
+    ``progress(stage, done, total)`` hears of each stage (``reading the store``, ``drawing the figures`` with the
+    figures drawn of those to draw, ``writing the tables``), for a display that only the caller makes.
 
     An existing ``report.md`` is never silently made poorer: when it shows a figure that this report
     would leave out (the learning curves of a store whose ``runs/`` folder is not there, or every figure
@@ -396,6 +407,8 @@ def write_report(out: str | Path, *, figures: bool = True, allow_partial: bool =
     only when the report is written; ``jobs`` processes draw them (:func:`mpcbench.figures.draw_all`).
     """
     outp = Path(out)
+    say = progress or (lambda _stage, _done, _total: None)
+    say("reading the store", 0, 0)
     data = load_store(outp)
     with tempfile.TemporaryDirectory(prefix=".report-", dir=outp) as scratch:
         drawn: list[Path] = []
@@ -403,12 +416,15 @@ def write_report(out: str | Path, *, figures: bool = True, allow_partial: bool =
         if figures:
             from .figures import draw_all
 
-            drawn, fig_errors = draw_all(data, Path(scratch) / "figures", outp, jobs=jobs)
+            drawn, fig_errors = draw_all(
+                data, Path(scratch) / "figures", outp, jobs=jobs, progress=lambda d, t: say("drawing the figures", d, t)
+            )
         figs = [outp / "figures" / p.name for p in drawn]
         md = _report_md(data, outp, figs, fig_errors)
         lost = _figures_lost(outp / "report.md", md)
         if lost and not allow_partial:
             raise ReportWouldDegrade(_degrade_message(outp, lost, fig_errors, figures))
+        say("writing the tables", 0, 0)
         written = write_tables(outp, data)
         if drawn:
             figs[0].parent.mkdir(parents=True, exist_ok=True)

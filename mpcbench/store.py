@@ -52,6 +52,7 @@ __all__ = [
     "check_record",
     "clean_temporary",
     "config_hash",
+    "corrupt_records",
     "curve_files",
     "curves_dir",
     "iter_records",
@@ -259,6 +260,12 @@ def iter_records(out: str | os.PathLike[str]) -> Iterator[tuple[Path, RecordStat
             continue
         status, rec = read_record(p)
         yield p, status, rec
+
+
+def corrupt_records(out: str | os.PathLike[str]) -> list[Path]:
+    """The record files under ``out/records`` that are corrupt (:attr:`RecordStatus.CORRUPT`), sorted; a run of the
+    sweep that plans them redoes them."""
+    return [p for p, status, _ in iter_records(out) if status is RecordStatus.CORRUPT]
 
 
 def clean_temporary(out: str | os.PathLike[str]) -> int:

@@ -298,3 +298,45 @@ def test_results_csv_says_what_each_controller_is(tmp_path):
     with (store / "results.csv").open(encoding="utf-8") as f:
         got = {row["controller"]: row["kind"] for row in csv.DictReader(f)}
     assert got == kinds
+
+
+def test_a_corrupt_record_stops_the_report_naming_it_and_how_to_redo_it(store, capsys):
+    bad = store / "records" / "paper-set-1" / "random" / "seed-0.json"
+    bad.write_bytes(bad.read_bytes()[:40])  # truncated
+    assert main(["report", "--out", str(store), "--no-figures"]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith("mpcbench: error: report:") and str(bad) in line
+    assert "mpcbench run" in line and "--allow-partial" in line
+    assert not (store / "table4.md").exists() and not (store / "report.md").exists()
+    assert main(["report", "--out", str(store), "--no-figures", "--allow-partial"]) == 0
+    err = capsys.readouterr().err
+    assert f"warning: left out a corrupt record: {bad}" in err
+    assert "1 corrupt" in (store / "report.md").read_text(encoding="utf-8")  # "Records not used: 1 corrupt"
+
+
+def test_report_shows_its_stages_on_stderr(store, capsys):
+    assert main(["report", "--out", str(store), "--no-figures"]) == 0
+    err = capsys.readouterr().err
+    assert "mpcbench report: reading the store" in err and "mpcbench report: writing the tables" in err
+    assert main(["report", "--out", str(store), "--no-figures", "--quiet"]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_stage_progress_counts_the_figures(capsys):
+    import io
+
+    from mpcbench.cli.progress import StageProgress
+
+    buf = io.StringIO()
+    progress = StageProgress("mpcbench report", "figures", file=buf, tty=False, every_s=3600)
+    progress("reading the store", 0, 0)
+    for done in range(4):
+        progress("drawing the figures", done, 3)
+    progress("writing the tables", 0, 0)
+    lines = buf.getvalue().splitlines()
+    assert [ln.split(" (")[0] for ln in lines] == [
+        "mpcbench report: reading the store",
+        "mpcbench report: drawing the figures: 0/3 figures",
+        "mpcbench report: drawing the figures: 3/3 figures",
+        "mpcbench report: writing the tables",
+    ]

@@ -1,13 +1,15 @@
-"""Progress displays that only the command line needs: ``check``'s bar over its scenarios."""
+"""Progress displays that only the command line needs: ``check``'s bar over its scenarios, ``report``'s stages."""
 
 from __future__ import annotations
 
+import sys
+import time
 from collections.abc import Sequence
 from typing import TextIO
 
-from ..progress import Progress
+from ..progress import Progress, clock_text
 
-__all__ = ["ScenarioProgress"]
+__all__ = ["ScenarioProgress", "StageProgress"]
 
 
 class ScenarioProgress:
@@ -47,3 +49,48 @@ class ScenarioProgress:
         bar = getattr(self, "bar", None)
         if bar is not None:
             bar.close()
+
+
+class StageProgress:
+    """A progress callback ``(stage, done, total)`` for work done in named stages, some of them counted (``report``:
+    reading the store, drawing the figures, writing the tables; :func:`mpcbench.report.write_report`).
+
+    A stage without a count (``total`` 0) is one line; a counted one is a bar over its units on a terminal, else a
+    plain line at most every ``every_s`` seconds and the last one (:class:`mpcbench.progress.Progress`).
+    """
+
+    def __init__(
+        self,
+        desc: str,
+        unit: str,
+        *,
+        enabled: bool = True,
+        file: TextIO | None = None,
+        tty: bool | None = None,
+        every_s: float = 10.0,
+    ) -> None:
+        self.desc, self.unit = desc, unit
+        self.kw = {"enabled": enabled, "file": file, "tty": tty, "every_s": every_s}
+        self.current: str | None = None
+        self.bar: Progress | None = None
+        self.t0 = time.monotonic()
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        if stage != self.current:
+            self.close()
+            self.current = stage
+            if not total:
+                if self.kw["enabled"]:
+                    elapsed = clock_text(time.monotonic() - self.t0)
+                    print(f"{self.desc}: {stage} ({elapsed} elapsed)", file=self.kw["file"] or sys.stderr, flush=True)
+                return
+            self.bar = Progress(total, f"{self.desc}: {stage}", self.unit, leave=False, **self.kw)
+        if self.bar is not None and done > self.bar.n:
+            self.bar.update(done - self.bar.n)
+        elif self.bar is not None and done == 0 and self.bar.n == 0 and not self.bar.tty:
+            self.bar.update(0)  # the plain line that says the counted stage has begun
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None

@@ -235,15 +235,78 @@ def _warn_beats(out: Path) -> None:
         print(f"mpcbench: {line}", file=sys.stderr, flush=True)
 
 
+def _store_manifest(out: Path) -> tuple[str, set[Path] | None]:
+    """The command that made the store at ``out`` (its manifest's, which redoes its missing and corrupt records),
+    and the record files of its plan (None without a manifest)."""
+    import json
+
+    from ..store import RecordKey, record_path
+
+    try:
+        manifest = json.loads((out / "manifest.json").read_text(encoding="utf-8"))
+        command, plan = manifest.get("command"), manifest.get("plan")
+    except (OSError, ValueError, AttributeError):
+        command, plan = None, None
+    if not isinstance(command, str) or not command:
+        command = f"mpcbench run SCENARIOS --out {shlex.quote(str(out))}"
+    try:
+        planned = None if plan is None else {record_path(out, RecordKey(*row[:3])) for row in plan}
+    except (TypeError, ValueError):
+        planned = None
+    return command, planned
+
+
+def _files(what: str, paths: Sequence[Path]) -> str:
+    shown = ", ".join(map(str, paths[:3])) + (f" and {len(paths) - 3} more" if len(paths) > 3 else "")
+    return f"{f'a {what} record' if len(paths) == 1 else f'{len(paths)} {what} records'}: {shown}"
+
+
+def _check_corrupt(out: Path, allow_partial: bool) -> None:
+    """Refuse a store whose plan has a corrupt record (truncated, unreadable, failing its checksum), naming the files
+    and the command that redoes them; with ``allow_partial`` a warning instead. A corrupt file outside the plan (the
+    report would not use it either way) gets a warning that says to delete it."""
+    from ..store import corrupt_records
+
+    corrupt = corrupt_records(out)
+    if not corrupt:
+        return
+    command, planned = _store_manifest(out)
+    redo = [p for p in corrupt if planned is None or p in planned]
+    stray = [p for p in corrupt if p not in redo]
+    if stray:
+        print(
+            f"mpcbench report: warning: {_files('corrupt', stray)}, of no job of the run's plan (so not used); delete "
+            f"{'it' if len(stray) == 1 else 'them'}",
+            file=sys.stderr,
+        )
+    if not redo:
+        return
+    what = f"{_files('corrupt', redo)} (truncated, unreadable or failing its checksum)"
+    how = f"re-running `{command}` redoes {'it' if len(redo) == 1 else 'them'} (the stored records are kept)"
+    if not allow_partial:
+        raise UserError(f"report: {what}; {how}, or pass --allow-partial to report without")
+    print(f"mpcbench report: warning: left out {what}; {how}", file=sys.stderr, flush=True)
+
+
 def _cmd_report(args: argparse.Namespace) -> int:
     from ..report import write_report
+    from .progress import StageProgress
 
     out = Path(args.out)
     if not (out / "records").is_dir():
         raise UserError(f"report: no records under {out}/records (run `mpcbench run` first)")
-    written = write_report(
-        out, figures=not args.no_figures, allow_partial=args.allow_partial, jobs=args.jobs or os.cpu_count() or 1
-    )
+    _check_corrupt(out, args.allow_partial)
+    progress = StageProgress("mpcbench report", "figures", enabled=not args.quiet)
+    try:
+        written = write_report(
+            out,
+            figures=not args.no_figures,
+            allow_partial=args.allow_partial,
+            jobs=args.jobs or os.cpu_count() or 1,
+            progress=progress,
+        )
+    finally:
+        progress.close()
     for p in written:
         print(p)
     _warn_beats(out)
@@ -356,8 +419,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "report",
         help="Table 4 and the figures from a results store",
-        description="Write the tables, figures and report.md of a results store. An existing report.md is never "
-        "rewritten poorer: when it shows a figure the store cannot make now (learning curves whose runs/ folder "
+        description="Write the tables, figures and report.md of a results store. A store with a corrupt record is "
+        "refused (exit 2, naming the file and the command that redoes it) unless --allow-partial. An existing "
+        "report.md is never rewritten poorer: when it shows a figure the store cannot make now (learning curves whose runs/ folder "
         "is missing), nothing is written and the exit status is 2, unless --allow-partial (docs/sweep.md).",
     )
     p.add_argument("--out", default=str(DEFAULT_OUT), help=f"results store (default {DEFAULT_OUT}/)")
@@ -368,6 +432,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--allow-partial",
         action="store_true",
-        help="rewrite report.md even when it loses figures the store cannot make now (e.g. no runs/ curves)",
+        help="report without the corrupt records of the store (a warning names them), and rewrite report.md even "
+        "when it loses figures the store cannot make now (e.g. no runs/ curves)",
     )
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=_cmd_report)
