@@ -6,7 +6,8 @@ to the sweep's ``finished`` callback as jobs complete. The job function writes i
 store (atomically), so a killed sweep resumes the same way whichever executor made the records.
 
 * :class:`LocalPoolExecutor`: ``--jobs 1`` inline, else a 'forkserver' process pool whose workers use
-  one thread for torch and BLAS and exit when the sweep's main process is gone;
+  one thread for torch and BLAS and exit when the sweep's main process is gone, or at once when it is
+  interrupted (Ctrl-C: the jobs in flight are dropped, their records not written);
 * :class:`RayExecutor`: the same job function as Ray tasks (one CPU each), on a local Ray instance
   with ``--jobs`` CPUs or on the cluster at ``--address``. Ray is imported only here, only then
   (``pip install mpcbench[ray]``).
@@ -60,7 +61,9 @@ class LocalPoolExecutor:
         if ctx.get_start_method() == "forkserver":
             ctx.set_forkserver_preload(["mpcbench.sweep"])
         n = min(self.jobs, len(todo))
-        with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=init_worker, initargs=(os.getpid(),)) as ex:
+        stop = ctx.Event()  # set on Ctrl-C (or any error here): every worker ends at once, its job unfinished
+        initargs = (os.getpid(), stop)
+        with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=init_worker, initargs=initargs) as ex:
             futures: dict[Future, T] = {ex.submit(execute, j, str(out), vers): j for j in todo}
             index = {j: i for i, j in enumerate(todo)}
             remaining = set(futures)
@@ -74,8 +77,8 @@ class LocalPoolExecutor:
                             status, payload = "error", f"a worker died ({e})"
                         finished(futures[f], status, payload)
             except BaseException:
-                for f in remaining:
-                    f.cancel()
+                stop.set()
+                ex.shutdown(wait=True, cancel_futures=True)  # the workers end within half a second (their watchdog)
                 raise
 
 

@@ -36,6 +36,7 @@ from typing import Any
 
 import pandas as pd
 
+from .atomic import write_atomic
 from .errors import UserError
 from .paper import PAPER, published
 from .records import OptimumRecord, pph_text, reference_text
@@ -366,19 +367,20 @@ def write_tables(out: str | Path, data: StoreData | None = None) -> list[Path]:
     text, num = table4(small)
     longdf = controller_table(data)
     paths = [outp / "table4.md", outp / "table4.csv", outp / "table4.tex", outp / "results.csv", outp / "summary.md"]
-    paths[4].write_text(to_markdown(summary_rows(data)) + "\n", encoding="utf-8")
-    paths[0].write_text(to_markdown(text) + "\n" + _notes_md(text, num), encoding="utf-8")
-    num.to_csv(paths[1], index=False, float_format="%.4g", lineterminator="\n")
-    paths[2].write_text(
+    # each file atomically: an interrupted report leaves every file either as it was or new, never cut short
+    write_atomic(paths[4], to_markdown(summary_rows(data)) + "\n")
+    write_atomic(paths[0], to_markdown(text) + "\n" + _notes_md(text, num))
+    write_atomic(paths[1], num.to_csv(index=False, float_format="%.4g", lineterminator="\n"))
+    write_atomic(
+        paths[2],
         to_latex(
             text,
             "Table 4 of Mayer et al. (2021) regenerated: optimal and learned PPH, and every controller",
             "tab:mpcbench",
             [LEGEND, *footnotes(text, num)],
         ),
-        encoding="utf-8",
     )
-    longdf.to_csv(paths[3], index=False, float_format="%.6g", lineterminator="\n")
+    write_atomic(paths[3], longdf.to_csv(index=False, float_format="%.6g", lineterminator="\n"))
     return paths + write_scale_tables(data, outp)
 
 
@@ -431,7 +433,7 @@ def write_report(
         for src, dst in zip(drawn, figs, strict=True):
             os.replace(src, dst)
     written += figs
-    (outp / "report.md").write_text(md, encoding="utf-8")
+    write_atomic(outp / "report.md", md)
     written.append(outp / "report.md")
     return written
 

@@ -8,13 +8,15 @@ sweep (:mod:`mpcbench.sweep`), which imports the executors, is never imported ba
 * :func:`execute` runs one task and turns its outcome into ``(status, payload)``;
 * :func:`init_worker` (the pool's initialiser) and :func:`watch_parent` (also used by the Ray tasks)
   end a worker within half a second once the sweep's main process is gone: a SIGKILL of the main
-  process leaves its workers behind, and they would finish and store the job they were running.
+  process leaves its workers behind, and they would finish and store the job they were running; and at
+  once when an interrupted sweep (Ctrl-C) asks them to, so that it answers without waiting for its jobs.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import sys
 import threading
 import time
@@ -87,15 +89,19 @@ def alive(pid: int) -> bool:
 _WATCHING: set[int] = set()
 
 
-def watch_parent(pid: int, name: str = "mpcbench-parent-watch") -> None:
-    """End this process (exit status 1) within half a second once process ``pid`` is gone (once per pid)."""
+def watch_parent(pid: int, name: str = "mpcbench-parent-watch", stop: Any = None) -> None:
+    """End this process (exit status 1) within half a second once process ``pid`` is gone, or at once when the
+    event ``stop`` (a ``multiprocessing`` Event) is set (once per pid)."""
     if pid in _WATCHING:
         return
     _WATCHING.add(pid)
 
     def watch() -> None:
         while True:
-            time.sleep(0.5)
+            if stop is None:
+                time.sleep(0.5)
+            elif stop.wait(0.5):
+                os._exit(1)
             if not alive(pid):
                 os._exit(1)
 
@@ -121,7 +127,10 @@ def limit_torch_threads() -> None:
             torch.set_num_threads(int(os.environ.get("MPCBENCH_TORCH_THREADS", "1")))
 
 
-def init_worker(main_pid: int) -> None:
-    """A pool worker: one thread for torch and BLAS; exit at once when the sweep's main process is gone."""
+def init_worker(main_pid: int, stop: Any = None) -> None:
+    """A pool worker: one thread for torch and BLAS; Ctrl-C is for the sweep's main process alone (SIGINT is
+    ignored here: the terminal sends it to every process of the command); exit at once when the main process is
+    gone or sets the event ``stop`` (an interrupted sweep: the job in flight is dropped, not finished)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     limit_threads(force=True)
-    watch_parent(main_pid)
+    watch_parent(main_pid, stop=stop)

@@ -8,9 +8,11 @@ import importlib
 import io
 import json
 import os
+import shlex
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -197,6 +199,181 @@ def test_ctrl_c_after_the_first_record_exits_130_saying_how_to_resume(tmp_path: 
     stored = len(list((out / "records").rglob("*.json")))
     assert f"mpcbench run: interrupted; {stored} of 11 records are stored in {out}/" in err
     assert "re-running the same command resumes from there: mpcbench run paper-set-1" in err
+
+
+SLOW_AGENT = """import time
+
+
+class Slow:
+    def reset(self, seed):
+        pass
+
+    def act(self, observation, info):
+        time.sleep(600)  # a job that would hold its worker for hours
+        return 0
+
+
+def make():
+    return Slow()
+"""
+
+
+def test_ctrl_c_stops_the_jobs_in_flight_and_counts_the_records_on_disk(tmp_path: Path) -> None:
+    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) on a pool with jobs in flight: the run
+    does not wait for them, says exactly how many of the plan's records are on disk, and leaves no process."""
+    (tmp_path / "slowagent.py").write_text(SLOW_AGENT)
+    out = tmp_path / "store"
+    argv = ["paper-set-1", "--controllers", "fifo,slowagent:make", "--seeds", "3", "--optimum", "none", "--jobs", "2"]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mpcbench.cli", "run", *argv, "--no-progress", "--no-report", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+        start_new_session=True,
+    )
+    assert proc.stdout is not None
+    for line in proc.stdout:
+        if line.startswith("[3/6]"):  # fifo's three records are stored; the slow agent's jobs are running
+            break
+    time.sleep(0.5)
+    os.killpg(proc.pid, signal.SIGINT)
+    try:
+        rest, err = proc.communicate(timeout=30)  # the slow jobs would take 600 s per action
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)  # leave nothing behind, then fail
+        raise
+    assert proc.returncode == 130, err
+    stored = len(list((out / "records").rglob("seed-*.json")))
+    assert stored == 3 and f"mpcbench run: interrupted; {stored} of 6 records are stored in {out}/" in err
+    assert "re-running the same command resumes from there: mpcbench run paper-set-1" in err
+    assert "Traceback" not in err and not list((out / "records").rglob("*.tmp-*"))
+    assert json.loads((out / "manifest.json").read_text())["status"] == "interrupted"
+    for _ in range(40):  # no process of the command is left (the forkserver ends once its parent has, and the
+        try:  # zombies of its children are reaped soon after)
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.25)
+    else:
+        raise AssertionError("processes of the interrupted run are still there")
+
+
+def _interrupt(proc: subprocess.Popen) -> tuple[int, str]:
+    """SIGINT to the command's whole process group (a terminal's Ctrl-C); its exit status and stderr."""
+    os.killpg(proc.pid, signal.SIGINT)
+    try:
+        _, err = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        raise
+    return proc.returncode, err
+
+
+def test_ctrl_c_on_solve_stops_its_search_process_quietly(tmp_path: Path) -> None:
+    """The windowed search runs in a second process; Ctrl-C ends both with one message and nothing cached (the
+    child printed a traceback of its own, "Process mpcbench-windowed-...")."""
+    from mpcbench.families import generate
+
+    cell = tmp_path / "js6-4242.toml"
+    cell.write_text(generate("jobshop-6", 4242))
+    cache = tmp_path / "cache"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mpcbench.cli", "solve", str(cell), "--jobs", "2", "--cache-dir", str(cache)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    assert proc.stderr is not None
+    for line in proc.stderr:
+        if "started in a second process" in line:
+            break
+    time.sleep(2.5)  # the child is searching
+    status, err = _interrupt(proc)
+    assert status == 130, err
+    assert "Process mpcbench-windowed" not in err and "Traceback" not in err and "KeyboardInterrupt" not in err
+    assert err.strip().endswith("mpcbench solve: interrupted; nothing was cached (only a finished solve is); run "
+                                "the same command again to solve from the start")  # fmt: skip
+    assert not cache.exists() or not any(cache.iterdir())
+
+
+def test_ctrl_c_on_train_names_the_last_checkpoint_and_the_resume_command(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    argv = ["train", "--agent", "ppo-paper", "--scenario", "paper-set-1", "--out", str(out), "--eval-every", "0"]
+    argv += ["--episodes", "1000", "--set", "checkpoint_every=1", "--set", "n_envs=2"]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mpcbench.cli", *argv],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    for _ in range(600):
+        if (out / "checkpoint.pt").exists() or proc.poll() is not None:
+            break
+        time.sleep(0.1)
+    status, err = _interrupt(proc)
+    assert status == 130, err
+    *_, said, how = err.strip().splitlines()
+    assert said.startswith(f"mpcbench train: interrupted; the last checkpoint is {out / 'checkpoint.pt'} (episode ")
+    episode = int(said.split("(episode ")[1].split(")")[0])
+    resume = shlex.split(how.removeprefix("mpcbench train: resume from it with: "))
+    assert resume == ["mpcbench", *argv, "--resume", str(out)]
+    # the command runs: here on to one episode more than the checkpoint's
+    assert main([*resume[1:], "--episodes", str(episode + 1), "--quiet", "--json"]) == 0
+
+
+@pytest.mark.parametrize(
+    ("argv", "said"),
+    [
+        (["evaluate", "--controller", "fifo", "--scenario", "paper-set-1"], "nothing was stored; run the same command"),
+        (["check", "--agent", "fifo", "--scenarios", "paper-set-1", "-q"], "nothing was stored; run the same command"),
+        (["replay", "paper-set-1", "--cycle", "source,M1.IB,M1.OB,M2.IB,M2.OB,sink"], "nothing was written; run"),
+    ],
+)
+def test_every_interrupted_command_says_what_was_kept_and_how_to_go_on(
+    argv: list[str], said: str, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import mpcbench.bench
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(mpcbench.bench, "evaluate", interrupted)
+    assert main(argv) == 130
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"mpcbench {argv[0]}: interrupted; ") and said in line
+
+
+def test_an_interrupted_report_leaves_each_table_whole(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys) -> None:
+    import shutil
+
+    from mpcbench import report
+
+    store = tmp_path / "store"
+    shutil.copytree(Path(__file__).resolve().parent / "data" / "report_store", store)
+    assert main(["report", "--out", str(store), "--no-figures", "-q"]) == 0
+    before = {p.name: p.read_bytes() for p in store.iterdir() if p.is_file()}
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(report, "write_scale_tables", interrupted)  # after Table 4 and results.csv are written
+    assert main(["report", "--out", str(store), "--no-figures", "-q"]) == 130
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith("mpcbench report: interrupted; each file of the report is either the old one or the new")
+    assert {p.name: p.read_bytes() for p in store.iterdir() if p.is_file()} == before  # the same store: the same bytes
+    assert not [p for p in store.rglob("*") if ".tmp-" in p.name]
+
+
+def test_train_interrupted_before_its_first_checkpoint_says_there_is_nothing_to_resume(tmp_path: Path) -> None:
+    from mpcbench.cli.interrupt import train_interrupted_lines
+
+    old = tmp_path / "checkpoint.pt"
+    old.write_bytes(b"an earlier run's")
+    (line,) = train_interrupted_lines(tmp_path, ["train", "--agent", "ppo"], started=old.stat().st_mtime + 10)
+    assert "before its first checkpoint" in line and line.endswith("start over: mpcbench train --agent ppo")
 
 
 # -- agent factories from the current folder ------------------------------------------------------------------------

@@ -22,7 +22,7 @@ Exit codes (docs/agents.md, "Exit codes"):
 1      a check failed (``check`` below ``--min-ratio`` or in error; ``run`` a failed job;
        ``solve`` a replay mismatch)
 2      bad input: a usage error or a :class:`~mpcbench.errors.UserError`, one line on stderr
-130    interrupted (``KeyboardInterrupt``)
+130    interrupted (``KeyboardInterrupt``): what was kept and how to resume, on stderr (:mod:`.interrupt`)
 141    the output pipe was closed (:data:`CLOSED_PIPE`)
 =====  ==================================================================================
 
@@ -38,6 +38,7 @@ import sys
 
 from ..errors import UserError
 from . import cell, check, evaluate, run, solve, train
+from .interrupt import Interrupted, interrupted_lines
 
 __all__ = ["build_parser", "main"]
 
@@ -71,6 +72,7 @@ def _run(argv: list[str] | None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as e:  # --help (0) or a usage error (2), already printed by argparse
         return e.code if isinstance(e.code, int) else int(e.code is not None)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # for a command that says how to resume itself
     try:
         status = int(args.func(args) or 0)
         sys.stdout.flush()
@@ -78,6 +80,9 @@ def _run(argv: list[str] | None) -> int:
     except UserError as e:
         print(f"mpcbench: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("mpcbench: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as e:
+        sys.stdout.flush()
+        lines = e.lines if isinstance(e, Interrupted) else interrupted_lines(args.command)
+        for line in lines:
+            print(line, file=sys.stderr, flush=True)
         return 130

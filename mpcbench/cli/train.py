@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,7 @@ from typing import Any
 from ..controllers import FAMILY_AGENTS, LEARNED
 from ..errors import UserError
 from .common import nonnegative_int, one_of, positive_int, print_json
+from .interrupt import Interrupted, train_interrupted_lines
 
 __all__ = ["register"]
 
@@ -89,10 +91,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
         out = Path(args.out) if args.out else (rp if rp.is_dir() else rp.parent)
     else:
         out = Path(args.out) if args.out else Path("runs") / f"{args.agent}-{name}-s{args.seed}"
+    started = time.time()
     try:
         res = train(args.agent, sc, args.seed, out=out, resume=args.resume, progress=not args.quiet, **overrides)
     except (FileNotFoundError, ValueError) as e:
         raise UserError(str(e)) from None
+    except KeyboardInterrupt:
+        raise Interrupted(*train_interrupted_lines(out, args.argv, started)) from None
     if args.json:
         print_json(res.to_dict())
     else:

@@ -29,7 +29,7 @@ from .plan import label_text
 from .summary import cell_line, reference
 from .versions import versions
 
-__all__ = ["MANIFEST", "SweepInterrupted", "SweepOutcome", "run_sweep", "store_lock"]
+__all__ = ["MANIFEST", "SweepInterrupted", "SweepOutcome", "run_sweep", "store_lock", "stored_records"]
 
 MANIFEST = "manifest.json"
 
@@ -47,15 +47,19 @@ class SweepOutcome:
 
 
 class SweepInterrupted(KeyboardInterrupt):
-    """Ctrl-C during a sweep; ``outcome`` counts the records stored until then (made and already there)."""
+    """Ctrl-C during a sweep: ``stored`` is the number of the plan's records in the store once its workers have
+    stopped (counted on disk: a job may have stored its record after the last one the sweep heard of);
+    ``outcome`` what the sweep heard until then."""
 
-    def __init__(self, outcome: SweepOutcome) -> None:
+    def __init__(self, outcome: SweepOutcome, stored: int) -> None:
         super().__init__("interrupted")
         self.outcome = outcome
+        self.stored = stored
 
-    @property
-    def stored(self) -> int:
-        return self.outcome.skipped + self.outcome.done
+
+def stored_records(out: Path, jobs: list[Job]) -> int:
+    """How many of ``jobs`` have their record in the store at ``out``, complete and of the same scenario and config."""
+    return sum(check_record(out, j.key, j.scenario_hash, j.config_hash)[0] is RecordStatus.OK for j in jobs)
 
 
 @contextmanager
@@ -88,8 +92,8 @@ def run_sweep(
     one display on stderr counts every job of the sweep (:class:`mpcbench.progress.Progress`: a
     bar on a terminal, else a plain line at most every ``progress_every_s`` seconds); a line is
     printed (``echo``, default stdout) whenever all seeds of a (scenario, controller) cell are
-    done, a Fig. 5 run's label in words (:func:`.plan.label_text`). Ctrl-C raises
-    :class:`SweepInterrupted`, which carries what was stored until then.
+    done, a Fig. 5 run's label in words (:func:`.plan.label_text`). Ctrl-C stops the jobs in flight (their
+    records are not written) and raises :class:`SweepInterrupted`, which carries the records stored.
     """
     outp = Path(out)
     t_start = time.perf_counter()
@@ -153,8 +157,15 @@ def run_sweep(
         try:
             (executor or LocalPoolExecutor(n_jobs)).run(todo, outp, vers, finished)
         except KeyboardInterrupt:
+            bar.close()
             outcome.wall_s = time.perf_counter() - t_start
-            raise SweepInterrupted(outcome) from None
+            stored = stored_records(outp, jobs)
+            if manifest is not None:
+                write_json_atomic(
+                    outp / MANIFEST,
+                    {**manifest, "versions": vers, "status": "interrupted", "outcome": asdict(outcome)},
+                )
+            raise SweepInterrupted(outcome, stored) from None
         finally:
             bar.close()
         outcome.wall_s = time.perf_counter() - t_start
