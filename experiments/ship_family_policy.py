@@ -4,11 +4,14 @@
     python experiments/ship_family_policy.py --family line-12 --train-seeds 1-24 \\
         --set episodes=12 --set bc_decisions=2000 --set bc_epochs=8 --out results/policies
 
-``--checkpoint PATH`` ships a checkpoint already trained (``mpcbench train --agent dispatch --family ...``) instead
-of training again. The card: the feature names and ``FEATURES_VERSION``, the budget (PPO actions and imitated
-decisions), the training CPU seconds (this process, evaluations excluded; the machine may have been shared), the
-fleet sizes and station counts of the training cells, and the best rule of each training cell. Paths in the
-manifest are relative to the repository root, so ``mpcbench evaluate --controller CONTROLLER`` runs from there.
+``--checkpoint PATH`` ships a checkpoint already trained (``mpcbench train --agent dispatch --family ...``; the one
+already in ``--out`` rewrites its entry alone) instead of training again. The card: the feature names and
+``FEATURES_VERSION``, the budget (PPO actions and imitated decisions), the training CPU seconds (this process,
+evaluations excluded; the machine may have been shared), the fleet sizes and station counts of the training cells,
+and the best rule of each training cell. The entry's ``checkpoint`` is the file's name beside the manifest. Into
+``results/policies`` (the shipped policies, package data) the entry's controller is ``family:FAMILY``, which names
+it from any folder and from the wheel; into another folder it is ``dispatch:PATH`` (the path as given), for
+``mpcbench run --family-policies OUT/manifest.json``.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from mpcbench.atomic import write_json_atomic
+from mpcbench.resources import bundled_policy_dir
 
 
 def card(ck: Any) -> dict[str, Any]:
@@ -83,11 +87,14 @@ def main() -> None:
     if ck.kind != "dispatch" or ck.config.get("family") != args.family:
         raise SystemExit(f"{src}: not a dispatch checkpoint trained on family {args.family}")
     dest = out / f"{args.family}.pt"
-    shutil.copyfile(src, dest)
+    if Path(src).resolve() != dest.resolve():
+        shutil.copyfile(src, dest)
     manifest_path = out / "manifest.json"
     manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
+    shipped = out.resolve() == bundled_policy_dir().resolve()
     manifest[args.family] = {
-        "controller": f"dispatch:{dest.as_posix()}",
+        "controller": f"family:{args.family}" if shipped else f"dispatch:{dest.as_posix()}",
+        "checkpoint": dest.name,
         "training_seeds": list(ck.config["train_seeds"]),
         "card": card(ck),
     }

@@ -7,6 +7,8 @@ protocol (``reset(seed)``, ``act(observation, info) -> int``) for one scenario:
   ``random``, ``cyclic-optimum``;
 * ``ppo:PATH`` or ``ppo-paper:PATH``: a trained checkpoint; ``dispatch:PATH``: a size-agnostic checkpoint
   (:data:`FAMILY_AGENTS`: runs on any cell; not trained per cell by the sweep's default controllers);
+* ``family:NAME``: a shipped family policy (``family:line-12``, :mod:`mpcbench.shipped_policies`), a ``dispatch``
+  checkpoint that comes with the package;
 * ``package.module:callable``: a user's factory, called as ``callable(scenario)``
   (or with no argument when it takes none); the module is found from the current folder
   first, as ``python -m`` finds it (:func:`load_factory`).
@@ -29,6 +31,7 @@ from .scenario import Scenario
 __all__ = [
     "BUILTIN",
     "CLASSICAL",
+    "FAMILY",
     "FAMILY_AGENTS",
     "LEARNED",
     "SPEC_FORMS",
@@ -53,6 +56,7 @@ LEARNED = ("ppo", "ppo-paper")
 # learned agents whose weights run on any cell (trained on a family, shipped in results/policies/); kept out of
 # LEARNED so that the sweep's default controllers do not train them on every cell
 FAMILY_AGENTS = ("dispatch",)
+FAMILY = "family"  # family:NAME, a shipped family policy (mpcbench.shipped_policies; mpcbench policies lists them)
 
 
 @contextmanager
@@ -119,6 +123,11 @@ def make_controller(spec: str, scenario: Scenario, **kwargs: Any) -> Any:
         factory = load_factory(BUILTIN[spec])
         return factory(scenario, **kwargs)
     head, sep, tail = spec.partition(":")
+    if sep and head == FAMILY:
+        from .agents import load_agent
+        from .shipped_policies import shipped_policy
+
+        return load_agent(shipped_policy(tail).checkpoint, scenario, kind="dispatch", **kwargs)
     if sep and head in (*LEARNED, *FAMILY_AGENTS):
         from .agents import load_agent
 
@@ -148,7 +157,7 @@ def controller_kind(spec: str) -> str:
     head, sep, _ = spec.partition(":")
     if sep and head in (*LEARNED, *FAMILY_AGENTS):
         return "checkpoint"
-    if sep and head == "family":
+    if sep and head == FAMILY:
         return "family policy"
     return "user"
 
@@ -177,7 +186,7 @@ def trained_elsewhere(spec: str, scenario: Scenario) -> str | None:
 
 
 # what a controller spec may be besides a name: a checkpoint of each learned kind, a shipped family policy, a factory
-SPEC_FORMS = (*(f"{kind}:PATH" for kind in (*LEARNED, *FAMILY_AGENTS)), "package.module:callable")
+SPEC_FORMS = (*(f"{kind}:PATH" for kind in (*LEARNED, *FAMILY_AGENTS)), f"{FAMILY}:NAME", "package.module:callable")
 
 
 def unknown_controller(spec: str, trainable: tuple[str, ...] = ()) -> str:

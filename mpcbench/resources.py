@@ -1,9 +1,10 @@
-"""Where the package's data lives: the bundled scenarios, the bundled optimum cache, the user's cache.
+"""Where the package's data lives: the bundled scenarios, the bundled optimum cache, the shipped family policies,
+the user's cache.
 
-The scenarios and the committed optimum cache ship inside the installed package (the build maps
-the repository's ``scenarios/`` and ``results/optimum-cache/`` to ``mpcbench.scenarios`` and
-``mpcbench.optimum_cache``), so they are found the same way from a checkout, an editable install
-or a wheel. The bundled scenarios form two *tiers* (:data:`TIERS`): ``small``, the hand-written cells
+The scenarios, the committed optimum cache and the family policies ship inside the installed package (the build
+maps the repository's ``scenarios/``, ``results/optimum-cache/`` and ``results/policies/`` to
+``mpcbench.scenarios``, ``mpcbench.optimum_cache`` and ``mpcbench.policies``), so they are found the same way
+from a checkout, an editable install or a wheel. The bundled scenarios form two *tiers* (:data:`TIERS`): ``small``, the hand-written cells
 of the scenarios folder (the paper's sets and the harder small cells), and ``scale``, the generated family
 cells of its ``families/`` subfolder (``mpcbench generate``); :func:`bundled_tier_dir` is the one place
 that says which folder holds which tier. The bundled cache is read-only: results that a user's runs compute are written to the
@@ -16,7 +17,14 @@ import importlib.resources
 import os
 from pathlib import Path
 
-__all__ = ["TIERS", "bundled_cache_dir", "bundled_scenario_dir", "bundled_tier_dir", "user_cache_dir"]
+__all__ = [
+    "TIERS",
+    "bundled_cache_dir",
+    "bundled_policy_dir",
+    "bundled_scenario_dir",
+    "bundled_tier_dir",
+    "user_cache_dir",
+]
 
 # tier -> its folder under the bundled scenarios (in listing order: the small cells first)
 TIERS: dict[str, str] = {"small": ".", "scale": "families"}
@@ -42,6 +50,11 @@ def bundled_tier_dir(tier: str) -> Path:
 def bundled_cache_dir() -> Path:
     """The committed optimum cache, shipped read-only with the package."""
     return _package_dir("mpcbench.optimum_cache")
+
+
+def bundled_policy_dir() -> Path:
+    """The shipped family policies (their checkpoints and ``manifest.json``), read-only with the package."""
+    return _package_dir("mpcbench.policies")
 
 
 def user_cache_dir() -> Path:

@@ -43,6 +43,7 @@ def test_package_data_covers_the_bundled_files() -> None:
         ("mpcbench.scenarios", "scenarios"),
         ("mpcbench.scenarios.families", "scenarios/families"),
         ("mpcbench.optimum_cache", "results/optimum-cache"),
+        ("mpcbench.policies", "results/policies"),
     ):
         assert _folder(package) == ROOT / folder
         files = [p for p in (ROOT / folder).iterdir() if p.is_file() and p.name != "__init__.py"]

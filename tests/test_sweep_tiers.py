@@ -10,11 +10,11 @@ from pathlib import Path
 import pytest
 
 from mpcbench.cli import main
-from mpcbench.cli import run as cli_run
 from mpcbench.errors import UserError
 from mpcbench.scenario import bundled_cells, bundled_names, resolve_scenario
+from mpcbench.shipped_policies import shipped_manifest, shipped_policies
 from mpcbench.sweep import SweepConfig, default_controllers, plan_jobs
-from mpcbench.sweep.family_policies import FAMILY_POLICIES, FAMILY_POLICY_LABEL, load_family_policies
+from mpcbench.sweep.family_policies import FAMILY_POLICY_LABEL, load_family_policies
 from mpcbench.sweep.plan import LARGE_CELL_STATIONS, sweep_scenarios
 
 
@@ -130,8 +130,14 @@ def test_a_bad_manifest_names_the_field(tmp_path, entries, field):
     assert f"{field}:" in str(e.value) and "manifest.json" in str(e.value)
 
 
-def test_the_cli_names_the_manifest_path_it_defaults_to():
-    assert cli_run.FAMILY_POLICIES == FAMILY_POLICIES
+def test_the_default_manifest_is_the_shipped_one_wherever_the_command_runs(tmp_path, monkeypatch):
+    """From a folder without results/ (a wheel's user), the sweep still evaluates the shipped policies, named as
+    family:NAME and fingerprinted with their checkpoint's bytes."""
+    monkeypatch.chdir(tmp_path)
+    policies = load_family_policies()
+    assert {p.family for p in policies} == {p.name for p in shipped_policies()} and policies
+    assert all(p.controller == f"family:{p.family}" for p in policies)
+    assert load_family_policies(shipped_manifest()) == policies
 
 
 def test_tier_needs_all(capsys):

@@ -37,12 +37,12 @@ import os
 import sys
 
 from ..errors import UserError
-from . import cell, check, evaluate, run, solve, train
+from . import cell, check, evaluate, policies, run, solve, train
 from .interrupt import Interrupted, interrupted_lines
 
 __all__ = ["build_parser", "main"]
 
-COMMANDS = (cell, evaluate, solve, train, run, check)
+COMMANDS = (cell, policies, evaluate, solve, train, run, check)
 CLOSED_PIPE = 141  # 128 + SIGPIPE
 
 

@@ -20,12 +20,10 @@ from .common import ListOption, nonnegative_int, positive_float, positive_int
 
 __all__ = ["closing_lines", "interrupted_lines", "register"]
 
-# mpcbench.sweep.plan's DEFAULT_OUT and QUICK_OUT and mpcbench.sweep.family_policies' FAMILY_POLICIES (a test
-# keeps them equal): named here so that building the parser does not import the sweep (~2 s: the scoring
-# protocol, scipy); the handler imports it
+# mpcbench.sweep.plan's DEFAULT_OUT and QUICK_OUT (a test keeps them equal): named here so that building the
+# parser does not import the sweep (~2 s: the scoring protocol, scipy); the handler imports it
 DEFAULT_OUT = Path("results")
 QUICK_OUT = DEFAULT_OUT / "quick"
-FAMILY_POLICIES = DEFAULT_OUT / "policies" / "manifest.json"
 
 # what the files of a results store hold, in the order the end of a run lists them
 STORE_FILES = {
@@ -124,6 +122,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.budget is not None:
         over["budget"] = args.budget
     from ..controllers import trained_elsewhere
+    from ..shipped_policies import shipped_manifest
     from ..sweep import SweepConfig, available, default_controllers, plan_jobs, run_sweep
     from ..sweep.family_policies import load_family_policies
     from ..sweep.loop import SweepInterrupted
@@ -136,9 +135,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise UserError(f"run: --all{' --tier ' + args.tier if args.tier else ''}: no bundled scenario found")
     for s in scenarios:
         resolve_scenario(s)  # a bad file stops here, with its one-line message
-    manifest_path = Path(args.family_policies or FAMILY_POLICIES)
+    manifest_path = shipped_manifest() if args.family_policies is None else Path(args.family_policies)
     if args.family_policies not in (None, "none") and not manifest_path.is_file():
-        raise UserError(f"--family-policies {args.family_policies}: expected a manifest file; it does not exist")
+        why = "it is a folder" if manifest_path.is_dir() else "it does not exist"
+        raise UserError(f"--family-policies {args.family_policies}: expected a manifest file; {why}")
     policies = [] if args.family_policies == "none" else load_family_policies(manifest_path)
 
     first = resolve_scenario(scenarios[0])
@@ -398,8 +398,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--family-policies",
         default=None,
         metavar="FILE",
-        help=f"a manifest of family policies to evaluate zero-shot on the scale cells of their family (default "
-        f"{FAMILY_POLICIES} when it exists; none: no such runs)",
+        help="a manifest of family policies to evaluate zero-shot on the scale cells of their family (default: the "
+        "shipped ones, `mpcbench policies`; none: no such runs)",
     )
     p.add_argument("--no-curves", action="store_true", help="leave out the Fig. 5 runs with 2 and 6 environments")
     p.add_argument(
