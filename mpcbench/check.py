@@ -35,6 +35,7 @@ acting), 2 for a usage error (an unknown scenario or agent, no optimum solver).
 
 from __future__ import annotations
 
+import io
 import json
 import re
 import time as _time
@@ -45,6 +46,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .atomic import write_atomic
 from .errors import CheckError
 from .records import OptimumRecord, Reference, ReferenceKind, reference_fields, reference_text
 from .scenario import Scenario, ScenarioError, bundled_names, resolve_scenario
@@ -359,11 +361,10 @@ class CheckReport:
         return ET.ElementTree(root)
 
     def write_junit(self, path: str | Path) -> Path:
-        """Write :meth:`to_junit` to ``path`` (parent folders are created)."""
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        self.to_junit().write(p, encoding="utf-8", xml_declaration=True)
-        return p
+        """Write :meth:`to_junit` to ``path`` atomically (parent folders are created)."""
+        buf = io.BytesIO()
+        self.to_junit().write(buf, encoding="utf-8", xml_declaration=True)
+        return write_atomic(path, buf.getvalue())
 
 
 # -- the optimum ---------------------------------------------------------------------

@@ -9,7 +9,8 @@ torch, OR-Tools, pandas, matplotlib) are imported inside the handlers: ``mpcbenc
 loads none of them (tests/test_cli_output.py). Errors a user can fix
 (:class:`mpcbench.errors.UserError`: a bad scenario file, an unknown controller, an invalid
 action in a sequence) are printed as one line, without a traceback, with exit status 2, like
-argparse's own usage errors (a bad number, an unknown option), which :func:`main` returns too.
+argparse's own usage errors (a bad number, an unknown option: one line too, :class:`Parser`), which :func:`main`
+returns too.
 
 Output into a closed pipe (``mpcbench list | head``) ends quietly: no traceback, exit status 141,
 the status a shell reports for a process that SIGPIPE ended (``set -o pipefail`` scripts see what
@@ -35,6 +36,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from typing import NoReturn
 
 from ..errors import UserError
 from . import cell, check, evaluate, policies, run, solve, train
@@ -46,9 +48,17 @@ COMMANDS = (cell, policies, evaluate, solve, train, run, check)
 CLOSED_PIPE = 141  # 128 + SIGPIPE
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse's parser whose usage errors are one line, as every other bad input of the command line (the usage
+    itself is one ``--help`` away); the subcommands' parsers are of this class too."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``mpcbench`` parser with every subcommand."""
-    parser = argparse.ArgumentParser(prog="mpcbench", description="Benchmark suite for modular production control.")
+    parser = Parser(prog="mpcbench", description="Benchmark suite for modular production control.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for module in COMMANDS:
         module.register(sub)

@@ -11,7 +11,7 @@ from ..errors import UserError
 from ..families import FAMILIES, generate
 from ..resources import TIERS
 from ..scenario import Scenario, bundled_cells, resolve_scenario
-from .common import ListOption, nonnegative_int, one_of, print_json
+from .common import ListOption, nonnegative_int, one_of, output_file, print_json
 
 __all__ = ["register"]
 
@@ -126,13 +126,20 @@ def _replay_play(sc: Scenario, path: str, as_json: bool) -> int:
     """Recompute the windowed PPH of a stored play (its own certificate: the simulator is deterministic)."""
     from ..baselines.optimum.windowed import InvalidPlayError, load_play, replay_actions
 
+    expected = "a stored play (JSON, as mpcbench solve --play-out writes it)"
     if not Path(path).is_file():
-        raise UserError(f"--actions {path}: the file does not exist")
+        why = "it is a folder" if Path(path).is_dir() else "the file does not exist"
+        raise UserError(f"--actions {path}: expected {expected}; {why}")
     try:
         play = load_play(path, sc)
         pph = replay_actions(sc, play.actions)
-    except (InvalidPlayError, ValueError, KeyError) as e:
-        raise UserError(f"--actions: {e}") from None
+    except UnicodeDecodeError:
+        raise UserError(f"--actions {path}: expected {expected} in UTF-8; it is not UTF-8 text") from None
+    except KeyError as e:
+        raise UserError(f"--actions {path}: expected {expected}; its field {e} is missing") from None
+    except (InvalidPlayError, ValueError, TypeError) as e:
+        text = str(e).removeprefix(f"{path}: ")
+        raise UserError(f"--actions {path}: expected {expected}; {text}") from None
     out = {
         "scenario": sc.name,
         "content_hash": sc.content_hash,
@@ -154,6 +161,8 @@ def _replay_play(sc: Scenario, path: str, as_json: bool) -> int:
 
 # -- generate ---------------------------------------------------------------------
 def _cmd_generate(args: argparse.Namespace) -> int:
+    if args.out is not None:
+        output_file(args.out, "--out")
     try:
         text = generate(args.family, args.seed)
     except ValueError as e:
@@ -164,7 +173,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     try:
         write_atomic(args.out, text)
     except OSError as e:
-        raise UserError(f"{args.out}: cannot write ({e.strerror or e})") from None
+        raise UserError(f"--out {args.out}: cannot write ({e.strerror or e})") from None
     print(f"wrote {args.out} ({args.family}, seed {args.seed})", file=sys.stderr)
     return 0
 

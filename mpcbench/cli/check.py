@@ -7,7 +7,7 @@ import sys
 
 from ..check import DEFAULT_BUDGET, DEFAULT_MIN_RATIO, check, default_scenarios
 from ..errors import CheckError, UserError
-from .common import ListOption, min_ratio, nonnegative_int, positive_int, print_json
+from .common import ListOption, min_ratio, nonnegative_int, output_file, positive_int, print_json
 from .progress import ScenarioProgress
 
 __all__ = ["register"]
@@ -30,6 +30,8 @@ def _warn_trained_elsewhere(agent: str, scenarios: list[str] | None) -> None:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
+    if args.junit:
+        output_file(args.junit, "--junit")
     _warn_trained_elsewhere(args.agent, args.scenarios)
     progress = None if args.json or args.quiet else ScenarioProgress("mpcbench check", args.scenarios)
     try:

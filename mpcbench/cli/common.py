@@ -7,6 +7,7 @@
   message naming the option and exit status 2: :func:`positive_int`, :func:`nonnegative_int`,
   :func:`positive_float`, :func:`min_ratio`; and :func:`one_of` for a name from a fixed set, which
   suggests the closest names when one is misspelled.
+* :func:`output_file`, :func:`output_folder`: an output path refused before any work when it cannot be written.
 * :func:`print_json`: every command's JSON, one object on one line with its ``schema_version``.
 """
 
@@ -15,10 +16,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
 from typing import Any
 
-from ..errors import did_you_mean
+from ..errors import UserError, did_you_mean
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -26,6 +29,8 @@ __all__ = [
     "min_ratio",
     "nonnegative_int",
     "one_of",
+    "output_file",
+    "output_folder",
     "positive_float",
     "positive_int",
     "print_json",
@@ -108,6 +113,47 @@ def positive_float(text: str) -> float:
 def min_ratio(text: str) -> float:
     """``check --min-ratio``: PPH / optimum in (0, 1]; above 1 no agent can pass on a proven optimum."""
     return _number(text, float, lambda v: 0 < v <= 1, "min_ratio in (0, 1] (PPH / optimum)")
+
+
+# -- output paths -----------------------------------------------------------------------------------------------
+def _nearest_existing(p: Path) -> Path:
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def _writable_under(p: Path, option: str, shown: str) -> None:
+    """The nearest existing folder above ``p`` must be a folder this process may write in (folders below it are made
+    when the output is written)."""
+    base = _nearest_existing(p.parent)
+    if not base.is_dir():
+        raise UserError(f"{option} {shown}: cannot write there: {base} is a file, not a folder")
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise UserError(f"{option} {shown}: cannot write there: the folder {base} is not writable")
+
+
+def output_file(path: str | os.PathLike[str], option: str) -> Path:
+    """An output file (``--out``, ``--cycle-out``, ``--junit`` ...), refused before any work when it cannot be
+    written: a folder, or a path under a file or in a folder one may not write."""
+    p = Path(path)
+    if p.is_dir():
+        raise UserError(f"{option} {path}: expected a file to write, but it is a folder")
+    _writable_under(p, option, str(path))
+    return p
+
+
+def output_folder(path: str | os.PathLike[str], option: str) -> Path:
+    """An output folder (a results store, a training run's folder), refused before any work when it cannot be
+    written: a file, or a path under a file or in a folder one may not write (a missing folder is made later)."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise UserError(f"{option} {path}: expected a folder, but it is a file")
+    if p.is_dir():
+        if not os.access(p, os.W_OK | os.X_OK):
+            raise UserError(f"{option} {path}: cannot write there: the folder is not writable")
+        return p
+    _writable_under(p, option, str(path))
+    return p
 
 
 # -- names ------------------------------------------------------------------------------

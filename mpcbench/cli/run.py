@@ -16,7 +16,7 @@ from ..errors import ExecutorUnavailable, UserError
 from ..executors import EXECUTORS, make_executor
 from ..resources import TIERS
 from ..scenario import bundled_cells, resolve_scenario
-from .common import ListOption, nonnegative_int, positive_float, positive_int
+from .common import ListOption, nonnegative_int, output_folder, positive_float, positive_int
 
 __all__ = ["closing_lines", "interrupted_lines", "register"]
 
@@ -129,7 +129,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from ..sweep.plan import sweep_scenarios
 
     cfg = SweepConfig.quick_config(**over) if args.quick else replace(SweepConfig(), **over)
-    out = Path(args.out) if args.out else (QUICK_OUT if args.quick else DEFAULT_OUT)
+    out = output_folder(args.out, "--out") if args.out else (QUICK_OUT if args.quick else DEFAULT_OUT)
     scenarios = sweep_scenarios(args.tier, cfg) if args.all else list(args.scenarios)
     if not scenarios:
         raise UserError(f"run: --all{' --tier ' + args.tier if args.tier else ''}: no bundled scenario found")

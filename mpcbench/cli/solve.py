@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import UserError
-from .common import nonnegative_int, positive_float, positive_int, print_json
+from .common import nonnegative_int, output_file, output_folder, positive_float, positive_int, print_json
 
 __all__ = ["register"]
 
@@ -113,6 +113,10 @@ def solve_main(args: argparse.Namespace) -> int:
     from ..scenario import resolve_scenario
 
     sc = resolve_scenario(args.scenario)
+    for option, path, check in (("--cycle-out", args.cycle_out, output_file), ("--play-out", args.play_out, output_file),
+                                ("--cache-dir", args.cache_dir, output_folder)):  # fmt: skip
+        if path is not None:
+            check(path, option)  # before any work: nothing is solved or cached for an output that cannot be written
     # stages: the bounds, each K, the replay and the certificate (or the fleet's heuristics), the window bound,
     # the windowed search (its start and the wait for it, when it runs in a second process)
     bar = Progress(args.k_max + 6, f"mpcbench solve {sc.name}", "stages", enabled=not (args.json or args.quiet))

@@ -26,7 +26,7 @@ from typing import Any
 
 from ..controllers import FAMILY_AGENTS, LEARNED
 from ..errors import UserError
-from .common import nonnegative_int, one_of, positive_int, print_json
+from .common import nonnegative_int, one_of, output_folder, positive_int, print_json
 from .interrupt import Interrupted, train_interrupted_lines
 
 __all__ = ["register"]
@@ -91,6 +91,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         out = Path(args.out) if args.out else (rp if rp.is_dir() else rp.parent)
     else:
         out = Path(args.out) if args.out else Path("runs") / f"{args.agent}-{name}-s{args.seed}"
+    output_folder(out, "--out")
     started = time.time()
     try:
         res = train(args.agent, sc, args.seed, out=out, resume=args.resume, progress=not args.quiet, **overrides)
