@@ -34,6 +34,7 @@ Every ``--json`` output printed through :func:`mpcbench.cli.common.print_json` c
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import sys
 from typing import NoReturn
@@ -42,7 +43,7 @@ from ..errors import UserError
 from . import cell, check, evaluate, policies, run, solve, train
 from .interrupt import Interrupted, interrupted_lines
 
-__all__ = ["build_parser", "main"]
+__all__ = ["build_parser", "console", "main"]
 
 COMMANDS = (cell, policies, evaluate, solve, train, run, check)
 CLOSED_PIPE = 141  # 128 + SIGPIPE
@@ -74,6 +75,16 @@ def main(argv: list[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return CLOSED_PIPE
+
+
+def console() -> int:
+    """The ``mpcbench`` command (and ``python -m mpcbench.cli``): :func:`main`; after Ctrl-C the process then ends
+    without the interpreter's last garbage collection of all that the command built (seconds after a training
+    run, on a busy machine), so that it answers at once. Nothing is lost: what it kept is on disk already."""
+    status = main()
+    if status == 130:
+        gc.freeze()  # the final collection skips every object that exists now
+    return status
 
 
 def _run(argv: list[str] | None) -> int:
