@@ -35,6 +35,7 @@ acting), 2 for a usage error (an unknown scenario or agent, no optimum solver).
 
 from __future__ import annotations
 
+import io
 import json
 import re
 import time as _time
@@ -45,6 +46,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .atomic import write_atomic
 from .errors import CheckError
 from .records import (
     DeterministicTwin,
@@ -365,11 +367,10 @@ class CheckReport:
         return ET.ElementTree(root)
 
     def write_junit(self, path: str | Path) -> Path:
-        """Write :meth:`to_junit` to ``path`` (parent folders are created)."""
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        self.to_junit().write(p, encoding="utf-8", xml_declaration=True)
-        return p
+        """Write :meth:`to_junit` to ``path`` atomically (parent folders are created)."""
+        buf = io.BytesIO()
+        self.to_junit().write(buf, encoding="utf-8", xml_declaration=True)
+        return write_atomic(path, buf.getvalue())
 
 
 # -- the optimum ---------------------------------------------------------------------
@@ -561,10 +562,12 @@ def check(
 def _make_agent(agent_spec: str, scenario: Scenario) -> Any:
     """``ppo`` / ``ppo-paper``: the suite's agent, trained by the check; anything else: :func:`make_controller`."""
     from .adapters.suite import KINDS, SuiteAgent
-    from .controllers import make_controller
+    from .controllers import BUILTIN, make_controller, unknown_controller
 
     if agent_spec in KINDS:
         return SuiteAgent(scenario, agent_spec)
+    if agent_spec not in BUILTIN and ":" not in agent_spec:
+        raise ValueError(unknown_controller(agent_spec, trainable=KINDS))
     return make_controller(agent_spec, scenario)
 
 

@@ -7,6 +7,8 @@ protocol (``reset(seed)``, ``act(observation, info) -> int``) for one scenario:
   ``random``, ``cyclic-optimum``;
 * ``ppo:PATH`` or ``ppo-paper:PATH``: a trained checkpoint; ``dispatch:PATH``: a size-agnostic checkpoint
   (:data:`FAMILY_AGENTS`: runs on any cell; not trained per cell by the sweep's default controllers);
+* ``family:NAME``: a shipped family policy (``family:line-12``, :mod:`mpcbench.shipped_policies`), a ``dispatch``
+  checkpoint that comes with the package;
 * ``package.module:callable``: a user's factory, called as ``callable(scenario)``
   (or with no argument when it takes none); the module is found from the current folder
   first, as ``python -m`` finds it (:func:`load_factory`).
@@ -18,6 +20,7 @@ import importlib
 import inspect
 import os
 import sys
+import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -25,7 +28,19 @@ from typing import Any
 from .errors import did_you_mean
 from .scenario import Scenario
 
-__all__ = ["BUILTIN", "CLASSICAL", "FAMILY_AGENTS", "LEARNED", "load_factory", "make_controller"]
+__all__ = [
+    "BUILTIN",
+    "CLASSICAL",
+    "FAMILY",
+    "FAMILY_AGENTS",
+    "LEARNED",
+    "SPEC_FORMS",
+    "controller_kind",
+    "load_factory",
+    "make_controller",
+    "trained_elsewhere",
+    "unknown_controller",
+]
 
 # name -> "module:attribute" of a factory taking the scenario (imported lazily)
 BUILTIN: dict[str, str] = {
@@ -41,6 +56,7 @@ LEARNED = ("ppo", "ppo-paper")
 # learned agents whose weights run on any cell (trained on a family, shipped in results/policies/); kept out of
 # LEARNED so that the sweep's default controllers do not train them on every cell
 FAMILY_AGENTS = ("dispatch",)
+FAMILY = "family"  # family:NAME, a shipped family policy (mpcbench.shipped_policies; mpcbench policies lists them)
 
 
 @contextmanager
@@ -107,17 +123,80 @@ def make_controller(spec: str, scenario: Scenario, **kwargs: Any) -> Any:
         factory = load_factory(BUILTIN[spec])
         return factory(scenario, **kwargs)
     head, sep, tail = spec.partition(":")
+    if sep and head == FAMILY:
+        from .agents import load_agent
+        from .shipped_policies import shipped_policy
+
+        return load_agent(shipped_policy(tail).checkpoint, scenario, kind="dispatch", **kwargs)
     if sep and head in (*LEARNED, *FAMILY_AGENTS):
         from .agents import load_agent
 
-        return load_agent(tail, scenario, kind=head, **kwargs)
+        with warnings.catch_warnings():
+            # torch warns that a raw pickle's protocol is not its own before the file is refused (CheckpointError):
+            # the refusal says what the file is, the warning only startles
+            warnings.filterwarnings("ignore", message="Detected pickle protocol", category=UserWarning)
+            return load_agent(tail, scenario, kind=head, **kwargs)
     if sep:
         controller = _call_factory(load_factory(spec), scenario)
         for method in ("reset", "act"):
             if not callable(getattr(controller, method, None)):
                 raise ValueError(f"{spec!r} returned {type(controller).__name__}, which has no {method}() method")
         return controller
-    raise ValueError(
-        f"unknown controller {spec!r}: expected one of {', '.join(BUILTIN)}, ppo:PATH, ppo-paper:PATH, dispatch:PATH or "
-        f"package.module:callable{did_you_mean(spec, [*BUILTIN, *LEARNED])}"
+    raise ValueError(unknown_controller(spec))
+
+
+def controller_kind(spec: str) -> str:
+    """What an evaluated controller is, in the words of the tables' ``kind`` column: ``rule`` (a classical rule),
+    ``optimum`` (``cyclic-optimum``, the optimum's schedule replayed), ``checkpoint`` (``ppo:PATH`` and the other
+    checkpoint forms), ``family policy`` (``family:NAME``) or ``user`` (``package.module:callable``, one's own agent,
+    whether it learns or not). An agent the sweep trains is ``learned``; its record says so, not its spec."""
+    if spec in CLASSICAL:
+        return "rule"
+    if spec in BUILTIN:
+        return "optimum"
+    head, sep, _ = spec.partition(":")
+    if sep and head in (*LEARNED, *FAMILY_AGENTS):
+        return "checkpoint"
+    if sep and head == FAMILY:
+        return "family policy"
+    return "user"
+
+
+def trained_elsewhere(spec: str, scenario: Scenario) -> str | None:
+    """For a checkpoint of an agent trained per cell (``ppo:PATH``, ``ppo-paper:PATH``) made on another cell than
+    ``scenario`` (another content hash): a line saying so, since its score is then a test on a cell it never saw.
+    None for every other spec (a family policy, ``dispatch:PATH``, is made to run on any cell) and for a file that
+    does not load (:func:`make_controller` says why)."""
+    head, sep, tail = spec.partition(":")
+    if not sep or head not in LEARNED:
+        return None
+    from .agents.checkpoint import load_checkpoint
+    from .errors import CheckpointError
+
+    try:
+        on = load_checkpoint(tail).scenario
+    except (CheckpointError, OSError, ValueError):
+        return None
+    if on.hash == scenario.content_hash:
+        return None
+    return (
+        f"{spec} was trained on {on.name} ({on.hash}), not on {scenario.name} ({scenario.content_hash}): "
+        "its score here is on a cell it never saw"
+    )
+
+
+# what a controller spec may be besides a name: a checkpoint of each learned kind, a shipped family policy, a factory
+SPEC_FORMS = (*(f"{kind}:PATH" for kind in (*LEARNED, *FAMILY_AGENTS)), f"{FAMILY}:NAME", "package.module:callable")
+
+
+def unknown_controller(spec: str, trainable: tuple[str, ...] = ()) -> str:
+    """Why ``spec`` names no controller: every name and form it could be, and the closest names (case ignored).
+
+    ``trainable``: the agent kinds that the command trains itself (``run`` and ``check`` train ``ppo``), which are
+    then names too."""
+    names = [*BUILTIN, *trainable]
+    agents = f"; agents it trains: {', '.join(trainable)}" if trainable else ""
+    return (
+        f"unknown controller {spec!r}: expected a classical rule ({', '.join(CLASSICAL)}), cyclic-optimum{agents}; "
+        f"or {', '.join(SPEC_FORMS[:-1])} or {SPEC_FORMS[-1]}{did_you_mean(spec, names)}"
     )

@@ -30,11 +30,13 @@ import os
 import re
 import statistics
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
+from .atomic import write_atomic
 from .errors import UserError
 from .paper import PAPER, published
 from .records import OptimumResult, pph_text, reference_text
@@ -51,7 +53,7 @@ from .report_data import (
     round_or_none,
     summary_cell,
 )
-from .report_scale import scale_markdown, scale_summary_rows, write_scale_tables
+from .report_scale import run_kind, scale_markdown, scale_summary_rows, write_scale_tables
 from .table_formats import to_latex, to_markdown
 
 __all__ = [
@@ -90,7 +92,7 @@ def controller_table(data: StoreData) -> pd.DataFrame:
                 {
                     "scenario": s,
                     "controller": c,
-                    "kind": "learned" if recs[0].learned else "rule",
+                    "kind": run_kind(recs[0]),
                     "reference_pph": None if ref is None else ref.pph,
                     "reference_kind": None if ref is None else ref.kind.value,
                     "reference_bound": None if ref is None else ref.bound_pph,
@@ -379,19 +381,20 @@ def write_tables(out: str | Path, data: StoreData | None = None) -> list[Path]:
     text, num = table4(small)
     longdf = controller_table(data)
     paths = [outp / "table4.md", outp / "table4.csv", outp / "table4.tex", outp / "results.csv", outp / "summary.md"]
-    paths[4].write_text(to_markdown(summary_rows(data)) + "\n", encoding="utf-8")
-    paths[0].write_text(to_markdown(text) + "\n" + _notes_md(text, num), encoding="utf-8")
-    num.to_csv(paths[1], index=False, float_format="%.4g", lineterminator="\n")
-    paths[2].write_text(
+    # each file atomically: an interrupted report leaves every file either as it was or new, never cut short
+    write_atomic(paths[4], to_markdown(summary_rows(data)) + "\n")
+    write_atomic(paths[0], to_markdown(text) + "\n" + _notes_md(text, num))
+    write_atomic(paths[1], num.to_csv(index=False, float_format="%.4g", lineterminator="\n"))
+    write_atomic(
+        paths[2],
         to_latex(
             text,
             "Table 4 of Mayer et al. (2021) regenerated: optimal and learned PPH, and every controller",
             "tab:mpcbench",
             [LEGEND, *footnotes(text, num)],
         ),
-        encoding="utf-8",
     )
-    longdf.to_csv(paths[3], index=False, float_format="%.6g", lineterminator="\n")
+    write_atomic(paths[3], longdf.to_csv(index=False, float_format="%.6g", lineterminator="\n"))
     return paths + write_scale_tables(data, outp)
 
 
@@ -400,8 +403,18 @@ class ReportWouldDegrade(UserError):
     would lose it. Names what, and how to proceed (another ``--out``, or ``allow_partial``)."""
 
 
-def write_report(out: str | Path, *, figures: bool = True, allow_partial: bool = False, jobs: int = 1) -> list[Path]:
+def write_report(
+    out: str | Path,
+    *,
+    figures: bool = True,
+    allow_partial: bool = False,
+    jobs: int = 1,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> list[Path]:
     """Tables, figures and ``report.md`` from the store at ``out``; returns the files written.
+
+    ``progress(stage, done, total)`` hears of each stage (``reading the store``, ``drawing the figures`` with the
+    figures drawn of those to draw, ``writing the tables``), for a display that only the caller makes.
 
     An existing ``report.md`` is never silently made poorer: when it shows a figure that this report
     would leave out (the learning curves of a store whose ``runs/`` folder is not there, or every figure
@@ -412,6 +425,8 @@ def write_report(out: str | Path, *, figures: bool = True, allow_partial: bool =
     the folder is one ``report.md`` shows.
     """
     outp = Path(out)
+    say = progress or (lambda _stage, _done, _total: None)
+    say("reading the store", 0, 0)
     data = load_store(outp)
     with tempfile.TemporaryDirectory(prefix=".report-", dir=outp) as scratch:
         drawn: list[Path] = []
@@ -419,12 +434,15 @@ def write_report(out: str | Path, *, figures: bool = True, allow_partial: bool =
         if figures:
             from .figures import draw_all
 
-            drawn, fig_errors = draw_all(data, Path(scratch) / "figures", outp, jobs=jobs)
+            drawn, fig_errors = draw_all(
+                data, Path(scratch) / "figures", outp, jobs=jobs, progress=lambda d, t: say("drawing the figures", d, t)
+            )
         figs = [outp / "figures" / p.name for p in drawn]
         md = _report_md(data, outp, figs, fig_errors, titles=_titles(drawn))
         lost = _figures_lost(outp / "report.md", md)
         if lost and not allow_partial:
             raise ReportWouldDegrade(_degrade_message(outp, lost, fig_errors, figures))
+        say("writing the tables", 0, 0)
         written = write_tables(outp, data)
         if drawn:
             figs[0].parent.mkdir(parents=True, exist_ok=True)
@@ -434,7 +452,7 @@ def write_report(out: str | Path, *, figures: bool = True, allow_partial: bool =
             for stale in sorted(set((outp / "figures").glob("*.p[nd][gf]")) - set(figs)):
                 stale.unlink()
     written += figs
-    (outp / "report.md").write_text(md, encoding="utf-8")
+    write_atomic(outp / "report.md", md)
     written.append(outp / "report.md")
     return written
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import shutil
 from pathlib import Path
 
@@ -269,3 +270,73 @@ def test_throughput_figure_has_a_panel_per_scenario_and_stays_readable(store, mo
     assert by["hard-cell"] == "% of best known (43.2 PPH)"
     width, height = _png_size(png)
     assert width <= 1600 and height > 1000  # five rows of three panels, not one long row
+
+
+def test_results_csv_says_what_each_controller_is(tmp_path):
+    """``kind``: a classical rule, the optimum's replay, a checkpoint, a user's agent, an agent trained here and a
+    family policy each get their own word (a user's agent was once a "rule")."""
+    from mpcbench.records import RunRecord
+
+    store = tmp_path / "store"
+    kinds = {
+        "fifo": "rule",
+        "cyclic-optimum": "optimum",
+        "ppo:runs/mine/checkpoint.pt": "checkpoint",
+        "examples.greedy_agent:make_agent": "user",
+        "ppo": "learned",
+        "family-policy": "family policy",
+    }
+    for controller in kinds:
+        job = "train" if controller == "ppo" else "evaluate"
+        cfg = {"kind": job, "controller": controller, "seed": 0}
+        if controller == "family-policy":
+            cfg.update(controller="family:line-6", family="line-6", training_seeds=[1], test_seed=0)
+        result = RunRecord(50.0, 500, 550, 39600, 1000, 0, False, None, False, 0.1).to_dict()
+        rec = make_record(job, RecordKey("paper-set-1", controller, 0), "hash", cfg, {}, 0.1, result)
+        write_record(store, rec)
+    report.write_tables(store)
+    with (store / "results.csv").open(encoding="utf-8") as f:
+        got = {row["controller"]: row["kind"] for row in csv.DictReader(f)}
+    assert got == kinds
+
+
+def test_a_corrupt_record_stops_the_report_naming_it_and_how_to_redo_it(store, capsys):
+    bad = store / "records" / "paper-set-1" / "random" / "seed-0.json"
+    bad.write_bytes(bad.read_bytes()[:40])  # truncated
+    assert main(["report", "--out", str(store), "--no-figures"]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith("mpcbench: error: report:") and str(bad) in line
+    assert "mpcbench run" in line and "--allow-partial" in line
+    assert not (store / "table4.md").exists() and not (store / "report.md").exists()
+    assert main(["report", "--out", str(store), "--no-figures", "--allow-partial"]) == 0
+    err = capsys.readouterr().err
+    assert f"warning: left out a corrupt record: {bad}" in err
+    assert "1 corrupt" in (store / "report.md").read_text(encoding="utf-8")  # "Records not used: 1 corrupt"
+
+
+def test_report_shows_its_stages_on_stderr(store, capsys):
+    assert main(["report", "--out", str(store), "--no-figures"]) == 0
+    err = capsys.readouterr().err
+    assert "mpcbench report: reading the store" in err and "mpcbench report: writing the tables" in err
+    assert main(["report", "--out", str(store), "--no-figures", "--quiet"]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_stage_progress_counts_the_figures(capsys):
+    import io
+
+    from mpcbench.cli.progress import StageProgress
+
+    buf = io.StringIO()
+    progress = StageProgress("mpcbench report", "figures", file=buf, tty=False, every_s=3600)
+    progress("reading the store", 0, 0)
+    for done in range(4):
+        progress("drawing the figures", done, 3)
+    progress("writing the tables", 0, 0)
+    lines = buf.getvalue().splitlines()
+    assert [ln.split(" (")[0] for ln in lines] == [
+        "mpcbench report: reading the store",
+        "mpcbench report: drawing the figures: 0/3 figures",
+        "mpcbench report: drawing the figures: 3/3 figures",
+        "mpcbench report: writing the tables",
+    ]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import importlib
 import json
 import multiprocessing
+import shlex
 from pathlib import Path
 from typing import Any
 
@@ -82,9 +83,7 @@ def test_best_known_is_at_least_every_rule_and_of_one_kind(cell: Path, solved) -
 
 def test_a_windowed_reference_replays_from_its_stored_play(cell: Path, solved) -> None:
     res, cache = solved
-    if res.reference != "windowed":
-        assert res.best_known_play is None  # a cyclic reference needs no play
-        pytest.skip("the cyclic value is the reference on this cell with these budgets")
+    assert res.reference == "windowed"  # with these budgets the windowed play beats the cycle on this cell
     play = Path(res.best_known_play)
     entry = solver._cache_path(cache, res.content_hash, res.settings)
     assert play.parent == cache and play.name == entry.name[: -len(".json")] + ".play.json"
@@ -119,8 +118,7 @@ def test_play_out_keeps_the_certificate_without_the_cache(
     """``solve --no-cache --play-out FILE`` keeps nothing but FILE, which ``replay --actions`` re-checks; from the
     cache, ``--play-out`` copies the entry's play."""
     res, cache = solved
-    if res.reference != "windowed":
-        pytest.skip("the cyclic value is the reference on this cell with these budgets")
+    assert res.reference == "windowed"
     fresh = tmp_path / "fresh.play.json"
     assert main(["solve", str(cell), "--json", "--no-cache", "--play-out", str(fresh), *SMALL_FLAGS]) == 0
     d = json.loads(capsys.readouterr().out)
@@ -250,8 +248,7 @@ def test_the_sweep_keeps_a_windowed_play_in_its_store(
     cell: Path, solved, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     res, _ = solved
-    if res.best_known_play is None:
-        pytest.skip("a cyclic reference: no play to keep")
+    assert res.best_known_play is not None  # a windowed reference keeps its play
     from mpcbench.baselines import optimum
 
     from mpcbench.sweep import jobs
@@ -269,8 +266,7 @@ def test_a_stored_play_of_the_same_search_is_reused(cell: Path, solved) -> None:
     """Other settings (here the heuristics' budget; in practice a new bound version) miss the entry but not
     the windowed search, which does not depend on them: its stored play is replayed instead of searched."""
     res, cache = solved
-    if res.best_known_play is None:
-        pytest.skip("a cyclic reference: no play stored")
+    assert res.best_known_play is not None
     said: list[str] = []
     other = solver.solve(str(cell), cache_dir=cache, progress=said.append, **{**SMALL, "heuristic_steps": 5_000})
     assert any("stored play of the same search" in m for m in said)
@@ -316,3 +312,15 @@ def test_an_entry_of_another_model_version_is_solved_again(
     again = solver.solve(str(cell), cache_dir=tmp_path, progress=said.append, **SMALL)
     assert not any("compatible model version" in m for m in said)
     assert _values(again) == _values(res)
+
+
+def test_the_replay_hint_is_a_command_that_runs(cell: Path, solved, capsys: pytest.CaptureFixture[str]) -> None:
+    """The text output's replay hint names the scenario as it was given (here a generated file's path, which is
+    no bundled name) and the play by its path: the command, run as printed, re-checks the play."""
+    res, cache = solved
+    assert main(["solve", str(cell), "--cache-dir", str(cache), *SMALL_FLAGS]) == 0
+    (line,) = [ln for ln in capsys.readouterr().out.splitlines() if ln.strip().startswith("play:")]
+    argv = shlex.split(line.split("`")[1])
+    assert argv == ["mpcbench", "replay", str(cell), "--actions", res.best_known_play]
+    assert main([*argv[1:], "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["agrees"]
