@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import threading
 import time
+from typing import Any
 
 __all__ = ["alive", "limit_threads", "watch_parent"]
 
@@ -36,15 +37,19 @@ def alive(pid: int) -> bool:
 _WATCHING: set[int] = set()
 
 
-def watch_parent(pid: int, name: str = "mpcbench-parent-watch") -> None:
-    """End this process (exit status 1) within half a second once process ``pid`` is gone (once per pid)."""
+def watch_parent(pid: int, name: str = "mpcbench-parent-watch", stop: Any = None) -> None:
+    """End this process (exit status 1) within half a second once process ``pid`` is gone, or at once when the
+    event ``stop`` (a ``multiprocessing`` Event) is set (once per pid)."""
     if pid in _WATCHING:
         return
     _WATCHING.add(pid)
 
     def watch() -> None:
         while True:
-            time.sleep(0.5)
+            if stop is None:
+                time.sleep(0.5)
+            elif stop.wait(0.5):
+                os._exit(1)
             if not alive(pid):
                 os._exit(1)
 

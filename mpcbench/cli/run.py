@@ -12,21 +12,18 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
-from ..controllers import BUILTIN, LEARNED
-from ..errors import ExecutorUnavailable, UserError, did_you_mean
+from ..errors import ExecutorUnavailable, UserError
 from ..executors import EXECUTORS, make_executor
 from ..resources import TIERS
 from ..scenario import bundled_cells, resolve_scenario
-from .common import ListOption, nonnegative_int, positive_float, positive_int
+from .common import ListOption, nonnegative_int, output_folder, positive_float, positive_int
 
 __all__ = ["closing_lines", "interrupted_lines", "register"]
 
-# mpcbench.sweep.plan's DEFAULT_OUT and QUICK_OUT and mpcbench.sweep.family_policies' FAMILY_POLICIES (a test
-# keeps them equal): named here so that building the parser does not import the sweep (~2 s: the scoring
-# protocol, scipy); the handler imports it
+# mpcbench.sweep.plan's DEFAULT_OUT and QUICK_OUT (a test keeps them equal): named here so that building the
+# parser does not import the sweep (~2 s: the scoring protocol, scipy); the handler imports it
 DEFAULT_OUT = Path("results")
 QUICK_OUT = DEFAULT_OUT / "quick"
-FAMILY_POLICIES = DEFAULT_OUT / "policies" / "manifest.json"
 
 # what the files of a results store hold, in the order the end of a run lists them
 STORE_FILES = {
@@ -124,21 +121,24 @@ def _cmd_run(args: argparse.Namespace) -> int:
         over["solve_time_limit"] = args.time_limit
     if args.budget is not None:
         over["budget"] = args.budget
+    from ..controllers import trained_elsewhere
+    from ..shipped_policies import shipped_manifest
     from ..sweep import SweepConfig, available, default_controllers, plan_jobs, run_sweep
     from ..sweep.family_policies import load_family_policies
     from ..sweep.loop import SweepInterrupted
     from ..sweep.plan import sweep_scenarios
 
     cfg = SweepConfig.quick_config(**over) if args.quick else replace(SweepConfig(), **over)
-    out = Path(args.out) if args.out else (QUICK_OUT if args.quick else DEFAULT_OUT)
+    out = output_folder(args.out, "--out") if args.out else (QUICK_OUT if args.quick else DEFAULT_OUT)
     scenarios = sweep_scenarios(args.tier, cfg) if args.all else list(args.scenarios)
     if not scenarios:
         raise UserError(f"run: --all{' --tier ' + args.tier if args.tier else ''}: no bundled scenario found")
     for s in scenarios:
         resolve_scenario(s)  # a bad file stops here, with its one-line message
-    manifest_path = Path(args.family_policies or FAMILY_POLICIES)
+    manifest_path = shipped_manifest() if args.family_policies is None else Path(args.family_policies)
     if args.family_policies not in (None, "none") and not manifest_path.is_file():
-        raise UserError(f"--family-policies {args.family_policies}: expected a manifest file; it does not exist")
+        why = "it is a folder" if manifest_path.is_dir() else "it does not exist"
+        raise UserError(f"--family-policies {args.family_policies}: expected a manifest file; {why}")
     policies = [] if args.family_policies == "none" else load_family_policies(manifest_path)
 
     first = resolve_scenario(scenarios[0])
@@ -147,7 +147,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         for c in controllers:
             why = available(c, first)
             if why:
-                raise UserError(f"--controllers {c}: {why}{did_you_mean(c, [*BUILTIN, *LEARNED])}")
+                raise UserError(f"--controllers {c}: {why}")
     else:
         controllers = []
         for c in default_controllers():
@@ -156,6 +156,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 print(f"mpcbench run: leaving out {c}: {why}", file=sys.stderr)
             else:
                 controllers.append(c)
+    for c in controllers:  # a per-cell checkpoint on a cell it was not trained on
+        for s in scenarios if c.partition(":")[1] else ():
+            line = trained_elsewhere(c, resolve_scenario(s))
+            if line:
+                print(f"mpcbench run: warning: {line}", file=sys.stderr)
     n_jobs = args.jobs or os.cpu_count() or 1
     try:
         executor = make_executor(args.executor, jobs=n_jobs, address=args.address)
@@ -230,15 +235,78 @@ def _warn_beats(out: Path) -> None:
         print(f"mpcbench: {line}", file=sys.stderr, flush=True)
 
 
+def _store_manifest(out: Path) -> tuple[str, set[Path] | None]:
+    """The command that made the store at ``out`` (its manifest's, which redoes its missing and corrupt records),
+    and the record files of its plan (None without a manifest)."""
+    import json
+
+    from ..store import RecordKey, record_path
+
+    try:
+        manifest = json.loads((out / "manifest.json").read_text(encoding="utf-8"))
+        command, plan = manifest.get("command"), manifest.get("plan")
+    except (OSError, ValueError, AttributeError):
+        command, plan = None, None
+    if not isinstance(command, str) or not command:
+        command = f"mpcbench run SCENARIOS --out {shlex.quote(str(out))}"
+    try:
+        planned = None if plan is None else {record_path(out, RecordKey(*row[:3])) for row in plan}
+    except (TypeError, ValueError):
+        planned = None
+    return command, planned
+
+
+def _files(what: str, paths: Sequence[Path]) -> str:
+    shown = ", ".join(map(str, paths[:3])) + (f" and {len(paths) - 3} more" if len(paths) > 3 else "")
+    return f"{f'a {what} record' if len(paths) == 1 else f'{len(paths)} {what} records'}: {shown}"
+
+
+def _check_corrupt(out: Path, allow_partial: bool) -> None:
+    """Refuse a store whose plan has a corrupt record (truncated, unreadable, failing its checksum), naming the files
+    and the command that redoes them; with ``allow_partial`` a warning instead. A corrupt file outside the plan (the
+    report would not use it either way) gets a warning that says to delete it."""
+    from ..store import corrupt_records
+
+    corrupt = corrupt_records(out)
+    if not corrupt:
+        return
+    command, planned = _store_manifest(out)
+    redo = [p for p in corrupt if planned is None or p in planned]
+    stray = [p for p in corrupt if p not in redo]
+    if stray:
+        print(
+            f"mpcbench report: warning: {_files('corrupt', stray)}, of no job of the run's plan (so not used); delete "
+            f"{'it' if len(stray) == 1 else 'them'}",
+            file=sys.stderr,
+        )
+    if not redo:
+        return
+    what = f"{_files('corrupt', redo)} (truncated, unreadable or failing its checksum)"
+    how = f"re-running `{command}` redoes {'it' if len(redo) == 1 else 'them'} (the stored records are kept)"
+    if not allow_partial:
+        raise UserError(f"report: {what}; {how}, or pass --allow-partial to report without")
+    print(f"mpcbench report: warning: left out {what}; {how}", file=sys.stderr, flush=True)
+
+
 def _cmd_report(args: argparse.Namespace) -> int:
     from ..report import write_report
+    from .progress import StageProgress
 
     out = Path(args.out)
     if not (out / "records").is_dir():
         raise UserError(f"report: no records under {out}/records (run `mpcbench run` first)")
-    written = write_report(
-        out, figures=not args.no_figures, allow_partial=args.allow_partial, jobs=args.jobs or os.cpu_count() or 1
-    )
+    _check_corrupt(out, args.allow_partial)
+    progress = StageProgress("mpcbench report", "figures", enabled=not args.quiet)
+    try:
+        written = write_report(
+            out,
+            figures=not args.no_figures,
+            allow_partial=args.allow_partial,
+            jobs=args.jobs or os.cpu_count() or 1,
+            progress=progress,
+        )
+    finally:
+        progress.close()
     for p in written:
         print(p)
     _warn_beats(out)
@@ -330,8 +398,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--family-policies",
         default=None,
         metavar="FILE",
-        help=f"a manifest of family policies to evaluate zero-shot on the scale cells of their family (default "
-        f"{FAMILY_POLICIES} when it exists; none: no such runs)",
+        help="a manifest of family policies to evaluate zero-shot on the scale cells of their family (default: the "
+        "shipped ones, `mpcbench policies`; none: no such runs)",
     )
     p.add_argument("--no-curves", action="store_true", help="leave out the Fig. 5 runs with 2 and 6 environments")
     p.add_argument(
@@ -351,8 +419,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "report",
         help="Table 4 and the figures from a results store",
-        description="Write the tables, figures and report.md of a results store. An existing report.md is never "
-        "rewritten poorer: when it shows a figure the store cannot make now (learning curves whose runs/ folder "
+        description="Write the tables, figures and report.md of a results store. A store with a corrupt record is "
+        "refused (exit 2, naming the file and the command that redoes it) unless --allow-partial. An existing "
+        "report.md is never rewritten poorer: when it shows a figure the store cannot make now (learning curves whose runs/ folder "
         "is missing), nothing is written and the exit status is 2, unless --allow-partial (docs/sweep.md).",
     )
     p.add_argument("--out", default=str(DEFAULT_OUT), help=f"results store (default {DEFAULT_OUT}/)")
@@ -363,6 +432,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--allow-partial",
         action="store_true",
-        help="rewrite report.md even when it loses figures the store cannot make now (e.g. no runs/ curves)",
+        help="report without the corrupt records of the store (a warning names them), and rewrite report.md even "
+        "when it loses figures the store cannot make now (e.g. no runs/ curves)",
     )
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=_cmd_report)
