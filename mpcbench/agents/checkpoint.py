@@ -26,12 +26,16 @@ file is for one's own runs only; it is unpickled by nothing but a resumed traini
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
 import pickle
 import platform
+import signal
 import sys
+import threading
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -176,8 +180,32 @@ def save_checkpoint(path: str | os.PathLike[str], ck: Checkpoint, resume: Resume
     """Write ``ck`` to ``path`` (format 2) and, when given, the training state ``resume`` to :func:`resume_path`.
 
     The resume file is written first; both carry the episode and action count, so a kill between the two writes
-    is caught when resuming (:func:`load_for_resume`). Without ``resume`` a stale resume file is removed.
+    is caught when resuming (:func:`load_for_resume`). A Ctrl-C during the writes waits until both are written
+    (:func:`_interrupts_after`), so an interrupted run always leaves a pair it can resume from. Without ``resume``
+    a stale resume file is removed.
     """
+    with _interrupts_after():
+        return _save_pair(path, ck, resume)
+
+
+@contextlib.contextmanager
+def _interrupts_after() -> Iterator[None]:
+    """Hold a SIGINT that arrives inside the block and raise it (``KeyboardInterrupt``) once the block is done; in
+    the main thread only (elsewhere signals are not delivered to Python code anyway)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, _frame: held.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if held:
+        raise KeyboardInterrupt
+
+
+def _save_pair(path: str | os.PathLike[str], ck: Checkpoint, resume: ResumeState | None) -> Path:
     import torch
 
     from ..atomic import write_atomic
