@@ -118,6 +118,13 @@ class KResult:
     def __post_init__(self) -> None:
         object.__setattr__(self, "status", KStatus(self.status))
 
+    @classmethod
+    def found(cls, k: int, status: KStatus, period_s: int | None, lb_period_s: int | None, solve_s: float) -> KResult:
+        """One K's result from CP-SAT's best period (None: no schedule) and its lower bound on the period."""
+        pph = None if period_s is None else 3600 * k / period_s
+        bound = None if lb_period_s is None else 3600 * k / lb_period_s
+        return cls(k, status, pph, period_s, bound, round(solve_s, 3))
+
     def to_dict(self) -> dict[str, Any]:
         return {f.name: _json(getattr(self, f.name)) for f in fields(self)}
 

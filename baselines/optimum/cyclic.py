@@ -113,16 +113,7 @@ def _search_k(
             scheds.append(sched)
             if best is None or rate(sched) > rate(best):
                 best = sched
-        per_k.append(
-            KResult(
-                k,
-                status,
-                3600 * k / sched.period if sched else None,
-                sched.period if sched else None,
-                None if lb is None else 3600 * k / lb,
-                round(secs, 3),
-            )
-        )
+        per_k.append(KResult.found(k, status, sched.period if sched else None, lb, secs))
     return per_k, scheds
 
 

@@ -135,16 +135,7 @@ def _search_k(
             and status in (KStatus.FEASIBLE, KStatus.UNKNOWN)
             and (best is None or _frate(best) < heur.rate)
         )
-        per_k.append(
-            KResult(
-                k,
-                status,
-                3600 * k / sched.period if sched else None,
-                sched.period if sched else None,
-                None if lb is None else 3600 * k / lb,
-                round(time.perf_counter() - t0, 3),
-            )
-        )
+        per_k.append(KResult.found(k, status, sched.period if sched else None, lb, time.perf_counter() - t0))
     return per_k, cands, best
 
 
