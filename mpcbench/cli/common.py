@@ -38,7 +38,7 @@ __all__ = [
 ]
 
 
-SCHEMA_VERSION = 2  # of every command's JSON; 2: ``reference``, ``reference_pph``, ``pct_of_reference``, ...
+SCHEMA_VERSION = 3  # of every command's JSON; 2: ``reference``, ``reference_pph``, ``pct_of_reference``, ...; 3: solve's result in layout 2 (the reference at the top, each stage nested)
 
 
 def print_json(obj: Any) -> None:
