@@ -19,6 +19,7 @@ import logging
 import multiprocessing
 import os
 import socket
+import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -26,7 +27,7 @@ from pathlib import Path
 from typing import Any, Protocol, TypeVar
 
 from .errors import ExecutorUnavailable
-from .processes import limit_threads, watch_parent
+from .processes import alive, limit_threads, watch_parent
 from .store import record_path
 from .worker import Task, execute, init_worker
 
@@ -63,24 +64,40 @@ class LocalPoolExecutor:
             ctx.set_forkserver_preload(["mpcbench.sweep"])
         n = min(self.jobs, len(todo))
         stop = ctx.Event()  # set on Ctrl-C (or any error here): every worker ends at once, its job unfinished
-        initargs = (os.getpid(), stop)
-        with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=init_worker, initargs=initargs) as ex:
+        pids = ctx.SimpleQueue()  # each worker's pid, so that an interrupted sweep can wait for them to be gone
+        ex = ProcessPoolExecutor(
+            max_workers=n, mp_context=ctx, initializer=init_worker, initargs=(os.getpid(), stop, pids)
+        )
+        try:
             futures: dict[Future, T] = {ex.submit(execute, j, str(out), vers): j for j in todo}
             index = {j: i for i, j in enumerate(todo)}
             remaining = set(futures)
-            try:
-                while remaining:
-                    done, remaining = wait(remaining, return_when=FIRST_COMPLETED)
-                    for f in sorted(done, key=lambda f: index[futures[f]]):
-                        try:
-                            status, payload = f.result()
-                        except BrokenProcessPool as e:
-                            status, payload = "error", f"a worker died ({e})"
-                        finished(futures[f], status, payload)
-            except BaseException:
-                stop.set()
-                ex.shutdown(wait=True, cancel_futures=True)  # the workers end within half a second (their watchdog)
-                raise
+            while remaining:
+                done, remaining = wait(remaining, return_when=FIRST_COMPLETED)
+                for f in sorted(done, key=lambda f: index[futures[f]]):
+                    try:
+                        status, payload = f.result()
+                    except BrokenProcessPool as e:
+                        status, payload = "error", f"a worker died ({e})"
+                    finished(futures[f], status, payload)
+        except BaseException:
+            # no wait for the pool's own threads: a worker ended while it sent a result would leave them blocked
+            stop.set()
+            ex.shutdown(wait=False, cancel_futures=True)
+            _wait_gone(pids)  # then no record can appear any more: the sweep counts what is on disk
+            raise
+        ex.shutdown(wait=True)
+
+
+def _wait_gone(pids: Any, timeout: float = 10.0) -> None:
+    """Wait until every worker whose pid is in the queue ``pids`` has ended (at most ``timeout`` seconds)."""
+    alive_ones = set()
+    while not pids.empty():
+        alive_ones.add(pids.get())
+    deadline = time.monotonic() + timeout
+    while alive_ones and time.monotonic() < deadline:
+        alive_ones = {p for p in alive_ones if alive(p)}
+        time.sleep(0.02)
 
 
 def _ray_execute(job: Task, out: str, vers: dict[str, Any], driver_pid: int | None = None) -> tuple[str, Any]:

@@ -31,7 +31,6 @@ from __future__ import annotations
 import math
 import multiprocessing
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -44,6 +43,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from .processes import sigint_ignored_by_children  # noqa: E402
 from .records import OptimumResult, Reference, reference_text  # noqa: E402
 from .report_data import (  # noqa: E402
     StoreData,
@@ -748,11 +748,20 @@ def draw_all(
     if jobs > 1 and len(tasks) > 1:
         # spawn, not fork: the parent may hold threads (a sweep's pool, torch's) that a forked child inherits
         ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx) as pool:
-            for r in pool.map(_attempt, tasks):
+        # the workers ignore Ctrl-C (from their start: the pool starts them all at once); this process stops them
+        with sigint_ignored_by_children():
+            pool = ctx.Pool(min(jobs, len(tasks)))
+        try:
+            for r in pool.imap(_attempt, tasks):
                 results.append(r)
                 if progress is not None:
                     progress(len(results), len(tasks))
+            pool.close()
+        except BaseException:
+            pool.terminate()  # the figures not drawn yet are dropped
+            raise
+        finally:
+            pool.join()
     else:
         for t in tasks:
             results.append(_attempt(t))

@@ -18,6 +18,7 @@ import contextlib
 import os
 import signal
 import sys
+import threading
 import traceback
 from pathlib import Path
 from typing import Any, Protocol
@@ -52,8 +53,17 @@ class Task(Protocol):
     def run(self, out: Path, versions: dict[str, Any]) -> dict[str, Any]: ...
 
 
+# a pool worker's state for its watchdog (watch_parent): the sweep's stop event, and whether a job is running
+_STOP: Any = None
+_IN_JOB = threading.Event()
+
+
 def execute(task: Task, out: str, versions: dict[str, Any]) -> tuple[str, Any]:
-    """Run one task: ``("ok", record)``, ``("unavailable", message)`` or ``("error", text)``; never raises."""
+    """Run one task: ``("ok", record)``, ``("unavailable", message)`` or ``("error", text)``; never raises.
+
+    In a worker of a stopped sweep (:func:`init_worker`'s ``stop`` set) it ends the process instead of returning,
+    so that no result is sent once the sweep has stopped listening."""
+    _IN_JOB.set()
     try:
         return "ok", task.run(Path(out), versions)
     except Unavailable as e:
@@ -62,6 +72,10 @@ def execute(task: Task, out: str, versions: dict[str, Any]) -> tuple[str, Any]:
         return "error", str(e)
     except Exception:
         return "error", traceback.format_exc(limit=8)
+    finally:
+        if _STOP is not None and _STOP.is_set():
+            os._exit(1)
+        _IN_JOB.clear()
 
 
 def limit_torch_threads() -> None:
@@ -73,10 +87,15 @@ def limit_torch_threads() -> None:
             torch.set_num_threads(int(os.environ.get("MPCBENCH_TORCH_THREADS", "1")))
 
 
-def init_worker(main_pid: int, stop: Any = None) -> None:
+def init_worker(main_pid: int, stop: Any = None, pids: Any = None) -> None:
     """A pool worker: one thread for torch and BLAS; Ctrl-C is for the sweep's main process alone (SIGINT is
     ignored here: the terminal sends it to every process of the command); exit at once when the main process is
-    gone or sets the event ``stop`` (an interrupted sweep: the job in flight is dropped, not finished)."""
+    gone or sets the event ``stop`` (an interrupted sweep: the job in flight is dropped, not finished); ``pids``
+    hears this process's pid."""
+    global _STOP
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _STOP = stop
+    if pids is not None:  # a multiprocessing SimpleQueue: the main process waits for this pid to be gone
+        pids.put(os.getpid())
     limit_threads(force=True)
-    watch_parent(main_pid, stop=stop)
+    watch_parent(main_pid, stop=stop, busy=_IN_JOB)

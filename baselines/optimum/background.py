@@ -20,12 +20,9 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
-import signal
-import threading
-from collections.abc import Iterator
 from multiprocessing.connection import Connection
 
-from mpcbench.processes import limit_threads, watch_parent
+from mpcbench.processes import limit_threads, sigint_ignored_by_children, watch_parent
 from mpcbench.scenario import Scenario
 
 from .windowed import WindowedResult, windowed_search
@@ -56,23 +53,6 @@ def _child(conn: Connection, parent: int, sc: Scenario, budget: int, seed: int) 
     conn.close()
 
 
-@contextlib.contextmanager
-def _sigint_ignored_by_children() -> Iterator[None]:
-    """Processes started in the block ignore SIGINT: Ctrl-C is the parent's, which stops them, and a child would
-    print a traceback of its own. An ignored signal stays ignored across ``exec`` (and Python leaves it so); a Ctrl-C
-    of these instants waits, blocked, for the parent. Only the main thread may set a handler: elsewhere, nothing."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, handler)
-        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
-
-
 class BackgroundSearch:
     """:func:`~mpcbench.baselines.optimum.windowed.windowed_search` of ``sc`` in a child process.
 
@@ -88,7 +68,7 @@ class BackgroundSearch:
             args=(child_conn, os.getpid(), sc, budget, seed),
             name=f"mpcbench-windowed-{sc.name}",
         )
-        with _sigint_ignored_by_children():
+        with sigint_ignored_by_children():  # Ctrl-C is the parent's, which stops the child
             self._proc.start()
         child_conn.close()
         self._sc, self._budget, self._seed = sc, budget, seed
