@@ -8,7 +8,8 @@ signal to the command's exit. The target: within 2 s, every time.
   flight; the run must not wait for them, and its count must be the records on disk;
 * ``run --jobs 1``: the same, the slow job running in the main process;
 * ``solve --jobs 2``: the windowed search is running in its second process (a generated 6-station job shop);
-* ``train``: ``ppo-paper`` after its first checkpoint.
+* ``train``: ``ppo-paper`` after its first checkpoint;
+* ``report --jobs 2``: the figures of the committed store being drawn by two worker processes.
 
 Writes ``summary.md`` and ``timing.json`` to ``--out``; the scratch folders are removed. The figures are what the
 runs took on whatever else the machine was doing (say so when you commit them).
@@ -21,6 +22,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import shutil
 import signal
 import statistics
 import subprocess
@@ -114,12 +116,35 @@ def trial_train(tmp: Path) -> dict:
     return {"seconds": seconds, "status": status, "resume": "--resume" in err}
 
 
+def trial_report(tmp: Path) -> dict:
+    repo = Path(__file__).resolve().parent.parent
+    store = tmp / "report-store"
+    shutil.copytree(repo / "results" / "records", store / "records")
+    shutil.copy(repo / "results" / "manifest.json", store / "manifest.json")
+    proc = _start(["report", "--out", str(store), "--jobs", "2"], tmp)
+    assert proc.stderr is not None
+    for line in proc.stderr:
+        if "drawing the figures: 0/" in line:
+            break
+    time.sleep(3.0)
+    seconds, status, err = _interrupt(proc)
+    untouched = sorted(p.name for p in store.iterdir()) == ["manifest.json", "records"]
+    return {"seconds": seconds, "status": status, "quiet": "Traceback" not in err and "Process " not in err,
+            "untouched": untouched}  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True, help="result folder (named by the question)")
     ap.add_argument("--repeats", type=int, default=3, help="trials per command")
     args = ap.parse_args(argv)
-    trials: dict[str, list[dict]] = {"run --jobs 2": [], "run --jobs 1": [], "solve --jobs 2": [], "train": []}
+    trials: dict[str, list[dict]] = {
+        "run --jobs 2": [],
+        "run --jobs 1": [],
+        "solve --jobs 2": [],
+        "train": [],
+        "report --jobs 2": [],
+    }
     for _ in range(args.repeats):
         with tempfile.TemporaryDirectory(prefix="interrupt-") as t:
             tmp = Path(t)
@@ -127,6 +152,7 @@ def main(argv: list[str] | None = None) -> int:
             trials["run --jobs 1"].append(trial_run(tmp, 1))
             trials["solve --jobs 2"].append(trial_solve(tmp))
             trials["train"].append(trial_train(tmp))
+            trials["report --jobs 2"].append(trial_report(tmp))
     lines = [
         "# How soon a command answers Ctrl-C",
         "",
@@ -141,6 +167,9 @@ def main(argv: list[str] | None = None) -> int:
             said = "count = records on disk" if all(t["exact"] for t in ts) else "COUNT WRONG"
         elif name.startswith("solve"):
             said = "no stray traceback" if all(t["quiet"] for t in ts) else "A STRAY TRACEBACK"
+        elif name.startswith("report"):
+            ok = all(t["quiet"] and t["untouched"] for t in ts)
+            said = "no stray traceback, nothing written" if ok else "A TRACEBACK OR A FILE WRITTEN"
         else:
             said = "the --resume command" if all(t["resume"] for t in ts) else "NO --resume"
         statuses = ", ".join(sorted({str(t["status"]) for t in ts}))

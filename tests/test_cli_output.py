@@ -485,6 +485,33 @@ def test_an_interrupted_report_leaves_each_table_whole(tmp_path: Path, monkeypat
     assert not [p for p in store.rglob("*") if ".tmp-" in p.name]
 
 
+def test_ctrl_c_on_report_stops_its_figure_workers_quietly(tmp_path: Path) -> None:
+    """The figures are drawn by worker processes; Ctrl-C ends them and the report with one line, nothing written."""
+    import shutil
+
+    repo = Path(__file__).resolve().parent.parent
+    store = tmp_path / "store"
+    shutil.copytree(repo / "results" / "records", store / "records")
+    shutil.copy(repo / "results" / "manifest.json", store / "manifest.json")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mpcbench.cli", "report", "--out", str(store), "--jobs", "2"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    assert proc.stderr is not None
+    for line in proc.stderr:
+        if "drawing the figures: 0/" in line:
+            break
+    time.sleep(2.0)  # the workers are starting or drawing
+    status, err = _interrupt(proc)
+    assert status == 130, err
+    assert "Traceback" not in err and "Process" not in err and "KeyboardInterrupt" not in err
+    assert err.strip().splitlines()[-1].startswith("mpcbench report: interrupted; each file of the report is")
+    assert sorted(p.name for p in store.iterdir()) == ["manifest.json", "records"]  # no table, no scratch folder
+
+
 def test_train_interrupted_before_its_first_checkpoint_says_there_is_nothing_to_resume(tmp_path: Path) -> None:
     from mpcbench.cli.interrupt import train_interrupted_lines
 
