@@ -324,6 +324,15 @@ class ModularProductionEnv(gym.Env):
         return self._observe(), self._info(0, True)
 
     def step(self, action):
+        obs, reward, terminated, elapsed, valid, _ = self.step_raw(action)
+        truncated = self.max_steps is not None and self._steps >= self.max_steps
+        return obs, reward, terminated, truncated, self._info(elapsed, valid)
+
+    def step_raw(self, action: int) -> tuple[Any, float, bool, int, bool, int]:
+        """:meth:`step` without its info dict, for vector envs (:class:`mpcbench.vector.ModularProductionVectorEnv`):
+        ``(observation, reward, terminated, elapsed, valid, dropped)``, ``dropped`` being the products dropped at
+        the sink during the step; the mask handed out is :attr:`mask`. It counts towards ``max_steps`` as
+        :meth:`step` does but reports no truncation."""
         cell = self.cell
         if cell.requesting is None:
             raise RuntimeError("the cell is deadlocked (the episode terminated): call reset()")
@@ -333,10 +342,15 @@ class ModularProductionEnv(gym.Env):
             reward = self.r_bonus * dropped - elapsed
             valid = True
         else:
-            elapsed, reward, valid = 0, self.r_punish, False
+            elapsed, reward, valid, dropped = 0, self.r_punish, False, 0
         self._steps += 1
-        truncated = self.max_steps is not None and self._steps >= self.max_steps
-        return self._observe(), float(reward), cell.deadlock, truncated, self._info(elapsed, valid)
+        return self._observe(), float(reward), cell.deadlock, elapsed, valid, dropped
+
+    @property
+    def mask(self) -> np.ndarray:
+        """The valid-action mask handed out with the last observation (int8), the env's own array: read it before
+        the next step, do not change it (:meth:`action_masks` returns a copy)."""
+        return self._mask_arr
 
     def action_masks(self) -> np.ndarray:
         """The valid-action mask of the requesting AGV (int8), as sb3-contrib expects."""
