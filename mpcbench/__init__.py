@@ -14,4 +14,8 @@ __version__ = "0.1.0"
 ENV_ID = "mpcbench/ModularProduction-v0"
 
 if ENV_ID not in _registry:
-    _register(id=ENV_ID, entry_point="mpcbench.env:ModularProductionEnv")
+    _register(
+        id=ENV_ID,
+        entry_point="mpcbench.env:ModularProductionEnv",
+        vector_entry_point="mpcbench.vector:ModularProductionVectorEnv",
+    )
