@@ -67,7 +67,7 @@ class Comparing:
 
     def __init__(self, policy: Any, rule: Any) -> None:
         self.policy, self.rule = policy, rule
-        self.env_kwargs = policy.env_kwargs
+        self.env_options = policy.env_options
         self.name = policy.name
         self.stochastic = False
         self.decisions = self.differ = self.multi = self.differ_multi = 0

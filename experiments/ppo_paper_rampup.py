@@ -69,7 +69,7 @@ class WarmStart:
     def __init__(self, first: Any, then: Any, until_s: int = WARM_S) -> None:
         self.first, self.then, self.until_s = first, then, until_s
         self.stochastic = bool(getattr(first, "stochastic", False) or getattr(then, "stochastic", False))
-        self.env_kwargs = getattr(then, "env_kwargs", None)
+        self.env_options = getattr(then, "env_options", None)
         self.name = "warm-start"
 
     def reset(self, seed: int | None) -> None:

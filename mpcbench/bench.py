@@ -38,6 +38,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from .env import ModularProductionEnv
+from .env_options import EnvOptions
 from .scenario import Scenario, resolve_scenario
 from .sim import DropTimes
 
@@ -234,6 +235,17 @@ def run_once(
     )
 
 
+def env_options_of(controller: Controller | None) -> EnvOptions:
+    """The observation and mask options a controller declares it plays with (``controller.env_options``, an
+    :class:`~mpcbench.env_options.EnvOptions`; a learned agent's are its checkpoint's), else the env's defaults."""
+    opts = getattr(controller, "env_options", None)
+    if opts is None:
+        return EnvOptions()
+    if not isinstance(opts, EnvOptions):
+        raise TypeError(f"{type(controller).__name__}.env_options: expected an EnvOptions, got {type(opts).__name__}")
+    return opts
+
+
 def plays_the_same_run_from_every_seed(
     controller: Controller, scenario: Scenario, warmup_controller: Controller | None = None
 ) -> bool:
@@ -255,7 +267,7 @@ def evaluate(
     warmup_s: int = WARMUP_S,
     horizon_s: int = HORIZON_S,
     max_invalid: int = 1000,
-    env_kwargs: dict[str, Any] | None = None,
+    env_options: EnvOptions | None = None,
     trace: bool = False,
     warmup_controller: Controller | None = None,
     warmup_name: str | None = None,
@@ -271,13 +283,13 @@ def evaluate(
     """
     if warmup_s < 0 or horizon_s <= warmup_s:
         raise ValueError(f"expected 0 <= warmup_s < horizon_s, got warmup_s={warmup_s}, horizon_s={horizon_s}")
-    own_env = getattr(controller, "env_kwargs", None) or {}
+    own_env = env_options_of(controller)
     if warmup_controller is not None and warmup_controller is not controller:
-        lead_env = getattr(warmup_controller, "env_kwargs", None) or {}
-        if lead_env and lead_env != own_env:
+        lead_env = env_options_of(warmup_controller)
+        if lead_env != EnvOptions() and lead_env != own_env:
             raise ValueError(
-                f"the warm-up controller observes with {lead_env}, the controller with {own_env or 'the defaults'}: "
-                "one environment cannot serve both"
+                f"the warm-up controller observes with env options {lead_env.describe()}, the controller with "
+                f"{own_env.describe()}: one environment cannot serve both"
             )
     sc = resolve_scenario(scenario)
     stochastic = not plays_the_same_run_from_every_seed(controller, sc, warmup_controller)
@@ -287,8 +299,8 @@ def evaluate(
         seed_list = list(range(seeds))
     else:
         seed_list = list(seeds)
-    # a controller may declare the observation options it was trained with (a PPO checkpoint's env_kwargs)
-    env = ModularProductionEnv(sc, **{**own_env, **(env_kwargs or {})})
+    # a controller may declare the observation options it was trained with (a PPO checkpoint's env options)
+    env = ModularProductionEnv(sc, **(env_options or own_env).env_kwargs())
     t0 = _time.perf_counter()
     runs = tuple(
         run_once(controller, env, s, warmup_s, horizon_s, max_invalid, trace, warmup_controller) for s in seed_list

@@ -493,7 +493,7 @@ def check(
     learns_any = False
     for sc in resolved:
         try:
-            agent = _make_agent(agent_spec, sc)
+            agent = _make_agent(agent_spec, sc, seed)
         except ImportError as e:
             raise CheckError(f"{agent_spec!r}: {e}") from None
         except (ValueError, FileNotFoundError) as e:
@@ -552,13 +552,14 @@ def check(
     )
 
 
-def _make_agent(agent_spec: str, scenario: Scenario) -> Any:
-    """``ppo`` / ``ppo-paper``: the suite's agent, trained by the check; anything else: :func:`make_controller`."""
+def _make_agent(agent_spec: str, scenario: Scenario, seed: int = 0) -> Any:
+    """``ppo`` / ``ppo-paper``: the suite's agent, trained by the check (its untrained network of ``seed`` with
+    budget 0); anything else: :func:`make_controller`."""
     from .adapters.suite import KINDS, SuiteAgent
     from .controllers import make_controller
 
     if agent_spec in KINDS:
-        return SuiteAgent(scenario, agent_spec)
+        return SuiteAgent(scenario, agent_spec, seed)
     return make_controller(agent_spec, scenario)
 
 

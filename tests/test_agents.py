@@ -12,11 +12,11 @@ import torch
 
 from mpcbench.agents import load_agent, train
 from mpcbench.agents.checkpoint import load_checkpoint
-from mpcbench.agents.common import VecEnv
 from mpcbench.agents.ppo_paper import Config as PaperConfig
 from mpcbench.agents.ppo_paper import converged, returns_to_go
 from mpcbench.bench import evaluate
 from mpcbench.controllers import make_controller
+from mpcbench.env_options import EnvOptions
 from mpcbench.scenario import resolve_scenario
 
 SET1 = "paper-set-1"
@@ -113,7 +113,7 @@ def test_checkpoint_round_trip_gives_identical_actions(which, paper_run, ppo_run
     ctrl = load_agent(out / "checkpoint.pt", SET1, kind=kind)
     from mpcbench.env import ModularProductionEnv
 
-    env = ModularProductionEnv(SET1, **ck.env_kwargs)  # the observation it was trained on
+    env = ModularProductionEnv(SET1, **ck.env_options.env_kwargs())  # the observation it was trained on
     obs, info = env.reset(seed=0)
     ctrl.reset(0)
     for _ in range(300):
@@ -142,14 +142,14 @@ def test_ppo_extra_features_checkpoint_is_self_describing(tmp_path):
     res = train("ppo", SET1, seed=0, out=tmp_path, progress=False, **kw)
     ck = load_checkpoint(res.checkpoint)
     env = ModularProductionEnv(SET1, extra_features=True)
-    assert ck.env_kwargs == {"extra_features": True}
+    assert ck.env_options == EnvOptions(extra_features=True)
     n_paper = ModularProductionEnv(SET1).observation_space.shape[0]
     assert ck.scenario.n_obs == env.observation_space.shape[0] > n_paper
     net = Agent(ck.scenario.n_obs, ck.scenario.n_actions, Config().hidden)
     net.load_state_dict(ck.state_dict)
     scale = torch.from_numpy(ck.obs_scale)
     ctrl = make_controller(f"ppo:{res.checkpoint}", resolve_scenario(SET1))
-    assert ctrl.env_kwargs == {"extra_features": True}
+    assert ctrl.env_options == EnvOptions(extra_features=True)
     obs, info = env.reset(seed=0)
     for _ in range(200):
         a = ctrl.act(obs, info)
@@ -194,19 +194,6 @@ def test_returns_to_go_and_convergence_criterion():
     assert converged([-100.0] * 109 + [-100.09], cfg)
 
 
-def test_vecenv_truncation_reports_final_obs():
-    v = VecEnv(resolve_scenario(SET1), 2, 0, 30.0, -100.0, reset_every=4)
-    finals = []
-    for _ in range(8):
-        a = np.array([int(np.flatnonzero(m)[0]) for m in v.masks])
-        _, term, valid, final, _ = v.step(a)
-        assert valid.all() and not term.any()
-        finals.append([f is not None for f in final])
-    # env 0 restarts every 4 steps, env 1 (staggered by half) first after 6, then every 4
-    assert [f[0] for f in finals] == [False, False, False, True, False, False, False, True]
-    assert [f[1] for f in finals] == [False, False, False, False, False, True, False, False]
-
-
 def test_cli_train_json(tmp_path, capsys):
     from mpcbench.cli import main
 
@@ -223,17 +210,17 @@ def test_cli_train_json(tmp_path, capsys):
 
 
 def test_ppo_route_features_checkpoint_records_both_options(tmp_path):
-    """``route_features`` goes into the checkpoint's env_kwargs next to ``extra_features``; evaluation uses both."""
+    """``route_features`` goes into the checkpoint's env options next to ``extra_features``; evaluation uses both."""
     from mpcbench.env import ModularProductionEnv
 
     kw = {"episodes": 2, "n_envs": 2, "rollout": 50, "eval_every": 0, "extra_features": True, "route_features": True}
     res = train("ppo", "reentrant-3m", seed=0, out=tmp_path, progress=False, **kw)
     ck = load_checkpoint(res.checkpoint)
-    assert ck.env_kwargs == {"extra_features": True, "route_features": True}
+    assert ck.env_options == EnvOptions(extra_features=True, route_features=True)
     env = ModularProductionEnv("reentrant-3m", extra_features=True, route_features=True)
     assert ck.scenario.n_obs == env.observation_space.shape[0]
     ctrl = make_controller(f"ppo:{res.checkpoint}", resolve_scenario("reentrant-3m"))
-    assert ctrl.env_kwargs == ck.env_kwargs
+    assert ctrl.env_options == ck.env_options
     assert evaluate(ctrl, "reentrant-3m").pph == res.pph
 
 
@@ -270,15 +257,12 @@ def test_ppo_narrowed_masks_train_and_evaluate(tmp_path):
     kw = {"episodes": 2, "n_envs": 2, "rollout": 100, "eval_every": 0, "ready_first": True, "least_loaded_drops": True}
     res = train("ppo", name, seed=0, out=tmp_path, progress=False, **kw)
     ck = load_checkpoint(res.checkpoint)
-    assert ck.env_kwargs == {
-        "extra_features": True,
-        "route_features": True,
-        "ready_first": True,
-        "least_loaded_drops": True,
-    }
+    assert ck.env_options == EnvOptions(
+        extra_features=True, route_features=True, ready_first=True, least_loaded_drops=True
+    )
     ctrl = make_controller(f"ppo:{res.checkpoint}", resolve_scenario(name))
-    assert ctrl.env_kwargs == ck.env_kwargs
-    env = ModularProductionEnv(name, **ctrl.env_kwargs)
+    assert ctrl.env_options == ck.env_options
+    env = ModularProductionEnv(name, **ctrl.env_options.env_kwargs())
     obs, info = env.reset(seed=0)
     narrowed = 0
     for _ in range(500):

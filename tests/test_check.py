@@ -367,3 +367,32 @@ def test_an_optimum_row_missing_fields_has_no_value_to_compare_with() -> None:
     stochastic = json.loads((REPO / "results/records/paper-set-1-breakdowns/optimum/solve.json").read_text())
     with pytest.raises(RuntimeError, match="stochastic dynamics.*upper bound 67.50 PPH"):
         OptimumRef.from_record(OptimumRecord.from_dict(stochastic["result"]))
+
+
+# -- the suite's own agents: a PASS or FAIL row, never an ERROR ------------------------------------------------------
+@pytest.mark.parametrize("budget", ["0", "2000"])
+def test_check_agent_ppo_scores_the_observation_it_trains_on(budget: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """``ppo`` trains and plays on the timing and route observation (27 values on paper-set-2, not the paper's 20):
+    the check scores it on that observation, trained (``--budget 2000``) or untrained (``--budget 0``)."""
+    rc = main(["check", "--agent", "ppo", "--scenarios", "paper-set-2", "--budget", budget, "-q"])
+    out, err = capsys.readouterr()
+    row = table_row(out, "paper-set-2")
+    assert row["result"] in ("PASS", "FAIL") and rc in (0, 1), out + err
+    assert "Traceback" not in err and float(row["PPH"]) > 0
+    assert f"trained {budget} steps" in row["notes"]
+
+
+def test_the_suite_agent_declares_its_env_options_trained_or_not() -> None:
+    from mpcbench.adapters.suite import SuiteAgent
+    from mpcbench.bench import evaluate
+    from mpcbench.env import ModularProductionEnv
+    from mpcbench.env_options import EnvOptions
+
+    agent = SuiteAgent("paper-set-2", "ppo")
+    assert agent.env_options == EnvOptions(extra_features=True, route_features=True)
+    env = ModularProductionEnv("paper-set-2", **agent.env_options.env_kwargs())
+    assert env.observation_space.shape == (27,)
+    untrained = evaluate(agent, "paper-set-2")
+    again = evaluate(SuiteAgent("paper-set-2", "ppo"), "paper-set-2")
+    assert untrained.pph == again.pph  # the seed-0 network as initialised: deterministic
+    assert SuiteAgent("paper-set-2", "ppo-paper").env_options == EnvOptions()

@@ -1,8 +1,11 @@
-"""Checkpoints are data: a file that carries code is refused before any of it runs; the old pickled format is
-refused with the way to convert one's own; the training-resume file is apart and only a resumed run reads it."""
+"""Checkpoints are data: a file that carries code is refused before any of it runs; the older formats (2: data with
+the env options as keyword arguments; 1: a pickle) are refused with the way to convert them, and one migration
+function converts both; the training-resume file is apart and only a resumed run reads it."""
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import os
 import pathlib
 import zipfile
@@ -21,6 +24,7 @@ from mpcbench.agents.checkpoint import (
 )
 from mpcbench.bench import evaluate
 from mpcbench.controllers import make_controller
+from mpcbench.env_options import EnvOptions
 from mpcbench.errors import CheckpointError, UserError
 from mpcbench.scenario import resolve_scenario
 
@@ -93,7 +97,7 @@ def test_load_checkpoint_refuses_code_and_runs_none_of_it(hostile):
     path, marker = hostile
     with pytest.raises(CheckpointError) as e:
         load_checkpoint(path)
-    assert str(path) in str(e.value) and "carries code" in str(e.value) and "format 2" in str(e.value)
+    assert str(path) in str(e.value) and "carries code" in str(e.value) and "format 3" in str(e.value)
     assert not marker.exists()
 
 
@@ -155,7 +159,7 @@ def test_not_a_checkpoint_at_all(tmp_path):
         load_checkpoint(junk)
     data = tmp_path / "data.pt"
     torch.save({"format": CHECKPOINT_FORMAT, "meta": "{}", "state_dict": {}}, data)  # data, but no checkpoint
-    with pytest.raises(CheckpointError, match="expected an mpcbench checkpoint of format 2"):
+    with pytest.raises(CheckpointError, match="expected an mpcbench checkpoint of format 3"):
         load_checkpoint(data)
     torch.save({"format": 7}, data)
     with pytest.raises(CheckpointError, match="format 7"):
@@ -173,11 +177,12 @@ def test_checkpoint_is_tensors_and_json_only(paper_half):
     for f in (ck_file, resume_path(ck_file)):
         assert zipfile.is_zipfile(f) and get_unsafe_globals_in_checkpoint(f) == []
     raw = torch.load(ck_file, weights_only=True)
-    assert set(raw) == {"format", "meta", "state_dict", "obs_scale"} and raw["format"] == 2
+    assert set(raw) == {"format", "meta", "state_dict", "obs_scale"} and raw["format"] == 3
     import json
 
     meta = json.loads(raw["meta"])
-    assert {"kind", "config", "policy", "scenario", "env_kwargs", "versions", "progress"} <= set(meta)
+    assert {"kind", "config", "policy", "scenario", "env_options", "versions", "progress"} <= set(meta)
+    assert set(meta["env_options"]) == {f.name for f in dataclasses.fields(EnvOptions)}  # every option written out
     assert all(isinstance(v, torch.Tensor) for v in raw["state_dict"].values())
     assert "envs" not in raw and "optimizer" not in raw  # the training state is apart
 
@@ -218,20 +223,55 @@ def test_old_format_is_refused_with_how_to_convert(paper_half, tmp_path):
         assert str(old) in msg and "old format 1" in msg and "upgrade_checkpoint" in msg
 
 
-def test_upgrade_converts_own_old_checkpoint_and_resumes_exactly(paper_half, paper_full, tmp_path):
+def test_upgrade_converts_own_format_1_checkpoint(paper_half, tmp_path):
     old = tmp_path / "old.pt"
     _write_format_1(paper_half, old)
     new = upgrade_checkpoint(old, tmp_path / "up" / "checkpoint.pt")
     up, ref = load_checkpoint(new), load_checkpoint(paper_half)
-    assert (up.kind, up.scenario, up.config, up.env_kwargs) == (ref.kind, ref.scenario, ref.config, ref.env_kwargs)
+    assert (up.kind, up.scenario, up.config, up.env_options) == (ref.kind, ref.scenario, ref.config, ref.env_options)
     assert all(np.array_equal(a, b) for a, b in zip(up.policy_params(), ref.policy_params(), strict=True))
     assert evaluate(load_agent(new, SET1), SET1).pph == evaluate(load_agent(paper_half, SET1), SET1).pph
-    # the converted run continues exactly as the uninterrupted one
-    resumed = train("ppo-paper", SET1, out=tmp_path / "up", resume=new, progress=False, episodes=4)
-    got, want = load_checkpoint(resumed.checkpoint).state_dict, load_checkpoint(paper_full).state_dict
-    assert resumed.episodes == 4 and all(torch.equal(got[k], want[k]) for k in want)
-    with pytest.raises(CheckpointError, match="not an mpcbench checkpoint of format 1"):
+    # the training state is not converted: a run resumes only from what its own version wrote
+    with pytest.raises(CheckpointError, match="no training-resume file"):
+        train("ppo-paper", SET1, out=tmp_path / "up", resume=new, progress=False, episodes=4)
+    with pytest.raises(CheckpointError, match="not an mpcbench checkpoint of format 1 or 2"):
         upgrade_checkpoint(new, tmp_path / "again.pt")
+
+
+def _write_format_2(ck_file: Path, path: Path) -> None:
+    """What the format-2 writer made of a checkpoint: the same tensors, the options that were on as ``env_kwargs``."""
+    raw = torch.load(ck_file, weights_only=True)
+    meta = json.loads(raw["meta"])
+    on = {k: True for k, v in meta.pop("env_options").items() if v}
+    torch.save({**raw, "format": 2, "meta": json.dumps({**meta, "env_kwargs": on})}, path)
+
+
+def test_format_2_is_refused_with_the_migration_and_migrates_exactly(tmp_path):
+    """A ppo checkpoint of format 2 (its env options as keyword arguments: the shipped policies' format before
+    this one) is refused by the loader, naming the one migration; migrated, it plays the same actions."""
+    run = train("ppo", SET1, 0, out=tmp_path / "run", progress=False, **{**SMALL, "episodes": 1, "ready_first": True})
+    old = tmp_path / "old.pt"
+    _write_format_2(Path(run.checkpoint), old)
+    assert torch.load(old, weights_only=True)["format"] == 2
+    with pytest.raises(CheckpointError) as e:
+        load_agent(old, SET1)
+    assert str(old) in str(e.value) and "format 2" in str(e.value) and "upgrade_checkpoint" in str(e.value)
+    new = upgrade_checkpoint(old, tmp_path / "new.pt")
+    ck, ref = load_checkpoint(new), load_checkpoint(run.checkpoint)
+    assert ck.env_options == ref.env_options == EnvOptions(extra_features=True, route_features=True, ready_first=True)
+    assert ck.progress == ref.progress and ck.config == ref.config
+    assert all(torch.equal(ck.state_dict[k], ref.state_dict[k]) for k in ref.state_dict)
+    assert evaluate(load_agent(new, SET1), SET1).pph == run.pph
+
+
+def test_shipped_family_policies_are_of_this_format():
+    """results/policies/*.pt were migrated with upgrade_checkpoint: they load as data and name their options."""
+    root = Path(__file__).resolve().parent.parent / "results" / "policies"
+    files = sorted(root.glob("*.pt"))
+    assert files
+    for f in files:
+        ck = load_checkpoint(f)
+        assert ck.kind == "dispatch" and ck.env_options.action_features
 
 
 def test_cli_train_resume_without_its_resume_file_exits_2(paper_half, tmp_path, capsys):

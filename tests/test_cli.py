@@ -209,7 +209,6 @@ def test_check_min_ratio_is_in_zero_one(ratio: str, capsys: pytest.CaptureFixtur
         ["run", "paper-set-1", "--seeds", "0"],
         ["run", "paper-set-1", "--jobs", "-1"],
         ["run", "paper-set-1", "--time-limit", "0"],
-        ["train", "--agent", "ppo", "--scenario", "paper-set-1", "--episodes", "0"],
         ["train", "--agent", "ppo", "--scenario", "paper-set-1", "--seed", "-1"],
         ["generate", "line-6", "--seed", "-1"],
         ["check", "--agent", "fifo", "--budget", "-5"],

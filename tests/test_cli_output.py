@@ -70,15 +70,14 @@ def test_progress_on_a_terminal_is_a_tqdm_bar() -> None:
     assert "mpcbench train" in text and "2/5" in text and "reward 1.0" in text and "\r" in text
 
 
-def test_train_log_prints_plain_lines_when_stderr_is_no_terminal(capsys: pytest.CaptureFixture[str]) -> None:
-    from mpcbench.agents.common import TrainLog
+def test_training_prints_plain_lines_when_stderr_is_no_terminal(capsys: pytest.CaptureFixture[str]) -> None:
+    from mpcbench.agents import train, train_seeds
 
-    log = TrainLog(None, n_envs=1, total=4, progress=True)
-    log.evaluation(100, 1, 61.25, 0.5)
-    log.tick(1, 2.5, 0.1)
-    log.close()
+    train("ppo-paper", "paper-set-1", 0, progress=True, episodes=2, n_envs=2, rollout=20, eval_every=40)
     err = capsys.readouterr().err
-    assert "mpcbench train: 1/4 ep (25%)" in err and "greedy PPH 61.2" in err
+    assert "mpcbench train ppo-paper: 2/2 ep (100%)" in err and "greedy PPH" in err
+    train_seeds("ppo-paper", "paper-set-1", [0, 1], progress=True, episodes=1, n_envs=2, rollout=20)
+    assert "mpcbench train ppo-paper (2 seeds): 1/1 ep" in capsys.readouterr().err
 
 
 # -- solve ----------------------------------------------------------------------------------------------------------

@@ -35,9 +35,9 @@ def trained(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_checkpoint_is_data_and_round_trips(trained: Path) -> None:
     raw = torch.load(trained, weights_only=True)  # tensors and JSON only
-    assert raw["format"] == 2
+    assert raw["format"] == 3
     ck = load_checkpoint(trained)
-    assert ck.kind == "dispatch" and ck.env_kwargs["action_features"] is True
+    assert ck.kind == "dispatch" and ck.env_options.action_features is True
     assert ck.progress["features_version"] == FEATURES_VERSION
     assert ck.progress["best_rules"]["paper-set-1"][0] in ("fifo", "bottleneck-first", "nearest", "longest-queue")
     assert 0.0 <= ck.progress["bc_agreement"] <= 1.0

@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 
 from mpcbench import sweep
-from mpcbench.agents.common import TrainResult
+from mpcbench.agents.state import TrainResult
 from mpcbench.replay import SequenceController, parse_actions
 from mpcbench.scenario import BUNDLED_DIR, resolve_scenario
 from mpcbench.store import RecordKey, RecordStatus, iter_records, read_record, record_path

@@ -3,23 +3,26 @@ any of its code.
 
 A training run writes two files, each atomically (:func:`mpcbench.atomic.write_atomic`):
 
-``checkpoint.pt`` (format 2), everything needed to evaluate, read with ``torch.load(..., weights_only=True)``::
+``checkpoint.pt`` (format 3), everything needed to evaluate, read with ``torch.load(..., weights_only=True)``::
 
-    {"format": 2,
+    {"format": 3,
      "meta": "<JSON>",                  # kind, config, policy {keys, activation}, scenario {name, hash, n_obs,
-                                        # n_actions}, env_kwargs, versions, progress
+                                        # n_actions}, env_options (every option of EnvOptions), versions, progress
      "state_dict": {name: Tensor},      # the network's weights (ppo: actor and critic)
      "obs_scale": Tensor | None}        # the observation scaling of the policy's input
 
 ``policy.keys`` names the entries of ``state_dict`` that make the policy (W1, b1, W2, b2, ...), run in numpy at
 play time. A file that holds anything but tensors and plain values (a pickled class, a function call) is refused
-with :class:`mpcbench.errors.CheckpointError` before any of it runs; so is a checkpoint of the old format 1
-(pickled numpy arrays and environments), with the way to convert one's own: :func:`upgrade_checkpoint`.
+with :class:`mpcbench.errors.CheckpointError` before any of it runs; so is a checkpoint of an older format, with
+the way to convert it: :func:`upgrade_checkpoint` (format 2, data like this one, and one's own format-1 pickles).
+``env_options`` is the run's :class:`~mpcbench.env_options.EnvOptions`, all six options written out, so the
+controller that loads the checkpoint builds the observation the policy was trained on.
 
 ``checkpoint.resume.pt`` (next to it, :func:`resume_path`), the *local training state* that makes
 ``train(..., resume=...)`` continue exactly where the run stopped, never needed to evaluate: the optimizer's
-state, the numpy and torch RNG states and the environments in their last state. Its container is read with
-``weights_only=True`` too, but the environments inside are a pickle (:meth:`mpcbench.agents.common.VecEnv.state`):
+state of this seed, its numpy and torch random streams and its environments in their last state. Its container is
+read with ``weights_only=True`` too, but the environments inside are a pickle
+(:meth:`mpcbench.vector.ModularProductionVectorEnv.group_state`):
 the simulator's state is a graph of Python objects that only the simulator could describe as data. So the resume
 file is for one's own runs only; it is unpickled by nothing but a resumed training run.
 """
@@ -38,6 +41,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..env_options import EnvOptions
 from ..errors import CheckpointError
 from ..scenario import Scenario
 
@@ -59,7 +63,7 @@ __all__ = [
     "versions",
 ]
 
-CHECKPOINT_FORMAT = 2
+CHECKPOINT_FORMAT = 3
 ACTIVATIONS = ("relu", "tanh")
 EXPECTED = f"an mpcbench checkpoint of format {CHECKPOINT_FORMAT} (tensors and JSON only)"
 EXPECTED_RESUME = f"an mpcbench training-resume file of format {CHECKPOINT_FORMAT}"
@@ -79,8 +83,10 @@ class TrainedOn:
 class Checkpoint:
     """What a checkpoint holds: all that evaluating the policy needs, and the run's configuration and progress.
 
-    ``config`` is the agent's ``Config`` as a dict (read back with :func:`mpcbench.agents.common.config_from_dict`),
-    ``progress`` the agent's own bookkeeping (seed, episode, actions, evaluations, times).
+    ``config`` is the agent's ``Config`` as a dict (read back with :func:`mpcbench.agents.harness.config_from_dict`),
+    ``env_options`` the environment's observation and mask options, ``progress`` the run's
+    :class:`~mpcbench.agents.harness.TrainState` as a dict (seed, episode, actions, evaluations, times, the
+    agent's own facts).
     """
 
     kind: str
@@ -90,7 +96,7 @@ class Checkpoint:
     activation: str
     obs_scale: np.ndarray | None
     scenario: TrainedOn
-    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    env_options: EnvOptions = field(default_factory=EnvOptions)
     progress: dict[str, Any] = field(default_factory=dict)
     versions: dict[str, str] = field(default_factory=dict)
 
@@ -101,7 +107,9 @@ class Checkpoint:
 
 @dataclass
 class ResumeState:
-    """Local training state that continues a run exactly; ``envs`` is the pickled environments (trusted)."""
+    """One seed's local training state that continues its run exactly: the optimizer's state of its weights (as
+    ``torch.optim.Optimizer.state_dict`` of its own network), its numpy and torch random streams and its
+    environments (``envs``, pickled: trusted only)."""
 
     episode: int
     actions: int
@@ -109,34 +117,6 @@ class ResumeState:
     rng_numpy: dict[str, Any]
     rng_torch: torch.Tensor
     envs: bytes
-
-    @classmethod
-    def capture(
-        cls, episode: int, actions: int, optimizer: torch.optim.Optimizer, rng: np.random.Generator, envs: Any
-    ) -> ResumeState:
-        """The state that :meth:`restore` puts back: optimizer, both RNGs and the environments, now."""
-        import torch
-
-        return cls(
-            episode, actions, optimizer.state_dict(), rng.bit_generator.state, torch.get_rng_state(), envs.state()
-        )
-
-    def restore(
-        self,
-        net: torch.nn.Module,
-        optimizer: torch.optim.Optimizer,
-        rng: np.random.Generator,
-        envs: Any,
-        ck: Checkpoint,
-    ) -> None:
-        """Put a run back where its checkpoint stopped: weights, optimizer, both RNGs and the environments."""
-        import torch
-
-        net.load_state_dict(ck.state_dict)
-        optimizer.load_state_dict(self.optimizer)
-        rng.bit_generator.state = self.rng_numpy
-        torch.set_rng_state(self.rng_torch)
-        envs.restore(self.envs)
 
 
 def versions() -> dict[str, str]:
@@ -205,7 +185,7 @@ def save_checkpoint(path: str | os.PathLike[str], ck: Checkpoint, resume: Resume
         "config": ck.config,
         "policy": {"keys": list(ck.policy_keys), "activation": ck.activation},
         "scenario": asdict(ck.scenario),
-        "env_kwargs": ck.env_kwargs,
+        "env_options": ck.env_options.to_dict(),
         "versions": versions(),
         "progress": ck.progress,
     }
@@ -245,6 +225,12 @@ def load_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
     fmt = raw.get("format")
     if fmt == 1:
         raise CheckpointError(_old_format_message(p))
+    if fmt == 2:
+        raise CheckpointError(
+            f"{p}: a checkpoint of the older format 2 (its env options as keyword arguments); expected {EXPECTED}. "
+            f'Convert it (data only, nothing runs): python -c "from mpcbench.agents import upgrade_checkpoint; '
+            f"upgrade_checkpoint('{p}', 'NEW.pt')\""
+        )
     if fmt != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{p}: format {fmt!r}; expected {EXPECTED}")
     return _parse_checkpoint(p, raw)
@@ -352,9 +338,13 @@ def _parse_checkpoint(p: Path, raw: dict[str, Any]) -> Checkpoint:
     for key, t in (("kind", str), ("config", dict), ("policy", dict), ("scenario", dict)):
         if not isinstance(meta.get(key), t):
             raise bad(f"meta {key!r} missing or not a {t.__name__}")
-    for key in ("env_kwargs", "progress", "versions"):
+    for key in ("env_options", "progress", "versions"):
         if not isinstance(meta.get(key, {}), dict):
             raise bad(f"meta {key!r} is not a dict")
+    try:
+        env_options = EnvOptions.from_dict(meta.get("env_options", {}), where="meta 'env_options'")
+    except ValueError as e:
+        raise bad(str(e)) from None
     keys, activation = meta["policy"].get("keys"), meta["policy"].get("activation")
     if not isinstance(keys, list) or not keys or len(keys) % 2 or not all(k in state_dict for k in keys):
         raise bad("meta 'policy.keys' must name pairs of weights and biases in 'state_dict'")
@@ -373,30 +363,65 @@ def _parse_checkpoint(p: Path, raw: dict[str, Any]) -> Checkpoint:
         activation=activation,
         obs_scale=None if obs_scale is None else obs_scale.numpy().astype(np.float32),
         scenario=trained_on,
-        env_kwargs=meta.get("env_kwargs", {}),
+        env_options=env_options,
         progress=meta.get("progress", {}),
         versions=meta.get("versions", {}),
     )
 
 
-# -- converting one's own old checkpoints -----------------------------------------------------------------------------
+# -- converting older checkpoints -------------------------------------------------------------------------------------
 def upgrade_checkpoint(old: str | os.PathLike[str], new: str | os.PathLike[str]) -> Path:
-    """Convert a checkpoint of format 1 to format 2 (``new``, and its resume file when ``old`` held the training
-    state). Returns the new checkpoint's path.
+    """Convert a checkpoint of an older format to format 3 at ``new``; returns the new checkpoint's path. The one
+    migration of the suite's checkpoints: the weights, configuration, scenario and progress carry over unchanged
+    and the env options become an :class:`~mpcbench.env_options.EnvOptions`, so the converted checkpoint plays
+    the same actions.
 
-    Only for files you trust, such as your own: format 1 is a pickle, and this loads it with
-    ``torch.load(..., weights_only=False)``, which runs whatever code the file carries. The weights, configuration,
-    observation options and progress carry over unchanged, so the converted checkpoint plays the same actions
-    and a run resumed from it continues exactly.
+    * Format 2 (tensors and JSON, ``env_kwargs`` naming the options that were on) is read as data
+      (``weights_only=True``): safe for any file.
+    * Format 1 (a pickle) only for files you trust, such as your own: it is loaded with
+      ``torch.load(..., weights_only=False)``, which runs whatever code the file carries.
+
+    The training-resume state is not converted (a run resumes only from the state its own version wrote): the
+    new checkpoint evaluates, and training goes on from it with a fresh run.
     """
     import torch
 
     p = checkpoint_file(old)
     if not p.is_file():
         raise FileNotFoundError(f"no checkpoint at {p}")
-    raw = torch.load(p, map_location="cpu", weights_only=False)  # the caller vouches for this file
-    if not isinstance(raw, dict) or raw.get("format") != 1 or "policy" not in raw or "state_dict" not in raw:
-        raise CheckpointError(f"{p}: not an mpcbench checkpoint of format 1, nothing to upgrade")
+    try:
+        raw = torch.load(p, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError:
+        raw = torch.load(p, map_location="cpu", weights_only=False)  # format 1: the caller vouches for this file
+    fmt = raw.get("format") if isinstance(raw, dict) else None
+    if fmt == 2:
+        ck = _from_format_2(p, raw)
+    elif fmt == 1 and "policy" in raw and "state_dict" in raw:
+        ck = _from_format_1(p, raw)
+    else:
+        raise CheckpointError(f"{p}: not an mpcbench checkpoint of format 1 or 2 (format {fmt!r}), nothing to upgrade")
+    return save_checkpoint(new, ck)
+
+
+def _options_of(p: Path, env_kwargs: Any) -> EnvOptions:
+    try:
+        return EnvOptions.from_dict(_plain(env_kwargs or {}), where=f"{p}: env_kwargs")
+    except ValueError as e:
+        raise CheckpointError(str(e)) from None
+
+
+def _from_format_2(p: Path, raw: dict[str, Any]) -> Checkpoint:
+    meta_text = raw.get("meta")
+    meta = json.loads(meta_text) if isinstance(meta_text, str) else None
+    if not isinstance(meta, dict) or not isinstance(raw.get("state_dict"), dict):
+        raise CheckpointError(f"{p}: format 2 without its JSON 'meta' or 'state_dict', nothing to upgrade")
+    upgraded = {**raw, "format": CHECKPOINT_FORMAT, "meta": json.dumps({**meta, "env_options": {}})}
+    ck = _parse_checkpoint(p, upgraded)
+    ck.env_options = _options_of(p, meta.get("env_kwargs"))
+    return ck
+
+
+def _from_format_1(p: Path, raw: dict[str, Any]) -> Checkpoint:
     state_dict = {k: v.detach().cpu() for k, v in raw["state_dict"].items()}
     policy = [np.asarray(w) for w in raw["policy"]]
     keys = list(state_dict)[: len(policy)]  # the policy's layers lead the state_dict (ppo: actor before critic)
@@ -405,8 +430,7 @@ def upgrade_checkpoint(old: str | os.PathLike[str], new: str | os.PathLike[str])
     ):
         raise CheckpointError(f"{p}: its policy weights are not the first entries of its state_dict")
     obs_scale = raw.get("obs_scale")
-    progress = _plain(raw.get("progress", {}))
-    ck = Checkpoint(
+    return Checkpoint(
         kind=str(raw["kind"]),
         config=_plain(raw["config"]),
         state_dict=state_dict,
@@ -414,20 +438,9 @@ def upgrade_checkpoint(old: str | os.PathLike[str], new: str | os.PathLike[str])
         activation=str(raw.get("activation", "relu")),
         obs_scale=None if obs_scale is None else np.asarray(obs_scale, dtype=np.float32),
         scenario=TrainedOn(**_plain(raw["scenario"])),
-        env_kwargs=_plain(raw.get("env_kwargs", {})),
-        progress=progress,
+        env_options=_options_of(p, raw.get("env_kwargs")),
+        progress=_plain(raw.get("progress", {})),
     )
-    resume = None
-    if raw.get("envs") is not None and "optimizer" in raw and "rng" in raw:
-        resume = ResumeState(
-            int(progress["episode"]),
-            int(progress["actions"]),
-            raw["optimizer"],
-            _plain(raw["rng"]["numpy"]),
-            raw["rng"]["torch"],
-            raw["envs"],
-        )
-    return save_checkpoint(new, ck, resume)
 
 
 def _plain(x: Any) -> Any:

@@ -2,7 +2,7 @@
 
 * :func:`best_rule` ``(scenario)``: the rule (fifo, bottleneck-first, nearest, longest-queue) with the largest PPH
   under the scoring protocol (:func:`mpcbench.bench.evaluate`), the suite's "best rule" of a cell.
-* :func:`rule_decisions` ``(scenario, rule, n, env_kwargs)``: ``n`` decisions of that rule from the empty cell,
+* :func:`rule_decisions` ``(scenario, rule, n, options, r_bonus)``: ``n`` decisions of that rule from the empty cell,
   as the per-action feature block sees them (:class:`Decisions`), with the rewards and discounts of each step so
   a critic can be fitted to the rule's returns too.
 """
@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from ..env import ModularProductionEnv
+from ..env_options import EnvOptions
 from ..scenario import Scenario
 
 __all__ = ["RULES", "Decisions", "best_rule", "rule_controller", "rule_decisions"]
@@ -56,9 +57,10 @@ class Decisions:
     elapsed: np.ndarray  # (n,) float64: simulated seconds of the step
 
 
-def rule_decisions(scenario: Scenario, rule: str, n: int, env_kwargs: dict[str, Any], r_bonus: float) -> Decisions:
-    """``n`` decisions of ``rule`` on ``scenario`` from the empty cell (restarting after a deadlock)."""
-    env = ModularProductionEnv(scenario, r_bonus=r_bonus, **env_kwargs)
+def rule_decisions(scenario: Scenario, rule: str, n: int, options: EnvOptions, r_bonus: float) -> Decisions:
+    """``n`` decisions of ``rule`` on ``scenario`` from the empty cell (restarting after a deadlock), observed with
+    ``options`` (the per-action feature block on)."""
+    env = ModularProductionEnv(scenario, r_bonus=r_bonus, **options.env_kwargs())
     ctrl = rule_controller(rule, scenario)
     obs, info = env.reset(seed=0)
     ctrl.reset(0)

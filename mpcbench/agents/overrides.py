@@ -177,8 +177,8 @@ def field_docs(cls: type) -> dict[str, str]:
     """Each dataclass field's doc: its trailing ``# comment``, else the comment lines right above it.
 
     Read from the class's source (:func:`inspect.getsource`, :mod:`tokenize`), the way tyro documents
-    dataclass fields; fields inherited from a dataclass base are looked up in the base's source. A field
-    without a comment maps to ``""``.
+    dataclass fields; fields inherited from a dataclass base, or redeclared without a comment (another
+    default), are looked up in the base's source. A field without a comment maps to ``""``.
     """
     names = [f.name for f in dataclasses.fields(cls)]
     docs: dict[str, str] = {}
@@ -201,5 +201,7 @@ def field_docs(cls: type) -> dict[str, str]:
             while line in comments and line not in code:
                 above.insert(0, comments[line])
                 line -= 1
-            docs[name] = " ".join(trailing or above)
+            doc = " ".join(trailing or above)
+            if doc:  # a field redeclared without a comment (another default) keeps its base's doc
+                docs[name] = doc
     return {n: docs.get(n, "") for n in names}

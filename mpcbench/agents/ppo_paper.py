@@ -5,6 +5,10 @@ Read top to bottom:
 1. ``Config``: Table 3 (lr 2e-3, clip 0.1, entropy beta 0.01, gamma 1, 1000 episodes, 2 epochs, 4
    environments, trajectories of R = 100 actions, punish -100, bonus +30, Adam, 20 x 80 x 40 x 6 ReLU +
    softmax; input and output sizes follow the scenario).
+   ``train(scenario, seeds)`` trains every seed at once (:mod:`.harness`): the seeds' networks are stacked
+   weights (:mod:`.stacked`), each seed with its own environments, random streams, optimizer state, curves and
+   checkpoint; every tensor below has a leading seed dimension, and a seed computes what it computes alone. A
+   seed whose convergence criterion holds stops (its final evaluation and checkpoint), the others go on.
 2. Rollout: each of the ``n_envs`` environments plays R actions from wherever it stopped last time
    (continuing task), sampling from the softmax over *all* actions: invalid actions are not masked, they are
    punished (-100, nothing changes) and the valid-action bits are part of the state.
@@ -32,8 +36,8 @@ the environment restarts from the empty cell; ``reset_every`` optionally restart
 
 from __future__ import annotations
 
-import time
-from dataclasses import asdict, dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -42,59 +46,49 @@ import torch
 import torch.nn as nn
 
 from ..env import ModularProductionEnv
+from ..env_options import EnvOptions
 from ..scenario import Scenario, resolve_scenario
-from .checkpoint import Checkpoint, ResumeState, save_checkpoint, scenario_info
-from .common import (
-    NumpyPolicy,
-    TrainLog,
-    TrainResult,
-    VecEnv,
-    greedy_pph,
-    resolve_config,
-    sample_gumbel,
-)
+from .common import NumpyPolicy, PolicyController, greedy_pph, sample_gumbel_seeds
+from .config import TrainConfig, param, redefault
+from .harness import PolicyLayout, Run, TrainResult, seed_major
 
 KIND = "ppo-paper"
 
 
 @dataclass
-class Config:
-    """Hyperparameters of the paper's PPO (defaults: paper Table 3)."""
+class Config(TrainConfig):
+    """Hyperparameters of the paper's PPO (defaults: paper Table 3; the fields every agent has are
+    :class:`~mpcbench.agents.config.TrainConfig`'s, with the paper's defaults here)."""
 
-    episodes: int = 1000  # number of updates; each collects n_envs trajectories of `rollout` actions
-    n_envs: int = 4  # parallel environments, each continuing from its last state
-    rollout: int = 100  # trajectory length R (actions per environment per episode)
-    epochs: int = 2  # full-batch gradient steps per episode
-    lr: float = 2e-3  # Adam step size alpha
-    clip: float = 0.1  # clipping parameter epsilon of the surrogate
-    beta: float = 0.01  # entropy bonus (the paper's regulation term)
-    gamma: float = 1.0  # discount of the returns-to-go inside a trajectory
-    hidden: tuple[int, ...] = (80, 40)  # hidden layer widths (ReLU); input/output follow the scenario
-    normalize: str = "per_step"  # returns normalisation: "per_step" (over the envs at each t) or "batch"
-    r_bonus: float = 30.0  # reward for each product dropped at the sink
-    r_punish: float = -100.0  # reward of an invalid action (which changes nothing)
-    deadlock_penalty: float | None = None  # added to a deadlocking step's reward; None: r_punish per remaining step
+    episodes: int = redefault(TrainConfig, "episodes", 1000)
+    n_envs: int = redefault(TrainConfig, "n_envs", 4)
+    rollout: int = redefault(TrainConfig, "rollout", 100)  # trajectory length R (actions per environment per episode)
+    epochs: int = redefault(TrainConfig, "epochs", 2)
+    lr: float = redefault(TrainConfig, "lr", 2e-3)
+    clip: float = redefault(TrainConfig, "clip", 0.1)
+    r_bonus: float = redefault(TrainConfig, "r_bonus", 30.0)
+    reset_every: int = redefault(TrainConfig, "reset_every", 0)
+    checkpoint_every: int = redefault(TrainConfig, "checkpoint_every", 100)
+    beta: float = param(0.01, ">= 0")  # entropy bonus (the paper's regulation term)
+    gamma: float = param(1.0, "[0, 1]")  # discount of the returns-to-go inside a trajectory
+    hidden: tuple[int, ...] = param(
+        (80, 40), "each >= 1"
+    )  # hidden layer widths (ReLU); input/output follow the scenario
+    normalize: str = param(
+        "per_step", ("per_step", "batch")
+    )  # returns normalisation: over the envs at each t, or the batch
+    deadlock_penalty: float | None = param(
+        None, "finite"
+    )  # added to a deadlocking step's reward; None: r_punish per step left
     stop_on_convergence: bool = True  # stop when the paper's relative criterion holds
-    convergence_window: int = 100  # ... the mean of the previous this-many trajectory scores
-    convergence_run: int = 10  # ... this many consecutive scores
-    convergence_tol: float = 0.001  # ... within this relative deviation (0.1%)
-    convergence_rule: str = "mean"  # "mean": the mean of the last `run` scores; "each": every one of them
-    init: str = "default"  # "default": PyTorch's init; "zero_output": output layer 0 (uniform initial policy)
-    reset_every: int = 0  # restart each env from the empty cell every this many of its steps (0: never)
-    eval_every: int = 20000  # greedy PPH from the empty cell every this many actions (0: only at the end)
-    checkpoint_every: int = 100  # write the checkpoint every this many episodes (and at the end)
+    convergence_window: int = param(100, ">= 1")  # ... the mean of the previous this-many trajectory scores
+    convergence_run: int = param(10, ">= 1")  # ... this many consecutive scores
+    convergence_tol: float = param(0.001, ">= 0")  # ... within this relative deviation (0.1%)
+    convergence_rule: str = param("mean", ("mean", "each"))  # "mean": the mean of the last `run` scores; "each": each
+    init: str = param("default", ("default", "zero_output"))  # "default": PyTorch's init; "zero_output": output layer 0
 
     # options added later, left out of a record's key while they have this value (mpcbench.sweep.plan)
     HASH_NEUTRAL: ClassVar[dict[str, Any]] = {"init": "default"}
-
-    def __post_init__(self) -> None:
-        self.hidden = tuple(int(h) for h in self.hidden)
-        if self.normalize not in ("per_step", "batch"):
-            raise ValueError(f"normalize must be 'per_step' or 'batch', got {self.normalize!r}")
-        if self.convergence_rule not in ("each", "mean"):
-            raise ValueError(f"convergence_rule must be 'each' or 'mean', got {self.convergence_rule!r}")
-        if self.init not in ("default", "zero_output"):
-            raise ValueError(f"init must be 'default' or 'zero_output', got {self.init!r}")
 
 
 # -- the network: n_obs x 80 x 40 x n_actions, ReLU, softmax -----------------------------------------------------------
@@ -115,8 +109,10 @@ def make_policy(n_obs: int, n_actions: int, hidden: tuple[int, ...], init: str =
     return nn.Sequential(*layers)
 
 
-def numpy_policy(net: nn.Sequential) -> NumpyPolicy:
-    return NumpyPolicy([p.detach().numpy().copy() for p in net.parameters()], "relu", None)
+def numpy_policy(net: nn.Module, j: int | None = None) -> NumpyPolicy:
+    """The policy in numpy: every seed's (stacked), or the ``j``-th seed's alone."""
+    params = [p.detach() if j is None else p.detach()[j] for p in net.parameters()]
+    return NumpyPolicy([p.numpy().copy() for p in params], "relu", None)
 
 
 def returns_to_go(rewards: np.ndarray, dones: np.ndarray, gamma: float) -> np.ndarray:
@@ -127,6 +123,13 @@ def returns_to_go(rewards: np.ndarray, dones: np.ndarray, gamma: float) -> np.nd
         run = rewards[t] + gamma * run * (1.0 - dones[t])
         G[t] = run
     return G
+
+
+def normalized(G: np.ndarray, how: str) -> np.ndarray:
+    """One seed's returns-to-go ``(R, n_envs)`` normalised at each step over the environments, or over the batch."""
+    if how == "per_step":
+        return (G - G.mean(axis=1, keepdims=True)) / (G.std(axis=1, keepdims=True) + 1e-10)
+    return (G - G.mean()) / (G.std() + 1e-10)
 
 
 def convergence_deviation(scores: list[float], cfg: Config) -> float | None:
@@ -148,162 +151,113 @@ def converged(scores: list[float], cfg: Config) -> bool:
     return dev is not None and dev <= cfg.convergence_tol
 
 
+def _sizes(sc: Scenario) -> tuple[int, int]:
+    probe = ModularProductionEnv(sc)
+    return probe.observation_space.shape[0], int(probe.action_space.n)
+
+
+def untrained(scenario: str | Scenario, seed: int = 0, config: Config | None = None) -> PolicyController:
+    """The greedy controller of seed ``seed``'s network before any update (``mpcbench check --budget 0``)."""
+    cfg = config or Config()
+    sc = resolve_scenario(scenario)
+    torch.manual_seed(seed)
+    net = make_policy(*_sizes(sc), cfg.hidden, cfg.init)
+    return PolicyController(numpy_policy(net), name=f"{KIND} (untrained)", env_options=cfg.env_options())
+
+
 # -- training --------------------------------------------------------------------------------------------------------
 def train(
     scenario: str | Scenario,
-    seed: int = 0,
+    seeds: Sequence[int] = (0,),
     config: Config | None = None,
     out: str | Path | None = None,
-    resume: str | Path | None = None,
+    resume: str | Path | Sequence[str | Path] | None = None,
     progress: bool = True,
     **overrides: Any,
-) -> TrainResult:
-    """Train the paper's PPO on ``scenario``; write ``out/checkpoint.pt`` (data: all that evaluating needs),
-    its training-resume file ``out/checkpoint.resume.pt`` and the learning curves when ``out``; ``resume``: a
-    checkpoint of one's own run, continued exactly with the resume file next to it."""
-    t_start = time.perf_counter()
-    c_start = time.process_time()
-    torch.set_num_threads(1)
-    cfg, ck, state, seed = resolve_config(Config, config, resume, seed, overrides)
+) -> list[TrainResult]:
+    """Train the paper's PPO on ``scenario``, every seed of ``seeds`` at once; write each seed's checkpoint (data:
+    all that evaluating needs), training-resume file and learning curves to its folder under ``out``
+    (:func:`mpcbench.agents.harness.seed_dirs`); ``resume``: checkpoints of one's own run, continued exactly."""
     sc = resolve_scenario(scenario)
-    out_dir = Path(out) if out is not None else None
-
-    # seeding: numpy for actions, torch for the weights
-    torch.manual_seed(seed)
-    rng = np.random.default_rng(seed)
-    envs = VecEnv(sc, cfg.n_envs, seed, cfg.r_bonus, cfg.r_punish, cfg.reset_every)
-    probe = ModularProductionEnv(sc)
-    n_obs, n_act = probe.observation_space.shape[0], int(probe.action_space.n)
-    net = make_policy(n_obs, n_act, cfg.hidden, cfg.init)
+    run = Run.start(KIND, Config, sc, seeds, config, out, resume, progress, overrides)
+    cfg: Config = run.cfg
+    opts = EnvOptions()  # the paper's observation and the simulator's mask
+    n_obs, n_act = _sizes(sc)
+    net = run.networks(lambda: make_policy(n_obs, n_act, cfg.hidden, cfg.init))  # seeding: torch for the weights
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr)
-
-    episode = actions = 0
-    scores: list[float] = []
-    evals: list[tuple[int, float, float]] = []
-    eval_s = eval_cpu = 0.0
-    is_converged = False
-    if ck is not None and state is not None:  # resume exactly where the checkpoint stopped
-        state.restore(net, optimizer, rng, envs, ck)
-        p = ck.progress
-        episode, actions, scores, evals = p["episode"], p["actions"], list(p["scores"]), [tuple(e) for e in p["evals"]]
-        is_converged = p["converged"]
-        t_start -= p["wall_s"]
-        c_start -= p.get("cpu_s", 0.0)
-        eval_s = p["wall_s"] - p["train_s"]
-        eval_cpu = 0.0
-    policy = numpy_policy(net)
-    log = TrainLog(out_dir, cfg.n_envs, cfg.episodes, progress, resume=ck is not None, initial=episode)
-    if evals:
-        log.pph = evals[-1][1]
-
-    def checkpoint() -> str | None:
-        if out_dir is None:
-            return None
-        wall = time.perf_counter() - t_start
-        record = Checkpoint(
-            kind=KIND,
-            config=asdict(cfg),
-            state_dict=net.state_dict(),
-            policy_keys=[k for k, _ in net.named_parameters()],
-            activation="relu",
-            obs_scale=None,
-            scenario=scenario_info(sc, n_obs, n_act),
-            progress={"seed": seed, "episode": episode, "actions": actions, "scores": scores, "evals": evals,
-                      "converged": is_converged, "wall_s": wall, "train_s": wall - eval_s,
-                      "cpu_s": time.process_time() - c_start - eval_cpu},
-        )  # fmt: skip
-        training = ResumeState.capture(episode, actions, optimizer, rng, envs)
-        return str(save_checkpoint(out_dir / "checkpoint.pt", record, training))
+    envs = run.environments(opts)  # numpy (each seed's own generator) for the actions
+    layout = PolicyLayout(tuple(k for k, _ in net.named_parameters()), "relu", None, n_obs, n_act)
+    run.attach(net, optimizer, envs, layout, lambda j: greedy_pph(numpy_policy(net, j), sc, opts))
 
     R, N = cfg.rollout, cfg.n_envs
-    obs_buf = np.zeros((R, N, n_obs), dtype=np.float32)
-    act_buf = np.zeros((R, N), dtype=np.int64)
-    rew_buf = np.zeros((R, N), dtype=np.float64)
-    done_buf = np.zeros((R, N), dtype=np.float64)
-    invalid_rate = 0.0
-    while episode < cfg.episodes and not is_converged:
-        # 1. generate n_env trajectories of length R with pi_old (unmasked softmax over all actions)
-        invalid = np.zeros(N, dtype=np.int64)
-        products = np.zeros(N, dtype=np.int64)
-        sim_s = np.zeros(N)  # simulated seconds of each trajectory (whole seconds)
-        deadlocks = np.zeros(N, dtype=np.int64)
+    while run.active:
+        S, rngs = run.n, run.active_rngs
+        SN = S * N  # the columns of every buffer: seed s's environments are columns s*N .. s*N + N-1
+        policy = numpy_policy(net)
+        obs_buf = np.zeros((R, SN, n_obs), dtype=np.float32)
+        act_buf = np.zeros((R, SN), dtype=np.int64)
+        rew_buf = np.zeros((R, SN), dtype=np.float64)
+        done_buf = np.zeros((R, SN), dtype=np.float64)
+
+        # 1. generate n_env trajectories of length R per seed with pi_old (unmasked softmax over all actions)
+        invalid = np.zeros(SN, dtype=np.int64)
+        products = np.zeros(SN, dtype=np.int64)
+        sim_s = np.zeros(SN)  # simulated seconds of each trajectory (whole seconds)
+        deadlocks = np.zeros(SN, dtype=np.int64)
         for t in range(R):
-            obs_buf[t] = envs.obs
-            a = sample_gumbel(policy.logits(envs.obs), rng)
-            r, term, valid, _, drops = envs.step(a)
+            obs_buf[t] = envs.observations
+            a = sample_gumbel_seeds(policy.logits(obs_buf[t].reshape(S, N, n_obs)), rngs).reshape(SN)
+            _, r, term, _, info = envs.step(a)
             # a deadlocked cell would answer every remaining action of the trajectory with r_punish
             penalty = cfg.r_punish * (R - 1 - t) if cfg.deadlock_penalty is None else cfg.deadlock_penalty
             r = r + penalty * term
             act_buf[t], rew_buf[t], done_buf[t] = a, r, term
-            invalid += ~valid
-            products += drops
-            sim_s += envs.elapsed
+            invalid += ~info["valid"]
+            products += info["dropped"]
+            sim_s += info["elapsed"]
             deadlocks += term
-        episode += 1
-        actions += R * N
 
-        # 2. returns-to-go, normalised
+        # 2. returns-to-go, normalised per seed
         G = returns_to_go(rew_buf, done_buf, cfg.gamma)
-        if cfg.normalize == "per_step":
-            G = (G - G.mean(axis=1, keepdims=True)) / (G.std(axis=1, keepdims=True) + 1e-10)
-        else:
-            G = (G - G.mean()) / (G.std() + 1e-10)
+        G = np.concatenate(
+            [normalized(np.ascontiguousarray(G[:, j * N : (j + 1) * N]), cfg.normalize) for j in range(S)], 1
+        )
 
         # 3. n_epochs full-batch steps on the clipped surrogate + entropy bonus
-        b_obs = torch.from_numpy(obs_buf.reshape(R * N, n_obs))
-        b_act = torch.from_numpy(act_buf.reshape(-1))
-        b_G = torch.from_numpy(G.reshape(-1).astype(np.float32))
+        b_obs = torch.from_numpy(seed_major(S, obs_buf))
+        b_act = torch.from_numpy(seed_major(S, act_buf))
+        b_G = torch.from_numpy(seed_major(S, G).astype(np.float32))
         with torch.no_grad():
-            old_logp = torch.log_softmax(net(b_obs), dim=-1).gather(1, b_act[:, None]).squeeze(1)
+            old_logp = torch.log_softmax(net(b_obs), dim=-1).gather(-1, b_act[..., None])[..., 0]
         for _ in range(cfg.epochs):
             logp_all = torch.log_softmax(net(b_obs), dim=-1)
-            logp = logp_all.gather(1, b_act[:, None]).squeeze(1)
+            logp = logp_all.gather(-1, b_act[..., None])[..., 0]
             logratio = logp - old_logp
             ratio = torch.exp(logratio)
             surrogate = torch.min(ratio * b_G, torch.clamp(ratio, 1 - cfg.clip, 1 + cfg.clip) * b_G)
             entropy = -(logp_all.exp() * logp_all).sum(-1)
-            loss = -(surrogate + cfg.beta * entropy).mean()
+            loss = -(surrogate + cfg.beta * entropy).mean(-1)
             optimizer.zero_grad()
-            loss.backward()
+            loss.sum().backward()  # each seed's weights get the gradient of its own loss
             optimizer.step()
         with torch.no_grad():
-            approx_kl = ((ratio - 1) - logratio).mean().item()
-            clipfrac = ((ratio - 1.0).abs() > cfg.clip).float().mean().item()
-        policy = numpy_policy(net)
+            approx_kl = ((ratio - 1) - logratio).mean(-1)
+            clipfrac = ((ratio - 1.0).abs() > cfg.clip).float().mean(-1)
 
-        # 4. bookkeeping: learning curves, convergence, evaluation, checkpoint
+        # 4. bookkeeping: each seed's learning curves and convergence (the run evaluates and checkpoints)
         traj = rew_buf.sum(axis=0)
-        scores.append(float(traj.mean()))
-        invalid_rate = float(invalid.sum() / (R * N))
-        log.curve(
-            episode, actions, [(traj[i], R, invalid[i], products[i], deadlocks[i], int(sim_s[i])) for i in range(N)]
-        )
-        log.stats({"episode": episode, "actions": actions, "loss": loss.item(), "entropy": entropy.mean().item(),
-                   "approx_kl": approx_kl, "clipfrac": clipfrac, "invalid_rate": invalid_rate,
-                   "products": int(products.sum()), "deadlocks": int(deadlocks.sum())})  # fmt: skip
-        if cfg.stop_on_convergence:
-            is_converged = converged(scores, cfg)
-        if cfg.eval_every and actions // cfg.eval_every > (actions - R * N) // cfg.eval_every:
-            t0, c0 = time.perf_counter(), time.process_time()
-            evals.append((actions, greedy_pph(policy, sc), c0 - c_start - eval_cpu))
-            log.evaluation(actions, episode, evals[-1][1], evals[-1][2])
-            eval_s += time.perf_counter() - t0
-            eval_cpu += time.process_time() - c0
-        log.tick(1, scores[-1], invalid_rate)
-        if out_dir is not None and cfg.checkpoint_every and episode % cfg.checkpoint_every == 0:
-            checkpoint()
-
-    t0, c0 = time.perf_counter(), time.process_time()
-    final = evals[-1][1] if evals and evals[-1][0] == actions else greedy_pph(policy, sc)
-    if not evals or evals[-1][0] != actions:
-        evals.append((actions, final, c0 - c_start - eval_cpu))
-        log.evaluation(actions, episode, final, evals[-1][2])
-    eval_s += time.perf_counter() - t0
-    eval_cpu += time.process_time() - c0
-    path = checkpoint()
-    log.close()
-    wall = time.perf_counter() - t_start
-    cpu = time.process_time() - c_start - eval_cpu
-    return TrainResult(
-        KIND, sc.name, seed, path, final, actions, episode, wall, wall - eval_s, cpu, is_converged, invalid_rate, evals
-    )
+        curves, stats, scores, rates, stops = [], [], [], [], []
+        for j in range(S):
+            st, cols = run.states[run.active[j]], slice(j * N, (j + 1) * N)
+            scores.append(float(traj[cols].mean()))
+            rates.append(float(invalid[cols].sum() / (R * N)))
+            curves.append(
+                [(traj[i], R, invalid[i], products[i], deadlocks[i], int(sim_s[i])) for i in range(j * N, (j + 1) * N)]
+            )
+            stats.append({"episode": st.episode + 1, "actions": st.actions + R * N, "loss": loss[j].item(),
+                          "entropy": entropy[j].mean().item(), "approx_kl": approx_kl[j].item(),
+                          "clipfrac": clipfrac[j].item(), "invalid_rate": rates[-1],
+                          "products": int(products[cols].sum()), "deadlocks": int(deadlocks[cols].sum())})  # fmt: skip
+            stops.append(cfg.stop_on_convergence and converged([*st.scores, scores[-1]], cfg))
+        run.end_update(R * N, curves, stats, scores, rates, scores=scores, converged=stops)
+    return run.results()
