@@ -32,6 +32,7 @@ Two ways of asking otherwise, for a learned agent (docs/spec.md section 4):
 from __future__ import annotations
 
 import time as _time
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
@@ -52,6 +53,7 @@ __all__ = [
     "confidence_interval",
     "evaluate",
     "plays_the_same_run_from_every_seed",
+    "run_lockstep",
     "run_once",
     "steady_state_window",
 ]
@@ -170,6 +172,64 @@ def confidence_interval(values: list[float] | np.ndarray, level: float = 0.95, s
     return (float(lo), float(hi))
 
 
+class _Run:
+    """One run of the protocol from the empty cell, advanced one decision at a time: :func:`run_once` and
+    :func:`run_lockstep` both play through it, so the window, the invalid-action stop and the result are
+    counted in one place."""
+
+    def __init__(
+        self, env: ModularProductionEnv, seed: int | None, warmup_s: int, horizon_s: int, max_invalid: int, trace: bool
+    ) -> None:
+        self.env, self.seed, self.warmup_s, self.horizon_s = env, seed, warmup_s, horizon_s
+        self.max_invalid, self.trace = max_invalid, trace
+        self.obs, self.info = env.reset(seed=seed)
+        self.cell = env.cell
+        self.drops = DropTimes()
+        self.cell.add_observer(self.drops)
+        self.actions = self.invalid = self.in_a_row = 0
+        self.stopped = self.ended = False
+        self.steps: list[tuple[int, int, int]] = []
+        self.handover: int | None = None
+
+    @property
+    def done(self) -> bool:
+        return self.ended or self.cell.time >= self.horizon_s or self.cell.deadlock
+
+    def step(self, a: int) -> None:
+        if self.trace:
+            self.steps.append((self.cell.time, self.cell.requesting, a))
+        self.obs, _, terminated, _, self.info = self.env.step(a)
+        self.actions += 1
+        if self.info["valid"]:
+            self.in_a_row = 0
+        else:
+            self.invalid += 1
+            self.in_a_row += 1
+            if self.in_a_row >= self.max_invalid:
+                self.stopped = self.ended = True
+        if terminated:
+            self.ended = True
+
+    def result(self) -> RunResult:
+        cell = self.cell
+        cell.remove_observer(self.drops)
+        in_window = sum(1 for t in self.drops.times if self.warmup_s <= t < self.horizon_s)
+        return RunResult(
+            seed=self.seed,
+            pph=round(in_window / ((self.horizon_s - self.warmup_s) / 3600), 6),
+            products=in_window,
+            total_products=cell.finished,
+            sim_time=cell.time,
+            actions=self.actions,
+            invalid_actions=self.invalid,
+            deadlock=cell.deadlock,
+            deadlock_time=cell.time if cell.deadlock else None,
+            stopped_invalid=self.stopped,
+            trace=tuple(self.steps) if self.trace else None,
+            handover_time=self.handover,
+        )
+
+
 def run_once(
     controller: Controller,
     env: ModularProductionEnv,
@@ -188,51 +248,38 @@ def run_once(
     controller.reset(seed)
     if lead is not None:
         lead.reset(seed)
-    handover: int | None = None
-    obs, info = env.reset(seed=seed)
-    cell = env.cell
-    drops = DropTimes()
-    cell.add_observer(drops)
-    actions = invalid = in_a_row = 0
-    stopped = False
-    steps: list[tuple[int, int, int]] = []
-    while cell.time < horizon_s and not cell.deadlock:
-        if lead is not None and cell.time < warmup_s:
-            a = int(lead.act(obs, info))
+    run = _Run(env, seed, warmup_s, horizon_s, max_invalid, trace)
+    while not run.done:
+        if lead is not None and run.cell.time < warmup_s:
+            a = int(lead.act(run.obs, run.info))
         else:
-            if lead is not None and handover is None:
-                handover = cell.time
-            a = int(controller.act(obs, info))
-        if trace:
-            steps.append((cell.time, cell.requesting, a))
-        obs, _, terminated, _, info = env.step(a)
-        actions += 1
-        if info["valid"]:
-            in_a_row = 0
-        else:
-            invalid += 1
-            in_a_row += 1
-            if in_a_row >= max_invalid:
-                stopped = True
-                break
-        if terminated:
-            break
-    cell.remove_observer(drops)
-    in_window = sum(1 for t in drops.times if warmup_s <= t < horizon_s)
-    return RunResult(
-        seed=seed,
-        pph=round(in_window / ((horizon_s - warmup_s) / 3600), 6),
-        products=in_window,
-        total_products=cell.finished,
-        sim_time=cell.time,
-        actions=actions,
-        invalid_actions=invalid,
-        deadlock=cell.deadlock,
-        deadlock_time=cell.time if cell.deadlock else None,
-        stopped_invalid=stopped,
-        trace=tuple(steps) if trace else None,
-        handover_time=handover,
-    )
+            if lead is not None and run.handover is None:
+                run.handover = run.cell.time
+            a = int(controller.act(run.obs, run.info))
+        run.step(a)
+    return run.result()
+
+
+def run_lockstep(
+    decide: Callable[[Sequence[Any], Sequence[dict[str, Any]]], Sequence[int]],
+    envs: Sequence[ModularProductionEnv],
+    seed: int | None = None,
+    warmup_s: int = WARMUP_S,
+    horizon_s: int = HORIZON_S,
+    max_invalid: int = 1000,
+) -> list[RunResult]:
+    """:func:`run_once` of several deterministic controllers at once, one environment each, their decisions
+    asked for together: ``decide(observations, infos)`` returns one action per environment (a batch of
+    policies, e.g. the seeds of a training batch, evaluated by one batched forward per step). An environment
+    whose run has ended keeps its last observation and its action is ignored. Each run is the one
+    :func:`run_once` makes with that environment's controller (same steps, same result)."""
+    runs = [_Run(env, seed, warmup_s, horizon_s, max_invalid, False) for env in envs]
+    while not all(r.done for r in runs):
+        actions = decide([r.obs for r in runs], [r.info for r in runs])
+        for r, a in zip(runs, actions, strict=True):
+            if not r.done:
+                r.step(int(a))
+    return [r.result() for r in runs]
 
 
 def env_options_of(controller: Controller | None) -> EnvOptions:

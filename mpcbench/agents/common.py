@@ -24,6 +24,7 @@ __all__ = [
     "NumpyPolicy",
     "PolicyController",
     "greedy_pph",
+    "greedy_pphs",
     "policy_from_checkpoint",
     "sample_gumbel",
     "sample_gumbel_seeds",
@@ -119,6 +120,34 @@ def greedy_pph(policy: NumpyPolicy, scenario: Scenario, options: EnvOptions | No
     from ..bench import evaluate
 
     return float(evaluate(PolicyController(policy, greedy=True, env_options=options), scenario).pph)
+
+
+def greedy_pphs(policy: NumpyPolicy, scenario: Scenario, options: EnvOptions) -> list[float]:
+    """:func:`greedy_pph` of every seed of a stacked policy, all at once: on a deterministic cell one run each,
+    played in lockstep with one batched forward per decision (:func:`mpcbench.bench.run_lockstep`); each seed's
+    run and PPH are those :func:`greedy_pph` gives it alone."""
+    from ..bench import run_lockstep
+
+    S = policy.W[0].shape[0]
+    if not scenario.deterministic:  # greedy, but a stochastic cell: several evaluation seeds each
+        return [greedy_pph(_seed_policy(policy, j), scenario, options) for j in range(S)]
+    envs = [ModularProductionEnv(scenario, **options.env_kwargs()) for _ in range(S)]
+
+    def decide(obs: Sequence[np.ndarray], infos: Sequence[dict[str, Any]]) -> np.ndarray:
+        logits = policy.logits(np.stack(obs)[:, None, :])[:, 0]
+        masks = np.stack([info["action_mask"] for info in infos]) > 0
+        return np.argmax(np.where(masks | ~masks.any(1, keepdims=True), logits, MASKED), axis=-1)
+
+    return [float(r.pph) for r in run_lockstep(decide, envs, seed=0)]
+
+
+def _seed_policy(policy: NumpyPolicy, j: int) -> NumpyPolicy:
+    """Seed ``j``'s policy out of a stacked one (its own copies of the weights)."""
+    one = NumpyPolicy.__new__(NumpyPolicy)
+    one.stacked, one.act, one.obs_scale = False, policy.act, policy.obs_scale
+    one.W = [W[j].copy() for W in policy.W]
+    one.b = [b[j, 0].copy() for b in policy.b]
+    return one
 
 
 def policy_from_checkpoint(ck: Checkpoint, scenario: Scenario | str | None = None, strict: bool = False) -> NumpyPolicy:

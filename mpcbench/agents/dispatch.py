@@ -204,10 +204,11 @@ class NumpyDispatch:
         self.embed, self.pool, self.score, self.critic = (layers(n) for n in SUBNETS)
 
     @classmethod
-    def from_net(cls, net: nn.Module, j: int | None = None) -> NumpyDispatch:
-        """From a network: one seed's, every seed's of a stacked one (``j`` None), or the ``j``-th seed's."""
+    def from_net(cls, net: nn.Module, j: int | list[int] | None = None) -> NumpyDispatch:
+        """From a network: one seed's, every seed's of a stacked one (``j`` None), the ``j``-th seed's, or the
+        seeds ``j`` (a list) of a stacked one."""
         sd = net.state_dict()
-        stacked = sd["embed.0.weight"].dim() == 3 and j is None
+        stacked = sd["embed.0.weight"].dim() == 3 and not isinstance(j, int)
         take = (lambda v: v) if j is None else (lambda v: v[j])
         return cls({k: take(v.detach()).numpy().astype(np.float32) for k, v in sd.items()}, stacked)
 
@@ -340,6 +341,29 @@ def greedy_pph(policy: NumpyDispatch, scenario: Scenario, options: EnvOptions) -
     return float(evaluate(DispatchController(policy, env_options=options), scenario).pph)
 
 
+def greedy_pphs(net: nn.Module, js: list[int], scenario: Scenario, options: EnvOptions) -> list[float]:
+    """:func:`greedy_pph` of the seeds ``js`` of a stacked network, all at once: on a deterministic cell one run
+    each in lockstep, one batched forward per decision (:func:`mpcbench.bench.run_lockstep`); each seed's run
+    and PPH are those :func:`greedy_pph` gives it alone."""
+    from ..bench import run_lockstep
+    from ..env import ModularProductionEnv
+
+    if not scenario.deterministic:
+        return [greedy_pph(NumpyDispatch.from_net(net, j), scenario, options) for j in js]
+    policy = NumpyDispatch.from_net(net, list(js))
+    envs = [ModularProductionEnv(scenario, **options.env_kwargs()) for _ in js]
+
+    def decide(obs: Sequence[dict[str, np.ndarray]], infos: Sequence[dict[str, Any]]) -> np.ndarray:
+        feats = np.stack([o["action_features"] for o in obs])[:, None]
+        ctx = np.stack([o["context"] for o in obs])[:, None]
+        logits, _ = policy.forward(feats, ctx, np.ones(feats.shape[:3], bool))
+        logits = logits[:, 0]
+        masks = np.stack([info["action_mask"] for info in infos]) > 0
+        return np.argmax(np.where(masks | ~masks.any(1, keepdims=True), logits, MASKED), axis=-1)
+
+    return [float(r.pph) for r in run_lockstep(decide, envs, seed=0)]
+
+
 def untrained(scenario: str | Scenario, seed: int = 0, config: Config | None = None) -> DispatchController:
     """The greedy controller of seed ``seed``'s network before any update (and without the warm start)."""
     cfg = config or Config()
@@ -380,12 +404,13 @@ def train(
     # the best evaluation so far of each seed when keep_best_every: (pph, update, actions, weights); ties keep the first
     best: list[tuple[float, int, int, dict[str, torch.Tensor]] | None] = [None] * run.n
 
-    def evaluate(j: int) -> float:
-        pph = greedy_pph(NumpyDispatch.from_net(net, j), sc, opts)
-        st = run.states[run.active[j]]
-        if cfg.keep_best_every and (best[j] is None or pph > best[j][0]):  # type: ignore[index]
-            best[j] = (pph, st.episode, st.actions, seed_state(net, j))
-        return pph
+    def evaluate(js: list[int]) -> list[float]:
+        pphs = greedy_pphs(net, js, sc, opts)
+        for j, pph in zip(js, pphs, strict=True):
+            st = run.states[run.active[j]]
+            if cfg.keep_best_every and (best[j] is None or pph > best[j][0]):  # type: ignore[index]
+                best[j] = (pph, st.episode, st.actions, seed_state(net, j))
+        return pphs
 
     def final(j: int) -> tuple[dict[str, torch.Tensor], float] | None:
         chosen = best[j]
@@ -403,8 +428,7 @@ def train(
     run.attach(net, optimizer, envs, PolicyLayout(keys, "tanh", None, N_FEATURES, sc.n_locations), evaluate, final,
                resumable=False)  # fmt: skip
     if cfg.keep_best_every:
-        for j in range(run.n):
-            run.evaluation(j)  # the warm start (or the initial network) is a candidate too: update 0
+        run.evaluations(list(range(run.n)))  # the warm start (or the initial network) is a candidate too: update 0
     T, N, A = cfg.rollout, cfg.n_envs, envs.n_actions
     batch = T * N
     mb_size = batch // cfg.minibatches

@@ -207,7 +207,7 @@ class Run:
         self.optimizer: torch.optim.Optimizer | None = None
         self.envs: Any = None
         self.layout: PolicyLayout | None = None
-        self.evaluate: Callable[[int], float] | None = None
+        self.evaluate: Callable[[list[int]], list[float]] | None = None
         self.final: Callable[[int], tuple[dict[str, torch.Tensor], float] | None] | None = None
         self.last_pph: float | None = first.evals[-1][1] if first.evals else None
         self.resumable = True
@@ -308,12 +308,13 @@ class Run:
         optimizer: torch.optim.Optimizer,
         envs: Any,
         layout: PolicyLayout,
-        evaluate: Callable[[int], float],
+        evaluate: Callable[[list[int]], list[float]],
         final: Callable[[int], tuple[dict[str, torch.Tensor], float] | None] | None = None,
         resumable: bool = True,
     ) -> None:
         """What the run checkpoints, evaluates and drops seeds from: the stacked network, its optimizer, the vector
-        env, the checkpoint's policy layout and ``evaluate(j)``, the greedy PPH of the ``j``-th training seed;
+        env, the checkpoint's policy layout and ``evaluate(js)``, the greedy PPH of each of the training seeds
+        ``js`` (indices into the stacked weights; the seeds due together are evaluated together);
         ``final(j)``, when given, the weights and PPH its final checkpoint keeps instead of the last (model
         selection); ``resumable=False``: no training-resume files. A resumed run's weights, optimizer state,
         random streams and environments are put back now."""
@@ -368,6 +369,7 @@ class Run:
         cadence (or ``evaluate_now``), checkpoint on the cadence, stop the seeds that are done."""
         cfg = self.cfg
         stop: list[int] = []
+        due: list[int] = []
         for j, k in enumerate(self.active):
             st = self.states[k]
             st.episode += 1
@@ -381,11 +383,13 @@ class Run:
             if log is not None:
                 log.curve(st.episode, st.actions, curves[j])
                 log.stats(stats[j])
-            due = cfg.eval_every and st.actions // cfg.eval_every > (st.actions - actions) // cfg.eval_every
-            if due or evaluate_now:
-                self.evaluation(j)
+            cadence = cfg.eval_every and st.actions // cfg.eval_every > (st.actions - actions) // cfg.eval_every
+            if cadence or evaluate_now:
+                due.append(j)
             if st.converged or st.episode >= cfg.episodes:
                 stop.append(j)
+        if due:
+            self.evaluations(due)
         if self.bar is not None:
             pph = "-" if self.last_pph is None else f"{self.last_pph:.1f}"
             rate = float(np.mean(invalid_rates))
@@ -395,6 +399,14 @@ class Run:
             for j in range(self.n):
                 if j not in stop:
                     self.checkpoint(j)
+        last = [
+            j
+            for j in stop
+            if not self.states[self.active[j]].evals
+            or self.states[self.active[j]].evals[-1][0] != self.states[self.active[j]].actions
+        ]
+        if last:  # the final evaluation of the seeds that stop now, unless one was just made
+            self.evaluations(last)
         for j in stop:
             self._finish(j)
         if stop:
@@ -406,20 +418,22 @@ class Run:
                 keep_seeds(self.net, self.optimizer, keep)
                 self.envs.keep_groups(keep)
 
-    def evaluation(self, j: int) -> float:
-        """Evaluate the ``j``-th training seed now (greedy PPH, logged); its time is kept out of the training's."""
+    def evaluations(self, js: list[int]) -> list[float]:
+        """Evaluate the training seeds ``js`` now, together (greedy PPH, logged); the time is kept out of the
+        training's."""
         assert self.evaluate is not None
-        st = self.states[self.active[j]]
         t0, c0 = time.perf_counter(), time.process_time()
-        pph = float(self.evaluate(j))
-        st.evals.append((st.actions, pph, c0 - self.c_start - self.eval_cpu))
-        log = self.logs[self.active[j]]
-        if log is not None:
-            log.evaluation(st.actions, st.episode, pph, st.evals[-1][2])
-        self.last_pph = pph
+        pphs = [float(x) for x in self.evaluate(js)]
+        for j, pph in zip(js, pphs, strict=True):
+            st = self.states[self.active[j]]
+            st.evals.append((st.actions, pph, c0 - self.c_start - self.eval_cpu))
+            log = self.logs[self.active[j]]
+            if log is not None:
+                log.evaluation(st.actions, st.episode, pph, st.evals[-1][2])
+            self.last_pph = pph
         self.eval_s += time.perf_counter() - t0
         self.eval_cpu += time.process_time() - c0
-        return pph
+        return pphs
 
     def _times(self, st: TrainState) -> None:
         st.wall_s = time.perf_counter() - self.t_start
@@ -465,8 +479,6 @@ class Run:
         """The ``j``-th training seed stops: final evaluation (unless one was just made), checkpoint, result."""
         k = self.active[j]
         st = self.states[k]
-        if not st.evals or st.evals[-1][0] != st.actions:
-            self.evaluation(j)
         pph = st.evals[-1][1]
         weights = None
         chosen = self.final(j) if self.final is not None else None

@@ -52,7 +52,7 @@ import torch.nn as nn
 from ..env import ModularProductionEnv
 from ..env_options import EnvOptions
 from ..scenario import Scenario, resolve_scenario
-from .common import MASKED, NumpyPolicy, PolicyController, greedy_pph, sample_gumbel_seeds
+from .common import MASKED, NumpyPolicy, PolicyController, greedy_pphs, sample_gumbel_seeds
 from .config import TrainConfig, param
 from .harness import PolicyLayout, Run, TrainResult, seed_major, step_major
 from .stacked import call_seed, clip_grad_norm_per_seed
@@ -147,8 +147,8 @@ class Agent(nn.Module):
         return torch.where(mask, self.actor(x), torch.full((), MASKED))
 
 
-def numpy_actor(agent: nn.Module, obs_scale: np.ndarray, j: int | None = None) -> NumpyPolicy:
-    """The actor in numpy: every seed's (stacked), or the ``j``-th seed's alone."""
+def numpy_actor(agent: nn.Module, obs_scale: np.ndarray, j: int | list[int] | None = None) -> NumpyPolicy:
+    """The actor in numpy: every seed's (stacked), the ``j``-th seed's alone, or the seeds ``j`` (stacked)."""
     params = [p.detach() if j is None else p.detach()[j] for p in agent.actor.parameters()]
     return NumpyPolicy([p.numpy().copy() for p in params], "tanh", obs_scale)
 
@@ -195,7 +195,7 @@ def train(
     layout = PolicyLayout(
         tuple(f"actor.{k}" for k, _ in agent.actor.named_parameters()), "tanh", obs_scale, n_obs, n_act
     )
-    run.attach(agent, optimizer, envs, layout, lambda j: greedy_pph(numpy_actor(agent, obs_scale, j), sc, opts))
+    run.attach(agent, optimizer, envs, layout, lambda js: greedy_pphs(numpy_actor(agent, obs_scale, js), sc, opts))
 
     T, N = cfg.rollout, cfg.n_envs
     batch = T * N

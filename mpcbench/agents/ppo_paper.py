@@ -48,7 +48,7 @@ import torch.nn as nn
 from ..env import ModularProductionEnv
 from ..env_options import EnvOptions
 from ..scenario import Scenario, resolve_scenario
-from .common import NumpyPolicy, PolicyController, greedy_pph, sample_gumbel_seeds
+from .common import NumpyPolicy, PolicyController, greedy_pphs, sample_gumbel_seeds
 from .config import TrainConfig, param, redefault
 from .harness import PolicyLayout, Run, TrainResult, seed_major
 
@@ -109,8 +109,8 @@ def make_policy(n_obs: int, n_actions: int, hidden: tuple[int, ...], init: str =
     return nn.Sequential(*layers)
 
 
-def numpy_policy(net: nn.Module, j: int | None = None) -> NumpyPolicy:
-    """The policy in numpy: every seed's (stacked), or the ``j``-th seed's alone."""
+def numpy_policy(net: nn.Module, j: int | list[int] | None = None) -> NumpyPolicy:
+    """The policy in numpy: every seed's (stacked), the ``j``-th seed's alone, or the seeds ``j`` (stacked)."""
     params = [p.detach() if j is None else p.detach()[j] for p in net.parameters()]
     return NumpyPolicy([p.numpy().copy() for p in params], "relu", None)
 
@@ -187,7 +187,7 @@ def train(
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     envs = run.environments(opts)  # numpy (each seed's own generator) for the actions
     layout = PolicyLayout(tuple(k for k, _ in net.named_parameters()), "relu", None, n_obs, n_act)
-    run.attach(net, optimizer, envs, layout, lambda j: greedy_pph(numpy_policy(net, j), sc, opts))
+    run.attach(net, optimizer, envs, layout, lambda js: greedy_pphs(numpy_policy(net, js), sc, opts))
 
     R, N = cfg.rollout, cfg.n_envs
     while run.active:

@@ -10,9 +10,10 @@ Each seed computes exactly what it would compute alone (checked bit for bit by t
 with S = 1 a :class:`StackedLinear` is ``F.linear`` of that seed's weights, today's single-network call; with
 S > 1 it is one ``baddbmm`` with a backward written as ``nn.Linear``'s (``grad @ W``, ``grad^T @ x``,
 ``grad.sum``), which rounds as the per-seed matrix products do. MKL rounds thin products (few rows, few outputs)
-by their operands' alignment, so where a seed's matrices would not start on a 64-byte boundary in the batch, or the
-layer is thin (fewer than 16 outputs or rows), it calls ``F.linear`` per seed, on an aligned copy of the seed's
-rows, as the seed alone calls it. Bit-identity
+by their operands' alignment (measured: 16-byte aligned operands round as freshly allocated ones), so where a
+seed's matrices would not start on a 16-byte boundary in the batch, or the layer is a matrix-vector product (one
+output) or has fewer than 16 rows per seed, it calls ``F.linear`` per seed, on an aligned copy of the seed's rows,
+as the seed alone calls it. Bit-identity
 between a seed in a batch and the seed alone is checked on the machine the tests run on; the single-seed path is
 today's arithmetic on any machine.
 Adam is element-wise, and :func:`clip_grad_norm_per_seed` clips each seed's gradients by its own global norm,
@@ -41,11 +42,12 @@ __all__ = [
     "stack_modules",
 ]
 
-# below this many rows per seed, or this many outputs, F.linear per seed (MKL's kernels for thin matrices round by
-# their operands' alignment); a seed's matrices in a batch are aligned when their sizes are multiples of 16 floats
+# F.linear per seed below this many rows per seed or outputs (a single output is a matrix-vector product in
+# F.linear, a matrix product in a batch), or where a seed's matrices in the batch would not start on a 16-byte
+# boundary (sizes a multiple of 4 floats): MKL's kernels round thin products by their operands' alignment
 _FEW_ROWS = 16
-_NARROW = 16
-_ALIGN = 16
+_NARROW = 2
+_ALIGN = 4
 
 
 class _BatchedLinear(torch.autograd.Function):
@@ -81,10 +83,10 @@ class StackedLinear(nn.Module):
             return F.linear(x[0], w[0], b[0]).unsqueeze(0)
         lead = x.shape[1:-1]
         rows, n_in = math.prod(lead), x.shape[-1]
-        # one batched product only where every seed's matrices start 64-byte aligned, as a seed's own do, and are
-        # wide enough for MKL's general kernel; else F.linear per seed on aligned rows
+        # one batched product only where every seed's matrices start 16-byte aligned and the product is a matrix
+        # product for each seed alone too; else F.linear per seed on aligned rows
         aligned = (rows * n_in) % _ALIGN == 0 and (rows * n_out) % _ALIGN == 0 and (n_out * n_in) % _ALIGN == 0
-        if n_out < _NARROW or rows < _FEW_ROWS or not aligned or x.data_ptr() % 64:
+        if n_out < _NARROW or rows < _FEW_ROWS or not aligned or x.data_ptr() % 16:
             return torch.stack([F.linear(_aligned(x[s]), w[s], b[s]) for s in range(S)])
         y = _BatchedLinear.apply(x.reshape(S, rows, n_in), w, b)
         return y.reshape(S, *lead, n_out)
