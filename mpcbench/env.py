@@ -16,6 +16,9 @@ __all__ = ["ENV_ID", "ModularProductionEnv"]
 
 ENV_ID = "mpcbench/ModularProduction-v0"
 _CACHE_MAX = 200_000  # distinct observations kept before the memo is cleared
+# the memo of the small cells' observations, one per observation layout (scenario and observation options), shared
+# by the envs of a process: a vector env's sub-envs of one cell revisit each other's observations
+_MEMOS: dict[tuple[str, bool, bool, bool], dict[tuple, tuple[np.ndarray, np.ndarray]]] = {}
 
 
 class ModularProductionEnv(gym.Env):
@@ -176,7 +179,9 @@ class ModularProductionEnv(gym.Env):
         self.cell = Cell(sc)
         self._steps = 0
         self._mask_arr = np.zeros(n_loc, dtype=np.int8)
-        self._obs_cache: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # observation -> (obs, mask) arrays
+        # observation -> (obs, mask) arrays, shared by the envs of this layout (a pure cache: hits are copied out)
+        layout = (sc.content_hash, bool(extra_features), bool(route_features), bool(machine_up))
+        self._obs_cache: dict[tuple, tuple[np.ndarray, np.ndarray]] = _MEMOS.setdefault(layout, {})
         self._onehot = [[int(i == j) for j in range(n_loc)] for i in range(n_loc)]
         self._options = extra_features or route_features or machine_up
         self._n_obs = len(high)
@@ -234,7 +239,7 @@ class ModularProductionEnv(gym.Env):
 
     def _observe_memo(self) -> np.ndarray:
         """Small cells: memoised, since they revisit few distinct observations and copying
-        a cached array is cheaper than building one."""
+        a cached array is cheaper than building one (the memo is shared by the envs of the same layout)."""
         vals = self._values()
         key = tuple(vals)
         hit = self._obs_cache.get(key)
@@ -362,6 +367,17 @@ class ModularProductionEnv(gym.Env):
         state = self.__dict__.copy()
         state["_obs_cache"] = {}
         return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """An unpickled (or deep-copied) env uses its layout's shared memo again."""
+        self.__dict__.update(state)
+        layout = (
+            self.scenario.content_hash,
+            bool(self.extra_features),
+            bool(self.route_features),
+            bool(self.machine_up),
+        )
+        self._obs_cache = _MEMOS.setdefault(layout, {})
 
     def render(self) -> str | None:
         if self.render_mode != "ansi":

@@ -99,7 +99,7 @@ class ModularProductionVectorEnv(gym.vector.VectorEnv):
         self._cache: list[dict[int, ModularProductionEnv]] = [{} for _ in range(num_envs)]
         self._cell = [(i % g) % len(cells) for i in range(num_envs)]
         self.envs = [self._env(i, c) for i, c in enumerate(self._cell)]
-        self.since = np.array([-((i % g) * self.reset_every) // g for i in range(num_envs)], dtype=np.int64)
+        self.since = [-((i % g) * self.reset_every) // g for i in range(num_envs)]  # each sub-env's steps
         self.n_actions = max(sc.n_locations for sc in cells)
         self.single_action_space = spaces.Discrete(self.n_actions)
         self.action_space = batch_space(self.single_action_space, num_envs)
@@ -191,40 +191,50 @@ class ModularProductionVectorEnv(gym.vector.VectorEnv):
     def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """One step of every sub-env, resetting those that end within the same step (module docstring)."""
         n, K = self.num_envs, self.reset_every
-        rewards = np.empty(n, dtype=np.float64)
-        terminated = np.zeros(n, dtype=bool)
-        truncated = np.zeros(n, dtype=bool)
-        elapsed = np.empty(n, dtype=np.float64)
-        valid = np.empty(n, dtype=bool)
-        dropped = np.empty(n, dtype=np.int64)
-        since = self.since
+        since, envs = self.since, self.envs
+        flat = not isinstance(self._obs, dict)
+        obs_b, masks_b = self._obs, self._masks
+        steps: list[tuple[Any, float, bool, int, bool, int]] = [None] * n  # type: ignore[list-item]
+        ends: list[int] = []
         final: np.ndarray | None = None
         acts = np.asarray(actions).tolist()
-        for i, env in enumerate(self.envs):
-            obs, rewards[i], term, elapsed[i], valid[i], dropped[i] = env.step_raw(acts[i])
-            since[i] += 1
-            if term or (K and since[i] >= K):
+        for i in range(n):
+            env = envs[i]
+            steps[i] = step = env.step_raw(acts[i])
+            count = since[i] + 1
+            if step[2] or (K and count >= K):
                 if final is None:
                     final = np.full(n, None, dtype=object)
-                self._put(i, obs, env.mask)
+                self._put(i, step[0], env.mask)
                 final[i] = self._row(i)
-                terminated[i], truncated[i] = term, not term
+                ends.append(i)
                 if self.pool:
                     assert self._pool_rngs is not None
                     self._cell[i] = int(self._pool_rngs[i // self.group_size].integers(len(self.cells)))
-                    self.envs[i] = env = self._env(i, self._cell[i])
+                    envs[i] = env = self._env(i, self._cell[i])
                 obs, _ = env.reset()
-                since[i] = 0
-            self._put(i, obs, env.mask)
+                self._put(i, obs, env.mask)
+                count = 0
+            elif flat:
+                obs_b[i] = step[0]
+                masks_b[i] = env.mask
+            else:
+                self._put(i, step[0], env.mask)
+            since[i] = count
+        _, rewards, terms, elapsed, valid, dropped = zip(*steps, strict=True)
+        terminated = np.array(terms, dtype=bool)
+        truncated = np.zeros(n, dtype=bool)
+        truncated[ends] = True
+        truncated &= ~terminated
         infos: dict[str, Any] = {
-            "action_mask": self._masks.copy(),
-            "elapsed": elapsed,
-            "valid": valid,
-            "dropped": dropped,
+            "action_mask": masks_b.copy(),
+            "elapsed": np.array(elapsed, dtype=np.float64),
+            "valid": np.array(valid, dtype=bool),
+            "dropped": np.array(dropped, dtype=np.int64),
         }
         if final is not None:
             infos["final_obs"], infos["_final_obs"] = final, terminated | truncated
-        return self._out(), rewards, terminated, truncated, infos
+        return self._out(), np.array(rewards, dtype=np.float64), terminated, truncated, infos
 
     def action_masks(self) -> np.ndarray:
         """The masks of all sub-envs, ``(num_envs, n_actions)`` bool (sb3-contrib's ``action_masks``)."""
@@ -248,7 +258,7 @@ class ModularProductionVectorEnv(gym.vector.VectorEnv):
         self.envs = [self.envs[i] for i in idx]
         self._cache = [self._cache[i] for i in idx]
         self._cell = [self._cell[i] for i in idx]
-        self.since = self.since[idx].copy()
+        self.since = [self.since[i] for i in idx]
         if self._pool_rngs is not None:
             self._pool_rngs = [self._pool_rngs[k] for k in keep]
         self.num_envs, self.groups = len(idx), len(keep)
@@ -266,9 +276,7 @@ class ModularProductionVectorEnv(gym.vector.VectorEnv):
             {n: v[rows].copy() for n, v in self._obs.items()} if isinstance(self._obs, dict) else self._obs[rows].copy()
         )
         rng = None if self._pool_rngs is None else self._pool_rngs[k].bit_generator.state
-        return pickle.dumps(
-            (self._cache[rows], self._cell[rows], self.since[rows].copy(), obs, self._masks[rows].copy(), rng)
-        )
+        return pickle.dumps((self._cache[rows], self._cell[rows], self.since[rows], obs, self._masks[rows].copy(), rng))
 
     def set_group_state(self, k: int, blob: bytes) -> None:
         """Continue group ``k`` from :meth:`group_state` (unpickles: only a blob of one's own training run)."""
@@ -281,7 +289,7 @@ class ModularProductionVectorEnv(gym.vector.VectorEnv):
             self._cache[i], self._cell[i] = cache[j], cells[j]
             self.envs[i] = cache[j][cells[j]]
         rows = slice(k * g, (k + 1) * g)
-        self.since[rows] = since
+        self.since[rows] = list(since)
         if isinstance(self._obs, dict):
             for n, v in self._obs.items():
                 v[rows] = obs[n]

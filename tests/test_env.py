@@ -199,7 +199,8 @@ def test_large_cell_encoding_equals_the_plain_list(options: dict) -> None:
 
 
 def test_pickled_env_leaves_out_its_observation_memo_and_continues_identically():
-    """Checkpoints pickle the training environments: the memo is left out, the trajectory is unchanged."""
+    """Checkpoints pickle the training environments: the memo is left out (an unpickled env uses its layout's
+    shared memo again), the trajectory is unchanged."""
     import pickle
 
     env = ModularProductionEnv("line-4m-2agv")
@@ -212,7 +213,7 @@ def test_pickled_env_leaves_out_its_observation_memo_and_continues_identically()
     assert len(env._obs_cache) > 100
     blob = pickle.dumps(env)
     copy = pickle.loads(blob)
-    assert copy._obs_cache == {} and len(blob) < len(pickle.dumps(env.__dict__["_obs_cache"]))
+    assert len(blob) < len(pickle.dumps(env.__dict__["_obs_cache"])) and copy._obs_cache is env._obs_cache
     for _ in range(500):
         a = int(rng.choice(np.flatnonzero(info["action_mask"])))
         o1, r1, t1, _, info = env.step(a)
