@@ -83,8 +83,7 @@ def test_gradients_are_clipped_per_seed_as_torch_clips_one_network() -> None:
     ("kind", "scenario", "kw"),
     [
         ("ppo", "paper-set-3", {"episodes": 3, "n_envs": 4, "rollout": 60, "reset_every": 35, "eval_every": 240}),
-        ("dispatch", "paper-set-1", {"episodes": 2, "n_envs": 2, "rollout": 32, "minibatches": 2, "bc_decisions": 60,
-                                     "bc_epochs": 2, "reset_every": 20}),
+        ("dispatch", "paper-set-1", {"episodes": 2, "n_envs": 2, "rollout": 32, "minibatches": 2, "reset_every": 20}),
     ],
     ids=["ppo", "dispatch"],
 )  # fmt: skip

@@ -224,10 +224,11 @@ class Run:
         resume: str | os.PathLike[str] | Sequence[str | os.PathLike[str]] | None = None,
         progress: bool = True,
         overrides: Mapping[str, Any] | None = None,
-        alone: bool | None = None,
     ) -> Run:
         """A run of ``seeds`` (or, with ``resume``, of the seeds of those checkpoints), checked before anything
-        is written: the config (``config``, its fields ``overrides``), or a resumed run's own config."""
+        is written: the config (``config``, its fields ``overrides``), or a resumed run's own config. Files go to
+        ``out`` for one seed, ``out/seed-<n>`` for several (:func:`seed_dirs`); a resumed run's to its
+        checkpoints' folders unless ``out`` is given."""
         torch.set_num_threads(1)
         overrides = dict(overrides or {})
         resumes: list[tuple[Checkpoint, ResumeState] | None]
@@ -257,7 +258,7 @@ class Run:
         if resume is not None and out is None:
             dirs: list[Path | None] = [p.parent for p in paths]
         else:
-            dirs = seed_dirs(out, [st.seed for st in states], len(states) == 1 if alone is None else alone)
+            dirs = seed_dirs(out, [st.seed for st in states], alone=len(states) == 1)
         return cls(kind, cfg, scenario, states, dirs, resumes, progress)
 
     # -- what the algorithm builds through the run --------------------------------------------------------------------
