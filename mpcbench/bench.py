@@ -32,12 +32,14 @@ Two ways of asking otherwise, for a learned agent (docs/spec.md section 4):
 from __future__ import annotations
 
 import time as _time
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from .env import ModularProductionEnv
+from .env_options import EnvOptions
 from .scenario import Scenario, resolve_scenario
 from .sim import DropTimes
 
@@ -51,6 +53,7 @@ __all__ = [
     "confidence_interval",
     "evaluate",
     "plays_the_same_run_from_every_seed",
+    "run_lockstep",
     "run_once",
     "steady_state_window",
 ]
@@ -169,6 +172,64 @@ def confidence_interval(values: list[float] | np.ndarray, level: float = 0.95, s
     return (float(lo), float(hi))
 
 
+class _Run:
+    """One run of the protocol from the empty cell, advanced one decision at a time: :func:`run_once` and
+    :func:`run_lockstep` both play through it, so the window, the invalid-action stop and the result are
+    counted in one place."""
+
+    def __init__(
+        self, env: ModularProductionEnv, seed: int | None, warmup_s: int, horizon_s: int, max_invalid: int, trace: bool
+    ) -> None:
+        self.env, self.seed, self.warmup_s, self.horizon_s = env, seed, warmup_s, horizon_s
+        self.max_invalid, self.trace = max_invalid, trace
+        self.obs, self.info = env.reset(seed=seed)
+        self.cell = env.cell
+        self.drops = DropTimes()
+        self.cell.add_observer(self.drops)
+        self.actions = self.invalid = self.in_a_row = 0
+        self.stopped = self.ended = False
+        self.steps: list[tuple[int, int, int]] = []
+        self.handover: int | None = None
+
+    @property
+    def done(self) -> bool:
+        return self.ended or self.cell.time >= self.horizon_s or self.cell.deadlock
+
+    def step(self, a: int) -> None:
+        if self.trace:
+            self.steps.append((self.cell.time, self.cell.requesting, a))
+        self.obs, _, terminated, _, self.info = self.env.step(a)
+        self.actions += 1
+        if self.info["valid"]:
+            self.in_a_row = 0
+        else:
+            self.invalid += 1
+            self.in_a_row += 1
+            if self.in_a_row >= self.max_invalid:
+                self.stopped = self.ended = True
+        if terminated:
+            self.ended = True
+
+    def result(self) -> RunResult:
+        cell = self.cell
+        cell.remove_observer(self.drops)
+        in_window = sum(1 for t in self.drops.times if self.warmup_s <= t < self.horizon_s)
+        return RunResult(
+            seed=self.seed,
+            pph=round(in_window / ((self.horizon_s - self.warmup_s) / 3600), 6),
+            products=in_window,
+            total_products=cell.finished,
+            sim_time=cell.time,
+            actions=self.actions,
+            invalid_actions=self.invalid,
+            deadlock=cell.deadlock,
+            deadlock_time=cell.time if cell.deadlock else None,
+            stopped_invalid=self.stopped,
+            trace=tuple(self.steps) if self.trace else None,
+            handover_time=self.handover,
+        )
+
+
 def run_once(
     controller: Controller,
     env: ModularProductionEnv,
@@ -187,51 +248,49 @@ def run_once(
     controller.reset(seed)
     if lead is not None:
         lead.reset(seed)
-    handover: int | None = None
-    obs, info = env.reset(seed=seed)
-    cell = env.cell
-    drops = DropTimes()
-    cell.add_observer(drops)
-    actions = invalid = in_a_row = 0
-    stopped = False
-    steps: list[tuple[int, int, int]] = []
-    while cell.time < horizon_s and not cell.deadlock:
-        if lead is not None and cell.time < warmup_s:
-            a = int(lead.act(obs, info))
+    run = _Run(env, seed, warmup_s, horizon_s, max_invalid, trace)
+    while not run.done:
+        if lead is not None and run.cell.time < warmup_s:
+            a = int(lead.act(run.obs, run.info))
         else:
-            if lead is not None and handover is None:
-                handover = cell.time
-            a = int(controller.act(obs, info))
-        if trace:
-            steps.append((cell.time, cell.requesting, a))
-        obs, _, terminated, _, info = env.step(a)
-        actions += 1
-        if info["valid"]:
-            in_a_row = 0
-        else:
-            invalid += 1
-            in_a_row += 1
-            if in_a_row >= max_invalid:
-                stopped = True
-                break
-        if terminated:
-            break
-    cell.remove_observer(drops)
-    in_window = sum(1 for t in drops.times if warmup_s <= t < horizon_s)
-    return RunResult(
-        seed=seed,
-        pph=round(in_window / ((horizon_s - warmup_s) / 3600), 6),
-        products=in_window,
-        total_products=cell.finished,
-        sim_time=cell.time,
-        actions=actions,
-        invalid_actions=invalid,
-        deadlock=cell.deadlock,
-        deadlock_time=cell.time if cell.deadlock else None,
-        stopped_invalid=stopped,
-        trace=tuple(steps) if trace else None,
-        handover_time=handover,
-    )
+            if lead is not None and run.handover is None:
+                run.handover = run.cell.time
+            a = int(controller.act(run.obs, run.info))
+        run.step(a)
+    return run.result()
+
+
+def run_lockstep(
+    decide: Callable[[Sequence[Any], Sequence[dict[str, Any]]], Sequence[int]],
+    envs: Sequence[ModularProductionEnv],
+    seed: int | None = None,
+    warmup_s: int = WARMUP_S,
+    horizon_s: int = HORIZON_S,
+    max_invalid: int = 1000,
+) -> list[RunResult]:
+    """:func:`run_once` of several deterministic controllers at once, one environment each, their decisions
+    asked for together: ``decide(observations, infos)`` returns one action per environment (a batch of
+    policies, e.g. the seeds of a training batch, evaluated by one batched forward per step). An environment
+    whose run has ended keeps its last observation and its action is ignored. Each run is the one
+    :func:`run_once` makes with that environment's controller (same steps, same result)."""
+    runs = [_Run(env, seed, warmup_s, horizon_s, max_invalid, False) for env in envs]
+    while not all(r.done for r in runs):
+        actions = decide([r.obs for r in runs], [r.info for r in runs])
+        for r, a in zip(runs, actions, strict=True):
+            if not r.done:
+                r.step(int(a))
+    return [r.result() for r in runs]
+
+
+def env_options_of(controller: Controller | None) -> EnvOptions:
+    """The observation and mask options a controller declares it plays with (``controller.env_options``, an
+    :class:`~mpcbench.env_options.EnvOptions`; a learned agent's are its checkpoint's), else the env's defaults."""
+    opts = getattr(controller, "env_options", None)
+    if opts is None:
+        return EnvOptions()
+    if not isinstance(opts, EnvOptions):
+        raise TypeError(f"{type(controller).__name__}.env_options: expected an EnvOptions, got {type(opts).__name__}")
+    return opts
 
 
 def plays_the_same_run_from_every_seed(
@@ -255,7 +314,7 @@ def evaluate(
     warmup_s: int = WARMUP_S,
     horizon_s: int = HORIZON_S,
     max_invalid: int = 1000,
-    env_kwargs: dict[str, Any] | None = None,
+    env_options: EnvOptions | None = None,
     trace: bool = False,
     warmup_controller: Controller | None = None,
     warmup_name: str | None = None,
@@ -271,13 +330,13 @@ def evaluate(
     """
     if warmup_s < 0 or horizon_s <= warmup_s:
         raise ValueError(f"expected 0 <= warmup_s < horizon_s, got warmup_s={warmup_s}, horizon_s={horizon_s}")
-    own_env = getattr(controller, "env_kwargs", None) or {}
+    own_env = env_options_of(controller)
     if warmup_controller is not None and warmup_controller is not controller:
-        lead_env = getattr(warmup_controller, "env_kwargs", None) or {}
-        if lead_env and lead_env != own_env:
+        lead_env = env_options_of(warmup_controller)
+        if lead_env != EnvOptions() and lead_env != own_env:
             raise ValueError(
-                f"the warm-up controller observes with {lead_env}, the controller with {own_env or 'the defaults'}: "
-                "one environment cannot serve both"
+                f"the warm-up controller observes with env options {lead_env.describe()}, the controller with "
+                f"{own_env.describe()}: one environment cannot serve both"
             )
     sc = resolve_scenario(scenario)
     stochastic = not plays_the_same_run_from_every_seed(controller, sc, warmup_controller)
@@ -287,8 +346,8 @@ def evaluate(
         seed_list = list(range(seeds))
     else:
         seed_list = list(seeds)
-    # a controller may declare the observation options it was trained with (a PPO checkpoint's env_kwargs)
-    env = ModularProductionEnv(sc, **{**own_env, **(env_kwargs or {})})
+    # a controller may declare the observation options it was trained with (a PPO checkpoint's env options)
+    env = ModularProductionEnv(sc, **(env_options or own_env).env_kwargs())
     t0 = _time.perf_counter()
     runs = tuple(
         run_once(controller, env, s, warmup_s, horizon_s, max_invalid, trace, warmup_controller) for s in seed_list

@@ -500,7 +500,7 @@ def check(
     learns_any = False
     for sc in resolved:
         try:
-            agent = _make_agent(agent_spec, sc)
+            agent = _make_agent(agent_spec, sc, seed)
         except ImportError as e:
             raise CheckError(f"{agent_spec!r}: {e}") from None
         except (ValueError, FileNotFoundError) as e:
@@ -559,13 +559,14 @@ def check(
     )
 
 
-def _make_agent(agent_spec: str, scenario: Scenario) -> Any:
-    """``ppo`` / ``ppo-paper``: the suite's agent, trained by the check; anything else: :func:`make_controller`."""
+def _make_agent(agent_spec: str, scenario: Scenario, seed: int = 0) -> Any:
+    """``ppo`` / ``ppo-paper``: the suite's agent, trained by the check (its untrained network of ``seed`` with
+    budget 0); anything else: :func:`make_controller`."""
     from .adapters.suite import KINDS, SuiteAgent
     from .controllers import BUILTIN, make_controller, unknown_controller
 
     if agent_spec in KINDS:
-        return SuiteAgent(scenario, agent_spec)
+        return SuiteAgent(scenario, agent_spec, seed)
     if agent_spec not in BUILTIN and ":" not in agent_spec:
         raise ValueError(unknown_controller(agent_spec, trainable=KINDS))
     return make_controller(agent_spec, scenario)

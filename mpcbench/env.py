@@ -16,6 +16,9 @@ from .sim import Cell
 __all__ = ["ENV_ID", "ModularProductionEnv"]
 
 _CACHE_MAX = 200_000  # distinct observations kept before the memo is cleared
+# the memo of the small cells' observations, one per observation layout (scenario and observation options), shared
+# by the envs of a process: a vector env's sub-envs of one cell revisit each other's observations
+_MEMOS: dict[tuple[str, bool, bool, bool], dict[tuple, tuple[np.ndarray, np.ndarray]]] = {}
 
 
 class ModularProductionEnv(gym.Env):
@@ -176,7 +179,9 @@ class ModularProductionEnv(gym.Env):
         self.cell = Cell(sc)
         self._steps = 0
         self._mask_arr = np.zeros(n_loc, dtype=np.int8)
-        self._obs_cache: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # observation -> (obs, mask) arrays
+        # observation -> (obs, mask) arrays, shared by the envs of this layout (a pure cache: hits are copied out)
+        layout = (sc.content_hash, bool(extra_features), bool(route_features), bool(machine_up))
+        self._obs_cache: dict[tuple, tuple[np.ndarray, np.ndarray]] = _MEMOS.setdefault(layout, {})
         self._onehot = [[int(i == j) for j in range(n_loc)] for i in range(n_loc)]
         self._options = extra_features or route_features or machine_up
         self._n_obs = len(high)
@@ -234,7 +239,7 @@ class ModularProductionEnv(gym.Env):
 
     def _observe_memo(self) -> np.ndarray:
         """Small cells: memoised, since they revisit few distinct observations and copying
-        a cached array is cheaper than building one."""
+        a cached array is cheaper than building one (the memo is shared by the envs of the same layout)."""
         vals = self._values()
         key = tuple(vals)
         hit = self._obs_cache.get(key)
@@ -324,6 +329,15 @@ class ModularProductionEnv(gym.Env):
         return self._observe(), self._info(0, True)
 
     def step(self, action):
+        obs, reward, terminated, elapsed, valid, _ = self.step_raw(action)
+        truncated = self.max_steps is not None and self._steps >= self.max_steps
+        return obs, reward, terminated, truncated, self._info(elapsed, valid)
+
+    def step_raw(self, action: int) -> tuple[Any, float, bool, int, bool, int]:
+        """:meth:`step` without its info dict, for vector envs (:class:`mpcbench.vector.ModularProductionVectorEnv`):
+        ``(observation, reward, terminated, elapsed, valid, dropped)``, ``dropped`` being the products dropped at
+        the sink during the step; the mask handed out is :attr:`mask`. It counts towards ``max_steps`` as
+        :meth:`step` does but reports no truncation."""
         cell = self.cell
         if cell.requesting is None:
             raise RuntimeError("the cell is deadlocked (the episode terminated): call reset()")
@@ -333,10 +347,15 @@ class ModularProductionEnv(gym.Env):
             reward = self.r_bonus * dropped - elapsed
             valid = True
         else:
-            elapsed, reward, valid = 0, self.r_punish, False
+            elapsed, reward, valid, dropped = 0, self.r_punish, False, 0
         self._steps += 1
-        truncated = self.max_steps is not None and self._steps >= self.max_steps
-        return self._observe(), float(reward), cell.deadlock, truncated, self._info(elapsed, valid)
+        return self._observe(), float(reward), cell.deadlock, elapsed, valid, dropped
+
+    @property
+    def mask(self) -> np.ndarray:
+        """The valid-action mask handed out with the last observation (int8), the env's own array: read it before
+        the next step, do not change it (:meth:`action_masks` returns a copy)."""
+        return self._mask_arr
 
     def action_masks(self) -> np.ndarray:
         """The valid-action mask of the requesting AGV (int8), as sb3-contrib expects."""
@@ -348,6 +367,17 @@ class ModularProductionEnv(gym.Env):
         state = self.__dict__.copy()
         state["_obs_cache"] = {}
         return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """An unpickled (or deep-copied) env uses its layout's shared memo again."""
+        self.__dict__.update(state)
+        layout = (
+            self.scenario.content_hash,
+            bool(self.extra_features),
+            bool(self.route_features),
+            bool(self.machine_up),
+        )
+        self._obs_cache = _MEMOS.setdefault(layout, {})
 
     def render(self) -> str | None:
         if self.render_mode != "ansi":

@@ -20,10 +20,11 @@ import sys
 from types import ModuleType
 from typing import Any
 
-__all__ = ["ENTRY_POINT", "ENV_ID", "register_env", "register_on_gymnasium_import"]
+__all__ = ["ENTRY_POINT", "ENV_ID", "VECTOR_ENTRY_POINT", "register_env", "register_on_gymnasium_import"]
 
 ENV_ID = "mpcbench/ModularProduction-v0"
 ENTRY_POINT = "mpcbench.env:ModularProductionEnv"
+VECTOR_ENTRY_POINT = "mpcbench.vector:ModularProductionVectorEnv"
 
 
 def register_env() -> None:
@@ -31,7 +32,7 @@ def register_env() -> None:
     from gymnasium.envs.registration import register, registry
 
     if ENV_ID not in registry:
-        register(id=ENV_ID, entry_point=ENTRY_POINT)
+        register(id=ENV_ID, entry_point=ENTRY_POINT, vector_entry_point=VECTOR_ENTRY_POINT)
 
 
 class _Registering(importlib.abc.Loader):

@@ -39,7 +39,7 @@ def test_a_shipped_policy_plays_from_any_folder(tmp_path: Path, monkeypatch: pyt
     monkeypatch.chdir(tmp_path)  # no results/ here
     sc = resolve_scenario("paper-set-1")
     ctrl = make_controller("family:line-12", sc)
-    env = ModularProductionEnv(sc, **ctrl.env_kwargs)
+    env = ModularProductionEnv(sc, **ctrl.env_options.env_kwargs())
     obs, info = env.reset(seed=0)
     ctrl.reset(0)
     for _ in range(20):

@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 
 from mpcbench import sweep
-from mpcbench.agents.common import TrainResult
+from mpcbench.agents.state import TrainResult
 from mpcbench.records import (
     Bounds,
     CertifiedSchedule,

@@ -66,22 +66,30 @@ def _episode(ck: Path) -> int | None:
 def train_interrupted_lines(out: Path, argv: Sequence[str], started: float) -> list[str]:
     """What an interrupted ``train`` says: its last checkpoint (one written since ``started``, a ``time.time()``) and
     the ``--resume`` command that continues from it (``argv``, the command's arguments, with ``--resume OUT``), or
-    that there is none yet."""
-    ck = out / "checkpoint.pt"
+    that there is none yet. A batch of seeds (``--seeds``) has a checkpoint per seed, in ``OUT/seed-<n>/``."""
     again = shlex.join(["mpcbench", *argv])
-    try:
-        mine = ck.stat().st_mtime >= started
-    except OSError:
-        mine = False
+    mine = [ck for ck in [out / "checkpoint.pt", *sorted(out.glob("seed-*/checkpoint.pt"))] if _since(ck, started)]
     if not mine:
         return [
             f"mpcbench train: interrupted before its first checkpoint in {out}/; nothing to resume: {_AGAIN} to "
             f"start over: {again}"
         ]
-    episode = _episode(ck)
-    at = "" if episode is None else f" (episode {episode})"
     resume = shlex.join(["mpcbench", *_without(argv, "--resume"), "--resume", str(out)])
+    if len(mine) == 1:
+        episode = _episode(mine[0])
+        at = "" if episode is None else f" (episode {episode})"
+        kept = f"the last checkpoint is {mine[0]}{at}"
+    else:
+        kept = f"the last checkpoints are {out}/seed-<n>/checkpoint.pt ({len(mine)} seeds)"
     return [
-        f"mpcbench train: interrupted; the last checkpoint is {ck}{at}, the updates after it are lost",
+        f"mpcbench train: interrupted; {kept}, the updates after it are lost",
         f"mpcbench train: resume from it with: {resume}",
     ]
+
+
+def _since(ck: Path, started: float) -> bool:
+    """Whether the checkpoint ``ck`` was written since ``started`` (by this run)."""
+    try:
+        return ck.stat().st_mtime >= started
+    except OSError:
+        return False
