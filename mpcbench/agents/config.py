@@ -30,7 +30,7 @@ from typing import Any
 from ..env_options import EnvOptions
 from ..errors import UserError
 
-__all__ = ["ConfigError", "TrainConfig", "Range", "param", "range_text", "redefault"]
+__all__ = ["ConfigError", "Range", "TrainConfig", "check_value", "param", "range_text", "redefault"]
 
 
 class ConfigError(UserError, ValueError):
@@ -198,6 +198,14 @@ class TrainConfig:
     def batch(self) -> int:
         """Actions per update and seed: ``n_envs x rollout``."""
         return self.n_envs * self.rollout
+
+
+def check_value(cls: type, name: str, value: Any) -> Any:
+    """``value`` as field ``name`` of the config class ``cls`` holds it, checked as the constructor checks it
+    (its type and range); :class:`ConfigError` when it is refused. For a caller that names the value itself, as
+    the CLI's ``--envs`` does."""
+    f = {f.name: f for f in dataclasses.fields(cls)}[name]
+    return _checked(cls, f, typing.get_type_hints(cls)[name], value)
 
 
 def _where(cls: type) -> str:

@@ -88,6 +88,7 @@ def parse_seed_list(text: str) -> tuple[int, ...]:
 
 def _cmd_train(args: argparse.Namespace) -> int:
     from ..agents import config_class, train, train_seeds
+    from ..agents.config import check_value
     from ..agents.overrides import parse_overrides, parse_value
     from ..scenario import resolve_scenario
 
@@ -116,8 +117,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
         name = sc.name
     for option, key in (("episodes", "episodes"), ("envs", "n_envs"), ("reset_every", "reset_every"),
                         ("eval_every", "eval_every")):  # fmt: skip
-        if getattr(args, option) is not None:
-            overrides[key] = parse_value(cls, key, getattr(args, option))
+        text = getattr(args, option)
+        if text is not None:
+            try:
+                overrides[key] = check_value(cls, key, parse_value(cls, key, text))
+            except ValueError as e:
+                raise UserError(f"--{option.replace('_', '-')} {text}: {e}") from None
     overrides.update(parse_overrides(cls, args.set or []))
     resume: Any = args.resume
     if args.resume is not None:
