@@ -180,7 +180,7 @@ class RayExecutor:
                             status, payload = ray.get(ref)
                         except ray.exceptions.RayError as e:
                             status, payload = "error", f"the Ray task failed ({type(e).__name__}: {e})"
-                        if status == "ok" and not record_path(out, job.key).is_file():
+                        if status == "ok" and not all(record_path(out, k).is_file() for k in job.keys):
                             status, payload = (
                                 "error",
                                 (

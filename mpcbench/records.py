@@ -853,6 +853,7 @@ class TrainInfo:
     cpu_s: float = 0.0
     converged: bool = False
     invalid_rate: float = 0.0
+    batch_seeds: tuple[int, ...] = ()  # the seeds trained together in one process, this one among them
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
@@ -862,7 +863,10 @@ class TrainInfo:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> TrainInfo:
         known = {f.name for f in fields(cls)} - {"extra"}
-        return cls(**{k: v for k, v in d.items() if k in known}, extra={k: v for k, v in d.items() if k not in known})
+        kw = {k: v for k, v in d.items() if k in known}
+        if "batch_seeds" in kw:
+            kw["batch_seeds"] = tuple(int(x) for x in kw["batch_seeds"])
+        return cls(**kw, extra={k: v for k, v in d.items() if k not in known})
 
 
 @dataclass(frozen=True)

@@ -45,12 +45,13 @@ class JobError(RuntimeError):
 
 
 class Task(Protocol):
-    """One job of a sweep, as a worker sees it: its record's key, and the call that makes and stores it."""
+    """One task of a sweep, as a worker sees it: the keys of the records it makes (one job's, or a training
+    batch's), and the call that makes and stores them, returning them in that order."""
 
     @property
-    def key(self) -> RecordKey: ...
+    def keys(self) -> tuple[RecordKey, ...]: ...
 
-    def run(self, out: Path, versions: dict[str, Any]) -> dict[str, Any]: ...
+    def run(self, out: Path, versions: dict[str, Any]) -> list[dict[str, Any]]: ...
 
 
 # a pool worker's state for its watchdog (watch_parent): the sweep's stop event, and whether a job is running
@@ -59,7 +60,7 @@ _IN_JOB = threading.Event()
 
 
 def execute(task: Task, out: str, versions: dict[str, Any]) -> tuple[str, Any]:
-    """Run one task: ``("ok", record)``, ``("unavailable", message)`` or ``("error", text)``; never raises.
+    """Run one task: ``("ok", records)``, ``("unavailable", message)`` or ``("error", text)``; never raises.
 
     In a worker of a stopped sweep (:func:`init_worker`'s ``stop`` set) it ends the process instead of returning,
     so that no result is sent once the sweep has stopped listening."""

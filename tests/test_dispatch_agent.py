@@ -100,10 +100,9 @@ def test_keep_best_keeps_the_best_logged_evaluation(tmp_path: Path) -> None:
         train("dispatch", None, 0, progress=False, family="line-6", train_seeds=(1,), keep_best_every=1)
 
 
-def test_keep_best_off_by_default_and_hash_neutral() -> None:
-    """The option's default leaves the Config's hash (the key of records trained with it) as without the field."""
-    assert Config().keep_best_every == 0 and Config.HASH_NEUTRAL == {"keep_best_every": 0}
-    d = dataclasses.asdict(Config())
-    del d["keep_best_every"]
-    blob = json.dumps(d, sort_keys=True, default=str)
+def test_keep_best_off_by_default_and_in_the_key() -> None:
+    """The option is off by default and, as every field, part of the Config's hash (the records' key)."""
+    assert Config().keep_best_every == 0
+    blob = json.dumps(dataclasses.asdict(Config()), sort_keys=True, default=str)
+    assert "keep_best_every" in blob
     assert agent_config_hash("dispatch") == hashlib.sha256(blob.encode()).hexdigest()[:12]

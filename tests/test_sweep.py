@@ -88,10 +88,18 @@ def fakes(monkeypatch):
         calls["train"] += 1
         return fake_train(*a, **k)
 
+    def train_seeds(kind, scenario, seeds, out=None, progress=True, **kw):  # a batch: one training per seed
+        results = []
+        for seed in seeds:
+            (Path(out) / f"seed-{seed}").mkdir(parents=True, exist_ok=True)
+            results.append(train(kind, scenario, seed, out=Path(out) / f"seed-{seed}", progress=progress, **kw))
+        return results
+
     opt = types.ModuleType("mpcbench.baselines.optimum")
     opt.solve, opt.cached_optimum = solve, lambda sc: fake_optimum(sc)
     agents = types.ModuleType("mpcbench.agents")
     agents.train, agents.load_agent, agents.KINDS = train, fake_load_agent, ("ppo-paper", "ppo")
+    agents.train_seeds = train_seeds
     monkeypatch.setitem(sys.modules, "mpcbench.baselines.optimum", opt)
     monkeypatch.setitem(sys.modules, "mpcbench.agents", agents)
     return calls
@@ -355,29 +363,65 @@ def test_training_records_are_keyed_on_the_agents_default_config(monkeypatch):
     assert cfgs() != before
 
 
-def test_a_neutral_new_option_keeps_the_reference_records(monkeypatch):
-    """An option added with a value at which it changes nothing (``Config.HASH_NEUTRAL``, e.g. ``ready_first``)
-    leaves the key of the training records as it was: the committed reference run's records carry today's hash,
-    so ``mpcbench run --all`` resumes them. Turned on by default, the option changes the key."""
+def test_every_config_field_is_part_of_the_key(monkeypatch):
+    """A field added to an agent's Config, at any value, changes the key of its training records (no field is
+    kept out of the key to spare a re-run): the sweep then redoes them."""
     import dataclasses
 
     from mpcbench import agents
     from mpcbench.agents.ppo import Config
 
-    root = Path(__file__).resolve().parents[1] / "results" / "records" / "paper-set-1"
-    for kind in ("ppo", "ppo-paper"):
-        rec = json.loads((root / kind / "seed-0.json").read_text(encoding="utf-8"))
-        assert rec["config"]["agent_config"] == sweep.agent_config_hash(kind)
-    assert Config.HASH_NEUTRAL == {"ready_first": False, "least_loaded_drops": False}
-    assert not Config().ready_first and not Config().least_loaded_drops
+    assert not hasattr(Config, "HASH_NEUTRAL")
     before = sweep.agent_config_hash("ppo")
 
     @dataclasses.dataclass
-    class ReadyFirstOn(Config):
-        ready_first: bool = True
+    class WithNewField(Config):
+        new_option: bool = False
 
-    monkeypatch.setattr(agents, "config_class", lambda kind: ReadyFirstOn)
+    monkeypatch.setattr(agents, "config_class", lambda kind: WithNewField)
     assert sweep.agent_config_hash("ppo") != before
+
+
+def test_a_cells_training_seeds_are_one_batch_whose_records_are_those_of_each_seed_alone(tmp_path):
+    """The sweep trains every missing seed of a (cell, agent) in one task (:class:`sweep.TrainBatch`): each
+    record is the one that seed's job alone makes (same score, training, weights), and names the batch's seeds;
+    a resumed sweep batches only the seeds still missing."""
+    import torch
+
+    cfg = sweep.SweepConfig(seeds=2, episodes=2, envs=2, curves=False, optimum="none")
+    jobs = sweep.plan_jobs(["paper-set-1"], ["ppo"], cfg)
+    tasks = sweep.batched(jobs)
+    assert len(tasks) == 1 and isinstance(tasks[0], sweep.TrainBatch) and tasks[0].keys == tuple(j.key for j in jobs)
+    together = sweep.run_sweep(jobs, tmp_path / "batch", 1, progress=False, echo=lambda s: None)
+    assert (together.done, together.failed) == (2, [])
+    for job in jobs:  # each seed alone, as a sweep of that one job
+        assert sweep.batched([job]) == [job]
+        sweep.run_sweep([job], tmp_path / "alone", 1, progress=False, echo=lambda s: None)
+    for job in jobs:
+        a = read_record(record_path(tmp_path / "batch", job.key))[1]["result"]
+        b = read_record(record_path(tmp_path / "alone", job.key))[1]["result"]
+        assert a["train"]["batch_seeds"] == [0, 1] and b["train"]["batch_seeds"] == [job.seed]
+        assert (a["pph"], a["train"]["actions"], a["strategy"]) == (b["pph"], b["train"]["actions"], b["strategy"])
+        wa = torch.load(tmp_path / "batch" / a["checkpoint"], weights_only=True)["state_dict"]
+        wb = torch.load(tmp_path / "alone" / b["checkpoint"], weights_only=True)["state_dict"]
+        assert wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
+    record_path(tmp_path / "batch", jobs[1].key).unlink()
+    assert [t.keys for t in sweep.batched([jobs[1]])] == [(jobs[1].key,)]
+    resumed = sweep.run_sweep(jobs, tmp_path / "batch", 1, progress=False, echo=lambda s: None)
+    assert (resumed.done, resumed.skipped) == (1, 1)
+
+
+def test_a_training_batch_holds_one_cell_agent_and_config():
+    cfg = sweep.SweepConfig(seeds=2, episodes=2, envs=2, curves=False, optimum="none")
+    a = sweep.plan_jobs(["paper-set-1"], ["ppo"], cfg)
+    b = sweep.plan_jobs(["paper-set-1"], ["ppo"], replace(cfg, episodes=3))
+    with pytest.raises(ValueError, match="one config but the seed"):
+        sweep.TrainBatch((a[0], b[1]))
+    c = sweep.plan_jobs(["paper-set-2"], ["ppo"], cfg)
+    with pytest.raises(ValueError, match="one \\(cell, agent\\)"):
+        sweep.TrainBatch((a[0], c[1]))
+    mixed = sweep.batched([*a, *b])
+    assert [len(t.keys) for t in mixed] == [2, 2]
 
 
 def test_two_different_scenarios_of_one_name_are_refused(tmp_path, capsys):

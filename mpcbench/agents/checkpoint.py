@@ -124,17 +124,21 @@ class ResumeState:
 
 
 def versions() -> dict[str, str]:
-    """The versions a checkpoint is written with (mpcbench, torch, numpy, Python, platform)."""
+    """The versions a checkpoint is written with (mpcbench, torch and its CPU capability, numpy, Python, platform,
+    CPU model)."""
     import torch
 
     from .. import __version__
+    from ..machine import cpu_model, torch_cpu_capability
 
     return {
         "mpcbench": __version__,
         "torch": torch.__version__,
+        "torch_cpu_capability": torch_cpu_capability() or "",
         "numpy": np.__version__,
         "python": sys.version.split()[0],
         "platform": platform.platform(),
+        "cpu": cpu_model(),
     }
 
 

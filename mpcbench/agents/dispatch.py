@@ -34,7 +34,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 import torch
@@ -100,9 +100,6 @@ class Config(TrainConfig):
     keep_best_every: int = param(
         0, ">= 0"
     )  # one cell only: keep the best greedy PPH of the warm start and every N updates
-
-    # options added later, left out of a record's key while they have this value (mpcbench.sweep.plan)
-    HASH_NEUTRAL: ClassVar[dict[str, Any]] = {"keep_best_every": 0}
 
     def check(self) -> None:
         from ..families import FAMILIES

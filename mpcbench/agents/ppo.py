@@ -43,7 +43,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 import torch
@@ -95,10 +95,6 @@ class Config(TrainConfig):
     route_features: bool = True  # observation + per machine next op of the OB head and of the slot (env option)
     ready_first: bool = False  # mask: an empty AGV gets only the ready pickups when there are any (env option)
     least_loaded_drops: bool = False  # mask: a loaded AGV gets only its least loaded alternative machines (env option)
-
-    # options added after the reference run, left out of the records' key while at this value (their effect
-    # is then nil, so the stored training records stay valid): mpcbench.sweep.agent_config_hash
-    HASH_NEUTRAL: ClassVar[dict[str, Any]] = {"ready_first": False, "least_loaded_drops": False}
 
     def check(self) -> None:
         if self.minibatches > self.batch:

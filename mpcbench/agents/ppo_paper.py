@@ -39,7 +39,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 import torch
@@ -86,9 +86,6 @@ class Config(TrainConfig):
     convergence_tol: float = param(0.001, ">= 0")  # ... within this relative deviation (0.1%)
     convergence_rule: str = param("mean", ("mean", "each"))  # "mean": the mean of the last `run` scores; "each": each
     init: str = param("default", ("default", "zero_output"))  # "default": PyTorch's init; "zero_output": output layer 0
-
-    # options added later, left out of a record's key while they have this value (mpcbench.sweep.plan)
-    HASH_NEUTRAL: ClassVar[dict[str, Any]] = {"init": "default"}
 
 
 # -- the network: n_obs x 80 x 40 x n_actions, ReLU, softmax -----------------------------------------------------------

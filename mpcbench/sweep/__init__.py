@@ -17,7 +17,7 @@ calling :func:`mpcbench.worker.execute`), so a killed sweep resumes where it sto
 from __future__ import annotations
 
 from ..worker import Unavailable, execute
-from .jobs import RUNNERS, Job, scenario_info
+from .jobs import RUNNERS, Job, TrainBatch, batched, scenario_info
 from .loop import MANIFEST, SweepOutcome, run_sweep
 from .plan import (
     DEFAULT_OUT,
@@ -42,10 +42,12 @@ __all__ = [
     "Job",
     "SweepConfig",
     "SweepOutcome",
+    "TrainBatch",
     "Unavailable",
     "agent_config_hash",
     "agent_defaults",
     "available",
+    "batched",
     "default_controllers",
     "execute",
     "is_learned",

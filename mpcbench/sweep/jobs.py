@@ -31,7 +31,19 @@ from ..scenario import Scenario, resolve_scenario
 from ..store import RecordKey, config_hash, make_record, run_dir, write_curves, write_record
 from ..worker import JobError, Unavailable, limit_torch_threads
 
-__all__ = ["RUNNERS", "SAMPLE_SEEDS", "Job", "Unavailable", "scenario_info", "train_eval_config"]
+__all__ = [
+    "RUNNERS",
+    "SAMPLE_SEEDS",
+    "Job",
+    "TrainBatch",
+    "Unavailable",
+    "batch_identity",
+    "batched",
+    "scenario_info",
+    "train_batch",
+    "train_eval_config",
+    "train_record",
+]
 
 
 @dataclass(frozen=True)
@@ -54,6 +66,14 @@ class Job:
         return RecordKey(self.scenario_name, self.label, self.seed)
 
     @property
+    def keys(self) -> tuple[RecordKey, ...]:
+        return (self.key,)
+
+    @property
+    def jobs(self) -> tuple[Job, ...]:
+        return (self,)
+
+    @property
     def config(self) -> dict[str, Any]:
         return json.loads(self.config_json)
 
@@ -65,8 +85,8 @@ class Job:
     def cell(self) -> tuple[str, str]:
         return (self.scenario_name, self.label)
 
-    def run(self, out: Path, versions: dict[str, Any]) -> dict[str, Any]:
-        """Make this job's record and store it; returns the stored record.
+    def run(self, out: Path, versions: dict[str, Any]) -> list[dict[str, Any]]:
+        """Make this job's record and store it; returns the stored record (the one of a list).
 
         The scenario is loaded again here and must still have the content hash the job was planned
         with (a file edited during a sweep is not silently mixed in).
@@ -90,7 +110,87 @@ class Job:
             cpu_s=round(time.process_time() - c0, 3),
         )
         write_record(out, rec)
-        return rec
+        return [rec]
+
+
+@dataclass(frozen=True)
+class TrainBatch:
+    """The training jobs of one (cell, agent) that a sweep still has to run, as one task: every seed trained at
+    once in one process (:func:`train_batch`), one record per job. A seed trains in a batch as it trains alone, so
+    each record is the one its job alone would make, its ``train.batch_seeds`` naming the seeds it shared the
+    process with; the batch's time is shared equally among its records (``wall_s``, ``cpu_s``)."""
+
+    jobs: tuple[Job, ...]
+
+    def __post_init__(self) -> None:
+        first = self.jobs[0]
+        for j in self.jobs:
+            if j.kind != "train" or (j.scenario, j.label, j.spec) != (first.scenario, first.label, first.spec):
+                raise ValueError(f"a training batch holds the jobs of one (cell, agent): {first.key} and {j.key}")
+            if batch_identity(j) != batch_identity(first):
+                raise ValueError(f"a training batch holds jobs of one config but the seed: {first.key} and {j.key}")
+
+    kind = "train"
+
+    @property
+    def keys(self) -> tuple[RecordKey, ...]:
+        return tuple(j.key for j in self.jobs)
+
+    @property
+    def cost(self) -> float:
+        return sum(j.cost for j in self.jobs)
+
+    def run(self, out: Path, versions: dict[str, Any]) -> list[dict[str, Any]]:
+        """Train the batch and store each seed's record; returns the stored records, in the jobs' order."""
+        t0, c0 = time.perf_counter(), time.process_time()
+        first = self.jobs[0]
+        sc = resolve_scenario(first.scenario)
+        if sc.content_hash != first.scenario_hash:
+            raise JobError(f"{first.scenario}: the scenario file changed during the sweep; run again")
+        results = train_batch(list(self.jobs), sc, out, first.config)
+        wall, cpu = (time.perf_counter() - t0) / len(self.jobs), (time.process_time() - c0) / len(self.jobs)
+        stored = []
+        for j, result in zip(self.jobs, results, strict=True):
+            rec = make_record(
+                j.kind,
+                j.key,
+                j.scenario_hash,
+                j.config,
+                versions,
+                wall,
+                result.to_dict(),
+                scenario_ref=j.scenario,
+                scenario_info=scenario_info(sc),
+                cpu_s=round(cpu, 3),
+            )
+            write_record(out, rec)
+            stored.append(rec)
+        return stored
+
+
+def batch_identity(job: Job) -> str:
+    """What the training jobs of one batch share: the config without the seed (canonical JSON)."""
+    return json.dumps({k: v for k, v in job.config.items() if k != "seed"}, sort_keys=True)
+
+
+def batched(todo: list[Job]) -> list[Job | TrainBatch]:
+    """``todo`` as tasks: the training jobs of each (cell, agent, config but the seed) gathered into one
+    :class:`TrainBatch` (a lone seed stays a plain job), in the plan's order (solves, trainings, evaluations)
+    with the trainings longest first."""
+    groups: dict[tuple[str, str, str], list[Job]] = {}
+    for j in todo:
+        if j.kind == "train":
+            groups.setdefault((j.scenario_name, j.label, batch_identity(j)), []).append(j)
+    out: list[Job | TrainBatch] = []
+    for j in todo:
+        if j.kind != "train":
+            out.append(j)
+            continue
+        group = groups[(j.scenario_name, j.label, batch_identity(j))]
+        if group[0] is j:
+            out.append(j if len(group) == 1 else TrainBatch(tuple(group)))
+    order = {"solve": 0, "train": 1, "evaluate": 2}
+    return sorted(out, key=lambda t: (order[t.kind], -t.cost if t.kind == "train" else 0))
 
 
 def scenario_info(sc: Scenario) -> dict[str, Any]:
@@ -266,24 +366,50 @@ def train_eval_config(spec: str, max_seeds: int | None = None) -> dict[str, Any]
 
 
 def run_train(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any]) -> RunRecord:
-    """Train agent ``job.spec`` with seed ``job.seed``, score it greedily (and, with ``sample_seeds`` in its
-    config, sampling over that many seeds from the empty cell), find the cycle its policy repeats, and keep its
-    learning curves beside the records (:func:`mpcbench.store.write_curves`)."""
+    """Train agent ``job.spec`` with seed ``job.seed`` alone; the record :func:`train_record` makes of it."""
+    return train_batch([job], sc, out, cfg)[0]
+
+
+def train_batch(jobs: list[Job], sc: Scenario, out: Path, cfg: dict[str, Any]) -> list[RunRecord]:
+    """Train agent ``spec`` with the seeds of ``jobs`` (one (cell, agent), the same config but the seed) at once
+    in this process (:func:`mpcbench.agents.train_seeds`: stacked networks, each seed trained as it trains
+    alone), each seed's files in its run folder; one record per job (:func:`train_record`), in order."""
     try:
-        from ..agents import load_agent, train
+        from ..agents import train_seeds
     except ImportError as e:
-        raise Unavailable(f"learned agents (mpcbench.agents: train, load_agent) are not installed ({e})") from None
+        raise Unavailable(f"learned agents (mpcbench.agents: train_seeds) are not installed ({e})") from None
     limit_torch_threads()
+    dirs = [run_dir(out, j.key) for j in jobs]
+    for d in dirs:
+        shutil.rmtree(d, ignore_errors=True)  # what a killed earlier try left behind
+    parent = dirs[0].parent  # train_seeds writes seed n's files in parent/seed-<n>, each job's run folder
+    assert all(d == parent / f"seed-{j.seed}" for d, j in zip(dirs, jobs, strict=True)), dirs
+    parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    over = cfg.get("overrides") or {}  # Config fields beyond the agent's defaults (plan.train_overrides)
+    seeds = [int(j.seed or 0) for j in jobs]
+    if len(jobs) == 1:
+        from ..agents import train
+
+        dirs[0].mkdir(parents=True)
+        kw = {"episodes": cfg["episodes"], "n_envs": cfg["envs"], **over}
+        results = [train(jobs[0].spec, sc, seeds[0], out=dirs[0], progress=False, **kw)]
+    else:
+        kw = {"episodes": cfg["episodes"], "n_envs": cfg["envs"], **over}
+        results = train_seeds(jobs[0].spec, sc, seeds, out=parent, progress=False, **kw)
+    train_wall = time.perf_counter() - t0
+    return [train_record(j, sc, out, cfg, res, train_wall) for j, res in zip(jobs, results, strict=True)]
+
+
+def train_record(job: Job, sc: Scenario, out: Path, cfg: dict[str, Any], res: Any, train_wall: float) -> RunRecord:
+    """Score a trained seed greedily (and, with ``sample_seeds`` in its config, sampling over that many seeds
+    from the empty cell), find the cycle its policy repeats, and keep its learning curves beside the records
+    (:func:`mpcbench.store.write_curves`)."""
+    from ..agents import load_agent
     from ..bench import evaluate
     from ..cycles import policy_cycle
 
     rdir = run_dir(out, job.key)
-    shutil.rmtree(rdir, ignore_errors=True)  # what a killed earlier try left behind
-    rdir.mkdir(parents=True)
-    t0 = time.perf_counter()
-    over = cfg.get("overrides") or {}  # Config fields beyond the agent's defaults (plan.train_overrides)
-    res = train(job.spec, sc, job.seed, out=rdir, progress=False, episodes=cfg["episodes"], n_envs=cfg["envs"], **over)
-    train_wall = time.perf_counter() - t0
     ckpt: str | Path | None = res.checkpoint
     if ckpt is None:
         found = sorted(p for p in rdir.rglob("*") if p.suffix in (".pt", ".pth", ".zip", ".ckpt"))

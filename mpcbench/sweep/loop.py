@@ -24,7 +24,7 @@ from ..executors import Executor, LocalPoolExecutor
 from ..progress import Progress
 from ..records import Reference
 from ..store import RecordStatus, check_record, clean_temporary, write_json_atomic
-from .jobs import Job
+from .jobs import Job, TrainBatch, batched
 from .plan import label_text
 from .summary import cell_line, reference
 from .versions import versions
@@ -131,7 +131,16 @@ def run_sweep(
         warned: set[str] = set()
         count = [outcome.skipped]
 
-        def finished(job: Job, status: str, payload: Any) -> None:
+        def finished(task: Job | TrainBatch, status: str, payload: Any) -> None:
+            if status not in ("ok", "unavailable"):  # a training batch's failure once, naming its seeds
+                first, seeds = task.jobs[0], ", ".join(str(j.seed) for j in task.jobs)
+                say(
+                    f"FAILED {first.scenario_name} · {first.label} · seed{'s' * (len(task.jobs) > 1)} {seeds}:\n{payload}"
+                )
+            for i, job in enumerate(task.jobs):
+                one_done(job, status, payload[i] if status == "ok" else payload)
+
+        def one_done(job: Job, status: str, payload: Any) -> None:
             count[0] += 1
             pending[job.cell] -= 1
             if status == "ok":
@@ -146,7 +155,6 @@ def run_sweep(
                     say(f"skipped: {payload}")
             else:
                 outcome.failed.append(f"{job.key}: {payload}")
-                say(f"FAILED {job.scenario_name} · {job.label} · seed {job.seed}:\n{payload}")
             if pending[job.cell] == 0 and have[job.cell]:
                 recs = sorted(have[job.cell], key=lambda r: -1 if r["seed"] is None else r["seed"])
                 shown = (job.scenario_name, label_text(job.label))
@@ -155,7 +163,7 @@ def run_sweep(
             bar.update(1)
 
         try:
-            (executor or LocalPoolExecutor(n_jobs)).run(todo, outp, vers, finished)
+            (executor or LocalPoolExecutor(n_jobs)).run(batched(todo), outp, vers, finished)
         except KeyboardInterrupt:
             bar.close()
             outcome.wall_s = time.perf_counter() - t_start

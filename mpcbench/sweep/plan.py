@@ -130,17 +130,12 @@ def agent_defaults(kind: str) -> tuple[int, int]:
 
 def agent_config_hash(kind: str) -> str | None:
     """A hash of an agent's default ``Config``, part of its training records' key: records trained with
-    other defaults (an older checkout) are then redone, not reused. None when the Config cannot be read.
-
-    Fields named in the Config's ``HASH_NEUTRAL`` (options added later) are left out while they have the
-    value given there, at which they change nothing, so that adding an option keeps the records."""
+    other defaults (an older checkout, or a field added since) are then redone, not reused. Every field counts.
+    None when the Config cannot be read."""
     c = _agent_config(kind)
     if c is None:
         return None
     d = asdict(c)
-    for name, neutral in getattr(type(c), "HASH_NEUTRAL", {}).items():  # optional: only Configs that grew options
-        if name in d and d[name] == neutral:
-            del d[name]
     blob = json.dumps(d, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
