@@ -858,6 +858,8 @@ class TrainInfo:
 
     def to_dict(self) -> dict[str, Any]:
         d = {f.name: _json(getattr(self, f.name)) for f in fields(self) if f.name != "extra"}
+        if not self.batch_seeds:  # not said (a record made before batches were recorded)
+            del d["batch_seeds"]
         return {**d, **_json(self.extra)}
 
     @classmethod

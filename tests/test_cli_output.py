@@ -276,7 +276,7 @@ def test_fig5_labels_are_explained_where_printed(tmp_path: Path, capsys: pytest.
     class Fake:
         def run(self, todo, out, vers, finished):
             for job in todo:
-                finished(job, "ok", {**record, "label": job.label, "seed": job.seed})
+                finished(job, "ok", [{**record, "label": job.label, "seed": job.seed}])
 
     h = resolve_scenario("paper-set-1").content_hash
     job = Job("train", "paper-set-1", "paper-set-1", h, "ppo-paper-envs6", "ppo-paper", 0, "{}")
