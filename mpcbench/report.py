@@ -168,11 +168,13 @@ def _agent_text(data: StoreData, s: str, agent: str | None) -> str:
 
 
 def _learned_text(st: CellStats) -> str:
-    """A learned column's cell: mean [95% interval] over training seeds, and how many came within 1% of the
-    optimum (reached 99% of it), e.g. ``44.7 [37.9, 55.0] · 2/10``."""
+    """A learned column's cell: mean [95% interval] over training seeds, how many came within 1% of the
+    optimum (reached 99% of it) and the 95% interval of that share, e.g. ``44.7 [37.9, 55.0] · 2/10 (6-51%)``."""
     s = f"{st.pph:.1f} [{st.ci_lo:.1f}, {st.ci_hi:.1f}]"
     if st.within_1pct is not None:
         s += f" · {st.within_1pct}/{st.seeds}"
+        if st.within_lo is not None and st.within_hi is not None:
+            s += f" ({100 * st.within_lo:.0f}-{100 * st.within_hi:.0f}%)"
     return s
 
 
@@ -233,6 +235,8 @@ def table4(data: StoreData) -> tuple[pd.DataFrame, pd.DataFrame]:
             learned_ci_lo=None if lst is None else lst.ci_lo,
             learned_ci_hi=None if lst is None else lst.ci_hi,
             learned_within_1pct=None if lst is None else lst.within_1pct,
+            learned_within_lo=None if lst is None else lst.within_lo,
+            learned_within_hi=None if lst is None else lst.within_hi,
             learned_seeds=None if lst is None else lst.seeds,
         )
         sst = sampled_stats(lrec, opt) if lrec else None
@@ -242,6 +246,8 @@ def table4(data: StoreData) -> tuple[pd.DataFrame, pd.DataFrame]:
             sampled_ci_lo=None if sst is None else sst.ci_lo,
             sampled_ci_hi=None if sst is None else sst.ci_hi,
             sampled_within_1pct=None if sst is None else sst.within_1pct,
+            sampled_within_lo=None if sst is None else sst.within_lo,
+            sampled_within_hi=None if sst is None else sst.within_hi,
             sampled_seeds=None if sst is None else sst.seeds,
         )
         for c in cols:
@@ -263,7 +269,9 @@ LEGEND = (
     "within 1% of it / seeds. "
     f"published: the paper's Learned PPH ({PAPER}, Table 4; `mpcbench/paper.py` gives each value's source). "
     "Learned PPH: the agent of the Agent column, its greedy policy from the empty cell, mean over training seeds "
-    "[95% interval] · training seeds within 1% of the reference (99% of it reached) / training seeds; "
+    "[95% interval] · training seeds within 1% of the reference (99% of it reached) / training seeds (the 95% "
+    "Wilson interval of that share: a count of 10 seeds is a sample, and the same seed may train to another policy "
+    "with another CPU's vector kernels, so read the count with its interval); "
     "Learned PPH, sampled: the same checkpoints sampling their actions (as the paper's agent plays), from the "
     "empty cell, per checkpoint the mean over its sampling seeds, then as the greedy column (— where the store's "
     f"records have no sampled evaluation). Why measured and published differ: {COMPARISON_DOC}."

@@ -284,6 +284,8 @@ class CellStats:
     pct_lo: float | None
     pct_hi: float | None
     within_1pct: int | None
+    within_lo: float | None  # the 95% Wilson interval of the share of seeds within 1% (0-1)
+    within_hi: float | None
     deadlocks: int
     stopped_invalid: int
     per_seed: str
@@ -297,6 +299,7 @@ def cell_stats(runs: list[StoredRun], optimum: float | None) -> CellStats:
     lo, hi = confidence_interval(vals)
     pct = pct_lo = pct_hi = None
     within = None
+    within_lo = within_hi = None
     if optimum:
         pct, pct_lo, pct_hi = (
             round_or_none(100 * mean / optimum, 2),
@@ -304,6 +307,7 @@ def cell_stats(runs: list[StoredRun], optimum: float | None) -> CellStats:
             round_or_none(100 * hi / optimum, 2),
         )
         within = sum(within_tolerance(v, optimum) for v in vals)
+        within_lo, within_hi = share_interval(within, len(vals))
     return CellStats(
         seeds=len(vals),
         pph=round_or_none(mean),
@@ -313,10 +317,22 @@ def cell_stats(runs: list[StoredRun], optimum: float | None) -> CellStats:
         pct_lo=pct_lo,
         pct_hi=pct_hi,
         within_1pct=within,
+        within_lo=within_lo,
+        within_hi=within_hi,
         deadlocks=sum(bool(r.result.deadlock) for r in runs),
         stopped_invalid=sum(bool(r.result.stopped_invalid) for r in runs),
         per_seed=" ".join(f"{v:g}" for v in vals),
     )
+
+
+def share_interval(k: int, n: int) -> tuple[float, float]:
+    """The 95% Wilson score interval of a share of ``k`` in ``n`` (e.g. the training seeds that reach the optimum),
+    rounded to 2 decimals: what the count says about the share another set of seeds, or another machine's vector
+    kernels, would give (:func:`scipy.stats.binomtest`)."""
+    from scipy.stats import binomtest
+
+    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    return round(float(ci.low), 2), round(float(ci.high), 2)
 
 
 def reference_pph(o: OptimumResult | None) -> float | None:

@@ -192,7 +192,10 @@ def test_the_sampled_column_is_the_records_sampled_evaluation(tmp_path):
     row = num.set_index("set").loc["paper-set-1"]
     assert row["sampled_pph"] == pytest.approx((71.75 + 72.0) / 2) and row["sampled_seeds"] == 2
     assert row["sampled_within_1pct"] == 2 and row["learned_within_1pct"] == 1  # 71.75 is within 1% of 72
-    assert text.set_index("Set").loc["paper-set-1", "Learned PPH"].endswith("· 1/2")
+    # the count with the 95% Wilson interval of its share (scipy's binomtest: 1 of 2 is 9-91%)
+    assert text.set_index("Set").loc["paper-set-1", "Learned PPH"].endswith("· 1/2 (9-91%)")
+    assert (row["learned_within_lo"], row["learned_within_hi"]) == (0.09, 0.91)
+    assert (row["sampled_within_lo"], row["sampled_within_hi"]) == (0.34, 1.0)
 
 
 # -- curves kept with the records, and the figures ----------------------------------------------------------------------

@@ -358,3 +358,17 @@ def test_stage_progress_counts_the_figures(capsys):
         "mpcbench report: drawing the figures: 3/3 figures",
         "mpcbench report: writing the tables",
     ]
+
+
+def test_the_share_of_seeds_within_1pct_has_the_wilson_interval() -> None:
+    """The interval of a seed count, against the Wilson score formula written out (z = 1.96)."""
+    import math
+
+    from mpcbench.report_data import share_interval
+
+    for k, n in ((6, 10), (0, 10), (10, 10), (1, 3)):
+        p, z = k / n, 1.959964
+        mid, half = (p + z * z / (2 * n)) / (1 + z * z / n), z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+        lo, hi = mid - half / (1 + z * z / n), mid + half / (1 + z * z / n)
+        assert share_interval(k, n) == (round(max(lo, 0.0), 2), round(min(hi, 1.0), 2))
+    assert share_interval(6, 10) == (0.31, 0.83)

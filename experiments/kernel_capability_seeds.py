@@ -1,0 +1,170 @@
+"""Does the paper agent's seed count depend on the CPU's vector kernels? ``ppo-paper`` on the five paper sets,
+ten seeds each, trained under torch's ``default`` kernels and under the machine's own (``AVX2`` here), side by side.
+
+    python experiments/kernel_capability_seeds.py --out experiments/results/kernel-capability-seeds
+
+For each capability the script runs, in a subprocess with ``ATEN_CPU_CAPABILITY`` set (the variable torch reads
+when it starts; the machine's own capability with the variable unset),
+
+    mpcbench run paper-set-1 ... paper-set-5 --controllers ppo-paper --seeds 10 --no-curves --optimum cache
+        --no-report --no-progress --jobs 2 --out OUT/store-CAPABILITY
+
+the sweep's own training jobs with their defaults (1000 updates of 4 environments, the convergence criterion), so
+each record is the one the reference run's sweep makes under that capability. It then reads the records: per set
+and capability, the seeds whose greedy PPH is within 1% of the proven optimum, with a 95% Wilson interval for that
+share, and per seed whether the two capabilities gave the same PPH after the same number of episodes.
+
+Writes ``OUT/seeds.csv`` (one row per set, seed and capability), ``OUT/summary.json`` and ``OUT/README.md`` (the
+tables, from the data); the stores are left out of the repository (their checkpoints).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+SETS = tuple(f"paper-set-{i}" for i in range(1, 6))
+WITHIN = 0.99  # a seed "at the optimum": greedy PPH >= 99% of the proven optimum
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The 95% Wilson score interval of a share ``k`` of ``n``."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, mid - half), min(1.0, mid + half))
+
+
+def run_store(capability: str | None, store: Path, seeds: int, jobs: int) -> float:
+    """The sweep's ppo-paper trainings on the five sets under ``capability`` (None: the machine's own); wall s."""
+    env = {k: v for k, v in os.environ.items() if k != "ATEN_CPU_CAPABILITY"}
+    if capability is not None:
+        env["ATEN_CPU_CAPABILITY"] = capability
+    cmd = [sys.executable, "-m", "mpcbench.cli", "run", *SETS, "--controllers", "ppo-paper", "--seeds", str(seeds)]
+    cmd += ["--no-curves", "--optimum", "cache", "--no-report", "--no-progress", "--jobs", str(jobs), "--out"]
+    t0 = time.perf_counter()
+    subprocess.run([*cmd, str(store)], check=True, env=env, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def read_seeds(store: Path, label: str) -> list[dict[str, Any]]:
+    rows = []
+    for name in SETS:
+        optimum = json.loads((store / "records" / name / "optimum" / "solve.json").read_text())["result"]["pph"]
+        for path in sorted((store / "records" / name / "ppo-paper").glob("seed-*.json")):
+            rec = json.loads(path.read_text())
+            res = rec["result"]
+            rows.append(
+                {
+                    "scenario": name,
+                    "seed": rec["seed"],
+                    "capability": label,
+                    "recorded_capability": rec["versions"].get("torch_cpu_capability"),
+                    "pph": res["pph"],
+                    "episodes": res["train"]["episodes"],
+                    "converged": res["train"]["converged"],
+                    "optimum": optimum,
+                    "at_optimum": res["pph"] >= WITHIN * optimum,
+                }
+            )
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, required=True, help="output folder")
+    ap.add_argument("--seeds", type=int, default=10, help="training seeds per set (the reference run's 10)")
+    ap.add_argument("--jobs", type=int, default=2, help="worker processes of each run")
+    ap.add_argument(
+        "--capabilities", nargs="+", default=["default", "native"], help="'native': ATEN_CPU_CAPABILITY unset"
+    )
+    ap.add_argument(
+        "--reference",
+        type=Path,
+        default=None,
+        help="a store (results/) whose ppo-paper records the native run should equal",
+    )
+    args = ap.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    rows: list[dict[str, Any]] = []
+    walls: dict[str, float] = {}
+    for cap in args.capabilities:
+        store = args.out / f"store-{cap}"
+        walls[cap] = round(run_store(None if cap == "native" else cap, store, args.seeds, args.jobs), 1)
+        rows += read_seeds(store, cap)
+    with open(args.out / "seeds.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    caps = args.capabilities
+    per_set: dict[str, dict[str, Any]] = {}
+    for name in SETS:
+        entry: dict[str, Any] = {}
+        for cap in caps:
+            mine = [r for r in rows if r["scenario"] == name and r["capability"] == cap]
+            k = sum(r["at_optimum"] for r in mine)
+            lo, hi = wilson(k, len(mine))
+            entry[cap] = {"at_optimum": k, "seeds": len(mine), "wilson95": [round(lo, 2), round(hi, 2)]}
+        pairs = {}
+        for r in rows:
+            if r["scenario"] == name:
+                pairs.setdefault(r["seed"], {})[r["capability"]] = (r["pph"], r["episodes"])
+        entry["same_seed_same_result"] = sum(len(set(v.values())) == 1 for v in pairs.values() if len(v) == len(caps))
+        per_set[name] = entry
+    recorded = sorted({str(r["recorded_capability"]) for r in rows})
+    summary = {"walls_s": walls, "per_set": per_set, "recorded_capabilities": recorded, "within": WITHIN}
+    if args.reference is not None and "native" in caps:  # the same command, again: the same records?
+        ref = {(r["scenario"], r["seed"]): (r["pph"], r["episodes"]) for r in read_seeds(args.reference, "reference")}
+        mine = {(r["scenario"], r["seed"]): (r["pph"], r["episodes"]) for r in rows if r["capability"] == "native"}
+        same = sum(ref.get(k) == v for k, v in mine.items())
+        summary["native_equals_reference"] = {"same": same, "of": len(mine), "reference": str(args.reference)}
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    lines = [
+        "# ppo-paper's seeds at the optimum under two CPU kernel capabilities",
+        "",
+        "Made by `python experiments/kernel_capability_seeds.py --out experiments/results/kernel-capability-seeds`"
+        f" (the script's docstring says how). Capabilities: {', '.join(caps)} (`native`: `ATEN_CPU_CAPABILITY`"
+        f" unset); the records name {', '.join(recorded)}. A seed is at the optimum when its greedy PPH is at least"
+        f" {WITHIN:.0%} of the proven optimum; the interval is the 95% Wilson interval of that share.",
+        "",
+        "| set | " + " | ".join(f"{c}: seeds at the optimum [95%]" for c in caps) + " | seeds with the same result |",
+        "|---|" + "---|" * (len(caps) + 1),
+    ]
+    for name, e in per_set.items():
+        cells = [
+            f"{e[c]['at_optimum']}/{e[c]['seeds']} [{e[c]['wilson95'][0]:.2f}, {e[c]['wilson95'][1]:.2f}]" for c in caps
+        ]
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {e['same_seed_same_result']}/{args.seeds} |")
+    total = {c: sum(e[c]["at_optimum"] for e in per_set.values()) for c in caps}
+    n = args.seeds * len(SETS)
+    lines += [
+        "",
+        "All five sets: " + "; ".join(f"{c} {total[c]}/{n}" for c in caps) + ".",
+        "Wall time of each run (2 workers): " + "; ".join(f"{c} {walls[c]} s" for c in caps) + ".",
+        "",
+    ]
+    if "native_equals_reference" in summary:
+        eq = summary["native_equals_reference"]
+        lines += [
+            f"The native run against the records of `{eq['reference']}` (the same command's records, made earlier):"
+            f" {eq['same']} of {eq['of']} seeds with the same greedy PPH after the same number of episodes.",
+            "",
+        ]
+    (args.out / "README.md").write_text("\n".join(lines))
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
