@@ -1,18 +1,22 @@
 """Does the paper agent's seed count depend on the CPU's vector kernels? ``ppo-paper`` on the five paper sets,
-ten seeds each, trained under torch's ``default`` kernels and under the machine's own (``AVX2`` here), side by side.
+ten seeds each, trained under torch's ``default`` kernels beside the reference run's records, which the machine's
+own kernels made (``AVX2`` here).
 
-    python experiments/kernel_capability_seeds.py --out experiments/results/kernel-capability-seeds
+    python experiments/kernel_capability_seeds.py --out experiments/results/kernel-capability-seeds \
+        --reference results
 
-For each capability the script runs, in a subprocess with ``ATEN_CPU_CAPABILITY`` set (the variable torch reads
-when it starts; the machine's own capability with the variable unset),
+For each capability of ``--capabilities`` (default: ``default``) the script runs, in a subprocess with
+``ATEN_CPU_CAPABILITY`` set (the variable torch reads when it starts; ``native``: the variable unset),
 
     mpcbench run paper-set-1 ... paper-set-5 --controllers ppo-paper --seeds 10 --no-curves --optimum cache
         --no-report --no-progress --jobs 2 --out OUT/store-CAPABILITY
 
 the sweep's own training jobs with their defaults (1000 updates of 4 environments, the convergence criterion), so
-each record is the one the reference run's sweep makes under that capability. It then reads the records: per set
-and capability, the seeds whose greedy PPH is within 1% of the proven optimum, with a 95% Wilson interval for that
-share, and per seed whether the two capabilities gave the same PPH after the same number of episodes.
+each record is the one the reference run's sweep makes under that capability. The ``--reference`` store's
+``ppo-paper`` records (the reference run, ``results/``) are one more column, labelled with the capability they
+name. It then reads the records: per set and column, the seeds whose greedy PPH is within 1% of the proven
+optimum, with a 95% Wilson interval for that share, and per seed whether every column gave the same PPH after the
+same number of episodes.
 
 Writes ``OUT/seeds.csv`` (one row per set, seed and capability), ``OUT/summary.json`` and ``OUT/README.md`` (the
 tables, from the data); the stores are left out of the repository (their checkpoints).
@@ -86,28 +90,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, required=True, help="output folder")
     ap.add_argument("--seeds", type=int, default=10, help="training seeds per set (the reference run's 10)")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes of each run")
-    ap.add_argument(
-        "--capabilities", nargs="+", default=["default", "native"], help="'native': ATEN_CPU_CAPABILITY unset"
-    )
-    ap.add_argument(
-        "--reference",
-        type=Path,
-        default=None,
-        help="a store (results/) whose ppo-paper records the native run should equal",
-    )
+    ap.add_argument("--capabilities", nargs="+", default=["default"], help="'native': ATEN_CPU_CAPABILITY unset")
+    ap.add_argument("--reference", type=Path, default=None, help="a store whose ppo-paper records are one more column")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = []
     walls: dict[str, float] = {}
-    for cap in args.capabilities:
+    caps = list(args.capabilities)
+    for cap in caps:
         store = args.out / f"store-{cap}"
         walls[cap] = round(run_store(None if cap == "native" else cap, store, args.seeds, args.jobs), 1)
         rows += read_seeds(store, cap)
+    if args.reference is not None:
+        ref = read_seeds(args.reference, "reference")
+        label = f"{'/'.join(sorted({str(r['recorded_capability']) for r in ref}))} (reference run)"
+        rows += [{**r, "capability": label} for r in ref]
+        caps.append(label)
     with open(args.out / "seeds.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    caps = args.capabilities
     per_set: dict[str, dict[str, Any]] = {}
     for name in SETS:
         entry: dict[str, Any] = {}
@@ -116,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
             k = sum(r["at_optimum"] for r in mine)
             lo, hi = wilson(k, len(mine))
             entry[cap] = {"at_optimum": k, "seeds": len(mine), "wilson95": [round(lo, 2), round(hi, 2)]}
-        pairs = {}
+        pairs: dict[int, dict[str, tuple[float, int]]] = {}
         for r in rows:
             if r["scenario"] == name:
                 pairs.setdefault(r["seed"], {})[r["capability"]] = (r["pph"], r["episodes"])
@@ -124,18 +126,13 @@ def main(argv: list[str] | None = None) -> int:
         per_set[name] = entry
     recorded = sorted({str(r["recorded_capability"]) for r in rows})
     summary = {"walls_s": walls, "per_set": per_set, "recorded_capabilities": recorded, "within": WITHIN}
-    if args.reference is not None and "native" in caps:  # the same command, again: the same records?
-        ref = {(r["scenario"], r["seed"]): (r["pph"], r["episodes"]) for r in read_seeds(args.reference, "reference")}
-        mine = {(r["scenario"], r["seed"]): (r["pph"], r["episodes"]) for r in rows if r["capability"] == "native"}
-        same = sum(ref.get(k) == v for k, v in mine.items())
-        summary["native_equals_reference"] = {"same": same, "of": len(mine), "reference": str(args.reference)}
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     lines = [
         "# ppo-paper's seeds at the optimum under two CPU kernel capabilities",
         "",
-        "Made by `python experiments/kernel_capability_seeds.py --out experiments/results/kernel-capability-seeds`"
-        f" (the script's docstring says how). Capabilities: {', '.join(caps)} (`native`: `ATEN_CPU_CAPABILITY`"
-        f" unset); the records name {', '.join(recorded)}. A seed is at the optimum when its greedy PPH is at least"
+        "Made by `python experiments/kernel_capability_seeds.py --out experiments/results/kernel-capability-seeds"
+        " --reference results` (the script's docstring says how). Columns: " + ", ".join(caps) + "; the records"
+        f" name the capabilities {', '.join(recorded)}. A seed is at the optimum when its greedy PPH is at least"
         f" {WITHIN:.0%} of the proven optimum; the interval is the 95% Wilson interval of that share.",
         "",
         "| set | " + " | ".join(f"{c}: seeds at the optimum [95%]" for c in caps) + " | seeds with the same result |",
@@ -151,16 +148,9 @@ def main(argv: list[str] | None = None) -> int:
     lines += [
         "",
         "All five sets: " + "; ".join(f"{c} {total[c]}/{n}" for c in caps) + ".",
-        "Wall time of each run (2 workers): " + "; ".join(f"{c} {walls[c]} s" for c in caps) + ".",
+        "Wall time of each run (2 workers): " + "; ".join(f"{c} {w} s" for c, w in walls.items()) + ".",
         "",
     ]
-    if "native_equals_reference" in summary:
-        eq = summary["native_equals_reference"]
-        lines += [
-            f"The native run against the records of `{eq['reference']}` (the same command's records, made earlier):"
-            f" {eq['same']} of {eq['of']} seeds with the same greedy PPH after the same number of episodes.",
-            "",
-        ]
     (args.out / "README.md").write_text("\n".join(lines))
     print("\n".join(lines))
     return 0

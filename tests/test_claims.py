@@ -171,6 +171,8 @@ def test_readme_quotes_ppo_against_the_best_rule_from_the_records() -> None:
     hard.append("reentrant-3m")
     assert all(num.loc[c, "ppo_within_1pct"] == num.loc[c, "ppo_seeds"] == 10 for c in hard)
     assert "reaches the optimum on all five paper sets and on the three small hard cells" in text
+    defaults = f"{num.loc['flex-alt', 'ppo_pph']:.1f} and {num.loc['mix-2types', 'ppo_pph']:.1f}"
+    assert f"(3 seeds), against the defaults' {defaults}," in text
 
 
 def test_readme_says_which_run_the_reference_run_is() -> None:
@@ -211,3 +213,31 @@ def test_experiments_readme_table_of_the_reference_run_is_the_summarys() -> None
     for row in rows[1:]:
         assert row[1:] == [body[row[0]][i] for i in cols], row
         assert body[row[0]][header.index("ppo-paper (the paper's PPO)")] == "—"
+
+
+def test_experiments_readme_quotes_the_defaults_mean_on_the_alternative_machine_cells() -> None:
+    """The ``LARGE_CELL`` paragraph's comparison with the defaults quotes the reference run's ``ppo`` means."""
+    num = _table4()
+    log = " ".join((REPO / "experiments" / "README.md").read_text(encoding="utf-8").split())
+    assert f"the defaults' 10-seed mean in the reference run is {num.loc['flex-alt', 'ppo_pph']:.1f}" in log
+    assert (
+        f"defaults {num.loc['mix-2types', 'ppo_pph']:.1f}, best rule {num.loc['mix-2types', 'nearest_pph']:.1f}" in log
+    )
+
+
+def test_paper_comparison_quotes_the_kernel_capability_counts() -> None:
+    """The counts per set under torch's default kernels (the experiment's summary) and the reference run's."""
+    summary = json.loads(
+        (REPO / "experiments" / "results" / "kernel-capability-seeds" / "summary.json").read_text(encoding="utf-8")
+    )
+    per = summary["per_set"]
+    default = [per[f"paper-set-{i}"]["default"]["at_optimum"] for i in range(1, 6)]
+    ref = [sum(r["result"]["pph"] >= 0.99 * opt for r in _records(f"paper-set-{i}", "ppo-paper")) for i, opt in
+           zip(range(1, 6), (72, 72, 36, 36, 72), strict=True)]  # fmt: skip
+    reference = [per[f"paper-set-{i}"]["AVX2 (reference run)"]["at_optimum"] for i in range(1, 6)]
+    assert reference == ref
+    text = " ".join((REPO / "docs" / "paper-comparison.md").read_text(encoding="utf-8").split())
+    assert f"the same seeds train to other policies, and {_words(default)} of 10 reach the optimum" in text
+    assert f"against the reference run's {_words(ref)}" in text
+    assert max(abs(a - b) for a, b in zip(default, ref, strict=True)) <= 2 and "by up to 2 seeds per set" in text
+    assert all(d < 9 and r < 9 for i, (d, r) in enumerate(zip(default, ref, strict=True)) if i + 1 in (1, 2, 5))
