@@ -387,6 +387,22 @@ def _interrupt(proc: subprocess.Popen) -> tuple[int, str]:
     return proc.returncode, err
 
 
+def _started(argv: list[str], marker: str) -> subprocess.Popen:
+    """``mpcbench ARGV`` in a process group of its own, once its stderr has printed a line with ``marker``."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mpcbench.cli", *argv],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    assert proc.stderr is not None
+    for line in proc.stderr:
+        if marker in line:
+            break
+    return proc
+
+
 def test_ctrl_c_on_solve_stops_its_search_process_quietly(tmp_path: Path) -> None:
     """The windowed search runs in a second process; Ctrl-C ends both with one message and nothing cached (the
     child printed a traceback of its own, "Process mpcbench-windowed-...")."""
@@ -395,17 +411,7 @@ def test_ctrl_c_on_solve_stops_its_search_process_quietly(tmp_path: Path) -> Non
     cell = tmp_path / "js6-4242.toml"
     cell.write_text(generate("jobshop-6", 4242))
     cache = tmp_path / "cache"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "mpcbench.cli", "solve", str(cell), "--jobs", "2", "--cache-dir", str(cache)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
-    assert proc.stderr is not None
-    for line in proc.stderr:
-        if "started in a second process" in line:
-            break
+    proc = _started(["solve", str(cell), "--jobs", "2", "--cache-dir", str(cache)], "started in a second process")
     time.sleep(2.5)  # the child is searching
     status, err = _interrupt(proc)
     assert status == 130, err
@@ -492,17 +498,7 @@ def test_ctrl_c_on_report_stops_its_figure_workers_quietly(tmp_path: Path) -> No
     store = tmp_path / "store"
     shutil.copytree(repo / "results" / "records", store / "records")
     shutil.copy(repo / "results" / "manifest.json", store / "manifest.json")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "mpcbench.cli", "report", "--out", str(store), "--jobs", "2"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
-    assert proc.stderr is not None
-    for line in proc.stderr:
-        if "drawing the figures: 0/" in line:
-            break
+    proc = _started(["report", "--out", str(store), "--jobs", "2"], "drawing the figures: 0/")
     time.sleep(2.0)  # the workers are starting or drawing
     status, err = _interrupt(proc)
     assert status == 130, err
