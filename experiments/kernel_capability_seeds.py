@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import os
 import subprocess
 import sys
@@ -35,19 +34,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+from mpcbench.report_data import share_interval
+
 SETS = tuple(f"paper-set-{i}" for i in range(1, 6))
 WITHIN = 0.99  # a seed "at the optimum": greedy PPH >= 99% of the proven optimum
-
-
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """The 95% Wilson score interval of a share ``k`` of ``n``."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = k / n
-    den = 1 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, mid - half), min(1.0, mid + half))
 
 
 def run_store(capability: str | None, store: Path, seeds: int, jobs: int) -> float:
@@ -116,8 +106,8 @@ def main(argv: list[str] | None = None) -> int:
         for cap in caps:
             mine = [r for r in rows if r["scenario"] == name and r["capability"] == cap]
             k = sum(r["at_optimum"] for r in mine)
-            lo, hi = wilson(k, len(mine))
-            entry[cap] = {"at_optimum": k, "seeds": len(mine), "wilson95": [round(lo, 2), round(hi, 2)]}
+            lo, hi = share_interval(k, len(mine))  # the report's 95% Wilson interval of a seed count
+            entry[cap] = {"at_optimum": k, "seeds": len(mine), "wilson95": [lo, hi]}
         pairs: dict[int, dict[str, tuple[float, int]]] = {}
         for r in rows:
             if r["scenario"] == name:

@@ -23,7 +23,7 @@ from typing import Any
 from .errors import did_you_mean
 from .resources import bundled_policy_dir
 
-__all__ = ["PREFIX", "ShippedPolicy", "shipped_manifest", "shipped_policies", "shipped_policy"]
+__all__ = ["PREFIX", "ShippedPolicy", "read_manifest", "shipped_manifest", "shipped_policies", "shipped_policy"]
 
 PREFIX = "family:"  # the controller spec of a shipped policy: family:NAME
 
@@ -73,13 +73,19 @@ def shipped_policies() -> list[ShippedPolicy]:
     """Every shipped policy, in the manifest's order (sorted by name); ``ValueError`` naming the file and the field
     when the manifest does not read."""
     path = shipped_manifest()
+    return [_entry(path, name, entry) for name, entry in read_manifest(path).items()]
+
+
+def read_manifest(path: Path) -> dict[str, Any]:
+    """A manifest of family policies as JSON (the shipped one or a user's): an object mapping family names to
+    policies; ``ValueError`` naming the file and what was expected when it does not read as one."""
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as e:
-        raise ValueError(f"{path}: expected the manifest of the shipped family policies ({e})") from None
+        raise ValueError(f"{path}: expected a JSON object mapping family names to policies ({e})") from None
     if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected a JSON object mapping family names to policies")
-    return [_entry(path, name, entry) for name, entry in data.items()]
+        raise ValueError(f"{path}: expected a JSON object mapping family names to policies, got {type(data).__name__}")
+    return data
 
 
 def shipped_policy(name: str) -> ShippedPolicy:

@@ -387,15 +387,20 @@ def _interrupt(proc: subprocess.Popen) -> tuple[int, str]:
     return proc.returncode, err
 
 
-def _started(argv: list[str], marker: str) -> subprocess.Popen:
-    """``mpcbench ARGV`` in a process group of its own, once its stderr has printed a line with ``marker``."""
-    proc = subprocess.Popen(
+def _spawn(argv: list[str]) -> subprocess.Popen:
+    """``mpcbench ARGV`` in a process group of its own (so that a Ctrl-C can reach the whole command)."""
+    return subprocess.Popen(
         [sys.executable, "-m", "mpcbench.cli", *argv],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
     )
+
+
+def _started(argv: list[str], marker: str) -> subprocess.Popen:
+    """:func:`_spawn`, once the command's stderr has printed a line with ``marker``."""
+    proc = _spawn(argv)
     assert proc.stderr is not None
     for line in proc.stderr:
         if marker in line:
@@ -425,13 +430,7 @@ def test_ctrl_c_on_train_names_the_last_checkpoint_and_the_resume_command(tmp_pa
     out = tmp_path / "run"
     argv = ["train", "--agent", "ppo-paper", "--scenario", "paper-set-1", "--out", str(out), "--eval-every", "0"]
     argv += ["--episodes", "1000", "--set", "checkpoint_every=1", "--set", "n_envs=2"]
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "mpcbench.cli", *argv],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
+    proc = _spawn(argv)
     for _ in range(600):
         if (out / "checkpoint.pt").exists() or proc.poll() is not None:
             break

@@ -24,7 +24,7 @@ from typing import Any
 from ..controllers import FAMILY
 from ..errors import UserError
 from ..families import FAMILIES
-from ..shipped_policies import shipped_manifest, shipped_policy
+from ..shipped_policies import read_manifest, shipped_manifest, shipped_policy
 
 __all__ = ["FAMILY_POLICY_LABEL", "FamilyPolicy", "load_family_policies"]
 
@@ -76,11 +76,9 @@ def load_family_policies(path: str | Path | None = None, root: str | Path = ".")
     if not p.is_file():
         return []
     try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as e:
-        raise UserError(f"{p}: expected a JSON object of family policies ({e})") from None
-    if not isinstance(data, dict):
-        raise UserError(f"{p}: expected a JSON object mapping family names to policies, got {type(data).__name__}")
+        data = read_manifest(p)
+    except ValueError as e:
+        raise UserError(str(e)) from None
     out = []
     for family, entry in data.items():
         if family not in FAMILIES:

@@ -86,31 +86,9 @@ class Job:
         return (self.scenario_name, self.label)
 
     def run(self, out: Path, versions: dict[str, Any]) -> list[dict[str, Any]]:
-        """Make this job's record and store it; returns the stored record (the one of a list).
-
-        The scenario is loaded again here and must still have the content hash the job was planned
-        with (a file edited during a sweep is not silently mixed in).
-        """
-        t0, c0 = time.perf_counter(), time.process_time()
-        sc = resolve_scenario(self.scenario)
-        if sc.content_hash != self.scenario_hash:
-            raise JobError(f"{self.scenario}: the scenario file changed during the sweep; run again")
-        cfg = self.config
-        result = RUNNERS[self.kind](self, sc, out, cfg)
-        rec = make_record(
-            self.kind,
-            self.key,
-            self.scenario_hash,
-            cfg,
-            versions,
-            time.perf_counter() - t0,
-            result.to_dict(),
-            scenario_ref=self.scenario,
-            scenario_info=scenario_info(sc),
-            cpu_s=round(time.process_time() - c0, 3),
-        )
-        write_record(out, rec)
-        return [rec]
+        """Make this job's record and store it (:func:`_make_and_store`); returns the stored record (the one of a
+        list)."""
+        return _make_and_store((self,), out, versions, lambda sc: [RUNNERS[self.kind](self, sc, out, self.config)])
 
 
 @dataclass(frozen=True)
@@ -142,30 +120,41 @@ class TrainBatch:
 
     def run(self, out: Path, versions: dict[str, Any]) -> list[dict[str, Any]]:
         """Train the batch and store each seed's record; returns the stored records, in the jobs' order."""
-        t0, c0 = time.perf_counter(), time.process_time()
-        first = self.jobs[0]
-        sc = resolve_scenario(first.scenario)
-        if sc.content_hash != first.scenario_hash:
-            raise JobError(f"{first.scenario}: the scenario file changed during the sweep; run again")
-        results = train_batch(list(self.jobs), sc, out, first.config)
-        wall, cpu = (time.perf_counter() - t0) / len(self.jobs), (time.process_time() - c0) / len(self.jobs)
-        stored = []
-        for j, result in zip(self.jobs, results, strict=True):
-            rec = make_record(
-                j.kind,
-                j.key,
-                j.scenario_hash,
-                j.config,
-                versions,
-                wall,
-                result.to_dict(),
-                scenario_ref=j.scenario,
-                scenario_info=scenario_info(sc),
-                cpu_s=round(cpu, 3),
-            )
-            write_record(out, rec)
-            stored.append(rec)
-        return stored
+        jobs = list(self.jobs)
+        return _make_and_store(self.jobs, out, versions, lambda sc: train_batch(jobs, sc, out, jobs[0].config))
+
+
+def _make_and_store(
+    jobs: tuple[Job, ...], out: Path, versions: dict[str, Any], make: Callable[[Scenario], list[Any]]
+) -> list[dict[str, Any]]:
+    """Load the jobs' scenario, which must still have the content hash they were planned with (a file edited
+    during a sweep is not silently mixed in), make their results with ``make`` (one per job, in order) and store
+    each job's record; the time taken is shared equally among the records. Returns the stored records."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    first = jobs[0]
+    sc = resolve_scenario(first.scenario)
+    if sc.content_hash != first.scenario_hash:
+        raise JobError(f"{first.scenario}: the scenario file changed during the sweep; run again")
+    results = make(sc)
+    wall, cpu = (time.perf_counter() - t0) / len(jobs), (time.process_time() - c0) / len(jobs)
+    info = scenario_info(sc)
+    stored = []
+    for j, result in zip(jobs, results, strict=True):
+        rec = make_record(
+            j.kind,
+            j.key,
+            j.scenario_hash,
+            j.config,
+            versions,
+            wall,
+            result.to_dict(),
+            scenario_ref=j.scenario,
+            scenario_info=info,
+            cpu_s=round(cpu, 3),
+        )
+        write_record(out, rec)
+        stored.append(rec)
+    return stored
 
 
 def batch_identity(job: Job) -> str:
@@ -380,23 +369,16 @@ def train_batch(jobs: list[Job], sc: Scenario, out: Path, cfg: dict[str, Any]) -
         raise Unavailable(f"learned agents (mpcbench.agents: train_seeds) are not installed ({e})") from None
     limit_torch_threads()
     dirs = [run_dir(out, j.key) for j in jobs]
-    for d in dirs:
-        shutil.rmtree(d, ignore_errors=True)  # what a killed earlier try left behind
     parent = dirs[0].parent  # train_seeds writes seed n's files in parent/seed-<n>, each job's run folder
     assert all(d == parent / f"seed-{j.seed}" for d, j in zip(dirs, jobs, strict=True)), dirs
-    parent.mkdir(parents=True, exist_ok=True)
+    for d in dirs:
+        shutil.rmtree(d, ignore_errors=True)  # what a killed earlier try left behind
+        d.mkdir(parents=True)
     t0 = time.perf_counter()
     over = cfg.get("overrides") or {}  # Config fields beyond the agent's defaults (plan.train_overrides)
     seeds = [int(j.seed or 0) for j in jobs]
-    if len(jobs) == 1:
-        from ..agents import train
-
-        dirs[0].mkdir(parents=True)
-        kw = {"episodes": cfg["episodes"], "n_envs": cfg["envs"], **over}
-        results = [train(jobs[0].spec, sc, seeds[0], out=dirs[0], progress=False, **kw)]
-    else:
-        kw = {"episodes": cfg["episodes"], "n_envs": cfg["envs"], **over}
-        results = train_seeds(jobs[0].spec, sc, seeds, out=parent, progress=False, **kw)
+    kw = {"episodes": cfg["episodes"], "n_envs": cfg["envs"], **over}
+    results = train_seeds(jobs[0].spec, sc, seeds, out=parent, progress=False, **kw)  # one seed: as train() alone
     train_wall = time.perf_counter() - t0
     return [train_record(j, sc, out, cfg, res, train_wall) for j, res in zip(jobs, results, strict=True)]
 
