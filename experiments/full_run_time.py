@@ -67,7 +67,7 @@ def store_figures(store: Path) -> dict[str, Any]:
     }
 
 
-_TIMES = {"wall_s", "cpu_s", "eval_wall_s", "train_wall_s", "train_s", "solve_s", "elapsed_s", "checkpoint"}
+_PATHS = {"checkpoint"}  # a path the training wrote, relative to where it ran; every ``*_s`` field is a time
 
 
 def _results(store: Path) -> dict[str, Any]:
@@ -75,7 +75,7 @@ def _results(store: Path) -> dict[str, Any]:
 
     def strip(x: Any) -> Any:
         if isinstance(x, dict):
-            return {k: strip(v) for k, v in x.items() if k not in _TIMES and not k.endswith("_s")}
+            return {k: strip(v) for k, v in x.items() if k not in _PATHS and not k.endswith("_s")}
         if isinstance(x, list):
             return [strip(v) for v in x]
         return x
