@@ -53,6 +53,7 @@ __all__ = [
     "confidence_interval",
     "evaluate",
     "plays_the_same_run_from_every_seed",
+    "default_seeds",
     "run_lockstep",
     "run_once",
     "steady_state_window",
@@ -263,17 +264,22 @@ def run_once(
 def run_lockstep(
     decide: Callable[[Sequence[Any], Sequence[dict[str, Any]]], Sequence[int]],
     envs: Sequence[ModularProductionEnv],
-    seed: int | None = None,
+    seed: int | None | Sequence[int | None] = None,
     warmup_s: int = WARMUP_S,
     horizon_s: int = HORIZON_S,
     max_invalid: int = 1000,
 ) -> list[RunResult]:
-    """:func:`run_once` of several deterministic controllers at once, one environment each, their decisions
-    asked for together: ``decide(observations, infos)`` returns one action per environment (a batch of
-    policies, e.g. the seeds of a training batch, evaluated by one batched forward per step). An environment
-    whose run has ended keeps its last observation and its action is ignored. Each run is the one
-    :func:`run_once` makes with that environment's controller (same steps, same result)."""
-    runs = [_Run(env, seed, warmup_s, horizon_s, max_invalid, False) for env in envs]
+    """:func:`run_once` of several greedy (non-sampling) controllers at once, one environment each, their
+    decisions asked for together: ``decide(observations, infos)`` returns one action per environment (a batch
+    of policies, e.g. the seeds of a training batch, evaluated by one batched forward per step). ``seed``: the
+    evaluation seed of every run, or one per environment (a stochastic cell's evaluation seeds, each run with
+    its own). An environment whose run has ended keeps its last observation and its action is ignored. Each
+    run is the one :func:`run_once` makes with that environment's controller and seed (same steps, same
+    result)."""
+    seeds = list(seed) if isinstance(seed, Sequence) else [seed] * len(envs)
+    if len(seeds) != len(envs):
+        raise ValueError(f"seed: expected one per environment ({len(envs)}), got {len(seeds)}")
+    runs = [_Run(env, s, warmup_s, horizon_s, max_invalid, False) for env, s in zip(envs, seeds, strict=True)]
     while not all(r.done for r in runs):
         actions = decide([r.obs for r in runs], [r.info for r in runs])
         for r, a in zip(runs, actions, strict=True):
@@ -303,6 +309,12 @@ def plays_the_same_run_from_every_seed(
         and not getattr(controller, "stochastic", False)
         and not getattr(warmup_controller, "stochastic", False)
     )
+
+
+def default_seeds(stochastic: bool) -> tuple[int, ...]:
+    """The evaluation seeds :func:`evaluate` runs when none are given: 0..9 where the runs differ from seed to
+    seed (a stochastic cell or controller), else the one run of seed 0."""
+    return tuple(range(10)) if stochastic else (0,)
 
 
 def evaluate(
@@ -341,7 +353,7 @@ def evaluate(
     sc = resolve_scenario(scenario)
     stochastic = not plays_the_same_run_from_every_seed(controller, sc, warmup_controller)
     if seeds is None:
-        seed_list: list[int | None] = list(range(10)) if stochastic else [0]
+        seed_list: list[int | None] = list(default_seeds(stochastic))
     elif isinstance(seeds, int):
         seed_list = list(range(seeds))
     else:

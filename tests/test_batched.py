@@ -149,3 +149,25 @@ def test_cli_seeds_refusals(extra: list[str], needle: str, tmp_path: Path, capsy
     err = capsys.readouterr().err
     assert needle in err and err.count("\n") == 1
     assert not out.exists()
+
+
+# -- greedy evaluation of a batch --------------------------------------------------------------------------------------
+@pytest.mark.parametrize("scenario", ["paper-set-3", "paper-set-1-noise"])
+def test_a_batchs_greedy_evaluation_is_each_seeds_alone(scenario: str) -> None:
+    """On a deterministic cell one run per seed, on a stochastic one every evaluation seed's run of every training
+    seed, all in lockstep: each seed's PPH is the one :func:`mpcbench.bench.evaluate` gives its policy alone."""
+    import numpy as np
+
+    from mpcbench.agents import ppo
+    from mpcbench.agents.common import greedy_pph, greedy_pphs
+    from mpcbench.env import ModularProductionEnv
+    from mpcbench.scenario import resolve_scenario
+
+    sc, opts = resolve_scenario(scenario), ppo.Config().env_options()
+    space = ModularProductionEnv(sc, **opts.env_kwargs()).observation_space
+    scale = (1.0 / np.maximum(space.high, 1.0)).astype(np.float32)
+    n_act = ModularProductionEnv(sc, **opts.env_kwargs()).action_space.n
+    torch.manual_seed(3)
+    nets = [ppo.Agent(space.shape[0], n_act, (64, 64)) for _ in range(2)]
+    alone = [greedy_pph(ppo.numpy_actor(n, scale), sc, opts) for n in nets]
+    assert greedy_pphs(ppo.numpy_actor(stack_modules(nets), scale), sc, opts) == alone

@@ -123,31 +123,36 @@ def greedy_pph(policy: NumpyPolicy, scenario: Scenario, options: EnvOptions | No
 
 
 def greedy_pphs(policy: NumpyPolicy, scenario: Scenario, options: EnvOptions) -> list[float]:
-    """:func:`greedy_pph` of every seed of a stacked policy, all at once: on a deterministic cell one run each,
-    played in lockstep with one batched forward per decision (:func:`mpcbench.bench.run_lockstep`); each seed's
-    run and PPH are those :func:`greedy_pph` gives it alone."""
-    from ..bench import run_lockstep
+    """:func:`greedy_pph` of every seed of a stacked policy, all at once: every run of every seed (one on a
+    deterministic cell, one per evaluation seed on a stochastic one, :func:`mpcbench.bench.default_seeds`)
+    played in lockstep with one batched forward per decision (:func:`mpcbench.bench.run_lockstep`); each run,
+    and each seed's PPH (the mean over its runs), are those :func:`greedy_pph` gives it alone."""
+    from ..bench import default_seeds, run_lockstep
 
     S = policy.W[0].shape[0]
-    if not scenario.deterministic:  # greedy, but a stochastic cell: several evaluation seeds each
-        return [greedy_pph(_seed_policy(policy, j), scenario, options) for j in range(S)]
-    envs = [ModularProductionEnv(scenario, **options.env_kwargs()) for _ in range(S)]
+    seeds = default_seeds(not scenario.deterministic)
+    E = len(seeds)
+    per_run = _repeat_seeds(policy, E)  # run j * E + e: seed j's policy, evaluation seed seeds[e]
+    envs = [ModularProductionEnv(scenario, **options.env_kwargs()) for _ in range(S * E)]
 
     def decide(obs: Sequence[np.ndarray], infos: Sequence[dict[str, Any]]) -> np.ndarray:
-        logits = policy.logits(np.stack(obs)[:, None, :])[:, 0]
+        logits = per_run.logits(np.stack(obs)[:, None, :])[:, 0]
         masks = np.stack([info["action_mask"] for info in infos]) > 0
         return np.argmax(np.where(masks | ~masks.any(1, keepdims=True), logits, MASKED), axis=-1)
 
-    return [float(r.pph) for r in run_lockstep(decide, envs, seed=0)]
+    pphs = [r.pph for r in run_lockstep(decide, envs, seed=list(seeds) * S if E > 1 else seeds[0])]
+    return [float(np.mean(pphs[j * E : (j + 1) * E])) for j in range(S)]
 
 
-def _seed_policy(policy: NumpyPolicy, j: int) -> NumpyPolicy:
-    """Seed ``j``'s policy out of a stacked one (its own copies of the weights)."""
-    one = NumpyPolicy.__new__(NumpyPolicy)
-    one.stacked, one.act, one.obs_scale = False, policy.act, policy.obs_scale
-    one.W = [W[j].copy() for W in policy.W]
-    one.b = [b[j, 0].copy() for b in policy.b]
-    return one
+def _repeat_seeds(policy: NumpyPolicy, E: int) -> NumpyPolicy:
+    """A stacked policy with each seed's weights ``E`` times in a row (seed ``j``'s at ``j * E .. j * E + E-1``)."""
+    if E == 1:
+        return policy
+    out = NumpyPolicy.__new__(NumpyPolicy)
+    out.stacked, out.act, out.obs_scale = True, policy.act, policy.obs_scale
+    out.W = [np.repeat(W, E, axis=0) for W in policy.W]
+    out.b = [np.repeat(b, E, axis=0) for b in policy.b]
+    return out
 
 
 def policy_from_checkpoint(ck: Checkpoint, scenario: Scenario | str | None = None, strict: bool = False) -> NumpyPolicy:

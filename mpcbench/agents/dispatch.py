@@ -339,16 +339,17 @@ def greedy_pph(policy: NumpyDispatch, scenario: Scenario, options: EnvOptions) -
 
 
 def greedy_pphs(net: nn.Module, js: list[int], scenario: Scenario, options: EnvOptions) -> list[float]:
-    """:func:`greedy_pph` of the seeds ``js`` of a stacked network, all at once: on a deterministic cell one run
-    each in lockstep, one batched forward per decision (:func:`mpcbench.bench.run_lockstep`); each seed's run
-    and PPH are those :func:`greedy_pph` gives it alone."""
-    from ..bench import run_lockstep
+    """:func:`greedy_pph` of the seeds ``js`` of a stacked network, all at once: every run of every seed (one on
+    a deterministic cell, one per evaluation seed on a stochastic one, :func:`mpcbench.bench.default_seeds`) in
+    lockstep, one batched forward per decision (:func:`mpcbench.bench.run_lockstep`); each run, and each seed's
+    PPH (the mean over its runs), are those :func:`greedy_pph` gives it alone."""
+    from ..bench import default_seeds, run_lockstep
     from ..env import ModularProductionEnv
 
-    if not scenario.deterministic:
-        return [greedy_pph(NumpyDispatch.from_net(net, j), scenario, options) for j in js]
-    policy = NumpyDispatch.from_net(net, list(js))
-    envs = [ModularProductionEnv(scenario, **options.env_kwargs()) for _ in js]
+    seeds = default_seeds(not scenario.deterministic)
+    E = len(seeds)
+    policy = NumpyDispatch.from_net(net, [j for j in js for _ in range(E)])  # run i * E + e: seed js[i]
+    envs = [ModularProductionEnv(scenario, **options.env_kwargs()) for _ in range(len(js) * E)]
 
     def decide(obs: Sequence[dict[str, np.ndarray]], infos: Sequence[dict[str, Any]]) -> np.ndarray:
         feats = np.stack([o["action_features"] for o in obs])[:, None]
@@ -358,7 +359,8 @@ def greedy_pphs(net: nn.Module, js: list[int], scenario: Scenario, options: EnvO
         masks = np.stack([info["action_mask"] for info in infos]) > 0
         return np.argmax(np.where(masks | ~masks.any(1, keepdims=True), logits, MASKED), axis=-1)
 
-    return [float(r.pph) for r in run_lockstep(decide, envs, seed=0)]
+    pphs = [r.pph for r in run_lockstep(decide, envs, seed=list(seeds) * len(js) if E > 1 else seeds[0])]
+    return [float(np.mean(pphs[i * E : (i + 1) * E])) for i in range(len(js))]
 
 
 def untrained(scenario: str | Scenario, seed: int = 0, config: Config | None = None) -> DispatchController:
