@@ -179,7 +179,14 @@ class _Run:
     counted in one place."""
 
     def __init__(
-        self, env: ModularProductionEnv, seed: int | None, warmup_s: int, horizon_s: int, max_invalid: int, trace: bool
+        self,
+        env: ModularProductionEnv,
+        seed: int | None,
+        warmup_s: int,
+        horizon_s: int,
+        max_invalid: int,
+        trace: bool,
+        repeats: bool = False,
     ) -> None:
         self.env, self.seed, self.warmup_s, self.horizon_s = env, seed, warmup_s, horizon_s
         self.max_invalid, self.trace = max_invalid, trace
@@ -191,10 +198,61 @@ class _Run:
         self.stopped = self.ended = False
         self.steps: list[tuple[int, int, int]] = []
         self.handover: int | None = None
+        # the decision states seen (state key -> decision index), their times and products finished: a run whose
+        # state repeats repeats from there on, and its end is computed instead of played (:meth:`_repeat`)
+        self.seen: dict[tuple, int] | None = {} if repeats and env.scenario.deterministic and not trace else None
+        self.times: list[int] = []
+        self.finished: list[int] = []
+        self.end: tuple[int, int, int, int] | None = None  # (actions, sim time, products, in window)
+        self._look()
 
     @property
     def done(self) -> bool:
         return self.ended or self.cell.time >= self.horizon_s or self.cell.deadlock
+
+    def _look(self) -> None:
+        """Before a decision: if this state was seen before, the run repeats the steps since then forever."""
+        if self.seen is None or self.done or self.invalid:
+            return
+        key = self.cell.state_key()
+        first = self.seen.get(key)
+        if first is None:
+            self.seen[key] = len(self.times)
+            self.times.append(self.cell.time)
+            self.finished.append(self.cell.finished)
+        else:
+            self._repeat(first)
+
+    def _repeat(self, s: int) -> None:
+        """The run's end from the repeating steps ``s .. now``: decision ``s + q L + r`` is at time
+        ``times[s + r] + q P`` with ``finished[s + r] + q F`` products finished (L decisions, P seconds and F
+        products a repetition); the run ends at the first decision at or after the horizon, and the k-th drop
+        after decision ``s`` repeats every F drops, P seconds later."""
+        cell, times, fin = self.cell, self.times, self.finished
+        L, P, F = len(times) - s, cell.time - times[s], cell.finished - fin[s]
+        if P <= 0:  # decisions that take no time: nothing to extrapolate, the run plays on
+            self.seen = None
+            return
+        best: tuple[int, int, int] | None = None  # (decision index, time, finished)
+        for r in range(L):
+            t = times[s + r]
+            q = -(-(self.horizon_s - t) // P)  # repetitions until this step's decision is at the horizon
+            j = s + q * L + r
+            if best is None or j < best[0]:
+                best = (j, t + q * P, fin[s + r] + q * F)
+        assert best is not None
+        j, t_end, total = best
+        drops, lo, hi = self.drops.times, self.warmup_s, self.horizon_s
+        base = fin[s]  # drops 1..base happened before decision s; drop base + 1 + k repeats with k % F
+        n = sum(1 for d in drops[:base] if lo <= d < hi)
+        if F:
+            cycle = drops[base : base + F]
+            for k in range(total - base):
+                q, r = divmod(k, F)
+                if lo <= cycle[r] + q * P < hi:
+                    n += 1
+        self.end = (j, t_end, total, n)
+        self.ended = True
 
     def step(self, a: int) -> None:
         if self.trace:
@@ -210,18 +268,23 @@ class _Run:
                 self.stopped = self.ended = True
         if terminated:
             self.ended = True
+        self._look()
 
     def result(self) -> RunResult:
         cell = self.cell
         cell.remove_observer(self.drops)
-        in_window = sum(1 for t in self.drops.times if self.warmup_s <= t < self.horizon_s)
+        if self.end is not None:
+            actions, sim_time, total, in_window = self.end
+        else:
+            in_window = sum(1 for t in self.drops.times if self.warmup_s <= t < self.horizon_s)
+            actions, sim_time, total = self.actions, cell.time, cell.finished
         return RunResult(
             seed=self.seed,
             pph=round(in_window / ((self.horizon_s - self.warmup_s) / 3600), 6),
             products=in_window,
-            total_products=cell.finished,
-            sim_time=cell.time,
-            actions=self.actions,
+            total_products=total,
+            sim_time=sim_time,
+            actions=actions,
             invalid_actions=self.invalid,
             deadlock=cell.deadlock,
             deadlock_time=cell.time if cell.deadlock else None,
@@ -268,6 +331,7 @@ def run_lockstep(
     warmup_s: int = WARMUP_S,
     horizon_s: int = HORIZON_S,
     max_invalid: int = 1000,
+    repeats: bool = False,
 ) -> list[RunResult]:
     """:func:`run_once` of several greedy (non-sampling) controllers at once, one environment each, their
     decisions asked for together: ``decide(observations, infos)`` returns one action per environment (a batch
@@ -275,11 +339,17 @@ def run_lockstep(
     evaluation seed of every run, or one per environment (a stochastic cell's evaluation seeds, each run with
     its own). An environment whose run has ended keeps its last observation and its action is ignored. Each
     run is the one :func:`run_once` makes with that environment's controller and seed (same steps, same
-    result)."""
+    result).
+
+    ``repeats``: ``decide`` is a function of each environment's observation and mask alone (a policy without
+    memory, e.g. a network's greedy action). On a deterministic cell such a run repeats itself once its decision
+    state (:meth:`mpcbench.sim.Cell.state_key`) repeats, so it stops there and its result (the drops in the
+    window, its actions, end time and products) is computed from the repeating steps, the same result as
+    played to the horizon."""
     seeds = list(seed) if isinstance(seed, Sequence) else [seed] * len(envs)
     if len(seeds) != len(envs):
         raise ValueError(f"seed: expected one per environment ({len(envs)}), got {len(seeds)}")
-    runs = [_Run(env, s, warmup_s, horizon_s, max_invalid, False) for env, s in zip(envs, seeds, strict=True)]
+    runs = [_Run(env, s, warmup_s, horizon_s, max_invalid, False, repeats) for env, s in zip(envs, seeds, strict=True)]
     while not all(r.done for r in runs):
         actions = decide([r.obs for r in runs], [r.info for r in runs])
         for r, a in zip(runs, actions, strict=True):

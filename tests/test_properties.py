@@ -100,3 +100,68 @@ def test_clone_continues_identically_and_independently(cell_seed, play_seed, at)
     rng.setstate(state)
     b = [(s, twin.time, tuple(twin.mask)) for s in play(twin, rng, 100)]
     assert a == b
+
+
+@SETTINGS
+@given(
+    cells,
+    st.integers(min_value=0, max_value=2**32 - 1),
+    st.integers(min_value=1, max_value=6000),
+    st.floats(min_value=0.0, max_value=0.99),
+    st.booleans(),
+)
+def test_a_repeating_run_is_finished_by_computation_with_the_played_result(
+    cell_seed: int, policy_seed: int, horizon: int, warm_share: float, zero_times: bool
+) -> None:
+    """A memoryless greedy policy on a deterministic cell: the run that stops where its state repeats and computes
+    its end (``run_lockstep(..., repeats=True)``) gives the result of the run played to the horizon, field by
+    field (drops in the window, products, end time, actions, deadlock), whatever the window."""
+    import numpy as np
+
+    from mpcbench.bench import run_lockstep
+    from mpcbench.env import ModularProductionEnv
+
+    sc = parse_scenario(random_scenario_dict(random.Random(cell_seed), zero_times=zero_times))
+    rng = np.random.default_rng(policy_seed)
+    probe = ModularProductionEnv(sc)
+    weights = rng.normal(size=(probe.observation_space.shape[0], int(probe.action_space.n))).astype(np.float32)
+
+    def decide(obs, infos):  # a linear greedy policy of the observation, masked
+        masks = np.stack([i["action_mask"] for i in infos]) > 0
+        return np.argmax(np.where(masks, np.stack(obs) @ weights, -np.inf), axis=-1)
+
+    warmup = int(warm_share * horizon)
+    played, computed = (
+        run_lockstep(decide, [ModularProductionEnv(sc)], 0, warmup, horizon, repeats=r)[0] for r in (False, True)
+    )
+    assert computed == played
+
+
+def test_repeating_runs_stop_early_and_score_as_played() -> None:
+    """On the paper's set 2, the lowest valid location every time: the run repeats within a few hundred decisions,
+    so it is stopped there (fewer env steps than the played run) with the played run's result."""
+    import numpy as np
+
+    from mpcbench.bench import run_lockstep
+    from mpcbench.env import ModularProductionEnv
+
+    steps = {}
+
+    def counted(repeats: bool):
+        env = ModularProductionEnv("paper-set-2")
+        inner, n = env.step, [0]
+
+        def step(a):
+            n[0] += 1
+            return inner(a)
+
+        env.step = step  # type: ignore[method-assign]
+        res = run_lockstep(
+            lambda o, infos: [int(np.argmax(i["action_mask"])) for i in infos], [env], 0, repeats=repeats
+        )
+        steps[repeats] = n[0]
+        return res[0]
+
+    played, computed = counted(False), counted(True)
+    assert computed == played and played.pph > 0
+    assert steps[True] < steps[False] // 4

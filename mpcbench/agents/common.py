@@ -125,8 +125,10 @@ def greedy_pph(policy: NumpyPolicy, scenario: Scenario, options: EnvOptions | No
 def greedy_pphs(policy: NumpyPolicy, scenario: Scenario, options: EnvOptions) -> list[float]:
     """:func:`greedy_pph` of every seed of a stacked policy, all at once: every run of every seed (one on a
     deterministic cell, one per evaluation seed on a stochastic one, :func:`mpcbench.bench.default_seeds`)
-    played in lockstep with one batched forward per decision (:func:`mpcbench.bench.run_lockstep`); each run,
-    and each seed's PPH (the mean over its runs), are those :func:`greedy_pph` gives it alone."""
+    played in lockstep with one batched forward per decision (:func:`mpcbench.bench.run_lockstep`; the greedy
+    policy has no memory, so a run on a deterministic cell stops where its state repeats and its end is
+    computed); each run, and each seed's PPH (the mean over its runs), are those :func:`greedy_pph` gives it
+    alone."""
     from ..bench import default_seeds, run_lockstep
 
     S = policy.W[0].shape[0]
@@ -140,7 +142,7 @@ def greedy_pphs(policy: NumpyPolicy, scenario: Scenario, options: EnvOptions) ->
         masks = np.stack([info["action_mask"] for info in infos]) > 0
         return np.argmax(np.where(masks | ~masks.any(1, keepdims=True), logits, MASKED), axis=-1)
 
-    pphs = [r.pph for r in run_lockstep(decide, envs, seed=list(seeds) * S if E > 1 else seeds[0])]
+    pphs = [r.pph for r in run_lockstep(decide, envs, list(seeds) * S if E > 1 else seeds[0], repeats=True)]
     return [float(np.mean(pphs[j * E : (j + 1) * E])) for j in range(S)]
 
 

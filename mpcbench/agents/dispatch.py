@@ -341,8 +341,9 @@ def greedy_pph(policy: NumpyDispatch, scenario: Scenario, options: EnvOptions) -
 def greedy_pphs(net: nn.Module, js: list[int], scenario: Scenario, options: EnvOptions) -> list[float]:
     """:func:`greedy_pph` of the seeds ``js`` of a stacked network, all at once: every run of every seed (one on
     a deterministic cell, one per evaluation seed on a stochastic one, :func:`mpcbench.bench.default_seeds`) in
-    lockstep, one batched forward per decision (:func:`mpcbench.bench.run_lockstep`); each run, and each seed's
-    PPH (the mean over its runs), are those :func:`greedy_pph` gives it alone."""
+    lockstep, one batched forward per decision (:func:`mpcbench.bench.run_lockstep`, a run on a deterministic
+    cell stopped where its state repeats and its end computed); each run, and each seed's PPH (the mean over its
+    runs), are those :func:`greedy_pph` gives it alone."""
     from ..bench import default_seeds, run_lockstep
     from ..env import ModularProductionEnv
 
@@ -359,7 +360,8 @@ def greedy_pphs(net: nn.Module, js: list[int], scenario: Scenario, options: EnvO
         masks = np.stack([info["action_mask"] for info in infos]) > 0
         return np.argmax(np.where(masks | ~masks.any(1, keepdims=True), logits, MASKED), axis=-1)
 
-    pphs = [r.pph for r in run_lockstep(decide, envs, seed=list(seeds) * len(js) if E > 1 else seeds[0])]
+    runs = run_lockstep(decide, envs, list(seeds) * len(js) if E > 1 else seeds[0], repeats=True)
+    pphs = [r.pph for r in runs]
     return [float(np.mean(pphs[i * E : (i + 1) * E])) for i in range(len(js))]
 
 
