@@ -198,8 +198,8 @@ class _Run:
         self.stopped = self.ended = False
         self.steps: list[tuple[int, int, int]] = []
         self.handover: int | None = None
-        # the decision states seen (state key -> decision index), their times and products finished: a run whose
-        # state repeats repeats from there on, and its end is computed instead of played (:meth:`_repeat`)
+        # every decision's time and products finished, and the states seen right after a drop (state key ->
+        # decision index): a run whose state repeats repeats from there on, and its end is computed (:meth:`_repeat`)
         self.seen: dict[tuple, int] | None = {} if repeats and env.scenario.deterministic and not trace else None
         self.times: list[int] = []
         self.finished: list[int] = []
@@ -211,25 +211,31 @@ class _Run:
         return self.ended or self.cell.time >= self.horizon_s or self.cell.deadlock
 
     def _look(self) -> None:
-        """Before a decision: if this state was seen before, the run repeats the steps since then forever."""
+        """Before a decision: note its time and products; right after a drop at the sink, if this state was seen
+        before (right after an earlier drop), the run repeats the steps since then forever. Two equal states
+        anywhere would do; those right after a drop are few (a key costs about a step) and recur with the
+        cycle, unless it drops nothing, and then the run is played."""
         if self.seen is None or self.done or self.invalid:
             return
-        key = self.cell.state_key()
+        cell, i = self.cell, len(self.times)
+        self.times.append(cell.time)
+        self.finished.append(cell.finished)
+        if i and cell.finished == self.finished[i - 1]:
+            return
+        key = cell.state_key()
         first = self.seen.get(key)
         if first is None:
-            self.seen[key] = len(self.times)
-            self.times.append(self.cell.time)
-            self.finished.append(self.cell.finished)
+            self.seen[key] = i
         else:
-            self._repeat(first)
+            self._repeat(first, i)
 
-    def _repeat(self, s: int) -> None:
-        """The run's end from the repeating steps ``s .. now``: decision ``s + q L + r`` is at time
-        ``times[s + r] + q P`` with ``finished[s + r] + q F`` products finished (L decisions, P seconds and F
-        products a repetition); the run ends at the first decision at or after the horizon, and the k-th drop
-        after decision ``s`` repeats every F drops, P seconds later."""
-        cell, times, fin = self.cell, self.times, self.finished
-        L, P, F = len(times) - s, cell.time - times[s], cell.finished - fin[s]
+    def _repeat(self, s: int, i: int) -> None:
+        """The run's end from the repeating decisions ``s .. i-1`` (decision ``i`` is decision ``s`` again):
+        decision ``s + q L + r`` is at time ``times[s + r] + q P`` with ``finished[s + r] + q F`` products
+        finished (L decisions, P seconds and F products a repetition); the run ends at the first decision at or
+        after the horizon, and the k-th drop after decision ``s`` repeats every F drops, P seconds later."""
+        times, fin = self.times, self.finished
+        L, P, F = i - s, times[i] - times[s], fin[i] - fin[s]
         if P <= 0:  # decisions that take no time: nothing to extrapolate, the run plays on
             self.seen = None
             return
