@@ -28,7 +28,7 @@ Semantics, in brief (docs/spec.md is binding; this is the reading the code follo
 
 Questions about the cell's state that controllers and the environment ask
 (:meth:`Cell.ready`, :meth:`Cell.load`, :meth:`Cell.remaining`,
-:meth:`Cell.next_release`, the same on :class:`CellView`) are answered here and
+:meth:`Cell.next_release`, :meth:`Cell.agv_remaining`, the same on :class:`CellView`) are answered here and
 only here; what happens between requests can be followed with an observer
 (:class:`CellObserver`, :meth:`Cell.add_observer`).
 
@@ -359,6 +359,10 @@ class CellView:
         """:meth:`Cell.next_release`."""
         return self._c.next_release()
 
+    def agv_remaining(self, a: int) -> int | None:
+        """:meth:`Cell.agv_remaining`."""
+        return self._c.agv_remaining(a)
+
 
 # ----------------------------------------------------------------------------------
 # The cell
@@ -506,6 +510,14 @@ class Cell:
         release sequence in order, no skipping)."""
         seq = self.release_seq
         return seq[self.release_idx % len(seq)]
+
+    def agv_remaining(self, a: int) -> int | None:
+        """Seconds until AGV ``a``'s pending event: its arrival (for a drop, once unloaded) or the end of its
+        loading; None when it has none (it waits for a decision or a valid action, or is parked at an OB)."""
+        for t, pr, key, _, _ in self.events.heap:
+            if pr == _AGV and key == a:
+                return t - self.time
+        return None
 
     # -- validity --------------------------------------------------------------
     def _drop_ok(self, ptype: int, nxt: int) -> bool:

@@ -337,3 +337,22 @@ def test_a_cell_runs_plain_unless_an_observer_wants_more_than_sink_drops() -> No
     assert type(cell) is Cell
     cell.step(SRC)
     assert rec.log == [] and drops.times == []
+
+
+def test_agv_remaining_counts_down_to_the_arrival_and_is_none_while_waiting() -> None:
+    doc = {
+        "name": "one-two-agvs",
+        "cell": {"n_wpc": 2, "n_buf": 2, "machines": ["M1"], "n_agv": 2, "agv_start": "source"},
+        "transport": {"times": [[0, 2, 3, 4], [2, 0, 1, 4], [3, 1, 0, 3], [4, 4, 3, 0]]},
+        "products": [{"name": "P1", "ops": [{"machine": "M1", "time": 10}]}],
+    }
+    cell = cell_of(doc)
+    assert cell.requesting == 0 and cell.agv_remaining(0) is None and cell.agv_remaining(1) is None
+    cell.step(0)  # AGV 0 claims a WPC at the source, 0 s away: its arrival is pending now
+    assert (cell.requesting, cell.time) == (1, 0) and cell.agv_remaining(0) == 0
+    cell.step(0)  # AGV 1 claims the other; both arrive, pick up and ask again, loaded (AGV 0 first)
+    assert (cell.requesting, cell.time) == (0, 0)
+    cell.step(1)  # AGV 0 to M1.IB: 2 s (plus no unload time)
+    assert (cell.requesting, cell.time) == (1, 0)
+    assert cell.agv_remaining(0) == 2 == cell.view.agv_remaining(0)
+    assert cell.agv_remaining(1) is None  # the asking AGV has no pending event
