@@ -37,7 +37,6 @@ solve takes a few percent of that (paper set 1: 13 iterations, 0.9 s).
 
 from __future__ import annotations
 
-import gc
 import math
 import time
 from dataclasses import dataclass
@@ -47,9 +46,17 @@ import numpy as np
 
 from mpcbench.replay import cycle_rate
 from mpcbench.scenario import Scenario, resolve_scenario
-from mpcbench.sim import Cell
+from mpcbench.state_graph import StateGraph, build_graph
 
-__all__ = ["CycleRatio", "ExactResult", "StateGraph", "build_graph", "exact_optimum", "max_cycle_ratio"]
+__all__ = [
+    "CycleRatio",
+    "ExactResult",
+    "StateGraph",
+    "build_graph",
+    "exact_optimum",
+    "max_cycle_ratio",
+    "optimum_of_graph",
+]
 
 
 @dataclass(frozen=True)
@@ -82,124 +89,6 @@ class ExactResult:
             "build_s": self.build_s,
             "iterations": self.iterations,
         }
-
-
-@dataclass(frozen=True)
-class StateGraph:
-    """The decision-state graph: node 0 is the first request of the empty cell; edges sorted by source.
-
-    ``indptr`` is the CSR index (edges of node ``u`` are ``indptr[u]:indptr[u+1]``);
-    ``parent`` is the edge that first reached each node (``-1`` for node 0) and
-    ``depth`` its breadth-first depth, so ``parent`` gives shortest ramp-ups.
-    """
-
-    src: np.ndarray
-    dst: np.ndarray
-    action: np.ndarray
-    elapsed: np.ndarray
-    dropped: np.ndarray
-    indptr: np.ndarray
-    parent: np.ndarray
-    depth: np.ndarray
-    deadlocks: int
-
-    @property
-    def n_states(self) -> int:
-        return len(self.parent)
-
-    @property
-    def n_edges(self) -> int:
-        return len(self.src)
-
-    def path_to(self, node: int) -> list[int]:
-        """Actions from node 0 to ``node`` along the breadth-first tree."""
-        acts = []
-        while node != 0:
-            e = int(self.parent[node])
-            acts.append(int(self.action[e]))
-            node = int(self.src[e])
-        return acts[::-1]
-
-
-def build_graph(scenario: Scenario, max_states: int = 1_000_000, time_limit: float | None = None) -> StateGraph | None:
-    """Breadth-first search of every decision state reachable from the empty cell (``None`` past the limits).
-
-    The cyclic garbage collector is paused during the search: it would rescan the
-    growing index of state keys again and again (more than half the build time on
-    100 000+ states). Cells are freed by reference counting instead: each one whose
-    state is already known drops its ``view`` (the only reference cycle of a cell).
-    """
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        return _bfs(scenario, max_states, time_limit)
-    finally:
-        if enabled:
-            gc.enable()
-
-
-def _bfs(scenario: Scenario, max_states: int, time_limit: float | None) -> StateGraph | None:
-    t0 = time.perf_counter()
-    cell = Cell(scenario)
-    index: dict[tuple, int] = {cell.state_key(): 0}
-    queue: list[Cell | None] = [cell]
-    src: list[int] = []
-    dst: list[int] = []
-    act: list[int] = []
-    dts: list[int] = []
-    dps: list[int] = []
-    parent = [-1]
-    depth = [0]
-    deadlocks = 0
-    head = 0
-    while head < len(queue):
-        c = queue[head]
-        queue[head] = None  # free the cell once expanded
-        u = head
-        head += 1
-        if c.deadlock:
-            deadlocks += 1
-            c.view = None  # break the cell <-> view cycle: freed at once
-            continue
-        actions = [a for a, v in enumerate(c.mask) if v]
-        last = len(actions) - 1
-        for i, a in enumerate(actions):
-            d = c if i == last else c.clone()
-            elapsed, dropped = d.step(a)
-            key = d.state_key()
-            v = index.get(key)
-            if v is None:
-                v = len(index)
-                if v >= max_states:
-                    return None
-                index[key] = v
-                queue.append(d)
-                parent.append(len(src))
-                depth.append(depth[u] + 1)
-            else:
-                d.view = None
-            src.append(u)
-            dst.append(v)
-            act.append(a)
-            dts.append(elapsed)
-            dps.append(dropped)
-        if time_limit is not None and not head & 1023 and time.perf_counter() - t0 > time_limit:
-            return None
-    n = len(index)
-    src_a = np.asarray(src, dtype=np.int64)
-    indptr = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(np.bincount(src_a, minlength=n), out=indptr[1:])
-    return StateGraph(
-        src=src_a,
-        dst=np.asarray(dst, dtype=np.int64),
-        action=np.asarray(act, dtype=np.int64),
-        elapsed=np.asarray(dts, dtype=np.int64),
-        dropped=np.asarray(dps, dtype=np.int64),
-        indptr=indptr,
-        parent=np.asarray(parent, dtype=np.int64),
-        depth=np.asarray(depth, dtype=np.int64),
-        deadlocks=deadlocks,
-    )
 
 
 # ----------------------------------------------------------------------------------
@@ -419,6 +308,13 @@ def exact_optimum(
     g = build_graph(sc, max_states=max_states, time_limit=time_limit)
     if g is None:
         return None
+    return optimum_of_graph(sc, g, check=check, started=t0)
+
+
+def optimum_of_graph(sc: Scenario, g: StateGraph, check: bool = True, started: float | None = None) -> ExactResult:
+    """:func:`exact_optimum` on a graph already built (``build_graph(sc)``), e.g. one whose states were also
+    read for something else; ``started`` is when its build began (for the times reported)."""
+    t0 = time.perf_counter() if started is None else started
     build_s = time.perf_counter() - t0
     sol = max_cycle_ratio(g.n_states, g.src, g.dst, g.elapsed, g.dropped, start=0)
     m = g.n_edges
