@@ -5,7 +5,10 @@ drawn from ``numpy.random.default_rng(seed)``: the same family and seed always g
 the same text. ``mpcbench generate FAMILY --seed N [--out FILE]`` is the command.
 
 Families (see :data:`FAMILIES`): ``line-N`` and ``jobshop-N`` for N = 6, 12, 20
-stations. The stations are grouped into *work centres* of 1 to 3 identical
+stations. :data:`EXACT_FAMILIES` adds ``line-N`` and ``jobshop-N`` for N = 4 and 5 with two
+AGVs, one or two product types and buffers of one or two places: cells small enough for the exact
+optimum (:mod:`mpcbench.baselines.optimum.exact`), drawn the same way but bundled nowhere and in
+no tier (they are ground truth for the bounds, not benchmark cells). The stations are grouped into *work centres* of 1 to 3 identical
 machines; an operation at a centre may run on any of its machines (alternative
 machines). Every product type visits each centre at most once, so no route is
 re-entrant:
@@ -35,20 +38,28 @@ blocked, hence OB full; ``n_dl`` is left at its default ``2 n_buf + 1``).
 
 So the generators keep ``n_wpc <= n_agv - 1 + min_S sum_{k in S} t_k`` and, for job
 shops, also ``n_wpc <= 2 min_k t_k - 1`` (:func:`wpc_cap`).
+
+**WPC counts** (``wpcs``): ``"littles-law"`` (the default) is the estimate above; ``"binding"``
+is the largest count under the same cap at which the WPCs still bind at the optimum of the fluid
+LP (:func:`mpcbench.relaxation.fluid_bound`: WPC use >= :data:`BINDING_USE`), the regime where the
+WPCs bind together with a machine and the fluid bound is known to be loose; where even ``n_agv + 1``
+WPCs have slack, ``n_agv + 1``.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import tomllib
 from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
 
-from .scenario import Scenario
+from .relaxation import fluid_bound
+from .scenario import Scenario, parse_scenario
 
-__all__ = ["FAMILIES", "FamilySpec", "generate", "wpc_cap"]
+__all__ = ["BINDING_USE", "EXACT_FAMILIES", "FAMILIES", "WPC_RULES", "FamilySpec", "generate", "wpc_cap"]
 
 
 @dataclass(frozen=True)
@@ -71,6 +82,16 @@ FAMILIES: dict[str, FamilySpec] = {
     "jobshop-12": FamilySpec("jobshop", 12, (3, 4), (2, 4), (3,), 4),
     "jobshop-20": FamilySpec("jobshop", 20, (4, 6), (3, 4), (4,), 5),
 }
+
+#: Cells for ground truth: small enough for the exact optimum; bundled nowhere, in no tier.
+EXACT_FAMILIES: dict[str, FamilySpec] = {
+    "line-4": FamilySpec("line", 4, (2, 2), (1, 2), (1, 2), 2),
+    "line-5": FamilySpec("line", 5, (2, 2), (1, 2), (1, 2), 3),
+    "jobshop-4": FamilySpec("jobshop", 4, (2, 2), (1, 2), (1, 2), 2),
+    "jobshop-5": FamilySpec("jobshop", 5, (2, 2), (1, 2), (1, 2), 3),
+}
+WPC_RULES = ("littles-law", "binding")
+BINDING_USE = 0.99  # the fluid LP's WPC use from which the WPCs count as binding
 
 _DX, _DY, _X0 = 6, 5, 4  # grid pitch (m) and x of the first column; IB at (x, y), OB at (x + 2, y)
 _SPEEDS = (1.0, 1.25, 1.5)  # m/s
@@ -143,18 +164,28 @@ def _travel(a: tuple[int, int], b: tuple[int, int], speed: float) -> int:
     return math.ceil(Fraction(d) / Fraction(repr(speed)))
 
 
-def generate(family: str, seed: int, *, n_agv: int | None = None) -> str:
+def generate(
+    family: str, seed: int, *, n_agv: int | None = None, wpcs: str = "littles-law", max_wpcs: int | None = None
+) -> str:
     """The scenario file (TOML text) of ``family`` drawn with ``seed``.
 
     ``n_agv`` overrides the drawn AGV count (the WPC cap follows it), e.g. for a
-    benchmark that needs a fixed fleet. Raises ``ValueError`` for an unknown
-    family, a negative seed or ``n_agv < 1``.
+    benchmark that needs a fixed fleet. ``wpcs`` picks the WPC count (module docstring;
+    ``"binding"`` names the cell ``<family>-seed<seed>-binding``). ``max_wpcs`` caps the count the rule
+    picks (``-max<N>`` is added to the name), e.g. to keep a cell small enough for the exact optimum: with
+    fewer WPCs than the binding count they bind all the more. Raises ``ValueError`` for an unknown family
+    or WPC rule, a negative seed, ``n_agv < 1`` or ``max_wpcs < 1``.
     """
-    if family not in FAMILIES:
-        raise ValueError(f"unknown family {family!r}: expected one of {', '.join(FAMILIES)}")
+    specs = {**FAMILIES, **EXACT_FAMILIES}
+    if family not in specs:
+        raise ValueError(f"unknown family {family!r}: expected one of {', '.join(specs)}")
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
-    spec = FAMILIES[family]
+    if wpcs not in WPC_RULES:
+        raise ValueError(f"unknown WPC rule {wpcs!r}: expected one of {', '.join(WPC_RULES)}")
+    if max_wpcs is not None and (isinstance(max_wpcs, bool) or not isinstance(max_wpcs, int) or max_wpcs < 1):
+        raise ValueError(f"max_wpcs must be an integer >= 1, got {max_wpcs!r}")
+    spec = specs[family]
     rng = np.random.default_rng(int(seed))
 
     sizes = _partition(rng, spec.n_stations)
@@ -194,37 +225,59 @@ def generate(family: str, seed: int, *, n_agv: int | None = None) -> str:
     cap = agvs - 1 + min(sum(t_k[k] for k in centres[c]) for r in routes for c in r)
     if spec.kind == "jobshop":
         cap = min(cap, 2 * min(t_k) - 1)
-    n_wpc = max(agvs + 1, min(target, cap))
-    assert n_wpc <= cap  # cap >= agvs + 1 always: t_k >= 5
+    littles = max(agvs + 1, min(target, cap))
+    assert littles <= cap  # cap >= agvs + 1 always: t_k >= 5
 
     names = [f"M{k + 1}" for k in range(spec.n_stations)]
     q = json.dumps
     centre_txt = ", ".join("+".join(names[k] for k in c) for c in centres)
     kind_txt = "flow line" if spec.kind == "line" else "job shop"
-    desc = (
-        f"Generated by `mpcbench generate {family} --seed {seed}`: a {kind_txt} of {spec.n_stations} stations in "
-        f"{len(sizes)} work centres ({centre_txt}; alternative machines within a centre), {agvs} AGVs, "
-        f"{n_types} product types, {n_wpc} WPCs. Non-re-entrant routes; deadlock-free by construction "
-        "(see mpcbench.families)."
-    )
-    out = [f"name = {q(f'{family}-seed{seed}')}", f"description = {q(desc)}"]
-    out.append("release_sequence = [" + ", ".join(q(f"P{p + 1}") for p in release) + "]")
-    out += ["", "[cell]", f"n_wpc = {n_wpc}", f"n_agv = {agvs}", 'agv_start = "source"', "machines = ["]
-    for c, members in enumerate(centres):
-        for k in members:
-            out.append(f"  {{ name = {q(names[k])}, n_buf = {bufs[c]} }},  # centre {c + 1} of {len(sizes)}")
-    out += ["]", "", "[transport]", f"speed = {speed!r}   # m/s; travel = Manhattan distance / speed, rounded up"]
-    out += ["", "[transport.layout]   # metres"]
-    out.append(f"source = [{source[0]}, {source[1]}]")
-    for k, (x, y) in enumerate(ib_pos):
-        out.append(f'"{names[k]}.IB" = [{x}, {y}]')
-        out.append(f'"{names[k]}.OB" = [{x + 2}, {y}]')
-    out.append(f"sink = [{sink[0]}, {sink[1]}]")
-    for p in range(n_types):
-        out += ["", "[[products]]", f'name = "P{p + 1}"', "ops = ["]
-        for c, t in zip(routes[p], times[p], strict=True):
-            ms = [names[k] for k in centres[c]]
-            m_txt = q(ms[0]) if len(ms) == 1 else "[" + ", ".join(q(m) for m in ms) + "]"
-            out.append(f"  {{ machine = {m_txt}, time = {t} }},")
-        out.append("]")
-    return "\n".join(out) + "\n"
+    binding = wpcs == "binding"
+    capped = f" --max-wpcs {max_wpcs}" if max_wpcs is not None else ""
+    command = f"mpcbench generate {family} --seed {seed}" + (" --wpcs binding" if binding else "") + capped
+    name = f"{family}-seed{seed}" + ("-binding" if binding else "") + (f"-max{max_wpcs}" if capped else "")
+
+    def text(n_wpc: int) -> str:
+        rule = (
+            " (the largest count under the deadlock-free cap"
+            + (f" and {max_wpcs}" if capped else "")
+            + " at which the WPCs bind at the fluid LP's optimum)"
+            if binding
+            else ""
+        )
+        desc = (
+            f"Generated by `{command}`: a {kind_txt} of {spec.n_stations} stations in "
+            f"{len(sizes)} work centres ({centre_txt}; alternative machines within a centre), {agvs} AGVs, "
+            f"{n_types} product types, {n_wpc} WPCs{rule}. Non-re-entrant routes; deadlock-free by construction "
+            "(see mpcbench.families)."
+        )
+        out = [f"name = {q(name)}", f"description = {q(desc)}"]
+        out.append("release_sequence = [" + ", ".join(q(f"P{p + 1}") for p in release) + "]")
+        out += ["", "[cell]", f"n_wpc = {n_wpc}", f"n_agv = {agvs}", 'agv_start = "source"', "machines = ["]
+        for c, members in enumerate(centres):
+            for k in members:
+                out.append(f"  {{ name = {q(names[k])}, n_buf = {bufs[c]} }},  # centre {c + 1} of {len(sizes)}")
+        out += ["]", "", "[transport]", f"speed = {speed!r}   # m/s; travel = Manhattan distance / speed, rounded up"]
+        out += ["", "[transport.layout]   # metres"]
+        out.append(f"source = [{source[0]}, {source[1]}]")
+        for k, (x, y) in enumerate(ib_pos):
+            out.append(f'"{names[k]}.IB" = [{x}, {y}]')
+            out.append(f'"{names[k]}.OB" = [{x + 2}, {y}]')
+        out.append(f"sink = [{sink[0]}, {sink[1]}]")
+        for p in range(n_types):
+            out += ["", "[[products]]", f'name = "P{p + 1}"', "ops = ["]
+            for c, t in zip(routes[p], times[p], strict=True):
+                ms = [names[k] for k in centres[c]]
+                m_txt = q(ms[0]) if len(ms) == 1 else "[" + ", ".join(q(m) for m in ms) + "]"
+                out.append(f"  {{ machine = {m_txt}, time = {t} }},")
+            out.append("]")
+        return "\n".join(out) + "\n"
+
+    top = cap if max_wpcs is None else min(cap, max_wpcs)
+    if not binding:
+        return text(min(littles, top))
+    for n_wpc in range(top, agvs + 1, -1):
+        candidate = text(n_wpc)
+        if fluid_bound(parse_scenario(tomllib.loads(candidate))).wpc_util >= BINDING_USE:
+            return candidate
+    return text(min(agvs + 1, top))

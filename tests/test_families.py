@@ -10,6 +10,7 @@ few thousand steps without deadlock; the command line prints or writes the file.
 from __future__ import annotations
 
 import os
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -139,3 +140,46 @@ def test_shipped_family_files_are_current_and_not_bundled():
         assert path.read_text(encoding="utf-8") == generate(family, 0), f"regenerate {path}"
         assert load_scenario(path).name not in bundled_names()
     assert not {p.stem for p in folder.glob("*.toml")} & set(bundled_names())
+
+
+@pytest.mark.parametrize("family", ["line-4", "jobshop-5", "line-6"])
+def test_binding_wpcs_are_the_largest_count_at_which_the_wpcs_bind(family: str):
+    import dataclasses
+
+    from mpcbench.families import BINDING_USE, EXACT_FAMILIES
+    from mpcbench.relaxation import fluid_bound
+    from mpcbench.scenario import parse_scenario
+
+    spec = {**FAMILIES, **EXACT_FAMILIES}[family]
+    for seed in range(2):
+        sc = parse_scenario(tomllib.loads(generate(family, seed, wpcs="binding")))
+        assert sc.name == f"{family}-seed{seed}-binding"
+        assert spec.n_agv[0] <= sc.n_agv <= spec.n_agv[1] and sc.n_machines == spec.n_stations
+        cap = wpc_cap(sc, spec.kind)
+        assert sc.n_agv + 1 <= sc.n_wpc <= cap
+        use = fluid_bound(sc).wpc_util
+        assert use >= BINDING_USE or sc.n_wpc == sc.n_agv + 1
+        if sc.n_wpc < cap:
+            assert fluid_bound(dataclasses.replace(sc, n_wpc=sc.n_wpc + 1)).wpc_util < BINDING_USE
+        capped = parse_scenario(tomllib.loads(generate(family, seed, wpcs="binding", max_wpcs=3)))
+        assert capped.name == f"{family}-seed{seed}-binding-max3" and capped.n_wpc == min(3, sc.n_wpc)
+        # the same draw: only the WPC count (and the name and description) differ
+        assert dataclasses.replace(capped, n_wpc=sc.n_wpc, name=sc.name, description=sc.description) == sc
+
+
+def test_small_families_are_not_in_the_benchmark_families():
+    from mpcbench.families import EXACT_FAMILIES
+
+    assert not set(EXACT_FAMILIES) & set(FAMILIES)
+    assert generate("line-4", 1) == generate("line-4", 1) != generate("line-4", 2)
+    with pytest.raises(ValueError, match="WPC rule"):
+        generate("line-4", 0, wpcs="many")
+    with pytest.raises(ValueError, match="max_wpcs"):
+        generate("line-4", 0, max_wpcs=0)
+
+
+def test_cli_generates_binding_cells(capsys: pytest.CaptureFixture[str]):
+    assert _cli(["generate", "jobshop-4", "--seed", "2", "--wpcs", "binding", "--max-wpcs", "3"]) == 0
+    assert capsys.readouterr().out == generate("jobshop-4", 2, wpcs="binding", max_wpcs=3)
+    assert _cli(["generate", "jobshop-4", "--wpcs", "tight"]) == 2
+    assert "WPC rule" in capsys.readouterr().err

@@ -8,10 +8,10 @@ from pathlib import Path
 
 from ..atomic import write_atomic
 from ..errors import UserError
-from ..families import FAMILIES, generate
+from ..families import EXACT_FAMILIES, FAMILIES, WPC_RULES, generate
 from ..resources import TIERS
 from ..scenario import Scenario, bundled_cells, resolve_scenario
-from .common import ListOption, nonnegative_int, one_of, output_file, print_json
+from .common import ListOption, nonnegative_int, one_of, output_file, positive_int, print_json
 
 __all__ = ["register"]
 
@@ -164,7 +164,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     if args.out is not None:
         output_file(args.out, "--out")
     try:
-        text = generate(args.family, args.seed)
+        text = generate(args.family, args.seed, wpcs=args.wpcs, max_wpcs=args.max_wpcs)
     except ValueError as e:
         raise UserError(str(e)) from None
     if args.out is None:
@@ -214,13 +214,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_replay)
     p = sub.add_parser(
         "generate",
-        help="generate a scenario of a family (flow lines and job shops of 6, 12, 20 stations)",
+        help="generate a scenario of a family (flow lines and job shops of 6, 12, 20 stations; 4 and 5 for ground truth)",
         description="Print (or write, with --out) a scenario file drawn from a family with a seed. "
-        "The same family and seed always give the same file.",
+        "The same family and seed always give the same file. The 4- and 5-station families are small enough "
+        "for the exact optimum (ground truth for the bounds; bundled nowhere).",
     )
+    families = (*FAMILIES, *EXACT_FAMILIES)
     p.add_argument(
-        "family", type=one_of(FAMILIES, "family"), metavar="FAMILY", help=f"scenario family: {', '.join(FAMILIES)}"
+        "family", type=one_of(families, "family"), metavar="FAMILY", help=f"scenario family: {', '.join(families)}"
     )
     p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (integer >= 0; default 0)")
+    p.add_argument(
+        "--wpcs",
+        type=one_of(WPC_RULES, "WPC rule"),
+        default="littles-law",
+        help="the WPC count: littles-law (default: Little's law under the deadlock-free cap) or binding (the largest "
+        "count at which the WPCs bind at the fluid LP's optimum; the cell is named <family>-seed<N>-binding)",
+    )
+    p.add_argument("--max-wpcs", type=positive_int, default=None, help="at most this many WPCs (the name gets -max<N>)")
     p.add_argument("--out", default=None, help="write the scenario to this file (atomically) instead of stdout")
     p.set_defaults(func=_cmd_generate)
