@@ -72,6 +72,7 @@ class FamilySpec:
     n_types: tuple[int, int]  # inclusive range
     n_buf: tuple[int, ...]  # choices per work centre
     columns: int  # grid columns of the layout
+    time_step: int = 1  # every processing and travel time a multiple of this many seconds (1: as drawn)
 
 
 FAMILIES: dict[str, FamilySpec] = {
@@ -85,10 +86,10 @@ FAMILIES: dict[str, FamilySpec] = {
 
 #: Cells for ground truth: small enough for the exact optimum; bundled nowhere, in no tier.
 EXACT_FAMILIES: dict[str, FamilySpec] = {
-    "line-4": FamilySpec("line", 4, (2, 2), (1, 2), (1, 2), 2),
-    "line-5": FamilySpec("line", 5, (2, 2), (1, 2), (1, 2), 3),
-    "jobshop-4": FamilySpec("jobshop", 4, (2, 2), (1, 2), (1, 2), 2),
-    "jobshop-5": FamilySpec("jobshop", 5, (2, 2), (1, 2), (1, 2), 3),
+    "line-4": FamilySpec("line", 4, (2, 2), (1, 2), (1, 2), 2, 5),
+    "line-5": FamilySpec("line", 5, (2, 2), (1, 2), (1, 2), 3, 5),
+    "jobshop-4": FamilySpec("jobshop", 4, (2, 2), (1, 2), (1, 2), 2, 5),
+    "jobshop-5": FamilySpec("jobshop", 5, (2, 2), (1, 2), (1, 2), 3, 5),
 }
 WPC_RULES = ("littles-law", "binding")
 BINDING_USE = 0.99  # the fluid LP's WPC use from which the WPCs count as binding
@@ -203,6 +204,9 @@ def generate(
     # ~40 s per machine of a centre, +-30%: a centre's capacity is roughly balanced
     base = [40 * s for s in sizes]
     times = [[max(5, round(base[c] * rng.uniform(0.7, 1.3))) for c in r] for r in routes]
+    step = spec.time_step
+    if step > 1:
+        times = [[max(step, step * round(t / step)) for t in r] for r in times]
     counts = [int(rng.integers(1, 3)) for _ in range(n_types)]
     release = [int(p) for p in rng.permutation(np.repeat(np.arange(n_types), counts))]
     ib_pos, source, sink = _layout(rng, spec)
@@ -257,13 +261,27 @@ def generate(
         for c, members in enumerate(centres):
             for k in members:
                 out.append(f"  {{ name = {q(names[k])}, n_buf = {bufs[c]} }},  # centre {c + 1} of {len(sizes)}")
-        out += ["]", "", "[transport]", f"speed = {speed!r}   # m/s; travel = Manhattan distance / speed, rounded up"]
-        out += ["", "[transport.layout]   # metres"]
-        out.append(f"source = [{source[0]}, {source[1]}]")
-        for k, (x, y) in enumerate(ib_pos):
-            out.append(f'"{names[k]}.IB" = [{x}, {y}]')
-            out.append(f'"{names[k]}.OB" = [{x + 2}, {y}]')
-        out.append(f"sink = [{sink[0]}, {sink[1]}]")
+        if step > 1:  # the layout's travel times rounded up to the time step, as a matrix
+            places = [source, *[q for x, y in ib_pos for q in ((x, y), (x + 2, y))], sink]
+            out += ["]", "", "[transport]", f"# seconds: travel at {speed!r} m/s, rounded up to a multiple of {step} s"]
+            out.append("times = [")
+            for i, a in enumerate(places):
+                row = [0 if i == j else step * math.ceil(_travel(a, b, speed) / step) for j, b in enumerate(places)]
+                out.append("  [" + ", ".join(str(v) for v in row) + "],")
+            out.append("]")
+        else:
+            out += [
+                "]",
+                "",
+                "[transport]",
+                f"speed = {speed!r}   # m/s; travel = Manhattan distance / speed, rounded up",
+            ]
+            out += ["", "[transport.layout]   # metres"]
+            out.append(f"source = [{source[0]}, {source[1]}]")
+            for k, (x, y) in enumerate(ib_pos):
+                out.append(f'"{names[k]}.IB" = [{x}, {y}]')
+                out.append(f'"{names[k]}.OB" = [{x + 2}, {y}]')
+            out.append(f"sink = [{sink[0]}, {sink[1]}]")
         for p in range(n_types):
             out += ["", "[[products]]", f'name = "P{p + 1}"', "ops = ["]
             for c, t in zip(routes[p], times[p], strict=True):
