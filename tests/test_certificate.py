@@ -1,0 +1,123 @@
+"""The potential certificate (:mod:`mpcbench.certificate`): a bound over every reachable state, never below the
+exact optimum or any play; the fluid bound's value at one decision per block; the sampled form says it is none."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import random
+
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+from mpcbench.baselines.optimum.exact import exact_optimum, max_cycle_ratio
+from reference_sim import random_scenario_dict
+
+from mpcbench.certificate import (
+    StateFeatures,
+    certificate,
+    certificate_of_graph,
+    full_graph,
+    sampled_certificate,
+)
+from mpcbench.controllers import CLASSICAL, make_controller
+from mpcbench.relaxation import fluid_bound_pph
+from mpcbench.scenario import parse_scenario, resolve_scenario
+from mpcbench.sim import Cell
+
+
+def _two_agvs(name: str):
+    return dataclasses.replace(resolve_scenario(name), n_agv=2)
+
+
+def test_tight_cell_is_closed_to_its_exact_optimum():
+    # tight-2wpc with two AGVs: fluid 54.14, exact 50.0 (21 states); any k closes the gap with these features
+    sc = _two_agvs("tight-2wpc")
+    c = certificate(sc, k=4)
+    assert c.status == "valid" and c.states == 21
+    assert fluid_bound_pph(sc) > 54
+    assert 50.0 <= c.pph <= 50.0 + 1e-4
+    assert c.window_pph is not None and c.window_pph >= 50.0
+
+
+def test_longer_blocks_tighten_and_stay_above_the_exact_optimum():
+    # onebuf-3wpc (one AGV, 801 states), measured: exact 55.10, fluid 61.02, k = 1 65.92, k = 4 58.48
+    sc = resolve_scenario("onebuf-3wpc")
+    cg, g = full_graph(sc, 5_000)
+    exact = 3600 * float(max_cycle_ratio(g.n_states, g.src, g.dst, g.elapsed, g.dropped).ratio)
+    one = certificate_of_graph(cg, k=1)
+    four = certificate_of_graph(cg, k=4)
+    assert exact <= four.pph < min(one.pph, fluid_bound_pph(sc)) - 2
+    assert four.lp_pph <= four.pph and four.rounds >= 2 and four.block_s > 0
+
+
+def test_out_of_budget_gives_no_bound():
+    c = certificate(resolve_scenario("paper-set-2"), max_states=1000)
+    assert c.status == "out of budget" and c.pph is None and c.window_pph is None
+
+
+def test_sampled_certificate_is_flagged_as_no_bound():
+    sc = _two_agvs("onebuf-3wpc")
+    cell = Cell(sc)
+    rule = make_controller("fifo", sc)
+    pool = []
+    for i in range(300):
+        cell.advance(rule.choose(cell.view, cell.mask))
+        if i % 20 == 0:
+            pool.append(cell.clone())
+    c = sampled_certificate(sc, pool, k=3, rounds=20)
+    assert c.status == "sampled" and "not a bound" in c.message
+    assert 0 < c.roots <= len(pool) and c.states > c.roots
+
+
+def test_features_are_a_function_of_the_state_key():
+    sc = _two_agvs("reentrant-3m")
+    feats = StateFeatures(sc)
+    seen: dict[tuple, tuple] = {}
+    rng = random.Random(3)
+    cell = Cell(sc)
+    for _ in range(400):
+        key = cell.state_key()
+        f = feats(cell)
+        assert seen.setdefault(key, (tuple(f[0]), tuple(f[1]))) == (tuple(f[0]), tuple(f[1]))
+        cell.advance(rng.choice([a for a, v in enumerate(cell.mask) if v]))
+    assert len(seen) > 50
+
+
+def _plays(sc, steps: int, seed: int):
+    """Each classical rule's play and a random valid play from the empty cell: (name, seconds, products)."""
+    rng = random.Random(seed)
+    for name in CLASSICAL:
+        rule = None if name == "random" else make_controller(name, sc)
+        cell = Cell(sc)
+        for _ in range(steps):
+            if cell.deadlock:
+                break
+            valid = [a for a, v in enumerate(cell.mask) if v]
+            cell.advance(rng.choice(valid) if rule is None else rule.choose(cell.view, cell.mask))
+        yield name, cell.time, cell.finished
+
+
+@settings(max_examples=15, deadline=None, database=None)
+@given(st.integers(min_value=0, max_value=2**32 - 1), st.integers(min_value=1, max_value=3))
+def test_never_below_the_exact_optimum_nor_any_play_on_random_cells(cell_seed, k):
+    sc = parse_scenario(random_scenario_dict(random.Random(cell_seed)))
+    built = full_graph(sc, 1000)
+    assume(built is not None)
+    cg, g = built
+    exact = 3600 * float(max_cycle_ratio(g.n_states, g.src, g.dst, g.elapsed, g.dropped).ratio)
+    c = certificate_of_graph(cg, k=k, rounds=15)
+    assert c.status == "valid"
+    assert c.pph >= exact - 1e-9
+    # the finite form: a play of t seconds from the empty cell drops at most rate t + range(Phi) + n_agv (k + 1)
+    for name, seconds, products in _plays(sc, 2000, cell_seed):
+        assert products <= c.pph / 3600 * seconds + c.potential_range + sc.n_agv * (k + 1) + 1e-6, name
+
+
+@pytest.mark.parametrize("name", ["tight-2wpc", "onebuf-3wpc", "reentrant-3m"])
+def test_one_agv_cells_with_an_exact_optimum(name):
+    sc = resolve_scenario(name)
+    ex = exact_optimum(sc)
+    c = certificate(sc, k=3, rounds=30)
+    assert c.status == "valid" and not math.isinf(c.pph)
+    assert ex.pph <= c.pph
