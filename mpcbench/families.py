@@ -56,7 +56,6 @@ from fractions import Fraction
 
 import numpy as np
 
-from .relaxation import fluid_bound
 from .scenario import Scenario, parse_scenario
 
 __all__ = ["BINDING_USE", "EXACT_FAMILIES", "FAMILIES", "WPC_RULES", "FamilySpec", "generate", "wpc_cap"]
@@ -294,6 +293,8 @@ def generate(
     top = cap if max_wpcs is None else min(cap, max_wpcs)
     if not binding:
         return text(min(littles, top))
+    from .relaxation import fluid_bound  # scipy: only for --wpcs binding (the cell listing stays light)
+
     for n_wpc in range(top, agvs + 1, -1):
         candidate = text(n_wpc)
         if fluid_bound(parse_scenario(tomllib.loads(candidate))).wpc_util >= BINDING_USE:
