@@ -1,14 +1,16 @@
 """On the family cells, how much of the gap between the fluid bound and the best known could the potential
-certificate close? The sampled estimate (no bound), against the stopping rule.
+certificate close at most? The sampled LP (no bound itself), against the stopping rule.
 
 No family cell's reachable graph can be enumerated, so the certificate of :mod:`mpcbench.certificate` cannot
 be made a bound there. What can be measured is :func:`mpcbench.certificate.sampled_certificate`: the same LP
 over ``(lam, theta)`` with its ``k``-decision plays only from a pool of sampled states (the four rules' plays,
 random-rule plays with one random action in five, and every state of a stretch of the best-known play where it
 is stored). Fewer
-constraints than over every reachable state, so its ``lam`` is at most what the same potential and ``k``
-would certify: if even the estimate closes little of the gap, the certificate cannot close more (for these
-features and this ``k``).
+constraints than over every reachable state (every ``k``-decision play of a root lies inside the pool's
+neighbourhood, so each row is a row of the full LP), so the LP's ``lam`` at any round (``lp_pph``) is at most
+what the certificate over every reachable state with the same features, ``k`` and box would prove: the share of
+the gap it closes is an upper limit on that certificate's share. ``pph`` (the rate raised until no pool play
+violates) is no bound and no limit; it is reported beside.
 
 Per cell, into ``--out/cells.json`` and ``summary.md``: the fluid bound, the best known (from
 ``--reference``, a ``cells.json`` of ``gap_by_binding_resource.py``), and per ``--k`` the estimate, the
@@ -132,12 +134,13 @@ def main(argv: list[str] | None = None) -> int:
     bar.close()
     cmd = "python experiments/certificate_on_family_cells.py " + " ".join(sys.argv[1:] if argv is None else argv)
     lines = [
-        "# The sampled certificate on family cells (an estimate from below of what the certificate could prove; "
-        "no bound)",
+        "# The sampled certificate LP on family cells: a lower limit on what the certificate could prove (no bound)",
         "",
         f"Command: `{cmd}`",
         "",
-        "Closed: (fluid - estimate) / (fluid - best known).",
+        "Estimate: the sampled LP's value, at most what the certificate over every reachable state with the same "
+        "features, k and box proves. Closed: (fluid - estimate) / (fluid - best known), the most "
+        "that certificate could close of the gap to the best known.",
         "",
         "| cell | stations / AGVs / WPCs | fluid (WPC use) | best known | "
         + " | ".join(f"k={k}: estimate (closed), roots / states" for k in ks)

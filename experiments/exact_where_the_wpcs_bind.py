@@ -151,6 +151,8 @@ def certificate_row(family: str, seed: int, graphs: Path, ks: list[int], sampled
             "cpu_s": round(time.process_time() - t1, 1),
         }  # fmt: skip
     del cg
+    if sampled_k == 0:
+        return {"certificate": certs}
     t1 = time.process_time()
     pool = play_pool(sc, decisions=2000, every=10, random_plays=4)
     s = sampled_certificate(sc, pool, k=sampled_k, rounds=rounds)
@@ -162,15 +164,55 @@ def certificate_row(family: str, seed: int, graphs: Path, ks: list[int], sampled
 
 
 def solve_row(family: str, seed: int) -> dict[str, Any]:
+    """``solve``'s search without its exact stage (``exact_states=0``): what the search finds on its own, the
+    side of the gap this experiment weighs against the bound's."""
     from mpcbench.baselines.optimum.solve import solve
 
     sc = scenario(family, seed)
     t0 = time.perf_counter()
-    res = solve(sc, cache=False)
+    res = solve(sc, cache=False, exact_states=0)
     return {
-        "solve_cyclic_pph": res.pph, "solve_windowed_pph": res.windowed_pph, "solve_best_known_pph": res.best_known_pph,
-        "solve_reference": res.reference, "solve_status": res.status, "solve_s": round(time.perf_counter() - t0, 1),
+        "solve_cyclic_pph": res.cyclic.pph, "solve_windowed_pph": res.windowed.pph,
+        "solve_reference_pph": res.pph, "solve_reference_kind": None if res.kind is None else str(res.kind.value),
+        "solve_bound_pph": res.bounds.long_run, "solve_s": round(time.perf_counter() - t0, 1),
     }  # fmt: skip
+
+
+def _means(done: list[dict[str, Any]], ks: list[str]) -> list[str]:
+    """The averages the question is answered by: the fluid gap, the bound's side of the gap to the search's best
+    (where the search ran) and the certificate's closed share per ``k`` (over the cells with a fluid gap)."""
+    out = []
+    gaps = [(r["fluid_pph"] - r["exact_pph"]) / r["fluid_pph"] for r in done]
+    if gaps:
+        out.append(
+            f"Fluid gap to the exact optimum: mean {np.mean(gaps):.1%}, range {min(gaps):.1%} to {max(gaps):.1%}."
+        )
+    searched = [r for r in done if r.get("solve_s") is not None and r["fluid_pph"] - _best(r) > 1e-6]
+    if searched:
+        lost = [(r["exact_pph"] - _best(r)) / r["exact_pph"] for r in searched]
+        out.append(
+            f"Search (`solve` without its exact stage) below the exact optimum: mean {np.mean(lost):.1%}, "
+            f"at most {max(lost):.1%}, on {len(searched)} cells; exactly optimal on "
+            f"{sum(x < 1e-6 for x in lost)}."
+        )
+        sides = [(r["fluid_pph"] - r["exact_pph"]) / (r["fluid_pph"] - _best(r)) for r in searched]
+        out.append(f"Bound side of the gap (fluid - exact) / (fluid - best known): mean {np.mean(sides):.0%}.")
+    for k in ks:
+        closed = [
+            (r["fluid_pph"] - r["certificate"][k]["pph"]) / (r["fluid_pph"] - r["exact_pph"])
+            for r in done
+            if k in r.get("certificate", {}) and r["fluid_pph"] - r["exact_pph"] > 1e-6
+        ]
+        if closed:
+            out.append(
+                f"Certificate k={k}: closes on average {np.mean(closed):.0%} of the fluid gap "
+                f"(range {min(closed):.0%} to {max(closed):.0%}, {len(closed)} cells)."
+            )
+    return out
+
+
+def _best(r: dict[str, Any]) -> float:
+    return max(v for v in (r.get("solve_cyclic_pph"), r.get("solve_windowed_pph"), 0.0) if v is not None)
 
 
 def _seeds(text: str) -> list[int]:
@@ -186,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", default="0-7", help="a range, e.g. 0-7")
     ap.add_argument("--max-states", type=int, default=1_200_000, help="skip cells with more decision states")
     ap.add_argument("--k", default="1,4,10", help="decisions per block of the certificate (comma-separated)")
-    ap.add_argument("--sampled-k", type=int, default=6, help="decisions per block of the sampled estimate")
+    ap.add_argument("--sampled-k", type=int, default=6, help="decisions per block of the sampled estimate (0: none)")
     ap.add_argument("--rounds", type=int, default=60, help="LP rounds of the certificate (its budget)")
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
@@ -225,8 +267,11 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def summary(args: argparse.Namespace, rows: dict[str, dict[str, Any]], argv: list[str] | None) -> int:
+    cmd = "python experiments/exact_where_the_wpcs_bind.py " + " ".join(sys.argv[1:] if argv is None else argv)
     lines = [
         "# Exact optimum, bounds and best known where the WPCs bind (4- and 5-station cells, 2 AGVs)",
+        "",
+        f"Last command: `{cmd}` (its stage's rows; the other stages' rows are from their own commands).",
         "",
         "Gap of the fluid bound: (fluid - exact) / fluid. Bound side: the share of (fluid - best known) that is "
         "(fluid - exact). Closed: (fluid - certificate) / (fluid - exact). `-`: not run or not known.",
@@ -240,7 +285,7 @@ def summary(args: argparse.Namespace, rows: dict[str, dict[str, Any]], argv: lis
     done = [r for r in rows.values() if r.get("exact_pph") is not None]
     for r in sorted(done, key=lambda r: (r["family"], r["seed"])):
         fl, ex = r["fluid_pph"], r["exact_pph"]
-        best = max(v for v in (r.get("solve_cyclic_pph"), r.get("solve_windowed_pph"), 0.0) if v is not None)
+        best = _best(r)
         side = f"{(fl - ex) / (fl - best):.0%}" if best and fl > best else "-"
         cert = []
         for k in args.k.split(","):
@@ -262,6 +307,7 @@ def summary(args: argparse.Namespace, rows: dict[str, dict[str, Any]], argv: lis
             f"{side} | " + " | ".join(cert) + f" | {s.get('lp_pph', float('nan')):.2f} |"
         )
     skipped = [r for r in rows.values() if r.get("exact_pph") is None]
+    lines += ["", *_means(done, args.k.split(","))]
     lines += [
         "",
         f"Cells with an exact optimum: {len(done)}; skipped (too many states): {len(skipped)}"
