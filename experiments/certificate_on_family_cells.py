@@ -58,7 +58,7 @@ def cell_scenario(name: str) -> Scenario:
 def best_play_states(sc: Scenario, stretch: int) -> list[Cell]:
     """Every state of ``stretch`` consecutive decisions of the stored best-known play (the committed optimum
     cache), from the middle of the play, if there is one: its blocks then telescope along the best play."""
-    from mpcbench.baselines.optimum.windowed import load_play
+    from mpcbench.baselines.optimum.play import load_play
 
     plays = sorted((REPO / "results" / "optimum-cache").glob(f"{sc.content_hash}-*.play.json"))
     if not plays:

@@ -226,7 +226,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--graphs", type=Path, required=True, help="folder for the graphs the exact stage builds")
     ap.add_argument("--families", default=",".join(EXACT_FAMILIES), help="comma-separated")
     ap.add_argument("--seeds", default="0-7", help="a range, e.g. 0-7")
-    ap.add_argument("--max-states", type=int, default=1_200_000, help="skip cells with more decision states")
+    ap.add_argument(
+        "--max-states", type=int, default=1_200_000, help="skip cells with more decision states (every stage)"
+    )
     ap.add_argument("--k", default="1,4,10", help="decisions per block of the certificate (comma-separated)")
     ap.add_argument("--sampled-k", type=int, default=6, help="decisions per block of the sampled estimate (0: none)")
     ap.add_argument("--rounds", type=int, default=60, help="LP rounds of the certificate (its budget)")
@@ -242,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
             r = rows.get(name)
             if args.stage == "exact":
                 return r is None
-            if r is None or r.get("exact_pph") is None:
+            if r is None or r.get("exact_pph") is None or r["states"] > args.max_states:
                 return False
             return "certificate" not in r if args.stage == "certificate" else "solve_s" not in r
 
@@ -304,7 +306,7 @@ def summary(args: argparse.Namespace, rows: dict[str, dict[str, Any]], argv: lis
         win = f"{r['solve_windowed_pph']:.2f}" if r.get("solve_windowed_pph") else "-"
         lines.append(
             f"| {r['cell']} | {r['n_wpc']} | {r['states']} | {fl:.2f} | {ex:.2f} | {cyc} | {win} | {(fl - ex) / fl:.1%} | "
-            f"{side} | " + " | ".join(cert) + f" | {s.get('lp_pph', float('nan')):.2f} |"
+            f"{side} | " + " | ".join(cert) + (f" | {s['lp_pph']:.2f} |" if s.get("lp_pph") is not None else " | - |")
         )
     skipped = [r for r in rows.values() if r.get("exact_pph") is None]
     lines += ["", *_means(done, args.k.split(","))]

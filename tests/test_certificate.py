@@ -4,8 +4,11 @@ exact optimum or any play; the fluid bound's value at one decision per block; th
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import random
+import tomllib
+from pathlib import Path
 
 import pytest
 from hypothesis import assume, given, settings
@@ -21,6 +24,7 @@ from mpcbench.certificate import (
     sampled_certificate,
 )
 from mpcbench.controllers import CLASSICAL, make_controller
+from mpcbench.families import generate
 from mpcbench.relaxation import fluid_bound_pph
 from mpcbench.scenario import parse_scenario, resolve_scenario
 from mpcbench.sim import Cell
@@ -121,3 +125,34 @@ def test_one_agv_cells_with_an_exact_optimum(name):
     c = certificate(sc, k=3, rounds=30)
     assert c.status == "valid" and not math.isinf(c.pph)
     assert ex.pph <= c.pph
+
+
+_GROUND = Path(__file__).resolve().parent.parent / "experiments/results/exact-optimum-where-the-wpcs-bind/cells.json"
+
+
+def _ground_truth() -> list[dict]:
+    return [r for r in json.loads(_GROUND.read_text()).values() if r.get("exact_pph") is not None]
+
+
+def test_committed_ground_truth_has_twenty_exact_cells_and_no_bound_below_them():
+    # the committed ground truth (experiments/exact_where_the_wpcs_bind.py): the fluid bound and every
+    # certificate at or above each exact optimum; a cyclic schedule of solve's search never above it
+    rows = _ground_truth()
+    assert len(rows) >= 20
+    for r in rows:
+        assert r["fluid_pph"] >= r["exact_pph"] - 1e-9, r["cell"]
+        for k, c in r.get("certificate", {}).items():
+            assert c["status"] == "valid" and c["pph"] >= r["exact_pph"] - 1e-9, (r["cell"], k)
+        if r.get("solve_cyclic_pph") is not None:
+            assert r["solve_cyclic_pph"] <= r["exact_pph"] + 1e-6, r["cell"]
+
+
+def test_a_ground_truth_row_is_reproduced_and_the_certificate_stays_above_it():
+    r = min(_ground_truth(), key=lambda r: r["states"])
+    sc = parse_scenario(tomllib.loads(generate(r["family"], r["seed"], wpcs="binding", max_wpcs=r["n_wpc"])))
+    assert sc.n_wpc == r["n_wpc"]
+    ex = exact_optimum(sc, max_states=r["states"])
+    assert ex is not None and ex.pph == pytest.approx(r["exact_pph"], abs=1e-9)
+    assert fluid_bound_pph(sc) == pytest.approx(r["fluid_pph"], abs=1e-6)
+    c = certificate(sc, max_states=r["states"], k=2, rounds=15)
+    assert c.status == "valid" and c.states == r["states"] and c.pph >= ex.pph
