@@ -189,11 +189,17 @@ def _means(done: list[dict[str, Any]], ks: list[str]) -> list[str]:
         )
     searched = [r for r in done if r.get("solve_s") is not None and r["fluid_pph"] - _best(r) > 1e-6]
     if searched:
+        cyc = [(r["exact_pph"] - (r["solve_cyclic_pph"] or 0.0)) / r["exact_pph"] for r in searched]
+        out.append(
+            f"`solve`'s cyclic schedule (without its exact stage; long-run, as the exact optimum) below the exact "
+            f"optimum: mean {np.mean(cyc):.1%}, at most {max(cyc):.1%}, on {len(searched)} cells; equal on "
+            f"{sum(x < 1e-6 for x in cyc)}."
+        )
         lost = [(r["exact_pph"] - _best(r)) / r["exact_pph"] for r in searched]
         out.append(
-            f"Search (`solve` without its exact stage) below the exact optimum: mean {np.mean(lost):.1%}, "
-            f"at most {max(lost):.1%}, on {len(searched)} cells; exactly optimal on "
-            f"{sum(x < 1e-6 for x in lost)}."
+            f"`solve`'s best known (the better of the cyclic and the windowed; a 10-hour window's PPH can pass the "
+            f"long-run optimum by what is staged before the window) below the exact optimum: mean {np.mean(lost):.1%}, "
+            f"at most {max(lost):.1%}; at or above it on {sum(x < 1e-6 for x in lost)}."
         )
         sides = [(r["fluid_pph"] - r["exact_pph"]) / (r["fluid_pph"] - _best(r)) for r in searched]
         out.append(f"Bound side of the gap (fluid - exact) / (fluid - best known): mean {np.mean(sides):.0%}.")
@@ -206,7 +212,9 @@ def _means(done: list[dict[str, Any]], ks: list[str]) -> list[str]:
         if closed:
             out.append(
                 f"Certificate k={k}: closes on average {np.mean(closed):.0%} of the fluid gap "
-                f"(range {min(closed):.0%} to {max(closed):.0%}, {len(closed)} cells)."
+                f"(range {min(closed):.0%} to {max(closed):.0%}, {len(closed)} cells); the smaller of it and the "
+                f"fluid bound closes {np.mean(np.maximum(closed, 0.0)):.0%}; above the fluid bound on "
+                f"{sum(x < 0 for x in closed)} cells."
             )
     return out
 
