@@ -1,28 +1,23 @@
 """The report's figures, in the style of the paper, drawn from a results store (matplotlib, Agg).
 
-* ``learning-curves``: paper Fig. 5: reward per episode of the paper's PPO on
-  paper-set-1 for 2, 4 and 6 parallel environments; one colour per environment
-  (the mean over training seeds), the black curve the mean over environments;
-  read from the curves the store keeps beside its records (``curves/``,
-  :func:`kept_curves`), so a clone of the results redraws it;
-* ``strategy-<scenario>``: paper Figs. 6 and 7: the cell with its locations, the
-  state at the start of the repeating cycle, and the cycle as numbered arrows,
-  for the learned policy (the best training seed; its title names it and how
-  many seeds play the same cycle) and for the optimum, and under them a table of
-  every seed's learned cycle and products in the cell (:func:`strategy_spread`);
-* ``throughput``: one panel per scenario (three across), one horizontal bar per
-  controller: its PPH as % of the scenario's reference (the table's: the
-  optimum, or the availability bound of a stochastic scenario), with its 95%
-  interval; PPH where there is no optimum (cells outside the model's scope);
-* ``gantt-<scenario>``: one period of the reference's cycle: AGV moves and waits,
-  machine processing and blocking, buffer levels (a period of more than
-  :data:`GANTT_MAX_MOVES` moves from its start to that many moves).
+* ``learning-curves``: paper Fig. 5, the reward per episode of the paper's PPO on paper-set-1 for 2, 4 and 6
+  parallel environments: every training seed's curve, the mean of all seeds with a stopped seed carried at its
+  final level, the stop points, and the seeds still training at every episode (:mod:`mpcbench.figure_curves`);
+  read from the curves the store keeps beside its records (``curves/``, :func:`kept_curves`), so a clone of
+  the results redraws it;
+* ``strategy-<scenario>``: paper Figs. 6 and 7: the repeating cycle of the learned policy (the best training
+  seed; its title names it and how many seeds play the same cycle) and of the reference, each in the view
+  that reads at its size (the paper's numbered arrows on a small cell, a flow matrix in route order on a long
+  cell or cycle), and under them every seed's learned cycle (:mod:`mpcbench.figure_strategy`);
+* ``throughput``: one panel per scenario (three across), one horizontal bar per controller: its PPH as % of
+  the scenario's reference (the table's: the optimum, the best known value, or the availability bound of a
+  stochastic scenario), with its 95% interval; PPH where there is no reference;
+* ``gantt-<scenario>``: one period of the reference's cycle: AGV moves and waits, machine processing and
+  blocking, buffer levels (:mod:`mpcbench.figure_gantt`).
 
-Each figure is written as PNG and PDF, at most :data:`MAX_WIDTH_IN` wide, so a
-PNG reads on a 1600 px screen: wide content grows downwards (panels in rows, a
-long cell's strategy panels one under the other). A figure that cannot be
-drawn (no data, no curves) is left out with a reason; it never stops the
-report. The data come from :mod:`mpcbench.report_data`; :mod:`mpcbench.report`
+Every figure is saved by :func:`mpcbench.figure_style.save` (PNG and PDF, at most ``MAX_WIDTH_IN`` wide, its
+titles in the PNG for the report). A figure that cannot be drawn (no data, no curves) is left out with a
+reason; it never stops the report. The data come from :mod:`mpcbench.report_data`; :mod:`mpcbench.report`
 calls :func:`draw_all`, never the other way round.
 """
 
@@ -31,21 +26,19 @@ from __future__ import annotations
 import math
 import multiprocessing
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import matplotlib.pyplot as plt
+import pandas as pd
 
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-
-from .processes import sigint_ignored_by_children  # noqa: E402
-from .records import OptimumResult, Reference, reference_text  # noqa: E402
-from .report_data import (  # noqa: E402
+from .figure_curves import draw_learning_curves
+from .figure_gantt import GANTT_MAX_MOVES, draw_gantt
+from .figure_strategy import SpreadRow, StrategyPanel, draw_strategy, strategy_spread
+from .figure_style import DPI, MAX_WIDTH_IN, figure_titles, read_titles, save, width_limit
+from .processes import sigint_ignored_by_children
+from .records import OptimumResult, Reference, reference_text
+from .report_data import (
     StoreData,
     StoredRun,
     cell_stats,
@@ -53,285 +46,33 @@ from .report_data import (  # noqa: E402
     read_curves,
     reference_pph,
 )
-from .store import RecordKey, curve_files  # noqa: E402
+from .store import RecordKey, curve_files
 
 __all__ = [
+    "DPI",
+    "GANTT_MAX_MOVES",
+    "MAX_WIDTH_IN",
     "SpreadRow",
+    "StrategyPanel",
     "draw_all",
-    "figure_tasks",
     "draw_gantt",
     "draw_learning_curves",
     "draw_strategy",
     "draw_throughput",
     "fig5_reached",
+    "figure_tasks",
+    "figure_titles",
     "kept_curves",
+    "read_titles",
+    "reference_panel",
     "strategy_spread",
 ]
 
-plt.rcParams.update({"font.size": 9, "axes.titlesize": 10, "figure.dpi": 100, "svg.hashsalt": "mpcbench"})
-_PDF_META = {"CreationDate": None, "Producer": None}
-DPI = 150  # of the PNGs
-MAX_WIDTH_IN = 10.4  # every figure at most this wide: 1560 px at DPI, readable on a 1600 px screen
 THROUGHPUT_COLUMNS = 3  # panels across in the throughput figure
 
 
-def _fit_width(fig: Any) -> Any:
-    """Shrink ``fig`` until its tight bounding box (labels and legends outside the axes included) is at most
-    ``MAX_WIDTH_IN`` wide: every saved figure stays within the width a 1600 px screen shows at ``DPI``.
-    Returns that box with the saving pad around it, in inches, for both formats' ``bbox_inches``: each save
-    then draws once, instead of once more to find the box. A layout engine's placement is kept from then on
-    (the engine is set to none), so neither save lays the figure out again."""
-    limit = _width_limit()
-    for _ in range(4):
-        fig.draw_without_rendering()  # lets a layout engine place everything at the current size
-        box = fig.get_tightbbox(fig.canvas.get_renderer())
-        if box.width <= limit:
-            break
-        w, h = fig.get_size_inches()
-        fig.set_size_inches(w - (box.width - limit) - 0.02, h)
-    if fig.get_layout_engine() is not None:
-        fig.set_layout_engine("none")
-    return box.padded(float(plt.rcParams["savefig.pad_inches"]))
-
-
-def _width_limit() -> float:
-    """The widest tight box a figure may have, in inches: ``MAX_WIDTH_IN`` less the saving pad on both sides (a
-    figure made this wide with a layout engine fits at its first draw)."""
-    return MAX_WIDTH_IN - 2 * float(plt.rcParams["savefig.pad_inches"])
-
-
-def figure_titles(fig: Any) -> list[str]:
-    """Every title the figure shows: its suptitle, then each panel's title (one line each, in panel order)."""
-    out = []
-    sup = getattr(fig, "_suptitle", None)
-    if sup is not None and sup.get_text():
-        out.append(sup.get_text())
-    for ax in fig.axes:
-        for loc in ("center", "left", "right"):
-            t = ax.get_title(loc=loc)
-            if t:
-                out.append(t)
-    return [" ".join(t.split()) for t in out]
-
-
-TITLES_KEY = "Description"  # the PNG text chunk that holds the figure's titles (read back by read_titles)
-
-
-def read_titles(png: Path) -> list[str]:
-    """The titles a PNG of this module shows (:func:`figure_titles`, kept in its metadata): what the report
-    records of each figure."""
-    from PIL import Image
-
-    with Image.open(png) as im:
-        text = im.text.get(TITLES_KEY, "")  # type: ignore[attr-defined]
-    return [t for t in text.split("\n") if t]
-
-
-def _save(fig: Any, stem: Path) -> list[Path]:
-    stem.parent.mkdir(parents=True, exist_ok=True)
-    box = _fit_width(fig)
-    png, pdf = stem.with_suffix(".png"), stem.with_suffix(".pdf")
-    titles = "\n".join(figure_titles(fig))
-    fig.savefig(png, dpi=DPI, bbox_inches=box, metadata={"Software": None, TITLES_KEY: titles})
-    fig.savefig(pdf, bbox_inches=box, metadata=_PDF_META)
-    plt.close(fig)
-    return [png, pdf]
-
-
 # ----------------------------------------------------------------------------------
-# Fig. 5: learning curves
-# ----------------------------------------------------------------------------------
-
-
-def draw_learning_curves(
-    groups: dict[int, list[list[pd.DataFrame]]], stem: Path, title: str, reached: dict[int, str] | None = None
-) -> list[Path]:
-    """``groups``: number of environments -> per training seed the curve frames (episode, env, reward);
-    ``reached``: per number of environments a note for its panel's title (how many of its seeds' greedy
-    policies reach the optimum from the empty cell)."""
-    keys = sorted(groups)
-    fig, axes = plt.subplots(
-        1,
-        len(keys),
-        figsize=(min(MAX_WIDTH_IN, 3.3 * len(keys)), 3.0),
-        sharey=True,
-        squeeze=False,
-        layout="constrained",  # within the figure's width: a tight bounding box then adds nothing
-    )
-    colours = plt.get_cmap("tab10")
-    for ax, n, tag in zip(axes[0], keys, "abcdefgh", strict=False):
-        runs = groups[n]
-        frames = []
-        for seed, run in enumerate(runs):
-            for f in run:
-                g = f[["episode", "env", "reward"]].copy()
-                g["seed"] = seed
-                frames.append(g)
-        if not frames:
-            continue
-        df = pd.concat(frames, ignore_index=True)
-        per_env = df.groupby(["env", "episode"])["reward"].mean()
-        for e in sorted(df["env"].unique()):
-            s = per_env.loc[e]
-            ax.plot(s.index, s.values, lw=0.7, alpha=0.75, color=colours(int(e) % 10), label=f"env {int(e) + 1}")
-        mean = df.groupby("episode")["reward"].mean()
-        ax.plot(mean.index, mean.values, color="black", lw=1.6, label="mean")
-        note = (reached or {}).get(n)
-        ax.set_title(f"({tag}) $n_{{env}} = {n}$, {len(runs)} seed(s)" + (f"\n{note}" if note else ""), fontsize=9)
-        ax.set_xlabel("episode")
-        ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("reward per episode")
-    axes[0][-1].legend(fontsize=7, loc="lower right", ncol=2)
-    fig.suptitle(title)
-    return _save(fig, stem)
-
-
-# ----------------------------------------------------------------------------------
-# Figs. 6 and 7: the cell and the repeating cycle
-# ----------------------------------------------------------------------------------
-
-
-def _layout(locations: list[str]) -> dict[str, tuple[float, float]]:
-    machines = [loc[:-3] for loc in locations if loc.endswith(".IB")]
-    pos: dict[str, tuple[float, float]] = {}
-    width = 2.6 * max(1, len(machines))
-    pos["source"] = (0.0, 0.0)
-    pos["sink"] = (width + 0.6, 0.0)
-    for k, m in enumerate(machines):
-        x = 1.9 + 2.6 * k
-        pos[f"{m}.IB"] = (x - 0.55, 1.6)
-        pos[f"{m}.OB"] = (x + 0.55, 1.6)
-    return pos
-
-
-def _draw_cell(ax: Any, info: dict[str, Any], state: dict[str, Any] | None) -> dict[str, tuple[float, float]]:
-    from matplotlib.patches import FancyBboxPatch, Rectangle
-
-    locs = info["locations"]
-    pos = _layout(locs)
-    machines = [loc[:-3] for loc in locs if loc.endswith(".IB")]
-    for k, m in enumerate(machines):
-        x = 1.9 + 2.6 * k
-        ax.add_patch(FancyBboxPatch((x - 1.05, 1.15), 2.1, 0.9, boxstyle="round,pad=0.03", fc="#eef2f7", ec="#556"))
-        ax.text(x, 2.18, m, ha="center", va="bottom", fontsize=9, weight="bold")
-        ax.add_patch(Rectangle((x - 0.17, 1.43), 0.34, 0.34, fc="white", ec="#556"))
-        if state is not None and k < len(state["machines"]):
-            ib, p, ob = state["machines"][k]
-            if p:
-                ax.plot([x], [1.6], "o", color="#c33", ms=7)
-            for side, cnt in (("IB", ib), ("OB", ob)):
-                cx, cy = pos[f"{m}.{side}"]
-                for i in range(cnt):
-                    ax.plot([cx - 0.18 + 0.12 * (i % 4)], [cy - 0.28 - 0.11 * (i // 4)], "s", color="#c33", ms=4)
-    for name, (x, y) in pos.items():
-        is_end = name in ("source", "sink")
-        ax.add_patch(
-            FancyBboxPatch(
-                (x - 0.28, y - 0.16),
-                0.56,
-                0.32,
-                boxstyle="round,pad=0.02",
-                fc="#d9e7d4" if is_end else "white",
-                ec="#333",
-                zorder=3,
-            )
-        )
-        ax.text(x, y, name.split(".")[-1] if not is_end else name, ha="center", va="center", fontsize=7.5, zorder=4)
-    if state is not None:
-        ax.text(pos["source"][0], -0.35, f"ss = {state['ss']}", ha="center", va="top", fontsize=7.5)
-        for a, agv in enumerate(state.get("agvs", [])):
-            loc = agv["location"]
-            if loc in pos:
-                x, y = pos[loc]
-                ax.plot([x + 0.33], [y + 0.2 + 0.12 * a], marker="^", color="#15a", ms=8, zorder=5)
-    return pos
-
-
-def draw_strategy(
-    info: dict[str, Any],
-    panels: list[tuple[str, dict[str, Any]]],
-    stem: Path,
-    title: str,
-    spread: tuple[str, list[SpreadRow]] | None = None,
-) -> list[Path]:
-    """``panels``: (title, {"cycle": [location names], "state": cell state at the cycle start}) per panel;
-    ``spread``: (agent, :func:`strategy_spread` rows), drawn as a table under the panels."""
-    n_machines = sum(loc.endswith(".IB") for loc in info["locations"])
-    extra = 0.0 if spread is None else 0.55 + 0.22 * len(spread[1])
-    if n_machines >= 4:  # a long cell: one full-width panel under the other
-        height = MAX_WIDTH_IN * 3.35 / (2.6 * n_machines + 1.8) + 1.0
-        rows, cols, size = len(panels), 1, (MAX_WIDTH_IN, height * len(panels))
-    else:
-        rows, cols, size = 1, len(panels), (min(MAX_WIDTH_IN, 5.2 * len(panels)), 3.2)
-    fig = plt.figure(figsize=(size[0], size[1] + extra))
-    grid = fig.add_gridspec(
-        rows + (spread is not None), cols, height_ratios=[size[1] / rows] * rows + ([extra] if spread else [])
-    )
-    axes = np.array([[fig.add_subplot(grid[i, j]) for j in range(cols)] for i in range(rows)])
-    if spread is not None:
-        _spread_table(fig.add_subplot(grid[rows, :]), spread[1], spread[0])
-    for ax, (ptitle, strat) in zip(axes.flat, panels, strict=True):
-        pos = _draw_cell(ax, info, strat.get("state"))
-        cycle = [c for c in strat.get("cycle") or [] if c in pos]
-        n_draw = min(len(cycle), 24)
-        prev = cycle[-1] if cycle else None
-        for i, loc in enumerate(cycle[:n_draw]):
-            (x1, y1), (x2, y2) = pos[prev], pos[loc]
-            rad = 0.25 if i % 2 == 0 else -0.25
-            if (x1, y1) != (x2, y2):
-                ax.annotate(
-                    "",
-                    xy=(x2, y2),
-                    xytext=(x1, y1),
-                    arrowprops={
-                        "arrowstyle": "-|>",
-                        "color": "#c22",
-                        "lw": 1.3,
-                        "shrinkA": 11,
-                        "shrinkB": 11,
-                        "connectionstyle": f"arc3,rad={rad}",
-                    },
-                    zorder=2,
-                )
-                mx, my = (x1 + x2) / 2 + 0.5 * rad * (y2 - y1), (y1 + y2) / 2 - 0.5 * rad * (x2 - x1)
-            else:
-                mx, my = x1, y1 + 0.45
-            ax.text(
-                mx,
-                my,
-                str(i + 1),
-                ha="center",
-                va="center",
-                fontsize=7,
-                color="white",
-                zorder=6,
-                bbox={"boxstyle": "circle,pad=0.18", "fc": "#c22", "ec": "none"},
-            )
-            prev = loc
-        if strat.get("note"):
-            sub = strat["note"]
-        else:
-            sub = (
-                " → ".join(cycle)
-                if len(cycle) <= 8
-                else f"{len(cycle)} actions" + (" (first 24 drawn)" if len(cycle) > 24 else "")
-            )
-        extra = ""
-        if strat.get("pph") is not None:
-            extra = f"\n{reference_text(float(strat['pph']))} PPH in steady state"
-        ax.set_title(f"{ptitle}{extra}\n{sub}", fontsize=8.5)
-        xs = [p[0] for p in pos.values()]
-        ax.set_xlim(min(xs) - 0.6, max(xs) + 0.6)
-        ax.set_ylim(-0.75, 2.6)
-        ax.set_aspect("equal")
-        ax.axis("off")
-    fig.suptitle(title)
-    fig.tight_layout()
-    return _save(fig, stem)
-
-
-# ----------------------------------------------------------------------------------
-# Throughput as % of the optimum
+# Throughput as % of the reference
 # ----------------------------------------------------------------------------------
 
 
@@ -364,7 +105,7 @@ def draw_throughput(data: StoreData, stem: Path) -> list[Path]:
     nrow = math.ceil(len(scen) / ncol)
     panel_h = 0.75 + 0.24 * len(cols)
     fig, axes = plt.subplots(
-        nrow, ncol, figsize=(_width_limit(), panel_h * nrow + 0.4), squeeze=False, sharey=True, layout="constrained"
+        nrow, ncol, figsize=(width_limit(), panel_h * nrow + 0.4), squeeze=False, sharey=True, layout="constrained"
     )
     colours = plt.get_cmap("tab10")
     ys = list(range(len(cols)))
@@ -407,123 +148,16 @@ def draw_throughput(data: StoreData, stem: Path) -> list[Path]:
         ax.grid(axis="x", alpha=0.3)
         ax.tick_params(labelsize=8)
     for k in range(len(scen), nrow * ncol):
-        axes[k // ncol][k % ncol].axis("off")
+        axes[k // ncol][k % ncol].set_visible(False)
     axes[0][0].set_yticks(ys)
     axes[0][0].set_yticklabels(cols)
     axes[0][0].invert_yaxis()
     fig.suptitle("Every controller's throughput (mean over seeds, 95% interval; DL: runs that deadlocked)")
-    return _save(fig, stem)
+    return save(fig, stem)
 
 
 # ----------------------------------------------------------------------------------
 # Gantt chart of one optimal cycle
-# ----------------------------------------------------------------------------------
-
-
-GANTT_MAX_MOVES = 100  # a longer period is shown from its start up to this many AGV moves: beyond, nothing is legible
-
-
-def draw_gantt(trace: dict[str, Any], stem: Path, title: str) -> list[Path]:
-    """One period of a cycle (``trace``, :mod:`mpcbench.cycles`): AGV moves and waits, machine processing and
-    blocking, and the buffer levels below. A period of more than ``GANTT_MAX_MOVES`` moves (a long windowed
-    play's) is shown from its start until its first ``GANTT_MAX_MOVES`` moves have begun, and the title says so."""
-    t0, period_end = trace["t0"], trace["t1"]
-    starts = sorted(s for s, e, *_ in trace["moves"] if e > t0 and s < period_end)
-    # up to the next start after the first GANTT_MAX_MOVES moves (moves that start together stay together)
-    t1 = next((s for s in starts[GANTT_MAX_MOVES:] if s > starts[GANTT_MAX_MOVES - 1]), period_end)
-    machines = trace["machines"]
-    n_agv = len(trace["state"].get("agvs", [])) or 1
-    lanes = [f"AGV {a + 1}" for a in range(n_agv)] + list(machines)
-    fig, (ax, bx) = plt.subplots(
-        2, 1, figsize=(9, 1.0 + 0.5 * len(lanes) + 2.0), sharex=True, gridspec_kw={"height_ratios": [len(lanes), 3]}
-    )
-
-    def clip(a: float, b: float) -> tuple[float, float] | None:
-        a, b = max(a, t0), min(b, t1)
-        return (a - t0, b - a) if b > a else None
-
-    bars: dict[tuple[int, str], list[tuple[float, float]]] = {}  # (lane, style) -> segments: one collection each
-
-    def bar(lane: int, style: str, s: float, e: float) -> tuple[float, float] | None:
-        seg = clip(s, e)
-        if seg:
-            bars.setdefault((lane, style), []).append(seg)
-        return seg
-
-    for s, e, a, _src, dst, loaded in trace["moves"]:
-        seg = bar(a, "loaded" if loaded else "empty", s, e)
-        if seg and seg[1] >= 4:
-            ax.text(seg[0] + seg[1] / 2, a, dst.replace(".", "\n"), ha="center", va="center", fontsize=6)
-    for s, e, a in trace["waits"]:
-        bar(a, "wait", s, e)
-    for s, e, k in trace["ops"]:
-        bar(n_agv + k, "op", s, e)
-    for s, e, k in trace["blocked"]:
-        bar(n_agv + k, "blocked", s, e)
-    styles = {
-        "loaded": {"fc": "#1f77b4", "ec": "white"},
-        "empty": {"fc": "#9ecae1", "ec": "white"},
-        "wait": {"fc": "#eeeeee", "ec": "#999", "hatch": "///"},
-        "op": {"fc": "#2ca02c", "ec": "white"},
-        "blocked": {"fc": "#d62728", "ec": "white"},
-    }
-    for (lane, style), segs in bars.items():
-        ax.broken_barh(segs, (lane - 0.35, 0.7), lw=0.5, **styles[style])
-    ax.set_yticks(range(len(lanes)))
-    ax.set_yticklabels(lanes)
-    ax.invert_yaxis()
-    ax.grid(axis="x", alpha=0.3)
-    from matplotlib.patches import Patch
-
-    ax.legend(
-        handles=[
-            Patch(fc="#1f77b4", label="AGV loaded"),
-            Patch(fc="#9ecae1", label="AGV empty"),
-            Patch(fc="#eeeeee", ec="#999", hatch="///", label="AGV waits at OB"),
-            Patch(fc="#2ca02c", label="processing"),
-            Patch(fc="#d62728", label="blocked"),
-        ],
-        fontsize=7,
-        ncol=5,
-        loc="upper center",
-        bbox_to_anchor=(0.5, 1.32),
-    )
-    # buffer levels: step functions over [t0, t1]
-    lv = trace["levels"]
-    times = [x[0] for x in lv]
-    idx0 = max(0, int(np.searchsorted(times, t0, side="right")) - 1)
-    pts = lv[idx0:]
-    colours = plt.get_cmap("tab10")
-    for k, m in enumerate(machines):
-        for side, j, ls in (("IB", 0, "-"), ("OB", 1, "--")):
-            xs = [max(p[0], t0) - t0 for p in pts if p[0] <= t1]
-            ys = [p[2][k][j] for p in pts if p[0] <= t1]
-            xs.append(t1 - t0)
-            ys.append(ys[-1] if ys else 0)
-            bx.step(xs, ys, where="post", color=colours(k), ls=ls, lw=1.2, label=f"{m}.{side}")
-    xs = [max(p[0], t0) - t0 for p in pts if p[0] <= t1] + [t1 - t0]
-    ys = [p[1] for p in pts if p[0] <= t1]
-    ys.append(ys[-1] if ys else 0)
-    cx = bx.twinx()
-    cx.step(xs, ys, where="post", color="#555", lw=1.0, ls=":", label="WPCs at source (right)")
-    cx.set_ylabel("WPCs at source")
-    cx.set_ylim(0, max(ys + [1]) + 0.5)
-    bx.plot([], [], color="#555", lw=1.0, ls=":", label="WPCs at source (right)")
-    bx.set_ylabel("products in buffer")
-    bx.set_ylim(-0.1, max([p[2][k][j] for p in pts for k in range(len(machines)) for j in (0, 1)] + [1]) + 0.5)
-    bx.set_xlabel(f"time in the cycle (s), from t = {t0} s")
-    bx.legend(fontsize=7, ncol=min(7, 2 * len(machines) + 1), loc="upper center", bbox_to_anchor=(0.5, -0.35))
-    bx.grid(alpha=0.3)
-    bx.set_xlim(0, t1 - t0)
-    rep = trace.get("repetitions", 1)
-    shown = f"the first {t1 - t0:g} s of " if t1 < period_end else ""
-    fig.suptitle(
-        f"{title}: {shown}one period of {period_end - t0} s, {trace['products']} product(s)"
-        + (f", {rep} cycle repetitions" if rep and rep > 1 else ""),
-        y=1.02,
-    )
-    fig.tight_layout()
-    return _save(fig, stem)
 
 
 # ----------------------------------------------------------------------------------
@@ -576,46 +210,6 @@ def kept_curves(out: Path, run: StoredRun) -> list[pd.DataFrame]:
     return frames
 
 
-@dataclass(frozen=True)
-class SpreadRow:
-    """The training seeds of a learned agent that settle into the same repeating cycle from the empty cell:
-    the same actions, the same period and the same number of products in the cell at the cycle's start.
-    ``cycle`` is empty for seeds whose policy repeats no cycle (``outcome`` says why)."""
-
-    cycle: tuple[str, ...]
-    products_in_cell: int | None
-    pph: float  # the cycle's steady PPH (from the records' strategy)
-    seeds: tuple[int, ...]
-    outcome: str = "cycle"  # "cycle", "deadlock" or "no cycle"
-
-
-def _products_in_cell(state: dict[str, Any] | None) -> int | None:
-    """Products in the cell in a recorded state: in the machines' buffers and processing, and on the AGVs."""
-    if not state:
-        return None
-    on_machines = sum(sum(int(v) for v in m) for m in state.get("machines", []))
-    return on_machines + sum(bool(a.get("loaded")) for a in state.get("agvs", []))
-
-
-def strategy_spread(runs: list[StoredRun]) -> list[SpreadRow]:
-    """How a learned agent's training seeds spread over repeating cycles (the records' ``strategy``), the
-    most common first; what Fig. 6's learned panel is one of."""
-    groups: dict[tuple[Any, ...], list[StoredRun]] = {}
-    for r in runs:
-        st = r.result.strategy or {}
-        if st.get("found"):
-            cycle = tuple(st.get("cycle") or ())
-            key: tuple[Any, ...] = ("cycle", cycle, _products_in_cell(st.get("state")), st.get("period_s"))
-        else:
-            key = ("deadlock" if st.get("deadlock") else "no cycle", (), None, None)
-        groups.setdefault(key, []).append(r)
-    rows = []
-    for (outcome, cycle, products, _period), rs in groups.items():
-        pph = float((rs[0].result.strategy or {}).get("pph") or 0.0) if outcome == "cycle" else 0.0
-        rows.append(SpreadRow(cycle, products, round(pph, 1), tuple(sorted(r.seed for r in rs)), outcome))
-    return sorted(rows, key=lambda row: (-len(row.seeds), -row.pph, row.seeds))
-
-
 def _best_strategy(runs: list[StoredRun]) -> dict[str, Any] | None:
     """The action cycle of the best-scoring seed whose policy repeats one (its seed added), if any; with
     how many of the seeds play the same cycle from the same steady state (``same_cycle``) and out of how
@@ -629,29 +223,6 @@ def _best_strategy(runs: list[StoredRun]) -> dict[str, Any] | None:
     st["same_cycle"] = next(len(row.seeds) for row in strategy_spread(runs) if best.seed in row.seeds)
     st["of_seeds"] = len(runs)
     return st
-
-
-def _spread_table(ax: Any, spread: list[SpreadRow], agent: str) -> None:
-    """The spread of the learned cycles over the seeds, as a small table in ``ax``."""
-    ax.axis("off")
-    cells = []
-    for row in spread:
-        if row.outcome == "cycle":
-            acts = " → ".join(row.cycle) if len(row.cycle) <= 8 else f"{len(row.cycle)} actions"
-            cells.append([acts, str(row.products_in_cell), f"{row.pph:g}", ", ".join(map(str, row.seeds))])
-        else:
-            cells.append([row.outcome, "—", "—", ", ".join(map(str, row.seeds))])
-    table = ax.table(
-        cellText=cells,
-        colLabels=["learned cycle", "products in the cell", "steady PPH", f"{agent} training seeds"],
-        loc="center",
-        cellLoc="left",
-        colLoc="left",
-    )
-    table.auto_set_font_size(False)
-    table.set_fontsize(7.5)
-    table.auto_set_column_width(list(range(4)))
-    ax.set_title("the learned cycle of every training seed (greedy, from the empty cell)", fontsize=8.5)
 
 
 FigureTask = tuple[str, Callable[..., list[Path]], tuple[Any, ...]]  # (name, draw function, its arguments)
@@ -676,18 +247,12 @@ def figure_tasks(data: StoreData, figdir: Path, out: Path) -> tuple[list[FigureT
         info = data.info.get(s, {})
         if "locations" not in info:
             continue
-        panels: list[tuple[str, dict[str, Any]]] = []
+        panels: list[StrategyPanel] = []
         spread = None
         if agent and data.runs.get((s, agent)):
-            st = _best_strategy(data.runs[(s, agent)])
-            if st:
-                panels.append(
-                    (
-                        f"learned ({agent}, seed {st['seed']}, the best of {st['of_seeds']} seeds;\n"
-                        f"{st['same_cycle']} of {st['of_seeds']} seeds: this cycle, period and products in the cell)",
-                        st,
-                    )
-                )
+            panel = learned_panel(agent, data.runs[(s, agent)])
+            if panel is not None:
+                panels.append(panel)
                 spread = (agent, strategy_spread(data.runs[(s, agent)]))
         o = data.optimum.get(s)
         ref = None if o is None else o.reference
@@ -703,24 +268,40 @@ def figure_tasks(data: StoreData, figdir: Path, out: Path) -> tuple[list[FigureT
     return tasks, errors
 
 
-def reference_panel(o: OptimumResult, ref: Reference) -> tuple[tuple[str, dict[str, Any]], dict[str, Any] | None]:
+def learned_panel(agent: str, runs: list[StoredRun]) -> StrategyPanel | None:
+    """The strategy figure's panel of a learned agent: the cycle of its best-scoring seed whose policy repeats
+    one, titled with the seed and how many seeds play the same cycle; None when no seed's policy repeats one."""
+    st = _best_strategy(runs)
+    if st is None:
+        return None
+    title = (
+        f"learned ({agent}, seed {st['seed']}, the best of {st['of_seeds']} seeds;\n"
+        f"{st['same_cycle']} of {st['of_seeds']} seeds: this cycle, period and products in the cell)"
+    )
+    return StrategyPanel(title, tuple(st.get("cycle") or ()), st.get("state"), st.get("pph"))
+
+
+def reference_panel(o: OptimumResult, ref: Reference) -> tuple[StrategyPanel, dict[str, Any] | None]:
     """The strategy figure's panel of a cell's reference and the trace of its cycle (None without one): the
-    certified cycle (proven or cyclic), the cycle a windowed reference's play repeats, or, where there is no
-    cycle to draw, a panel that says so."""
+    certified cycle (proven or cyclic), the cycle a windowed reference's play repeats, a fleet schedule's
+    routes (one per AGV), or, where there is no cycle to draw, a panel that says so."""
     part = o.sweep
     label = reference_label(ref)
     if part is not None and part.display_cycle:
         what = "its certified cycle" if part.cycle_source == "schedule" else "the cycle its play repeats"
-        strat = {"cycle": list(part.display_cycle), "state": (part.trace or {}).get("state"), "pph": part.cycle_pph}
-        return (f"{label}: {what}", strat), part.trace
+        trace = part.trace
+        state = None if trace is None else trace.get("state")
+        return StrategyPanel(f"{label}: {what}", tuple(part.display_cycle), state, part.cycle_pph, trace=trace), trace
+    sched = o.schedule
+    if o.certificate == "cycle" and sched is not None and sched.routes is not None:
+        n = len({m.split(":", 1)[0] for m in sched.routes.moves})
+        title = f"{label}: its certified fleet schedule, {n} AGVs following their routes"
+        return StrategyPanel(title, tuple(sched.routes.moves), None, sched.pph), None
     if o.certificate == "play":
         note = "the reference is a stored play from the empty cell without a repeating cycle: no cycle to draw"
-    elif o.schedule is not None and o.schedule.routes is not None:
-        n = len({m.split(":", 1)[0] for m in o.schedule.routes.moves})
-        note = f"the reference is a fleet schedule, {n} AGVs following their routes: no single cycle to draw"
     else:
         note = "no cycle of the reference to draw"
-    return (label, {"cycle": [], "state": None, "pph": None, "note": note}), None
+    return StrategyPanel(label, note=note), None
 
 
 def _attempt(task: FigureTask) -> tuple[list[Path], str | None]:

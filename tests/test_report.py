@@ -149,27 +149,21 @@ def test_every_figure_of_the_report_is_at_most_1560_px_wide(store, tmp_path):
     from mpcbench.records import OptimumResult
 
     pngs = [p for p in report.write_report(store) if p.suffix == ".png"]
-    cells = ["paper-set-1", "paper-set-3", "hard-cell"]
-    assert pngs == [store / "figures" / f"{n}.png" for n in ["throughput", *(f"strategy-{c}" for c in cells)]]
+    assert store / "figures" / "throughput.png" in pngs
+    drawn_by_report = len(pngs)
     root = Path(__file__).resolve().parent.parent / "results" / "records"
     for name in ("paper-set-1", "line-4m-2agv"):
         rec = json.loads((root / name / "optimum" / "solve.json").read_text())
         o = OptimumResult.from_dict(rec["result"])
-        sweep = o.sweep
-        trace = (None if sweep is None else sweep.trace) or {}
-        cycle = (None if sweep is None else sweep.display_cycle) or o.schedule.moves
-        panel = {"cycle": list(cycle), "state": trace.get("state"), "pph": o.pph}
-        pngs += figures.draw_strategy(
-            rec["scenario_info"], [("learned", panel), ("optimum", panel)], tmp_path / name, name
-        )
+        panel, trace = figures.reference_panel(o, o.reference)
+        pngs += figures.draw_strategy(rec["scenario_info"], [panel, panel], tmp_path / name, name)
         if trace:
             pngs += figures.draw_gantt(trace, tmp_path / f"gantt-{name}", name)
     curve = pd.DataFrame({"episode": range(50), "env": 0, "reward": range(50)})
     groups = {n: [[curve.assign(env=e) for e in range(n)]] for n in (2, 4, 6)}
     pngs += figures.draw_learning_curves(groups, tmp_path / "learning-curves", "Fig. 5")
     pngs = [p for p in pngs if p.suffix == ".png"]
-    # the store's throughput and 3 strategy figures; two strategy figures, one Gantt chart; Fig. 5
-    assert len(pngs) == 8
+    assert len(pngs) == drawn_by_report + 4  # two strategy figures, one Gantt chart, Fig. 5
     for p in pngs:
         width, height = _png_size(p)
         assert width <= round(figures.MAX_WIDTH_IN * figures.DPI) == 1560, (p.name, width, height)
@@ -187,7 +181,7 @@ def test_labels_past_the_axes_do_not_widen_a_saved_figure(tmp_path):
         ax.barh([0, 1], [130, 100])
         ax.set_xlim(0, 135)
         ax.text(134, 0, "120.0%  3 DL")
-    png = [p for p in figures._save(fig, tmp_path / "wide") if p.suffix == ".png"][0]
+    png = [p for p in figures.save(fig, tmp_path / "wide") if p.suffix == ".png"][0]
     width, _ = _png_size(png)
     assert round(figures.MAX_WIDTH_IN * figures.DPI) - 40 <= width <= 1560
 
@@ -198,11 +192,11 @@ def test_a_long_period_gantt_shows_its_start_and_says_so(tmp_path, monkeypatch):
     says how much of how long a period that is; a short period (paper-set-1) is shown whole, with no such words."""
     import json
 
-    from mpcbench import figures
+    from mpcbench import figure_gantt, figures
     from mpcbench.records import OptimumResult
 
     saved, traces = {}, {}
-    monkeypatch.setattr(figures, "_save", lambda fig, stem: saved.setdefault(stem.name, fig) and [])
+    monkeypatch.setattr(figure_gantt, "save", lambda fig, stem: saved.setdefault(stem.name, fig) and [])
     root = Path(__file__).resolve().parent.parent / "results" / "records"
     for path in sorted(root.glob("*/optimum/solve.json")):
         sweep = OptimumResult.from_dict(json.loads(path.read_text())["result"]).sweep
@@ -223,8 +217,8 @@ def test_a_long_period_gantt_shows_its_start_and_says_so(tmp_path, monkeypatch):
     in_view = [s for s, e, *_ in tr["moves"] if e > tr["t0"] and s < tr["t0"] + shown]  # a bar in the chart
     n_agv = len(tr["state"]["agvs"])  # moves that start at the same time are shown together
     assert figures.GANTT_MAX_MOVES <= len(in_view) < figures.GANTT_MAX_MOVES + n_agv
-    assert f"the first {shown:g} s of one period of {period} s" in long._suptitle.get_text()
-    assert "the first" not in short._suptitle.get_text()
+    assert f"the first {shown:g} s of one period of {period} s" in long.get_suptitle()
+    assert "the first" not in short.get_suptitle()
 
 
 def test_figures_drawn_in_two_processes_are_those_drawn_in_one(store, tmp_path):
