@@ -53,6 +53,7 @@ from .report_data import (
     round_or_none,
     summary_cell,
 )
+from .report_provenance import PROVENANCE_FILE, provenance_markdown
 from .report_scale import run_kind, scale_markdown, scale_summary_rows, write_scale_tables
 from .table_formats import to_latex, to_markdown
 
@@ -69,6 +70,7 @@ __all__ = [
     "summary_rows",
     "summary_table",
     "table4",
+    "training_stop_text",
     "to_latex",
     "to_markdown",
     "write_report",
@@ -158,13 +160,31 @@ def _cell_text(st: CellStats, optimum: bool = True, of_bound: bool = False) -> s
 
 
 def _agent_text(data: StoreData, s: str, agent: str | None) -> str:
+    """The Agent column: the agent, its environments and how its training runs stopped, from the records (each
+    run's episodes, and whether its convergence criterion stopped it before the episode budget)."""
     if agent is None:
         return "—"
     recs = data.runs.get((s, agent))
     if not recs:
         return "—"
     c = recs[0].config
-    return f"{agent} (Table 3), {c.get('envs')} envs, {c.get('episodes')} episodes"
+    return f"{agent} (Table 3), {c.get('envs')} envs, " + training_stop_text(recs)
+
+
+def training_stop_text(runs: list[StoredRun]) -> str:
+    """How a learned agent's training runs stopped, from their records: ``1000 episodes`` when each ran its
+    budget; else the episodes they ran and how many its convergence criterion stopped, e.g. ``201-788
+    episodes, 10/10 stopped by the convergence criterion (at most 1000)``."""
+    trained = [r for r in runs if r.result.train is not None]
+    budget = runs[0].config.get("episodes")
+    if not trained:
+        return f"{budget} episodes"
+    episodes = sorted(int(r.result.train.episodes) for r in trained)  # type: ignore[union-attr]
+    stopped = sum(bool(r.result.train.converged) for r in trained)  # type: ignore[union-attr]
+    span = str(episodes[0]) if episodes[0] == episodes[-1] else f"{episodes[0]}-{episodes[-1]}"
+    if not stopped:
+        return f"{span} episodes"
+    return f"{span} episodes, {stopped}/{len(trained)} stopped by the convergence criterion (at most {budget})"
 
 
 def _learned_text(st: CellStats) -> str:
@@ -381,8 +401,9 @@ def _notes_md(text: pd.DataFrame, num: pd.DataFrame) -> str:
 
 
 def write_tables(out: str | Path, data: StoreData | None = None) -> list[Path]:
-    """``table4.md``, ``table4.csv``, ``table4.tex``, ``results.csv`` and ``summary.md`` (the README's short
-    table, :func:`summary_table`) under ``out``."""
+    """``table4.md``, ``table4.csv``, ``table4.tex``, ``results.csv``, ``summary.md`` (the README's short
+    table, :func:`summary_table`) and ``README.md`` (which commit made which records,
+    :func:`mpcbench.report_provenance.provenance_markdown`) under ``out``."""
     outp = Path(out)
     data = data or load_store(outp)
     small = data.restricted("small")  # Table 4 is the paper-style table of the small tier
@@ -391,6 +412,8 @@ def write_tables(out: str | Path, data: StoreData | None = None) -> list[Path]:
     paths = [outp / "table4.md", outp / "table4.csv", outp / "table4.tex", outp / "results.csv", outp / "summary.md"]
     # each file atomically: an interrupted report leaves every file either as it was or new, never cut short
     write_atomic(paths[4], to_markdown(summary_rows(data)) + "\n")
+    paths.append(outp / PROVENANCE_FILE)
+    write_atomic(paths[5], provenance_markdown(data, outp))
     write_atomic(paths[0], to_markdown(text) + "\n" + _notes_md(text, num))
     write_atomic(paths[1], num.to_csv(index=False, float_format="%.4g", lineterminator="\n"))
     write_atomic(

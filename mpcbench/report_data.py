@@ -37,6 +37,7 @@ from .store import RecordStatus, iter_records
 __all__ = [
     "CellStats",
     "FamilyPolicyRun",
+    "RecordOrigin",
     "RecordFormatError",
     "ReferenceBeat",
     "StoreData",
@@ -101,6 +102,20 @@ class StoredRun:
         return FamilyPolicyRun(str(self.config["family"]), seeds, None if seed is None else int(seed))
 
 
+@dataclass(frozen=True)
+class RecordOrigin:
+    """Where one record of the run comes from: its key, its job's kind, the commit that made it (the record's
+    ``versions.git``: a short hash, ``-dirty`` when the working tree had changes, None when unknown), the
+    versions of the libraries it ran with and when it was written."""
+
+    scenario: str
+    controller: str
+    kind: str  # "solve", "evaluate" or "train"
+    git: str | None
+    versions: tuple[tuple[str, str], ...]  # (library, version), the git commit left out
+    created: str
+
+
 @dataclass
 class StoreData:
     """The records of one run, grouped: per scenario its info and optimum, per (scenario, controller) its seeds."""
@@ -112,6 +127,7 @@ class StoreData:
     controllers: list[str]
     manifest: dict[str, Any] | None = None
     ignored: dict[str, int] = field(default_factory=dict)
+    origins: list[RecordOrigin] = field(default_factory=list)  # one per record read, in the store's order
 
     def is_curve_run(self, label: str) -> bool:
         """A Fig. 5 run with a non-default number of environments (not a column of the table)."""
@@ -156,6 +172,7 @@ class StoreData:
             optimum={s: v for s, v in self.optimum.items() if s in keep},
             runs=runs,
             controllers=[c for c in self.controllers if c in used],
+            origins=[o for o in self.origins if o.scenario in keep],
         )
 
 
@@ -190,6 +207,7 @@ def load_store(out: str | Path) -> StoreData:
     optimum: dict[str, OptimumResult] = {}
     runs: dict[tuple[str, str], list[StoredRun]] = defaultdict(list)
     ignored: dict[str, int] = defaultdict(int)
+    origins: list[RecordOrigin] = []
     for path, status, rec in iter_records(outp):
         if status is not RecordStatus.OK or rec is None:
             ignored[status.value] += 1
@@ -199,6 +217,7 @@ def load_store(out: str | Path) -> StoreData:
             ignored["not in the plan"] += 1
             continue
         info.setdefault(rec["scenario"], rec.get("scenario_info") or {"name": rec["scenario"]})
+        origins.append(_origin(rec))
         if rec["kind"] == "solve":
             optimum[rec["scenario"]] = _typed(path, rec, OptimumResult)
         else:
@@ -223,7 +242,20 @@ def load_store(out: str | Path) -> StoreData:
         labels = pref + [c for c in labels if c not in pref]
     else:
         labels.sort(key=_default_rank)
-    return StoreData(names, info, optimum, dict(runs), labels, manifest, dict(ignored))
+    return StoreData(names, info, optimum, dict(runs), labels, manifest, dict(ignored), origins)
+
+
+def _origin(rec: dict[str, Any]) -> RecordOrigin:
+    versions = dict(rec.get("versions") or {})
+    git = versions.pop("git", None)
+    return RecordOrigin(
+        rec["scenario"],
+        rec["controller"],
+        rec["kind"],
+        None if git is None else str(git),
+        tuple(sorted((str(k), str(v)) for k, v in versions.items())),
+        str(rec.get("created") or ""),
+    )
 
 
 def _default_rank(label: str) -> tuple[int, str]:

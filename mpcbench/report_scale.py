@@ -44,6 +44,7 @@ __all__ = [
     "run_kind",
     "scale_notes",
     "scale_markdown",
+    "scale_reading",
     "scale_rows",
     "scale_summary_rows",
     "scale_tables",
@@ -220,6 +221,39 @@ def scale_tables(data: StoreData) -> tuple[pd.DataFrame, pd.DataFrame]:
     return pd.DataFrame(main), pd.DataFrame(zero)
 
 
+READING = (
+    "How to read it. A scale cell's reference is its best known value: `proven` where a certified cycle meets a "
+    "valid bound (the optimum), else `cyclic` (the steady rate of a certified repeating cycle, below the long-run "
+    "bound) or `windowed` (what a stored play from the empty cell scores in the 10-hour window, replayable with "
+    "`mpcbench replay`, below the window bound: a bound on every play's windowed PPH). The true optimum lies "
+    "between the best known value and that bound, and the gap is the distance between them, so a controller's "
+    "% of best known overstates its % of the optimum by up to the gap: at x% of a best known value g under its "
+    "bound, it is between x·(1 - g) and x% of the optimum."
+)
+
+
+def scale_reading(data: StoreData) -> str:
+    """:data:`READING`, and the widest gap of the store's scale cells as an example, computed from its best rule:
+    ``On jobshop-20-seed0 nearest is at 97.6% of a best known value 15.4% under its bound: between 82.6% and
+    97.6% of the optimum.``; "" without a scale cell."""
+    cells = [(s, data.reference(s)) for s in data.scenarios_in(TIER)]
+    cells = [(s, ref) for s, ref in cells if ref is not None and ref.best_known and ref.gap]
+    if not data.scenarios_in(TIER):
+        return ""
+    if not cells:
+        return READING
+    s, ref = max(cells, key=lambda c: (c[1].gap, c[0]))
+    stats = {c: cell_stats(recs, ref.pph) for (sc, c), recs in data.runs.items() if sc == s}
+    best = best_classical(stats)
+    if best is None:
+        return READING
+    pct, gap = stats[best].pct, float(ref.gap)
+    return (
+        f"{READING} On {s}, the widest gap here, {best} is at {pct:.1f}% of a best known value {100 * gap:.1f}% "
+        f"under its bound: between {pct * (1 - gap):.1f}% and {pct:.1f}% of the optimum."
+    )
+
+
 def scale_notes(data: StoreData) -> list[str]:
     """The notes under the scale table: what no value means, deadlocks, the learned agents' seeds, and a warning
     line for every controller above its cell's reference (:func:`~mpcbench.report_data.reference_warnings`)."""
@@ -235,7 +269,9 @@ def scale_notes(data: StoreData) -> list[str]:
         notes.append(
             "Learned agents: mean over their training seeds ("
             + ", ".join(f"{c} {n}" for c, n in learned)
-            + "), each scored greedily from the empty cell."
+            + "), each scored greedily from the empty cell; "
+            + "; ".join(_training_text(data, c) for c in dict.fromkeys(c for c, _ in learned))
+            + "."
         )
     if any(r.kind == "family policy" for r in rows):
         notes.append(
@@ -243,6 +279,33 @@ def scale_notes(data: StoreData) -> list[str]:
             "bundled cell of the test seed; zero-shot when that seed is not among the training seeds."
         )
     return notes + reference_warnings(data, data.scenarios_in(TIER))
+
+
+def _training_text(data: StoreData, agent: str) -> str:
+    """How a learned agent trained on the scale cells, from its records: the actions per training run, and the
+    configuration (its records' ``overrides``) by cell, e.g. ``ppo trained 400,000 actions a seed, with
+    gamma_per_s = 0.999, least_loaded_drops and ready_first on line-12-seed0 and line-20-seed0, with its
+    defaults on line-6-seed0``."""
+    by_config: dict[str, list[str]] = {}
+    actions = set()
+    for s in data.scenarios_in(TIER):
+        recs = data.runs.get((s, agent)) or []
+        if not recs:
+            continue
+        actions |= {r.result.train_actions for r in recs if r.result.train_actions}
+        over = recs[0].config.get("overrides") or {}
+        what = _and([k if v is True else f"{k} = {v}" for k, v in sorted(over.items())]) or "its defaults"
+        by_config.setdefault(what, []).append(s)
+    budget = " or ".join(f"{a:,}" for a in sorted(actions))
+    return f"{agent} trained {budget} actions a seed, " + ", ".join(
+        f"with {what} on {_and(cells)}" for what, cells in by_config.items()
+    )
+
+
+def _and(items: list[str]) -> str:
+    if len(items) <= 1:
+        return "".join(items)
+    return ", ".join(items[:-1]) + " and " + items[-1]
 
 
 def _notes_md(notes: list[str]) -> str:
@@ -255,7 +318,7 @@ def scale_markdown(data: StoreData) -> str:
     if not data.scenarios_in(TIER):
         return ""
     main, zero = scale_tables(data)
-    md = "## Scale tier\n\n" + to_markdown(main)
+    md = "## Scale tier\n\n" + scale_reading(data) + "\n\n" + to_markdown(main)
     if len(zero):
         md += "\n### Family policies\n\n" + to_markdown(zero)
     return md + "\n" + _notes_md(scale_notes(data))

@@ -366,3 +366,37 @@ def test_the_share_of_seeds_within_1pct_has_the_wilson_interval() -> None:
         lo, hi = mid - half / (1 + z * z / n), mid + half / (1 + z * z / n)
         assert share_interval(k, n) == (round(max(lo, 0.0), 2), round(min(hi, 1.0), 2))
     assert share_interval(6, 10) == (0.31, 0.83)
+def test_the_store_readme_says_which_commit_made_which_records(store):
+    """``README.md`` of a store groups its records by the commit that made them (the records' ``versions.git``),
+    with their jobs, and flags a modified working tree; it is what ``write_tables`` writes."""
+    import dataclasses
+
+    from mpcbench.report_data import RecordOrigin
+    from mpcbench.report_provenance import provenance_markdown
+
+    report.write_tables(store)
+    data = report.load_store(store)
+    assert (store / "README.md").read_text(encoding="utf-8") == provenance_markdown(data, store)
+    lib = (("numpy", "2"),)
+    origins = [RecordOrigin("paper-set-1", "fifo", "evaluate", "aaa111", lib, "2026-01-02T00:00:00")] * 3
+    origins += [RecordOrigin("paper-set-1", "ppo-paper", "train", "bbb222-dirty", lib, "2026-01-05T00:00:00")]
+    md = provenance_markdown(dataclasses.replace(data, origins=origins), store)
+    assert "| `aaa111` | 3 | evaluate: fifo 3 | 2026-01-02 |" in md
+    assert "| `bbb222-dirty` | 1 | train: ppo-paper 1 | 2026-01-05 |" in md
+    assert "modified working tree" in md and "the code of several commits" in md
+    assert "Library versions, the same for every record: numpy 2." in md
+
+
+def test_the_agent_column_says_how_the_training_runs_stopped(store):
+    import dataclasses
+
+    from mpcbench.records import TrainInfo
+
+    runs = report.load_store(store).runs[("paper-set-1", "ppo-paper")]
+    assert report.training_stop_text(runs) == "1000 episodes"  # records without a training report: the budget
+    stopped = [
+        dataclasses.replace(r, result=dataclasses.replace(r.result, train=TrainInfo(episodes=e, converged=c)))
+        for r, (e, c) in zip(runs, [(201, True), (788, True), (1000, False)], strict=True)
+    ]
+    text = report.training_stop_text(stopped)
+    assert text == "201-1000 episodes, 2/3 stopped by the convergence criterion (at most 1000)"

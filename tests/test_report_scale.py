@@ -188,3 +188,16 @@ def test_summary_rows_join_the_summary_table(store):
     line6 = rows[rows["scenario"] == "line-6-seed0"].iloc[0]
     assert line6["reference PPH"] == f"80.00* (cyclic; gap {100 * 10 / 90:.1f}%)"
     assert line6["best classical rule"].startswith("nearest 81.0")
+
+
+def test_the_reading_of_the_scale_tier_with_its_widest_gap(store):
+    """The section opens with how to read best known, windowed and the bound, and the widest gap's example: the
+    best rule's % of best known and the interval of % of the optimum it stands for (x(1 - g) to x)."""
+    from mpcbench.report_scale import READING, scale_markdown
+
+    data = load_store(store)
+    md = scale_markdown(data)
+    assert md.startswith("## Scale tier\n\n" + READING)
+    pct, gap = 100 * 81.0 / 80.0, (90.0 - 80.0) / 90.0  # line-6-seed0: nearest 81.0 of a cyclic 80 below 90
+    want = f"On line-6-seed0, the widest gap here, nearest is at {pct:.1f}% of a best known value {100 * gap:.1f}%"
+    assert want in md and f"between {pct * (1 - gap):.1f}% and {pct:.1f}% of the optimum" in md
