@@ -229,8 +229,15 @@ FIELDS = (
 )  # fmt: skip
 
 
-def trace(out: Path, scenario: str = "paper-set-1", seed: int = 0, n: int = 24) -> None:
-    """The greedy policy's first ``n`` decisions from the empty cell, with its probabilities over the actions."""
+TRACE_TITLES = {
+    "all-episodes": "Table 3, 1000 episodes",
+    "mean-stop": "Table 3, stopped by the criterion's mean reading",
+}
+
+
+def trace(out: Path, scenario: str = "paper-set-1", seed: int = 0, n: int = 24, variant: str = "all-episodes") -> None:
+    """The greedy policy's first ``n`` decisions from the empty cell, with its probabilities over the actions,
+    after training under ``variant``."""
     import torch
 
     from mpcbench.agents import load_agent, train
@@ -240,13 +247,15 @@ def trace(out: Path, scenario: str = "paper-set-1", seed: int = 0, n: int = 24) 
     torch.set_num_threads(1)
     sc = resolve_scenario(scenario)
     with tempfile.TemporaryDirectory() as d:
-        train("ppo-paper", sc, seed, out=d, progress=False, eval_every=0, **VARIANTS["all-episodes"])
+        res = train("ppo-paper", sc, seed, out=d, progress=False, eval_every=0, **VARIANTS[variant])
         g = load_agent(d, sc, greedy=True)
         env = ModularProductionEnv(sc)
         obs, info = env.reset(seed=0)
         lines = [
-            f"# Greedy `ppo-paper` (Table 3, 1000 episodes), {scenario}, training seed {seed}: the first {n} decisions "
-            "from the empty cell",
+            f"# Greedy `ppo-paper` ({TRACE_TITLES.get(variant, variant)}), {scenario}, training seed {seed}: the first "
+            f"{n} decisions from the empty cell",
+            "",
+            f"Trained {res.episodes} episodes; greedy from the empty cell {res.pph:.1f} PPH.",
             "",
             "| time (s) | products in the cell | valid actions | policy probabilities (" + ", ".join(ACTION_NAMES)
             + ") | chosen |",
@@ -399,15 +408,19 @@ def main() -> None:
     ap.add_argument("--seeds", default="0-9", help="a range A-B or a comma list")
     ap.add_argument("--eval-seeds", type=int, default=10, help="sampling seeds per checkpoint")
     ap.add_argument("--jobs", type=int, default=1)
-    ap.add_argument("--trace", action="store_true", help="also write the set-1 seed-0 greedy trace")
-    ap.add_argument("--trace-only", action="store_true", help="only write the set-1 seed-0 greedy trace")
+    ap.add_argument("--trace", action="store_true", help="also write a greedy trace (--trace-set, --trace-seed)")
+    ap.add_argument("--trace-only", action="store_true", help="only write the greedy trace")
+    ap.add_argument("--trace-set", type=int, default=1, help="the paper set of the greedy trace")
+    ap.add_argument("--trace-seed", type=int, default=0, help="the training seed of the greedy trace")
+    ap.add_argument("--trace-variant", default="all-episodes", help="the training setting of the greedy trace")
     ap.add_argument("--summary-only", action="store_true", help="rewrite summary.md from runs.csv, train nothing")
     ap.add_argument("--out", required=True, help="result folder, named by the question it answers")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    trace_args = (out, f"paper-set-{args.trace_set}", args.trace_seed, 24, args.trace_variant)
     if args.trace_only:
-        trace(out)
+        trace(*trace_args)
         return
     runs = out / "runs.csv"
     rows: list[dict[str, Any]] = []
@@ -432,7 +445,7 @@ def main() -> None:
             w.writeheader()
         futs = [pool.submit(run_one, v, s, n, args.eval_seeds) for v, s, n in todo]
         if args.trace:
-            futs.append(pool.submit(trace, out))
+            futs.append(pool.submit(trace, *trace_args))
         for fut in as_completed(futs):
             r = fut.result()
             if r is None:

@@ -16,6 +16,7 @@ Outputs, under the store's root:
   a point when every seed scores the same), % of the optimum, how many seeds
   came within 1% of it, and deadlocks;
 * ``results.csv``: the same numbers in long form, one row per (scenario, controller);
+* ``README.md``: which commit made which records (:mod:`mpcbench.report_provenance`);
 * ``report.md``: the command line, the versions, the tables (with the footnotes of :func:`footnotes`:
   only the symbols a table uses) and the figures; never rewritten poorer than it is
   (:func:`write_report`, :class:`ReportWouldDegrade`);
@@ -54,7 +55,7 @@ from .report_data import (
     summary_cell,
 )
 from .report_provenance import PROVENANCE_FILE, provenance_markdown
-from .report_scale import run_kind, scale_markdown, scale_summary_rows, write_scale_tables
+from .report_scale import run_kind, scale_markdown, scale_pages, scale_summary_rows
 from .table_formats import to_latex, to_markdown
 
 __all__ = [
@@ -65,11 +66,13 @@ __all__ = [
     "StoreData",
     "controller_table",
     "footnotes",
+    "generated_pages",
     "load_store",
     "sampled_stats",
     "summary_rows",
     "summary_table",
     "table4",
+    "table_pages",
     "training_stop_text",
     "to_latex",
     "to_markdown",
@@ -400,33 +403,56 @@ def _notes_md(text: pd.DataFrame, num: pd.DataFrame) -> str:
 # ----------------------------------------------------------------------------------
 
 
-def write_tables(out: str | Path, data: StoreData | None = None) -> list[Path]:
-    """``table4.md``, ``table4.csv``, ``table4.tex``, ``results.csv``, ``summary.md`` (the README's short
-    table, :func:`summary_table`) and ``README.md`` (which commit made which records,
-    :func:`mpcbench.report_provenance.provenance_markdown`) under ``out``."""
-    outp = Path(out)
-    data = data or load_store(outp)
+def table_pages(data: StoreData, out: str | Path) -> dict[str, str]:
+    """The text of every table file the report writes, by name under the store: ``table4.md``, ``table4.csv``,
+    ``table4.tex``, ``results.csv``, ``summary.md`` (the README's short table, :func:`summary_table`),
+    ``README.md`` (which commit made which records, :func:`mpcbench.report_provenance.provenance_markdown`) and
+    the scale tier's (:func:`mpcbench.report_scale.scale_pages`)."""
     small = data.restricted("small")  # Table 4 is the paper-style table of the small tier
     text, num = table4(small)
-    longdf = controller_table(data)
-    paths = [outp / "table4.md", outp / "table4.csv", outp / "table4.tex", outp / "results.csv", outp / "summary.md"]
-    # each file atomically: an interrupted report leaves every file either as it was or new, never cut short
-    write_atomic(paths[4], to_markdown(summary_rows(data)) + "\n")
-    paths.append(outp / PROVENANCE_FILE)
-    write_atomic(paths[5], provenance_markdown(data, outp))
-    write_atomic(paths[0], to_markdown(text) + "\n" + _notes_md(text, num))
-    write_atomic(paths[1], num.to_csv(index=False, float_format="%.4g", lineterminator="\n"))
-    write_atomic(
-        paths[2],
-        to_latex(
-            text,
-            "Table 4 of Mayer et al. (2021) regenerated: optimal and learned PPH, and every controller",
-            "tab:mpcbench",
-            [LEGEND, *footnotes(text, num)],
-        ),
+    tex = to_latex(
+        text,
+        "Table 4 of Mayer et al. (2021) regenerated: optimal and learned PPH, and every controller",
+        "tab:mpcbench",
+        [LEGEND, *footnotes(text, num)],
     )
-    write_atomic(paths[3], longdf.to_csv(index=False, float_format="%.6g", lineterminator="\n"))
-    return paths + write_scale_tables(data, outp)
+    pages = {
+        "table4.md": to_markdown(text) + "\n" + _notes_md(text, num),
+        "table4.csv": num.to_csv(index=False, float_format="%.4g", lineterminator="\n"),
+        "table4.tex": tex,
+        "results.csv": controller_table(data).to_csv(index=False, float_format="%.6g", lineterminator="\n"),
+        "summary.md": to_markdown(summary_rows(data)) + "\n",
+        PROVENANCE_FILE: provenance_markdown(data, Path(out)),
+    }
+    return pages | scale_pages(data)
+
+
+def write_tables(out: str | Path, data: StoreData | None = None) -> list[Path]:
+    """Every table file of :func:`table_pages` under ``out``; returns their paths."""
+    outp = Path(out)
+    data = data or load_store(outp)
+    paths = []
+    for name, text in table_pages(data, outp).items():
+        # each file atomically: an interrupted report leaves every file either as it was or new, never cut short
+        write_atomic(outp / name, text)
+        paths.append(outp / name)
+    return paths
+
+
+def generated_pages(out: str | Path, data: StoreData | None = None) -> dict[str, str]:
+    """What ``mpcbench report`` would write under the store ``out`` from its records, figures aside, computed in
+    memory: :func:`table_pages` and ``report.md``, whose figure lines name the figures the report draws
+    (:func:`mpcbench.figures.figure_tasks`) with the titles their PNGs under ``out/figures`` carry. What a test
+    compares with the committed text: it differs exactly when the report has not been rerun since the records
+    (or the report's code) changed."""
+    from .figures import figure_tasks, read_titles
+
+    outp = Path(out)
+    data = data or load_store(outp)
+    tasks, errors = figure_tasks(data, outp / "figures", outp)
+    figs = [outp / "figures" / f"{name}{ext}" for name, _, _ in tasks for ext in (".png", ".pdf")]
+    titles = {p.name: read_titles(p) for p in figs if p.suffix == ".png" and p.is_file()}
+    return table_pages(data, outp) | {"report.md": _report_md(data, outp, figs, errors, titles=titles)}
 
 
 class ReportWouldDegrade(UserError):

@@ -44,6 +44,7 @@ __all__ = [
     "run_kind",
     "scale_notes",
     "scale_markdown",
+    "scale_pages",
     "scale_reading",
     "scale_rows",
     "scale_summary_rows",
@@ -324,12 +325,11 @@ def scale_markdown(data: StoreData) -> str:
     return md + "\n" + _notes_md(scale_notes(data))
 
 
-def write_scale_tables(data: StoreData, out: str | Path) -> list[Path]:
-    """``table-scale.md``, ``table-scale.csv`` and ``table-scale.tex`` under ``out`` (atomically); [] and nothing
-    written when the store has no scale cell."""
+def scale_pages(data: StoreData) -> dict[str, str]:
+    """The text of ``table-scale.md``, ``table-scale.csv`` and ``table-scale.tex``, by name; {} when the store
+    has no scale cell."""
     if not data.scenarios_in(TIER):
-        return []
-    outp = Path(out)
+        return {}
     main, zero = scale_tables(data)
     fields = [f.name for f in dataclasses.fields(ScaleRow)]
     longdf = pd.DataFrame([dataclasses.asdict(r) for r in scale_rows(data)], columns=fields)
@@ -337,10 +337,17 @@ def write_scale_tables(data: StoreData, out: str | Path) -> list[Path]:
     tex = to_latex(main, "The scale tier: best-known references and every controller", "tab:mpcbench-scale", notes)
     if len(zero):
         tex += to_latex(zero, "The scale tier: family policies", "tab:mpcbench-scale-policies")
-    paths = [outp / name for name in SCALE_FILES]
-    write_atomic(paths[0], scale_markdown(data))
-    write_atomic(paths[1], longdf.to_csv(index=False, float_format="%.6g", lineterminator="\n"))
-    write_atomic(paths[2], tex)
+    md, csv = scale_markdown(data), longdf.to_csv(index=False, float_format="%.6g", lineterminator="\n")
+    return dict(zip(SCALE_FILES, (md, csv, tex), strict=True))
+
+
+def write_scale_tables(data: StoreData, out: str | Path) -> list[Path]:
+    """``table-scale.md``, ``table-scale.csv`` and ``table-scale.tex`` under ``out`` (atomically); [] and nothing
+    written when the store has no scale cell."""
+    paths = []
+    for name, text in scale_pages(data).items():
+        write_atomic(Path(out) / name, text)
+        paths.append(Path(out) / name)
     return paths
 
 
