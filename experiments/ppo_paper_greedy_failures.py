@@ -16,8 +16,8 @@ the source was valid, and which of them the policy declined. Per seed it writes:
   trajectories' own throughput over the last 10 episodes (products x 3600 / simulated seconds, over the
   environments).
 
-``--retrain SET:SEED,...`` also retrains those seeds with the sweep's own call on this machine and says whether
-each reproduces its record (greedy PPH and training actions). Written to ``--out``: ``seeds.csv`` (one row per
+``--retrain SET:SEED,...`` also retrains those seeds with the sweep's own call on this machine, twice each, and says
+whether each reproduces its record (greedy PPH and training actions) and whether the two retrainings agree. Written to ``--out``: ``seeds.csv`` (one row per
 seed), ``summary.md`` (per set and label: the seeds by outcome, and the declined decisions of the seeds below the
 optimum) and, with ``--retrain``, ``retrain.csv``. ``summary.md`` is a function of the records alone
 (:func:`summary_text`), so a test can regenerate it.
@@ -169,8 +169,8 @@ def _span(values: list[Any]) -> str:
 
 
 def retrain(spec: list[tuple[str, int]], store: Path = STORE) -> list[dict[str, Any]]:
-    """Retrain ``(scenario, seed)`` of Table 4's ``ppo-paper`` with the sweep's call; whether each reproduces its
-    record."""
+    """Retrain ``(scenario, seed)`` of Table 4's ``ppo-paper`` with the sweep's call, twice; whether each reproduces
+    its record, and whether the two agree."""
     import tempfile
 
     from mpcbench.agents import train
@@ -180,11 +180,13 @@ def retrain(spec: list[tuple[str, int]], store: Path = STORE) -> list[dict[str, 
     for scenario, seed in spec:
         rec = json.loads((store / "records" / scenario / "ppo-paper" / f"seed-{seed}.json").read_text())
         cfg = rec["config"]
-        with tempfile.TemporaryDirectory() as d:
-            res = train("ppo-paper", resolve_scenario(scenario), seed, out=d, progress=False, episodes=cfg["episodes"],
-                        n_envs=cfg["envs"])  # fmt: skip
+        runs = []
+        for _ in range(2):
+            with tempfile.TemporaryDirectory() as d:
+                runs.append(train("ppo-paper", resolve_scenario(scenario), seed, out=d, progress=False,
+                                  episodes=cfg["episodes"], n_envs=cfg["envs"]))  # fmt: skip
         rr = rec["result"]
-        same = res.pph == rr["pph"] and res.actions == rr["train_actions"]
+        res, again = runs
         out.append(
             {
                 "scenario": scenario,
@@ -193,7 +195,8 @@ def retrain(spec: list[tuple[str, int]], store: Path = STORE) -> list[dict[str, 
                 "record_episodes": rr["train"]["episodes"],
                 "retrained_pph": res.pph,
                 "retrained_episodes": res.episodes,
-                "same": same,
+                "same": res.pph == rr["pph"] and res.actions == rr["train_actions"],
+                "same_twice": (res.pph, res.actions) == (again.pph, again.actions),
             }
         )
     return out
