@@ -3,7 +3,8 @@
 The paper's learned column (Table 4: 72, 70, 36, 36, 72) comes with learning curves of the *training*
 trajectories (Fig. 5): the continuing environments, sampling from the policy, long after the empty cell.
 The suite scores every controller greedily from the empty cell instead. This experiment trains `ppo-paper`
-(Table 3 defaults, 1000 episodes = 400,000 actions) and reports, per run:
+with today's defaults (Table 3, stopped by the convergence criterion's mean reading, at most 1000 episodes =
+400,000 actions) and reports, per run:
 
 * ``greedy_pph``: the suite's score, greedy from the empty cell after training;
 * ``train_pph_last``: the throughput of the training trajectories over the last 10 episodes (all
@@ -13,8 +14,11 @@ The suite scores every controller greedily from the empty cell instead. This exp
 Written to ``--out``: ``runs.csv`` (one row per run; runs already there are skipped, so it resumes) and
 ``summary.md``.
 
-    python experiments/ppo_paper_measure.py --seeds 0-4 --jobs 2 \\
-        --out experiments/results/paper-sets-ppo-paper-training-throughput
+    python experiments/ppo_paper_measure.py --seeds 0-4 --jobs 2 --out experiments/results/NAME
+
+The archived ``experiments/archive/paper-sets-ppo-paper-training-throughput/`` ran all 1000 episodes (before the
+mean reading stopped runs), so this script does not reproduce it; the reference run's training trajectories are
+read from its committed curves instead (``experiments/ppo_paper_greedy_failures.py``).
 """
 
 from __future__ import annotations

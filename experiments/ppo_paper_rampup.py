@@ -396,6 +396,16 @@ def summarize(rows: list[dict[str, Any]], path: Path) -> None:
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
+def read_rows(runs: Path) -> list[dict[str, Any]]:
+    """The rows of a ``runs.csv`` (none when there is no file), numbers as floats: what :func:`summarize` reads."""
+    rows: list[dict[str, Any]] = []
+    if runs.exists():
+        for r in csv.DictReader(runs.open()):
+            rows.append({k: (v if k in ("variant", "scenario", "each_first", "mean_first", "converged") else
+                             float(v)) for k, v in r.items() if v is not None})  # fmt: skip
+    return rows
+
+
 def parse_range(text: str) -> list[int]:
     a, _, b = text.partition("-")
     return list(range(int(a), int(b) + 1)) if b else [int(x) for x in text.split(",")]
@@ -423,11 +433,7 @@ def main() -> None:
         trace(*trace_args)
         return
     runs = out / "runs.csv"
-    rows: list[dict[str, Any]] = []
-    if runs.exists():
-        for r in csv.DictReader(runs.open()):
-            rows.append({k: (v if k in ("variant", "scenario", "each_first", "mean_first", "converged") else
-                             float(v)) for k, v in r.items() if v is not None})  # fmt: skip
+    rows = read_rows(runs)
     done = {(r["variant"], r["scenario"], int(r["seed"])) for r in rows}
     todo = [
         (v, f"paper-set-{s}", n)
