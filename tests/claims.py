@@ -202,6 +202,77 @@ CONSTANTS: dict[str, dict[str, str]] = {
     },
     "experiments/results/paper-sets-ppo-paper-greedy-failures/README.md": {"10 episodes": "the throughput's window"},
     "experiments/README.md": {"20,000 actions": "ppo_targets.py's evaluation interval"},
+    "docs/controllers.md": {
+        "50 s": "the paper cells' processing times (scenarios/)",
+        "100 s": "paper set 4's M2 (scenarios/)",
+        "613 s": "asserted by tests/test_rules.py (the bottleneck-first trace)",
+        "70 s": "asserted by tests/test_rules.py (the bottleneck-first trace)",
+        "10 seeds": "evaluate's default seeds",
+        "95%": "the interval's level",
+        "4 products": "paper set 3's n_dl (scenarios/)",
+        "12 actions": "what tests/test_rules.py checks",
+    },
+    "docs/agents.md": {
+        "95%": "the interval's level",
+        "1 h": "the protocol's warm-up",
+        "0.1": "a windowed PPH's step",
+        "0.98": "--min-ratio's default",
+        "67.50": "an example of the wording (Reference.describe)",
+        "72.00": "an example of the wording (Reference.describe)",
+        "49.64 PPH": "an example of the JUnit text",
+        "0.689": "an example of the JUnit text",
+    },
+    "docs/spec.md": {
+        "400 actions": "asserted by tests/test_sim.py (random play deadlocks paper set 3)",
+        "3.1": "a section number",
+        "1 s": "the smallest processing time",
+        "0.1": "a windowed PPH's step",
+        "95%": "the interval's level",
+        "72 PPH": "the paper's Table 4",
+        "0.1%": "the paper's convergence tolerance",
+        "0.01": "Table 3",
+        "1000 episodes": "Table 3",
+        "50 s": "the paper cells' processing times",
+        "100 s": "the paper cells' processing times",
+    },
+    "docs/scenarios.md": {
+        "3.9999": "an example of rounding",
+        "4.0001": "an example of rounding",
+        "95%": "the interval's level",
+        "1 s": "the smallest duration",
+        "0.9375": "1800 / (1800 + 120), the breakdown cell's availability",
+        "50 s": "the paper cells' processing times",
+        "50.0 s": "the mean of a rounded 50 s",
+        "93.75%": "1800 / (1800 + 120)",
+        "1800 s": "the breakdown cell's MTBF (scenarios/)",
+        "120 s": "the breakdown cell's MTTR (scenarios/)",
+    },
+    "docs/bounds.md": {
+        "40 s": "tight-2wpc's M1 (scenarios/)",
+        "60 s": "tight-2wpc's M2 (scenarios/)",
+        "10 s": "a travel time of tight-2wpc (scenarios/), in the worked example",
+        "133 s": "the worked example's sum, 10 + 10 + 40 + 4 + 60 + 9",
+        "21 s": "a travel time of tight-2wpc (scenarios/), in the worked example",
+        "144 s": "the worked example's cycle (3600 / 50 PPH x 2 WPCs)",
+        "20 s": "the worked example",
+    },
+    "docs/optimum.md": {
+        "10,000 decisions": "the heuristic's budget per rule (heuristic.py)",
+        "100,000 decisions": "the priority-rule search's repetition limit (heuristic.py)",
+        "1.0": "deterministic_time's default",
+        "60%": "the windowed search's budget shares (windowed.py)",
+        "33%": "the windowed search's budget shares (windowed.py)",
+        "0.5": "the fleet model's first hint's deterministic time",
+        "200,000 states": "the ramp-up search's limit",
+    },
+    "docs/sweep.md": {
+        "1%": "the definition of within 1%",
+        "3 seeds": "--quick's seeds (SweepConfig)",
+        "95%": "the interval's level",
+        "0.1 PPH": "a windowed PPH's step",
+        "0.1": "a windowed PPH's step",
+    },
+    "docs/agents-dispatch.md": {"-1e9": "a logit", "3.1": "a section of docs/spec.md"},
     "docs/agents-ppo.md": {
         "0.1%": "the paper's convergence tolerance",
         "1%": "the suite's bar",
@@ -250,7 +321,7 @@ def _masked(text: str) -> str:
     text = re.sub(r"```.*?```", _blank, text, flags=re.S)
     text = FRAGMENT.sub(_blank, text)
     text = re.sub(r"<!--.*?-->", _blank, text, flags=re.S)
-    text = re.sub(r"`[^`\n]*`", _blank, text)
+    text = re.sub(r"`[^`]*`", _blank, text)  # inline code, also across a line break
     return re.sub(r"\]\([^)]*\)", _blank, text)
 
 
@@ -930,3 +1001,188 @@ def failures_result(f: Facts) -> list[str]:
 def experiments_index(f: Facts) -> str:
     c = f.experiment("window-bound-validity", "cells.csv")
     return f"on {int((c.group != 'table').sum())} random 6-station cells and the family cells"
+
+
+# ----------------------------------------------------------------------------------
+# docs/controllers.md
+# ----------------------------------------------------------------------------------
+
+
+@claim("docs/controllers.md")
+def set3_deadlocks(f: Facts) -> list[str]:
+    times = {
+        c: {r.result.deadlock_time for r in f.runs("paper-set-3", c)}
+        for c in ("fifo", "bottleneck-first", "longest-queue")
+    }
+    (t,) = set.union(*times.values())
+    nearest = f.stats("paper-set-3", "nearest")
+    return [
+        f"(each at t = {t} s in the reference run)",
+        f"(paper set 3 deadlocks FIFO at t = {t} s)",
+        f"run at {p1(nearest.pph)} PPH",
+    ]
+
+
+# ----------------------------------------------------------------------------------
+# docs/scenarios.md, docs/spec.md, docs/agents.md
+# ----------------------------------------------------------------------------------
+
+
+@claim("docs/scenarios.md")
+def stochastic_cells(f: Facts) -> list[str]:
+    out = []
+    for s in ("paper-set-1-breakdowns", "paper-set-1-noise"):
+        o = f.data.optimum[s]
+        det = o.sweep.deterministic.pph
+        bound = o.reference.pph
+        rule, st = f.best_rule(s)
+        out.append(f"`{s}` shows det. {det:.2f} · ≤ {bound:.2f} (avail.)")
+        tail = f"{p1(st.pph)} PPH [{p1(st.ci_lo)}, {p1(st.ci_hi)}] = {pct(st.pct)} of the bound over {st.seeds}"
+        if s.endswith("noise"):
+            tail = f"`{rule}` {p1(st.pph)} [{p1(st.ci_lo)}, {p1(st.ci_hi)}] = {pct(st.pct)} of it"
+        else:
+            tail = f"its best rule, `{rule}`, reaches " + tail
+        out.append(tail)
+    o = f.data.optimum["paper-set-1-breakdowns"]
+    out.append(f"(72 x {o.reference.pph / o.sweep.deterministic.pph:.4f}, the machines' availability)")
+    return out
+
+
+# ----------------------------------------------------------------------------------
+# docs/agents-dispatch.md
+# ----------------------------------------------------------------------------------
+
+
+@claim("docs/agents-dispatch.md")
+def family_policies(f: Facts) -> list[str]:
+    out = []
+    for cell, fam in (("line-12-seed0", "line-12"), ("jobshop-20-seed0", "jobshop-20")):
+        runs = f.runs(cell, "family-policy")
+        fp = runs[0].family_policy
+        assert fp is not None and fp.zero_shot and fp.family == fam
+        st = f.stats(cell, "family-policy")
+        seeds = f"seeds {ints(list(fp.training_seeds))}"
+        out.append(f"the {fam} policy ({'trained on ' if fam == 'line-12' else ''}{seeds})")
+        out.append(f"{p1(st.pph)} PPH on {cell}, {pct(st.pct)} of its best known value")
+    out.append(f"where the best rule scores {p1(f.best_rule('jobshop-20-seed0')[1].pph)}")
+    return out
+
+
+@claim("docs/agents-dispatch.md")
+def dispatch_sizes(f: Facts) -> str:
+    from mpcbench.env import ModularProductionEnv
+    from mpcbench.scenario import resolve_scenario
+
+    n = [ModularProductionEnv(resolve_scenario(s)).observation_space.shape[0] for s in ("paper-set-1", "line-20-seed0")]
+    return f"{n[0]} values on the paper cell, {n[1]} at 20 stations"
+
+
+# ----------------------------------------------------------------------------------
+# docs/bounds.md
+# ----------------------------------------------------------------------------------
+
+BOUNDS = "docs/bounds.md"
+
+
+@claim(BOUNDS)
+def bounds_paper_cells(f: Facts) -> str:
+    from mpcbench.relaxation import fluid_bound_pph
+    from mpcbench.scenario import resolve_scenario
+
+    fluid = [fluid_bound_pph(resolve_scenario(s)) for s in PAPER_SETS]
+    optima = [f.data.reference(s) for s in PAPER_SETS]
+    assert all(o.proven and abs(o.pph - b) < 1e-4 for o, b in zip(optima, fluid, strict=True))  # LP inflated 1e-7
+    return "equals the proven optima (" + ", ".join(f"{o.pph:.2f}" for o in optima) + ")"
+
+
+@claim(BOUNDS)
+def bounds_measured(f: Facts) -> list[str]:
+    from mpcbench.bounds import simple_bounds
+    from mpcbench.relaxation import fluid_bound_pph
+    from mpcbench.scenario import resolve_scenario
+
+    c = f.experiment("window-bound-validity", "cells.csv")
+    assert c.valid.all()
+    sc = resolve_scenario("line-6-seed0")
+    g = f.experiment("bounds-vs-exact-one-agv", "cells.csv")
+    gap = dict(zip(g.cell, g.gap_fluid, strict=True))
+    wpc = f.experiment("bounds-vs-exact-several-agvs", "cells.csv")
+    wpc = wpc[(wpc.gap_fluid > 0) & (wpc.fluid_wpc_util >= 0.99)]
+    return [
+        f"above the window bound on the {len(c)} cells tried",
+        f"(line-6 seed 0: simple {simple_bounds(sc).best:.2f}, fluid {fluid_bound_pph(sc):.2f})",
+        f"the fluid bound sits {_gap(gap['tight-2wpc'])} (`tight-2wpc`), {_gap(gap['onebuf-3wpc'])} (`onebuf-3wpc`) and "
+        f"{_gap(gap['reentrant-3m'])} (`reentrant-3m`) above it",
+        f"{span(list(100 * wpc.gap_fluid), pct)} above the exact optimum where the WPCs bind and the AGVs are "
+        f"{span(list(100 * wpc.fluid_agv_util), lambda x: f'{x:.0f}%')} used",
+    ]
+
+
+@claim(BOUNDS)
+def bounds_example(f: Facts) -> list[str]:
+    c = f.experiment("bounds-vs-exact-several-agvs", "cells.csv")
+    row = c[(c.cell == "tight-2wpc") & (c.n_agv == 2)].iloc[0]
+    return [f"the fluid optimum, {row.fluid_bound:.2f} PPH,", f"The exact optimum is {row.exact_pph:.2f} PPH"]
+
+
+# ----------------------------------------------------------------------------------
+# docs/optimum.md
+# ----------------------------------------------------------------------------------
+
+OPTIMUM = "docs/optimum.md"
+
+
+def _per_k(f: Facts, cell: str) -> dict[int, Any]:
+    return {k.k: k for k in f.data.optimum[cell].cyclic.per_k}
+
+
+@claim(OPTIMUM)
+def optimum_small_cells(f: Facts) -> list[str]:
+    flex = f.data.optimum["flex-alt"]
+    k = _per_k(f, "flex-alt")
+    sched = flex.schedule
+    assert flex.kind.value == "cyclic" and abs(k[2].pph - flex.pph) < 1e-9
+    fleet = f.data.optimum["line-4m-2agv"]
+    fk = _per_k(f, "line-4m-2agv")
+    assert fleet.proven and fk[1].status.value == "optimal"
+    return [
+        f"`flex-alt` is a best known value of the `{flex.kind.value}` kind: K = 1 gives {k[1].pph:.2f} PPH, K = 2 "
+        f"{k[2].pph:.2f} PPH (an {sched.period_s} s period, {sched.products} products), below its long-run bound of "
+        f"{flex.bounds.long_run:.2f}",
+        f"`line-4m-2agv` is proven at {fleet.pph:.2f} PPH, the bottleneck bound (K = 1, a {fleet.schedule.period_s} s "
+        "period, CP-SAT optimal",
+    ]
+
+
+@claim(OPTIMUM)
+def optimum_heuristics(f: Facts) -> list[str]:
+    line6 = f.data.optimum["line-6-seed0"]
+    msg = line6.cyclic.message
+    quoted = msg[: msg.index(" did not improve it") + len(" did not improve it")]
+    job6 = f.data.optimum["jobshop-6-seed0"]
+    first = {c: next(iter(_per_k(f, c).values())).pph for c in ("line-6-seed0", "jobshop-6-seed0")}
+    abandoned = [
+        c
+        for c in f.data.scenarios_in("scale")
+        if list(_per_k(f, c).values())[1:]
+        and all(k.status.value == "abandoned" for k in list(_per_k(f, c).values())[1:])
+    ]
+    return [
+        f'(e.g. on `line-6-seed0`: "{quoted}")',
+        f"(on `line-6-seed0` {first['line-6-seed0']:.2f} PPH in the model against {line6.cyclic.pph:.2f} certified)",
+        "the larger `K` are abandoned on " + listing(sorted(abandoned)),
+        f"`line-6-seed0` {line6.cyclic.pph:.2f} PPH (nearest; CP-SAT {first['line-6-seed0']:.2f}) and "
+        f"`jobshop-6-seed0` {job6.cyclic.pph:.2f} PPH (bottleneck-first; CP-SAT {first['jobshop-6-seed0']:.2f})",
+    ]
+
+
+@claim(OPTIMUM)
+def optimum_large_cells(f: Facts) -> str:
+    l20, j20 = f.data.optimum["line-20-seed0"], f.data.optimum["jobshop-20-seed0"]
+    assert j20.cyclic.pph is None and "priority rule" in l20.cyclic.source
+    gap = (l20.bounds.long_run - l20.cyclic.pph) / l20.bounds.long_run
+    return (
+        f"`line-20-seed0`'s certified cycle: {l20.cyclic.pph:.2f} PPH, {100 * gap:.1f}% under its long-run bound of "
+        f"{l20.bounds.long_run:.2f}; on `jobshop-20-seed0` nothing is certified (its reference, like line-20's, is a "
+        f"windowed play: {j20.pph:.2f} and {l20.pph:.2f} PPH"
+    )
