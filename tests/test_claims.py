@@ -15,14 +15,17 @@ import os
 import shutil
 from pathlib import Path
 
+import claims
 import pytest
 
-import claims
 from mpcbench.store import RecordStatus, read_record
 
 STORE = Path(os.environ.get("MPCBENCH_CLAIMS_STORE", claims.ROOT / "results"))  # another store: a regenerated copy
 EDITED = ("paper-set-1", "ppo-paper", 0)  # the record the edits go to: a seed of Table 4's learned column
-TIMING = ("wall_s", "cpu_s")  # a record's timing, top level (its `created` is provenance: results/README.md); in its result:
+TIMING = (
+    "wall_s",
+    "cpu_s",
+)  # a record's timing, top level (its `created` is provenance: results/README.md); in its result:
 RESULT_TIMING = ("eval_wall_s", "train_wall_s")
 TRAIN_TIMING = ("wall_s", "train_s", "cpu_s")
 
