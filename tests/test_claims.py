@@ -45,11 +45,11 @@ def test_the_readme_is_short():
 
 
 def _copy(tmp: Path) -> Path:
-    """The store's records, manifest, curves, pages and PNGs (what the check reads), without the PDFs and caches."""
+    """The store (what the check reads: records, manifest, curves, pages, PNGs, the cache), without PDFs and weights."""
     out = tmp / "results"
 
     def skip(folder: str, names: list[str]) -> set[str]:
-        return {n for n in names if n.endswith(".pdf") or n in ("optimum-cache", "runs", "policies", "quick")}
+        return {n for n in names if n.endswith((".pdf", ".pt")) or n in ("runs", "quick")}
 
     shutil.copytree(STORE, out, ignore=skip)
     return out
