@@ -295,10 +295,11 @@ def test_output_into_a_closed_pipe_ends_quietly() -> None:
 
 
 # -- replay --actions: a stored play is its own certificate ------------------------------------------------
-_PLAY = (
-    Path(__file__).resolve().parent.parent / "experiments/results/windowed-reference-at-scale/plays/line-6-seed0.json"
-)
 _CELL = "scenarios/families/line-6-seed0.toml"
+# the committed reference of line-6-seed0: the windowed play its cache entry certifies
+_PLAY = next(
+    (Path(__file__).resolve().parent.parent / "results" / "optimum-cache").glob("43bb0bbf629eb685-*.play.json")
+)
 
 
 def test_replay_actions_recomputes_a_stored_play(capsys) -> None:
