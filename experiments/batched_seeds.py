@@ -154,12 +154,20 @@ def _cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def _git_commit() -> str:
+    """The short hash of the checkout's HEAD, ``-dirty`` when its working tree has changes."""
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=False)
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True)
+    return head.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+
+
 def readme(summary: dict[str, Any], rows: list[dict[str, Any]], speeds: dict[str, float]) -> str:
     s = summary
     lines = [
         "# Ten seeds of ppo on paper-set-2: one batch against one after another",
         "",
-        f"Made by `python experiments/batched_seeds.py --episodes {s['episodes']} --repeats {s['repeats']}` "
+        f"Made by the code of `{s['commit']}` with "
+        f"`python experiments/batched_seeds.py --episodes {s['episodes']} --repeats {s['repeats']}` "
         f"({s['episodes']} updates = {s['actions_per_seed']:,} actions per seed; the full budget is 200 updates = "
         f"400,000 actions), each command pinned to core {s['core']} (`taskset -c {s['core']}`), on "
         f"{s['cpu']} (torch {s['torch']}, kernels {s['capability']}), load average {s['load_min']:.1f} to "
@@ -220,6 +228,7 @@ def main() -> None:
         "median_ratio_wall": round(statistics.median(r["ratio_wall"] for r in rows), 4),
         "median_ratio_cpu": round(statistics.median(r["ratio_cpu"] for r in rows), 4),
         "pph": sorted(rows[0]["batch"]["pph"].values()),
+        "commit": _git_commit(),
         "decisions_per_cpu_s": speeds,
         # a process that compiles its modules (no bytecode cache) starts seconds later: the sequential runs pay it ten times
         "bytecode_cached": not os.environ.get("PYTHONDONTWRITEBYTECODE") or bool(os.environ.get("PYTHONPYCACHEPREFIX")),

@@ -87,24 +87,9 @@ def _results(store: Path) -> dict[str, Any]:
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--store", type=Path, action="append", required=True, help="a run's store (repeatable)")
-    ap.add_argument("--time-log", type=Path, action="append", required=True, help="its /usr/bin/time -v output")
-    ap.add_argument("--out", type=Path, required=True, help="output folder")
-    args = ap.parse_args(argv)
-    if len(args.store) != len(args.time_log):
-        ap.error("one --time-log per --store")
-    args.out.mkdir(parents=True, exist_ok=True)
-    runs = []
-    for i, (store, log) in enumerate(zip(args.store, args.time_log, strict=True), 1):
-        runs.append({"run": i, "process": time_log(log), **store_figures(store)})
-    same = None
-    if len(args.store) == 2:
-        a, b = _results(args.store[0]), _results(args.store[1])
-        differ = sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
-        same = {"records": len(a.keys() & b.keys()), "differ": differ}
-    (args.out / "runs.json").write_text(json.dumps({"runs": runs, "same_results": same}, indent=2) + "\n")
+def readme_text(data: dict[str, Any]) -> str:
+    """``README.md`` from ``runs.json``'s content (a function of the data alone, so that a test can regenerate it)."""
+    runs, same = data["runs"], data["same_results"]
     lines = [
         "# How long does the full comparison take on two cores?",
         "",
@@ -146,8 +131,31 @@ def main(argv: list[str] | None = None) -> int:
             + (": " + ", ".join(same["differ"][:10]) if same["differ"] else "")
             + ".",
         ]
-    (args.out / "README.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--store", type=Path, action="append", required=True, help="a run's store (repeatable)")
+    ap.add_argument("--time-log", type=Path, action="append", required=True, help="its /usr/bin/time -v output")
+    ap.add_argument("--out", type=Path, required=True, help="output folder")
+    args = ap.parse_args(argv)
+    if len(args.store) != len(args.time_log):
+        ap.error("one --time-log per --store")
+    args.out.mkdir(parents=True, exist_ok=True)
+    runs = []
+    for i, (store, log) in enumerate(zip(args.store, args.time_log, strict=True), 1):
+        runs.append({"run": i, "process": time_log(log), **store_figures(store)})
+    same = None
+    if len(args.store) == 2:
+        a, b = _results(args.store[0]), _results(args.store[1])
+        differ = sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
+        same = {"records": len(a.keys() & b.keys()), "differ": differ}
+    data = {"runs": runs, "same_results": same}
+    (args.out / "runs.json").write_text(json.dumps(data, indent=2) + "\n")
+    text = readme_text(data)
+    (args.out / "README.md").write_text(text)
+    print(text, end="")
     return 0
 
 

@@ -133,6 +133,42 @@ def trial_report(tmp: Path) -> dict:
             "untouched": untouched}  # fmt: skip
 
 
+def summary_text(trials: dict[str, list[dict]]) -> str:
+    """``summary.md`` from the trials (``timing.json``'s content): a function of the data alone, so that a test can
+    regenerate it."""
+    repeats = len(next(iter(trials.values())))
+    lines = [
+        "# How soon a command answers Ctrl-C",
+        "",
+        f"SIGINT to the command's process group, {repeats} trials each; seconds from the signal to the exit.",
+        "",
+        "| command | median s | max s | exit statuses | what it said |",
+        "|---|---|---|---|---|",
+    ]
+    order = [
+        "run --jobs 2",
+        "run --jobs 1",
+        "solve --jobs 2",
+        "train",
+        "report --jobs 2",
+    ]  # timing.json's keys are sorted
+    for name in sorted(trials, key=lambda n: order.index(n) if n in order else len(order)):
+        ts = trials[name]
+        secs = [t["seconds"] for t in ts]
+        if name.startswith("run"):
+            said = "count = records on disk" if all(t["exact"] for t in ts) else "COUNT WRONG"
+        elif name.startswith("solve"):
+            said = "no stray traceback" if all(t["quiet"] for t in ts) else "A STRAY TRACEBACK"
+        elif name.startswith("report"):
+            ok = all(t["quiet"] and t["untouched"] for t in ts)
+            said = "no stray traceback, nothing written" if ok else "A TRACEBACK OR A FILE WRITTEN"
+        else:
+            said = "the --resume command" if all(t["resume"] for t in ts) else "NO --resume"
+        statuses = ", ".join(sorted({str(t["status"]) for t in ts}))
+        lines.append(f"| `{name}` | {statistics.median(secs):.2f} | {max(secs):.2f} | {statuses} | {said} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True, help="result folder (named by the question)")
@@ -153,30 +189,10 @@ def main(argv: list[str] | None = None) -> int:
             trials["solve --jobs 2"].append(trial_solve(tmp))
             trials["train"].append(trial_train(tmp))
             trials["report --jobs 2"].append(trial_report(tmp))
-    lines = [
-        "# How soon a command answers Ctrl-C",
-        "",
-        f"SIGINT to the command's process group, {args.repeats} trials each; seconds from the signal to the exit.",
-        "",
-        "| command | median s | max s | exit statuses | what it said |",
-        "|---|---|---|---|---|",
-    ]
-    for name, ts in trials.items():
-        secs = [t["seconds"] for t in ts]
-        if name.startswith("run"):
-            said = "count = records on disk" if all(t["exact"] for t in ts) else "COUNT WRONG"
-        elif name.startswith("solve"):
-            said = "no stray traceback" if all(t["quiet"] for t in ts) else "A STRAY TRACEBACK"
-        elif name.startswith("report"):
-            ok = all(t["quiet"] and t["untouched"] for t in ts)
-            said = "no stray traceback, nothing written" if ok else "A TRACEBACK OR A FILE WRITTEN"
-        else:
-            said = "the --resume command" if all(t["resume"] for t in ts) else "NO --resume"
-        statuses = ", ".join(sorted({str(t["status"]) for t in ts}))
-        lines.append(f"| `{name}` | {statistics.median(secs):.2f} | {max(secs):.2f} | {statuses} | {said} |")
-    write_atomic(args.out / "summary.md", "\n".join(lines) + "\n")
+    text = summary_text(trials)
+    write_atomic(args.out / "summary.md", text)
     write_json_atomic(args.out / "timing.json", trials)
-    print("\n".join(lines))
+    print(text, end="")
     return 0
 
 
