@@ -167,6 +167,8 @@ def claim(doc: str) -> Callable[[Callable[[Facts], str | list[str]]], Callable[[
     return register
 
 
+INTERRUPT_README_PATH = "experiments/results/interrupt-latency/README.md"
+
 #: per document, figures of its prose that are settings or definitions, not results (with why, for the reader)
 CONSTANTS: dict[str, dict[str, str]] = {
     "README.md": {
@@ -201,7 +203,15 @@ CONSTANTS: dict[str, dict[str, str]] = {
         "99%": "the bar",
     },
     "experiments/results/paper-sets-ppo-paper-greedy-failures/README.md": {"10 episodes": "the throughput's window"},
-    "experiments/README.md": {"20,000 actions": "ppo_targets.py's evaluation interval"},
+    "experiments/README.md": {
+        "20,000 actions": "ppo_targets.py's evaluation interval",
+        "2 s": "the interrupt experiment's question",
+    },
+    INTERRUPT_README_PATH: {
+        "2 s": "the question's threshold",
+        "600 s": "the test agent's sleep per action (the script's SLOW_AGENT)",
+        "30 s": "the test's timeout",
+    },
     "docs/controllers.md": {
         "50 s": "the paper cells' processing times (scenarios/)",
         "100 s": "paper set 4's M2 (scenarios/)",
@@ -217,6 +227,7 @@ CONSTANTS: dict[str, dict[str, str]] = {
         "1 h": "the protocol's warm-up",
         "0.1": "a windowed PPH's step",
         "0.98": "--min-ratio's default",
+        "12 of 37": "an example of the message's wording",
         "67.50": "an example of the wording (Reference.describe)",
         "72.00": "an example of the wording (Reference.describe)",
         "49.64 PPH": "an example of the JUnit text",
@@ -376,7 +387,10 @@ def check(root: Path, docs: dict[str, str] | None = None) -> list[str]:
             if not spans:
                 problems.append(f"{c.doc}: claim {c.name}: the text does not say {ph!r}")
             covered[c.doc] += spans
+    regenerated = {f"experiments/results/{name}" for name in EXPERIMENT_PAGES}
     for d, text in docs.items():
+        if d in regenerated:  # written whole by its script from its data, and compared below
+            continue
         consts = CONSTANTS.get(d, {})
         prose = _aligned(text, _masked(text))
         for m in FIGURE.finditer(prose):
@@ -390,7 +404,8 @@ def check(root: Path, docs: dict[str, str] | None = None) -> list[str]:
             problems.append(f"{d}: the figure {m.group(0)!r} is not checked: ...{context}...")
         for name, body in FRAGMENT.findall(text):
             source = root / name.split("/", 1)[1] if name.startswith("results/") else ROOT / name
-            if body != source.read_text(encoding="utf-8"):
+            # a blank line may end the fragment (so that Markdown ends the table before the comment)
+            if body.rstrip("\n") != source.read_text(encoding="utf-8").rstrip("\n"):
                 problems.append(f"{d}: the fragment of {name} is not the file")
     for name, text in generated_pages(root, facts.data).items():
         path = root / name
@@ -403,9 +418,15 @@ def check(root: Path, docs: dict[str, str] | None = None) -> list[str]:
         except Exception as e:
             problems.append(f"experiments/results/{name}: cannot be regenerated: {type(e).__name__}: {e}")
             continue
-        if not path.is_file() or path.read_text(encoding="utf-8") != text:
+        if not path.is_file() or _exact(path) != text:
             problems.append(f"experiments/results/{name}: not what its script writes from the committed data")
     return problems
+
+
+def _exact(path: Path) -> str:
+    """The text of ``path`` with its line endings as written (a CSV's ``\\r\\n`` kept)."""
+    with open(path, encoding="utf-8", newline="") as f:
+        return f.read()
 
 
 def _script(name: str) -> Any:
@@ -447,11 +468,46 @@ def _failures_seeds(f: Facts) -> str:
     return buf.getvalue()
 
 
-#: experiment outputs that are a function of committed data (the records, or the folder's own runs), regenerated
+def _kernel_page(name: str) -> Callable[[Facts], str]:
+    """A page of kernel-capability-seeds/ made again from its trained column and the store's records."""
+
+    def make(f: Facts) -> str:
+        return _script("kernel_capability_seeds").regenerate(EXPERIMENTS / KERNELS, f.root)[name]
+
+    return make
+
+
+def _json(folder: str, file: str) -> Any:
+    import json
+
+    return json.loads((EXPERIMENTS / folder / file).read_text(encoding="utf-8"))
+
+
+def _batched_readme(f: Facts) -> str:
+    s = _json("batched-seeds", "summary.json")
+    return _script("batched_seeds").readme(s, _json("batched-seeds", "runs.json"), s["decisions_per_cpu_s"])
+
+
+def _full_run_readme(f: Facts) -> str:
+    return _script("full_run_time").readme_text(_json("full-run-time", "runs.json"))
+
+
+def _interrupt_summary(f: Facts) -> str:
+    return _script("interrupt_latency").summary_text(_json("interrupt-latency", "timing.json"))
+
+
+#: experiment outputs that are a function of committed data (the records, or the folder's own runs), regenerated;
+#: a README among them is the script's from its data, so its figures need no claim of their own
 EXPERIMENT_PAGES: dict[str, Callable[[Facts], str]] = {
     "paper-sets-ppo-paper-settings-vs-the-ramp-up/summary.md": _settings_summary,
     "paper-sets-ppo-paper-greedy-failures/summary.md": _failures_summary,
     "paper-sets-ppo-paper-greedy-failures/seeds.csv": _failures_seeds,
+    "kernel-capability-seeds/seeds.csv": _kernel_page("seeds.csv"),
+    "kernel-capability-seeds/summary.json": _kernel_page("summary.json"),
+    "kernel-capability-seeds/README.md": _kernel_page("README.md"),
+    "batched-seeds/README.md": _batched_readme,
+    "full-run-time/README.md": _full_run_readme,
+    "interrupt-latency/summary.md": _interrupt_summary,
 }
 
 
@@ -498,7 +554,8 @@ def ppo_paper_greedy(f: Facts) -> list[str]:
     below = _lower_cycles(f)
     fewer, single = below["one fewer"], below["one at a time"]
     out.append(f"one product fewer ({p1(fewer[0])} PPH, a {fewer[1]} s period)")
-    out.append(f"one product at a time ({p1(single[0])} PPH, {single[1]} s; sets {listing(single[2])})")
+    where = f"set {single[2][0]}" if len(single[2]) == 1 else f"sets {listing(single[2])}"
+    out.append(f"one product at a time ({p1(single[0])} PPH, {single[1]} s; {where})")
     sampled = [
         statistics.fmean(statistics.fmean(r.result.sampled_pph) for r in f.runs(s, "ppo-paper")) for s in PAPER_SETS
     ]
@@ -520,6 +577,17 @@ def _lower_cycles(f: Facts) -> dict[str, tuple[float, int, list[str]]]:
     assert len(found) == 2, found
     (lo, lo_sets), (hi, hi_sets) = sorted(found.items())
     return {"one fewer": (*hi, sorted(hi_sets)), "one at a time": (*lo, sorted(lo_sets))}
+
+
+@claim("README.md")
+def full_sweep_time(f: Facts) -> str:
+    """The wall time of the full comparison run that made the reference run's records (its commit)."""
+    made = {o.git for o in f.data.origins}
+    assert len(made) == 1, made
+    (commit,) = made
+    runs = [r for r in _json("full-run-time", "runs.json")["runs"] if commit.startswith(r["commit"][:7])]
+    assert len(runs) == 1, (commit, runs)
+    return f"it took {runs[0]['process']['wall_s'] / 60:.0f} minutes on this project's 2-core machine"
 
 
 @claim("README.md")
@@ -620,6 +688,12 @@ def comparison_cycles(f: Facts) -> list[str]:
             if seeds:
                 parts.append(f"set {s[-1]} {seeds_text(seeds)}")
         out.append(f"{word}, {p1(pph)} PPH with a {period} s period: " + ", ".join(parts))
+    fig5 = [
+        r.seed
+        for r in f.runs("paper-set-1", "ppo-paper-envs2")
+        if p1(float(r.result.pph)) == p1(low["one at a time"][0])
+    ]
+    out.append(f"in Fig. 5's runs with 2 environments, set 1 {seeds_text(fig5)})")
     return out
 
 
@@ -638,19 +712,24 @@ def _declined(f: Facts, pph: float) -> list[str]:
 def comparison_where(f: Facts) -> list[str]:
     low = _lower_cycles(f)
     single = _declined(f, low["one at a time"][0])
-    fewer = _declined(f, low["one fewer"][0])
-    # the 25.0 seeds: at 10 s and 64 s with one product in the cell; the 37.9 seeds: at 143 s with two
+    # the 25.0 seeds: at 10 s and 64 s with one product in the cell, and never with more
     want_single = [d for d in single if d.startswith(("10 s: 1 in the cell", "64 s: 1 in the cell"))]
     assert want_single == ["10 s: 1 in the cell, chose M1.OB", "64 s: 1 in the cell, chose M2.OB"], single
-    assert "143 s: 2 in the cell, chose M2.OB" in fewer or all(
-        "143 s: 2 in the cell, chose M2.OB" in s.declined
-        for s in f.greedy_seeds
-        if s.pph == low["one fewer"][0] and s.label == "ppo-paper" and s.declined.startswith("10 s")
-    ), fewer
+    rows = [s for s in f.greedy_seeds if s.scenario in ("paper-set-1", "paper-set-2", "paper-set-5")]
+
+    def most(s: Any) -> int:
+        """The most products in the cell at a decision where the seed declined the source."""
+        return max(int(d.split(": ")[1].split(" in the cell")[0]) for d in s.declined.split("; "))
+
+    assert {most(s) for s in rows if p1(s.pph) == p1(low["one at a time"][0])} == {1}
+    words = {2: "two", 3: "three", 4: "four"}
+    fewer = sorted({most(s) for s in rows if p1(s.pph) == p1(low["one fewer"][0])})
     return [
         f"the seeds at {p1(low['one at a time'][0])} decline the source at every decision where it is valid (at 10 s "
         "and at 64 s, with one product in the cell, they go to M1.OB and M2.OB",
-        f"the seeds at {p1(low['one fewer'][0])} fetch the second but decline the third (at 143 s, with two products",
+        f"the seeds at {p1(low['one fewer'][0])} let a second product in and later decline the source with "
+        + " or ".join(words[n] for n in fewer)
+        + " in the cell",
     ]
 
 
@@ -673,16 +752,50 @@ def comparison_training(f: Facts) -> list[str]:
     return out
 
 
+KERNELS = "kernel-capability-seeds"
+
+
+def _kernels(f: Facts) -> dict[str, Any]:
+    """The seeds trained again under torch's ``default`` CPU kernels (the folder's ``seeds.csv``) against the
+    reference run's records: per set the seeds at the optimum under each, and the seeds whose result is the same."""
+    r = f.experiment(KERNELS, "seeds.csv")
+    other = r[r.capability == "default"]
+    out: dict[str, Any] = {"default": [], "reference": [], "same": 0, "seeds": 0, "moved": 0}
+    for s in PAPER_SETS:
+        mine = other[other.scenario == s]
+        recs = {r.seed: r for r in f.runs(s, "ppo-paper")}
+        out["default"].append(int(mine.at_optimum.sum()))
+        out["reference"].append(sum(within_tolerance(float(x.result.pph), f.ref(s)) for x in recs.values()))
+        out["same"] += sum(
+            float(row.pph) == float(recs[row.seed].result.pph)
+            and int(row.episodes) == int(recs[row.seed].result.train.episodes)
+            for row in mine.itertuples()
+        )
+        out["seeds"] += len(mine)
+    out["moved"] = max(abs(a - b) for a, b in zip(out["default"], out["reference"], strict=True))
+    return out
+
+
 @claim(COMPARISON)
-def comparison_retrain(f: Facts) -> list[str]:
-    r = f.experiment(GREEDY_FAILURES, "retrain.csv")
-    row = r[(r.scenario == "paper-set-1") & (r.seed == 3)].iloc[0]
-    none = "none" if not r.same.any() else f"{int(r.same.sum())}"
+def comparison_kernels(f: Facts) -> list[str]:
+    k = _kernels(f)
+    from mpcbench.report_data import share_interval
+
+    n = len(f.runs("paper-set-1", "ppo-paper"))
+    overlap = all(
+        share_interval(a, n)[0] <= share_interval(b, n)[1] and share_interval(b, n)[0] <= share_interval(a, n)[1]
+        for a, b in zip(k["default"], k["reference"], strict=True)
+    )
+    below = all(max(k["default"][i], k["reference"][i]) < 9 for i in (0, 1, 4))
     return [
-        f"set 1 seed 3 plays {p1(row.retrained_pph)} after {row.retrained_episodes} episodes instead of the record's "
-        f"{p1(row.record_pph)} after {row.record_episodes}",
-        f"{none} of the {len(r)} seeds retrained reproduces its record",
-        "each of them, retrained twice, gives the same run both times" if r.same_twice.all() else "not twice alike",
+        f"{k['same']} of the {k['seeds']} seeds give their record's result, while "
+        f"{listing([str(x) for x in k['default']])} of {n} reach the optimum on sets 1-5 against the reference run's "
+        f"{listing([str(x) for x in k['reference']])}",
+        f"The counts move by up to {k['moved']} seeds per set, "
+        + (
+            "and each set's two 95% intervals overlap" if overlap else "and some set's two 95% intervals do not overlap"
+        ),
+        "sets 1, 2 and 5 stay below 9 of 10 under both" if below else "not below 9 of 10 under both",
     ]
 
 
@@ -693,10 +806,16 @@ def comparison_sampled(f: Facts) -> list[str]:
     st = [sampled_stats(f.runs(s, "ppo-paper"), f.ref(s)) for s in PAPER_SETS]
     n = {len(r.result.sampled_pph) for s in PAPER_SETS for r in f.runs(s, "ppo-paper")}
     assert len(n) == 1
+    from mpcbench.paper import published
+
+    off = max(abs(x.pph - published(s).pph) for s, x in zip(PAPER_SETS, st, strict=True))
     return [
         f"({n.pop()} sampling seeds per checkpoint",
         "scores " + " / ".join(p1(x.pph) for x in st) + " PPH on sets 1-5 on average",
         f"and {listing([str(x.within_1pct) for x in st])} of the {st[0].seeds} checkpoints come within 1%",
+        f"the means are within {p1(off)} PPH of the paper's column on every set",
+        f"but {st[0].seeds - st[0].within_1pct} and {st[4].seeds - st[4].within_1pct} of the {st[0].seeds} "
+        "checkpoints on sets 1 and 5 stay below 99%",
     ]
 
 
@@ -980,20 +1099,29 @@ FAILURES_README = f"experiments/results/{GREEDY_FAILURES}/README.md"
 def failures_result(f: Facts) -> list[str]:
     low = _lower_cycles(f)
     rows = [s for s in f.greedy_seeds if s.scenario in ("paper-set-1", "paper-set-2", "paper-set-5")]
-    r = f.experiment(GREEDY_FAILURES, "retrain.csv")
-    rec = {(x.scenario, x.seed): x for x in r.itertuples()}
-    a, b, c = rec[("paper-set-1", 0)], rec[("paper-set-1", 3)], rec[("paper-set-5", 0)]
-    assert not r.same.any() and r.same_twice.all()
+    where = comparison_where(f)[1].split("decline the source with ")[1]
     return [
         f"The seeds at {p1(low['one at a time'][0])} PPH decline the source",
-        f"the seeds at {p1(low['one fewer'][0])} take the second",
+        f"the seeds at {p1(low['one fewer'][0])} take the second and later decline the source with {where}",
         f"({sum(s.restarts for s in rows)} restarts in all {len(rows)} runs there",
-        f"none of the {len(r)} seeds gives its record's run",
-        f"set 1 seed 0 {p1(a.retrained_pph)} after {a.retrained_episodes} episodes (the record: {a.record_episodes}), "
-        f"set 1 seed 3 {p1(b.retrained_pph)} after {b.retrained_episodes} (the record: {p1(b.record_pph)} after "
-        f"{b.record_episodes}), set 5 seed 0 {p1(c.retrained_pph)} after {c.retrained_episodes} (the record: "
-        f"{c.record_episodes})",
-        f"`retrain.csv`: {len(r)} seeds retrained twice each",
+    ]
+
+
+INTERRUPT_README = "experiments/results/interrupt-latency/README.md"
+
+
+@claim(INTERRUPT_README)
+def interrupt_result(f: Facts) -> list[str]:
+    import math
+
+    trials = _json("interrupt-latency", "timing.json")
+    worst = max(t["seconds"] for ts in trials.values() for t in ts)
+    statuses = sorted({t["status"] for ts in trials.values() for t in ts})
+    repeats = {len(ts) for ts in trials.values()}
+    assert len(statuses) == 1 and len(repeats) == 1, (statuses, repeats)
+    return [
+        f"every answer within {math.ceil(worst * 10) / 10:.1f} s, exit status {statuses[0]} each time",
+        f"to the exit; {repeats.pop()} trials each",
     ]
 
 

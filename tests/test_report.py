@@ -366,6 +366,8 @@ def test_the_share_of_seeds_within_1pct_has_the_wilson_interval() -> None:
         lo, hi = mid - half / (1 + z * z / n), mid + half / (1 + z * z / n)
         assert share_interval(k, n) == (round(max(lo, 0.0), 2), round(min(hi, 1.0), 2))
     assert share_interval(6, 10) == (0.31, 0.83)
+
+
 def test_the_store_readme_says_which_commit_made_which_records(store):
     """``README.md`` of a store groups its records by the commit that made them (the records' ``versions.git``),
     with their jobs, and flags a modified working tree; it is what ``write_tables`` writes."""
