@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -42,6 +43,13 @@ def _git_commit() -> str:
     return head.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
 
 
+def _public(line: str) -> str:
+    """``line`` without this machine's paths: the checkout as ``.``, the scratch folder as ``TMP``, a local package
+    index's ``file://`` address as ``file://…``."""
+    line = line.replace(str(ROOT), ".").replace(tempfile.gettempdir(), "TMP")
+    return re.sub(r"file://\S+", "file://…", line)
+
+
 def _step(name: str, cmd: list[str], cwd: Path, env: dict[str, str]) -> dict[str, Any]:
     """Run ``cmd`` and time it; the step's record (with the load average before and after and the commit)."""
     print(f"{name}: {' '.join(cmd)}", flush=True)
@@ -49,11 +57,11 @@ def _step(name: str, cmd: list[str], cwd: Path, env: dict[str, str]) -> dict[str
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True)
     wall = time.perf_counter() - t0
-    tail = [ln for ln in (proc.stdout + proc.stderr).strip().splitlines() if ln.strip()][-1:] or [""]
+    tail = [_public(ln) for ln in (proc.stdout + proc.stderr).strip().splitlines() if ln.strip()][-1:] or [""]
     print(f"  {wall:.1f} s, exit {proc.returncode}: {tail[0]}", flush=True)
     return {
         "step": name,
-        "command": " ".join(cmd).replace(str(cwd), ".").replace(tempfile.gettempdir(), "TMP"),
+        "command": _public(" ".join(cmd)),
         "wall_s": round(wall, 1),
         "exit": proc.returncode,
         "last": tail[0],

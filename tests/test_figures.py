@@ -1,10 +1,10 @@
-"""Every kind of figure of the committed reference run, drawn and checked as a reader would look at it.
+"""Every figure of the committed reference run, drawn and checked as a reader would look at it.
 
-The figures of a small store made from the committed one (``results/``: its records of a few cells that
-between them need every view: Fig. 5's three panels, the learned and reference arcs of paper sets 1 and 3, a
-multi-product cycle, a fleet's routes, the flow view of a 6- and a 12-station cycle, a long windowed play's
-Gantt chart, the routes view of a 20-station cell without a cycle, and the throughput of every cell) are drawn
-through :func:`mpcbench.figures.draw_all`'s tasks. Each, in its final layout (as saved), is checked:
+Every figure the report draws from the committed store (``results/``) is drawn through
+:func:`mpcbench.figures.draw_all`'s tasks (:data:`CELLS` names cells that between them need every view: Fig. 5's
+three panels, the learned and reference arcs of paper sets 1 and 3, a multi-product cycle, a fleet's routes, the
+flow view of a 6- and a 12-station cycle, a long windowed play's Gantt chart, the routes view of a 20-station cell
+without a cycle). Each, in its final layout (as saved), is checked:
 
 * its size: at most 1560 px wide (a 1600 px screen), at most :data:`MAX_HEIGHT_PX` high;
 * no two texts overlap (tick labels, titles, legends, labels inside the panels; each text's box from the
@@ -15,7 +15,6 @@ through :func:`mpcbench.figures.draw_all`'s tasks. Each, in its final layout (as
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 from pathlib import Path
 from typing import Any
@@ -112,16 +111,9 @@ def layout_problems(fig: Any) -> list[str]:
 
 @pytest.fixture(scope="module")
 def drawn(tmp_path_factory) -> dict[str, list[str]]:
-    """Each figure of the small store (name -> the problems found in it), drawn through the report's tasks."""
+    """Each figure of the committed store (name -> the problems found in it), drawn through the report's tasks."""
     full = load_store(COMMITTED)
-    keep = set(CELLS)
-    data = dataclasses.replace(
-        full,
-        scenarios=[s for s in full.scenarios if s in keep],
-        info={s: v for s, v in full.info.items() if s in keep},
-        optimum={s: v for s, v in full.optimum.items() if s in keep},
-        runs={k: v for k, v in full.runs.items() if k[0] in keep},
-    )
+    data = full
     out = tmp_path_factory.mktemp("figures")
     tasks, errors = figures.figure_tasks(data, out, COMMITTED)
     assert not errors, errors
@@ -175,6 +167,14 @@ def test_every_view_is_drawn(drawn):
 )
 def test_a_figure_reads(drawn, name):
     assert drawn[name] == [], "\n".join(drawn[name])
+
+
+def test_every_figure_of_the_store_reads(drawn):
+    """Every figure the report draws from the committed store, not only the views above: one problem is a failure."""
+    committed = {p.stem for p in (COMMITTED / "figures").glob("*.png")}
+    assert committed <= set(drawn), sorted(committed - set(drawn))
+    problems = {name: found for name, found in drawn.items() if found}
+    assert problems == {}, problems
 
 
 def test_the_checks_see_an_overlap_and_an_empty_panel():
