@@ -55,7 +55,7 @@ from .report_data import (
     summary_cell,
 )
 from .report_provenance import PROVENANCE_FILE, provenance_markdown
-from .report_scale import run_kind, scale_markdown, scale_pages, scale_summary_rows
+from .report_scale import run_kind, scale_markdown, scale_pages, scale_summary_rows, write_scale_tables
 from .table_formats import to_latex, to_markdown
 
 __all__ = [
@@ -428,15 +428,19 @@ def table_pages(data: StoreData, out: str | Path) -> dict[str, str]:
 
 
 def write_tables(out: str | Path, data: StoreData | None = None) -> list[Path]:
-    """Every table file of :func:`table_pages` under ``out``; returns their paths."""
+    """Every table file of :func:`table_pages` under ``out``: the small tier's and the store's ``README.md``, then
+    the scale tier's (:func:`mpcbench.report_scale.write_scale_tables`); returns their paths."""
     outp = Path(out)
     data = data or load_store(outp)
     paths = []
+    scale = scale_pages(data)
     for name, text in table_pages(data, outp).items():
+        if name in scale:
+            continue
         # each file atomically: an interrupted report leaves every file either as it was or new, never cut short
         write_atomic(outp / name, text)
         paths.append(outp / name)
-    return paths
+    return paths + write_scale_tables(data, outp)
 
 
 def generated_pages(out: str | Path, data: StoreData | None = None) -> dict[str, str]:
