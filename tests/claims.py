@@ -1314,3 +1314,56 @@ def optimum_large_cells(f: Facts) -> str:
         f"{l20.bounds.long_run:.2f}; on `jobshop-20-seed0` nothing is certified (its reference, like line-20's, is a "
         f"windowed play: {j20.pph:.2f} and {l20.pph:.2f} PPH"
     )
+
+
+# ----------------------------------------------------------------------------------
+# README.md and experiments/results/setup-time/README.md: the set-up commands' times
+# ----------------------------------------------------------------------------------
+
+SETUP = "setup-time"
+SETUP_README = f"experiments/results/{SETUP}/README.md"
+
+
+def _setup(f: Facts) -> dict[str, Any]:
+    """The steps of the set-up timing by name (the last of each), and the whole file under ``"_"``."""
+    timing = _json(SETUP, "timing.json")
+    return {s["step"]: s for s in timing["steps"]} | {"_": timing}
+
+
+def _setup_phrase(f: Facts) -> str:
+    t = _setup(f)
+    workers = t["tests"]["command"].split(" -n ")[1].split()[0]
+    with_workers = (
+        "" if workers == "auto" else f" with {'one pytest worker' if workers == '1' else workers + ' workers'}"
+    )
+    return (
+        f"the install took {t['install']['wall_s']:.0f} s and the quick run {t['quick run']['wall_s']:.0f} s; the lint "
+        f"and the test suite took {t['lint']['wall_s'] + t['tests']['wall_s']:.0f} s{with_workers}"
+    )
+
+
+@claim("README.md")
+def readme_setup_times(f: Facts) -> list[str]:
+    return [_setup_phrase(f), f"On this project's {_setup(f)['_']['cpus']}-core machine"]
+
+
+@claim(SETUP_README)
+def setup_result(f: Facts) -> list[str]:
+    t = _setup(f)
+    loads = [x for name in ("install", "quick run", "tests") for x in (t[name]["load_before"], t[name]["load_after"])]
+    commits = list(dict.fromkeys(s["commit"].removesuffix("-dirty") for s in t["_"]["steps"]))
+    return [
+        _setup_phrase(f),
+        f"On this project's {t['_']['cpus']}-core machine",
+        f"load average {min(loads):g} to {max(loads):g}",
+        f"(venv {t['venv']['wall_s']:.0f} s)",
+        "by the code of " + " and ".join(f"`{c}`" for c in commits),
+        f"the test suite exited {t['tests']['exit']}",
+    ]
+
+
+def _setup_summary(f: Facts) -> str:
+    return _script("setup_time").summary_text(_json(SETUP, "timing.json"))
+
+
+EXPERIMENT_PAGES[f"{SETUP}/summary.md"] = _setup_summary
