@@ -492,6 +492,11 @@ def _full_run_readme(f: Facts) -> str:
     return _script("full_run_time").readme_text(_json("full-run-time", "runs.json"))
 
 
+def _batch_time_readme(f: Facts) -> str:
+    folder = "where-a-training-batch-spends-its-time"
+    return _script("training_time_split").readme(_json(folder, "runs.json"))
+
+
 def _interrupt_summary(f: Facts) -> str:
     return _script("interrupt_latency").summary_text(_json("interrupt-latency", "timing.json"))
 
@@ -508,6 +513,7 @@ EXPERIMENT_PAGES: dict[str, Callable[[Facts], str]] = {
     "batched-seeds/README.md": _batched_readme,
     "full-run-time/README.md": _full_run_readme,
     "interrupt-latency/summary.md": _interrupt_summary,
+    "where-a-training-batch-spends-its-time/README.md": _batch_time_readme,
 }
 
 

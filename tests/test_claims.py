@@ -117,7 +117,8 @@ def test_every_experiment_folder_names_its_commit_and_command():
     """Each folder of experiments/results/ says which commit's code made it and the command that did."""
     for readme in sorted((REPO / "experiments" / "results").glob("*/README.md")):
         text = readme.read_text(encoding="utf-8")
-        assert re.search(r"`[0-9a-f]{7,12}(-dirty)?`|\| [0-9a-f]{7,12}(-dirty)? \|", text), readme.parent.name
+        commit = r"`[0-9a-f]{7,12}(-dirty)?`|\| [0-9a-f]{7,12}(-dirty)? \||commit [0-9a-f]{7,12}\b"
+        assert re.search(commit, text), readme.parent.name
         assert "python experiments/" in text, readme.parent.name
 
 
