@@ -178,7 +178,7 @@ def solve_row(family: str, seed: int) -> dict[str, Any]:
     }  # fmt: skip
 
 
-def _means(done: list[dict[str, Any]], ks: list[str]) -> list[str]:
+def means(done: list[dict[str, Any]], ks: list[str]) -> list[str]:
     """The averages the question is answered by: the fluid gap, the bound's side of the gap to the search's best
     (where the search ran) and the certificate's closed share per ``k`` (over the cells with a fluid gap)."""
     out = []
@@ -317,7 +317,7 @@ def summary(args: argparse.Namespace, rows: dict[str, dict[str, Any]], argv: lis
             f"{side} | " + " | ".join(cert) + (f" | {s['lp_pph']:.2f} |" if s.get("lp_pph") is not None else " | - |")
         )
     skipped = [r for r in rows.values() if r.get("exact_pph") is None]
-    lines += ["", *_means(done, args.k.split(","))]
+    lines += ["", *means(done, args.k.split(","))]
     lines += [
         "",
         f"Cells with an exact optimum: {len(done)}; skipped (too many states): {len(skipped)}"

@@ -168,6 +168,8 @@ def claim(doc: str) -> Callable[[Callable[[Facts], str | list[str]]], Callable[[
 
 
 INTERRUPT_README_PATH = "experiments/results/interrupt-latency/README.md"
+GROUND_TRUTH = "exact-optimum-where-the-wpcs-bind"
+GROUND_TRUTH_README = f"experiments/results/{GROUND_TRUTH}/README.md"
 
 #: per document, figures of its prose that are settings or definitions, not results (with why, for the reader)
 CONSTANTS: dict[str, dict[str, str]] = {
@@ -259,6 +261,8 @@ CONSTANTS: dict[str, dict[str, str]] = {
         "120 s": "the breakdown cell's MTTR (scenarios/)",
     },
     "docs/bounds.md": {
+        "1 s": "the loop a deadlocked state gets in the certificate's graph",
+        "0 products": "the loop a deadlocked state gets in the certificate's graph",
         "40 s": "tight-2wpc's M1 (scenarios/)",
         "60 s": "tight-2wpc's M2 (scenarios/)",
         "10 s": "a travel time of tight-2wpc (scenarios/), in the worked example",
@@ -266,6 +270,12 @@ CONSTANTS: dict[str, dict[str, str]] = {
         "21 s": "a travel time of tight-2wpc (scenarios/), in the worked example",
         "144 s": "the worked example's cycle (3600 / 50 PPH x 2 WPCs)",
         "20 s": "the worked example",
+    },
+    GROUND_TRUTH_README: {
+        "5 s": "the ground-truth families' time grid (families.py)",
+        "450,000 states": "the exact stage's --max-states",
+        "150,000 states": "the certificate stage's first --max-states",
+        "70%": "the share the certificate was to close",
     },
     "docs/optimum.md": {
         "10,000 decisions": "the heuristic's budget per rule (heuristic.py)",
@@ -1373,3 +1383,17 @@ def _setup_summary(f: Facts) -> str:
 
 
 EXPERIMENT_PAGES[f"{SETUP}/summary.md"] = _setup_summary
+
+
+# ----------------------------------------------------------------------------------
+# The ground truth where the WPCs bind
+# ----------------------------------------------------------------------------------
+
+
+@claim(GROUND_TRUTH_README)
+def ground_truth_answer(f: Facts) -> list[str]:
+    """The answer's lines: the script's averages over the committed rows with an exact optimum (the certificate
+    at k = 10), the ones the last lines of its summary give."""
+    rows = _json(GROUND_TRUTH, "cells.json")
+    done = [r for r in rows.values() if r.get("exact_pph") is not None]
+    return _script("exact_where_the_wpcs_bind").means(done, ["10"])
