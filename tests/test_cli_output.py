@@ -498,7 +498,14 @@ def test_ctrl_c_on_report_stops_its_figure_workers_quietly(tmp_path: Path) -> No
     shutil.copytree(repo / "results" / "records", store / "records")
     shutil.copy(repo / "results" / "manifest.json", store / "manifest.json")
     proc = _started(["report", "--out", str(store), "--jobs", "2"], "drawing the figures: 0/")
-    time.sleep(2.0)  # the workers are starting or drawing
+    # the pool's two workers (and its resource tracker) started: the report has left the instant in which it
+    # ignores Ctrl-C so that they start ignoring it (mpcbench.processes.sigint_ignored_by_children), which on a
+    # loaded machine can last seconds
+    children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
+    deadline = time.monotonic() + 60
+    while len(children.read_text().split()) < 3 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)
     status, err = _interrupt(proc)
     assert status == 130, err
     assert "Traceback" not in err and "Process" not in err and "KeyboardInterrupt" not in err
