@@ -54,6 +54,7 @@ __all__ = [
     "evaluate",
     "plays_the_same_run_from_every_seed",
     "default_seeds",
+    "greedy_means",
     "run_lockstep",
     "run_once",
     "steady_state_window",
@@ -239,15 +240,11 @@ class _Run:
         if P <= 0:  # decisions that take no time: nothing to extrapolate, the run plays on
             self.seen = None
             return
-        best: tuple[int, int, int] | None = None  # (decision index, time, finished)
+        ends = []  # per step of the repetition: (decision index, time, finished) of its first at the horizon
         for r in range(L):
-            t = times[s + r]
-            q = -(-(self.horizon_s - t) // P)  # repetitions until this step's decision is at the horizon
-            j = s + q * L + r
-            if best is None or j < best[0]:
-                best = (j, t + q * P, fin[s + r] + q * F)
-        assert best is not None
-        j, t_end, total = best
+            q = -(-(self.horizon_s - times[s + r]) // P)
+            ends.append((s + q * L + r, times[s + r] + q * P, fin[s + r] + q * F))
+        j, t_end, total = min(ends)
         drops, lo, hi = self.drops.times, self.warmup_s, self.horizon_s
         base = fin[s]  # drops 1..base happened before decision s; drop base + 1 + k repeats with k % F
         n = sum(1 for d in drops[:base] if lo <= d < hi)
@@ -362,6 +359,23 @@ def run_lockstep(
             if not r.done:
                 r.step(int(a))
     return [r.result() for r in runs]
+
+
+def greedy_means(
+    decide: Callable[[Sequence[Any], Sequence[dict[str, Any]]], Sequence[int]],
+    scenario: Scenario,
+    n: int,
+    options: EnvOptions,
+) -> list[float]:
+    """The PPH of ``n`` memoryless greedy policies on ``scenario``, as :func:`evaluate` scores each alone (the
+    mean over its evaluation seeds, :func:`default_seeds`), all their runs in one :func:`run_lockstep` with
+    ``repeats``. Run ``i * E + e`` is policy ``i`` with evaluation seed ``e`` (E seeds a policy):
+    ``decide`` answers for the runs in that order."""
+    seeds = default_seeds(not scenario.deterministic)
+    E = len(seeds)
+    envs = [ModularProductionEnv(scenario, **options.env_kwargs()) for _ in range(n * E)]
+    pphs = [r.pph for r in run_lockstep(decide, envs, list(seeds) * n, repeats=True)]
+    return [float(np.mean(pphs[i * E : (i + 1) * E])) for i in range(n)]
 
 
 def env_options_of(controller: Controller | None) -> EnvOptions:

@@ -129,21 +129,17 @@ def greedy_pphs(policy: NumpyPolicy, scenario: Scenario, options: EnvOptions) ->
     policy has no memory, so a run on a deterministic cell stops where its state repeats and its end is
     computed); each run, and each seed's PPH (the mean over its runs), are those :func:`greedy_pph` gives it
     alone."""
-    from ..bench import default_seeds, run_lockstep
+    from ..bench import default_seeds, greedy_means
 
     S = policy.W[0].shape[0]
-    seeds = default_seeds(not scenario.deterministic)
-    E = len(seeds)
-    per_run = _repeat_seeds(policy, E)  # run j * E + e: seed j's policy, evaluation seed seeds[e]
-    envs = [ModularProductionEnv(scenario, **options.env_kwargs()) for _ in range(S * E)]
+    per_run = _repeat_seeds(policy, len(default_seeds(not scenario.deterministic)))  # run j * E + e: seed j
 
     def decide(obs: Sequence[np.ndarray], infos: Sequence[dict[str, Any]]) -> np.ndarray:
         logits = per_run.logits(np.stack(obs)[:, None, :])[:, 0]
         masks = np.stack([info["action_mask"] for info in infos]) > 0
         return np.argmax(np.where(masks | ~masks.any(1, keepdims=True), logits, MASKED), axis=-1)
 
-    pphs = [r.pph for r in run_lockstep(decide, envs, list(seeds) * S if E > 1 else seeds[0], repeats=True)]
-    return [float(np.mean(pphs[j * E : (j + 1) * E])) for j in range(S)]
+    return greedy_means(decide, scenario, S, options)
 
 
 def _repeat_seeds(policy: NumpyPolicy, E: int) -> NumpyPolicy:

@@ -344,13 +344,10 @@ def greedy_pphs(net: nn.Module, js: list[int], scenario: Scenario, options: EnvO
     lockstep, one batched forward per decision (:func:`mpcbench.bench.run_lockstep`, a run on a deterministic
     cell stopped where its state repeats and its end computed); each run, and each seed's PPH (the mean over its
     runs), are those :func:`greedy_pph` gives it alone."""
-    from ..bench import default_seeds, run_lockstep
-    from ..env import ModularProductionEnv
+    from ..bench import default_seeds, greedy_means
 
-    seeds = default_seeds(not scenario.deterministic)
-    E = len(seeds)
+    E = len(default_seeds(not scenario.deterministic))
     policy = NumpyDispatch.from_net(net, [j for j in js for _ in range(E)])  # run i * E + e: seed js[i]
-    envs = [ModularProductionEnv(scenario, **options.env_kwargs()) for _ in range(len(js) * E)]
 
     def decide(obs: Sequence[dict[str, np.ndarray]], infos: Sequence[dict[str, Any]]) -> np.ndarray:
         feats = np.stack([o["action_features"] for o in obs])[:, None]
@@ -360,9 +357,7 @@ def greedy_pphs(net: nn.Module, js: list[int], scenario: Scenario, options: EnvO
         masks = np.stack([info["action_mask"] for info in infos]) > 0
         return np.argmax(np.where(masks | ~masks.any(1, keepdims=True), logits, MASKED), axis=-1)
 
-    runs = run_lockstep(decide, envs, list(seeds) * len(js) if E > 1 else seeds[0], repeats=True)
-    pphs = [r.pph for r in runs]
-    return [float(np.mean(pphs[i * E : (i + 1) * E])) for i in range(len(js))]
+    return greedy_means(decide, scenario, len(js), options)
 
 
 def untrained(scenario: str | Scenario, seed: int = 0, config: Config | None = None) -> DispatchController:
