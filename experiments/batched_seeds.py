@@ -16,7 +16,9 @@ both pinned to one core; and what a decision of the env costs.
   plain env of ``benchmarks/plain_cell_env.py`` (the yardstick), on :class:`mpcbench.env.ModularProductionEnv`
   (the paper's observation, and ``ppo``'s with the timing and route blocks), on its ``step_raw`` (no info dict),
   and on :class:`mpcbench.vector.ModularProductionVectorEnv` of 80 sub-envs (ten seeds' eight envs) with ``ppo``'s
-  observation: decisions / process CPU seconds, the best of ``--env-repeats`` runs.
+  observation, stepping env objects and stepping the compiled cells (:mod:`mpcbench.cell_kernel`, what the
+  trainers step on a deterministic cell; compiled before the clock starts): decisions / process CPU seconds, the
+  best of ``--env-repeats`` runs.
 
 Writes ``OUT/runs.json`` (every measurement), ``OUT/summary.json`` and ``OUT/README.md`` (the tables, from the
 data). The numbers depend on the machine and its load: the README says which CPU and which load average.
@@ -125,10 +127,12 @@ def decisions(env_repeats: int) -> dict[str, float]:
             step(a)
         return len(acts) / (time.process_time() - c)
 
-    def vector(n: int) -> float:
-        envs = ModularProductionVectorEnv(SCENARIO, n, copy=False, **ppo_obs)
-        envs.reset(seed=[0] * n)
+    def vector(n: int, compiled: bool) -> float:
+        envs = ModularProductionVectorEnv(SCENARIO, n, copy=False, compiled=compiled, **ppo_obs)
         batch = np.repeat(np.asarray(acts)[:, None], n, axis=1)
+        envs.reset(seed=[0] * n)
+        envs.step(batch[0])  # the compiled cells are compiled (or loaded from numba's cache) by their first calls
+        envs.reset(seed=[0] * n)
         c = time.process_time()
         for a in batch:
             envs.step(a)
@@ -139,7 +143,8 @@ def decisions(env_repeats: int) -> dict[str, float]:
         "env, paper observation": lambda: single(lambda: ModularProductionEnv(SCENARIO)),
         "env, ppo observation": lambda: single(lambda: ModularProductionEnv(SCENARIO, **ppo_obs)),
         "env.step_raw, ppo observation": lambda: single(lambda: ModularProductionEnv(SCENARIO, **ppo_obs), raw=True),
-        "vector env of 80, ppo observation": lambda: vector(80),
+        "vector env of 80, ppo observation, env objects": lambda: vector(80, False),
+        "vector env of 80, ppo observation, compiled cells (what the trainers step)": lambda: vector(80, True),
     }
     return {k: round(max(f() for _ in range(env_repeats))) for k, f in kinds.items()}
 

@@ -33,6 +33,12 @@ one of these.
   others. On one cell with ``action_features`` the batch is the env's dict (``observation`` included) plus
   ``present`` (all 1).
 
+* **Compiled cells.** On a deterministic cell with the flat observation (no ``action_features``, no
+  ``machine_up``) the sub-envs are :class:`mpcbench.cell_kernel.CellBatch` rows, all stepped in one compiled
+  call, step for step the same as the envs (``compiled=None``, the default, chooses it wherever it applies;
+  ``compiled=False`` steps :class:`~mpcbench.env.ModularProductionEnv` objects, ``compiled=True`` refuses a cell it
+  does not cover). The batches, infos and truncations are the same either way.
+
 Rewards and observation options are the env's arguments (``r_bonus``, ``r_punish``, ``extra_features``, ...),
 given one by one or as one :class:`~mpcbench.env_options.EnvOptions` (``options=``).
 """
@@ -49,6 +55,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
+from .cell_kernel import CellBatch, covers
 from .env import ModularProductionEnv
 from .env_options import EnvOptions
 from .scenario import Scenario, resolve_scenario
@@ -73,6 +80,7 @@ class ModularProductionVectorEnv(gym.vector.VectorEnv):
         groups: int = 1,
         pool_rngs: Sequence[np.random.Generator] | None = None,
         copy: bool = True,
+        compiled: bool | None = None,
         **env_options: bool,
     ) -> None:
         cells = [resolve_scenario(s) for s in (scenario if isinstance(scenario, (list, tuple)) else [scenario])]
@@ -95,18 +103,39 @@ class ModularProductionVectorEnv(gym.vector.VectorEnv):
         self.group_size = g = num_envs // groups
         self.pool = len(cells) > 1
         self._pool_rngs: list[np.random.Generator] | None = None if pool_rngs is None else list(pool_rngs)
+        can_compile = not self.pool and covers(cells[0], opts)
+        if compiled and not can_compile:
+            raise ValueError(
+                "compiled=True: the compiled cells cover one deterministic cell with the flat observation "
+                "(no action_features, no machine_up)"
+            )
         # sub-env i: its envs by cell (kept across restarts), its current cell, its steps since the last restart
         self._cache: list[dict[int, ModularProductionEnv]] = [{} for _ in range(num_envs)]
         self._cell = [(i % g) % len(cells) for i in range(num_envs)]
-        self.envs = [self._env(i, c) for i, c in enumerate(self._cell)]
-        self.since = [-((i % g) * self.reset_every) // g for i in range(num_envs)]  # each sub-env's steps
+        since = [-((i % g) * self.reset_every) // g for i in range(num_envs)]  # each sub-env's steps
+        self.kernel: CellBatch | None = None
+        if can_compile and compiled is not False:
+            probe = self._env(0, 0)
+            self._cache = []
+            self.envs: list[ModularProductionEnv] = []
+            self.since: list[int] = []
+            self.kernel = CellBatch(
+                cells[0], num_envs, opts, probe.observation_space.shape[0], r_bonus, r_punish, reset_every, since
+            )
+        else:
+            self.envs = [self._env(i, c) for i, c in enumerate(self._cell)]
+            self.since = since
+            probe = self.envs[0]
         self.n_actions = max(sc.n_locations for sc in cells)
         self.single_action_space = spaces.Discrete(self.n_actions)
         self.action_space = batch_space(self.single_action_space, num_envs)
-        self.single_observation_space = self._single_space()
+        self.single_observation_space = self._single_space(probe)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
-        self._obs = self._empty_batch()
-        self._masks = np.zeros((num_envs, self.n_actions), dtype=np.int8)
+        if self.kernel is not None:
+            self._obs, self._masks = self.kernel.obs, self.kernel.masks
+        else:
+            self._obs = self._empty_batch()
+            self._masks = np.zeros((num_envs, self.n_actions), dtype=np.int8)
 
     # -- construction ------------------------------------------------------------------------------------------------
     def _env(self, i: int, c: int) -> ModularProductionEnv:
@@ -117,8 +146,8 @@ class ModularProductionVectorEnv(gym.vector.VectorEnv):
             )
         return env
 
-    def _single_space(self) -> spaces.Space:
-        space = self.envs[0].observation_space
+    def _single_space(self, probe: ModularProductionEnv) -> spaces.Space:
+        space = probe.observation_space
         if not self.options.action_features:
             return space
         assert isinstance(space, spaces.Dict)
@@ -183,6 +212,8 @@ class ModularProductionVectorEnv(gym.vector.VectorEnv):
         if self.pool and self._pool_rngs is None:
             g = self.group_size
             self._pool_rngs = [np.random.default_rng(seeds[k * g]) for k in range(self.groups)]
+        if self.kernel is not None:  # a deterministic cell: its seed changes nothing
+            self.kernel.reset()
         for i, env in enumerate(self.envs):
             obs, _ = env.reset(seed=seeds[i], options=options)
             self._put(i, obs, env.mask)
@@ -190,6 +221,8 @@ class ModularProductionVectorEnv(gym.vector.VectorEnv):
 
     def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """One step of every sub-env, resetting those that end within the same step (module docstring)."""
+        if self.kernel is not None:
+            return self._step_compiled(actions)
         n, K = self.num_envs, self.reset_every
         since, envs = self.since, self.envs
         flat = not isinstance(self._obs, dict)
@@ -236,6 +269,23 @@ class ModularProductionVectorEnv(gym.vector.VectorEnv):
             infos["final_obs"], infos["_final_obs"] = final, terminated | truncated
         return self._out(), np.array(rewards, dtype=np.float64), terminated, truncated, infos
 
+    def _step_compiled(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        assert self.kernel is not None
+        rewards, elapsed, valid, dropped, terminated, ended, final = self.kernel.step(np.asarray(actions))
+        truncated = ended & ~terminated
+        infos: dict[str, Any] = {
+            "action_mask": self._masks.copy(),
+            "elapsed": elapsed,
+            "valid": valid,
+            "dropped": dropped,
+        }
+        if ended.any():
+            rows = np.full(self.num_envs, None, dtype=object)
+            for i in np.flatnonzero(ended):
+                rows[i] = final[i].copy()
+            infos["final_obs"], infos["_final_obs"] = rows, ended
+        return self._out(), rewards, terminated, truncated, infos
+
     def action_masks(self) -> np.ndarray:
         """The masks of all sub-envs, ``(num_envs, n_actions)`` bool (sb3-contrib's ``action_masks``)."""
         return self._masks > 0
@@ -255,6 +305,13 @@ class ModularProductionVectorEnv(gym.vector.VectorEnv):
         """Keep only the groups ``keep`` (in that order), dropping the others' sub-envs (a stopped seed)."""
         g = self.group_size
         idx = [k * g + j for k in keep for j in range(g)]
+        if self.kernel is not None:
+            self.kernel.keep(idx)
+            self._obs, self._masks = self.kernel.obs, self.kernel.masks
+            self.num_envs, self.groups = len(idx), len(keep)
+            self.action_space = batch_space(self.single_action_space, self.num_envs)
+            self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+            return
         self.envs = [self.envs[i] for i in idx]
         self._cache = [self._cache[i] for i in idx]
         self._cell = [self._cell[i] for i in idx]
@@ -268,10 +325,12 @@ class ModularProductionVectorEnv(gym.vector.VectorEnv):
         self._masks = self._masks[idx].copy()
 
     def group_state(self, k: int) -> bytes:
-        """Group ``k`` in its present state, pickled (the simulator's state is Python objects, not data): only for
-        one's own training-resume file, never a checkpoint."""
+        """Group ``k`` in its present state, pickled (the simulator's state is Python objects, or the compiled
+        cells' arrays): only for one's own training-resume file, never a checkpoint."""
         g = self.group_size
         rows = slice(k * g, (k + 1) * g)
+        if self.kernel is not None:
+            return self.kernel.rows_state(rows)
         obs = (
             {n: v[rows].copy() for n, v in self._obs.items()} if isinstance(self._obs, dict) else self._obs[rows].copy()
         )
@@ -280,8 +339,14 @@ class ModularProductionVectorEnv(gym.vector.VectorEnv):
 
     def set_group_state(self, k: int, blob: bytes) -> None:
         """Continue group ``k`` from :meth:`group_state` (unpickles: only a blob of one's own training run)."""
-        cache, cells, since, obs, masks, rng = pickle.loads(blob)
         g = self.group_size
+        if self.kernel is not None:
+            self.kernel.set_rows_state(slice(k * g, (k + 1) * g), blob)
+            return
+        saved = pickle.loads(blob)
+        if len(saved) != 6:
+            raise ValueError("a saved group of compiled cells does not fit a batch of env objects")
+        cache, cells, since, obs, masks, rng = saved
         if len(cache) != g:
             raise ValueError(f"a saved group of {len(cache)} sub-envs does not fit groups of {g}")
         for j in range(g):

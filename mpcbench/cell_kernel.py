@@ -1,0 +1,684 @@
+"""The deterministic cell, compiled: many cells' states as rows of one integer array, all stepped in one call.
+
+:class:`mpcbench.sim.Cell` is the simulator; this module is the same simulator for the cells a trainer steps
+millions of times, compiled with numba. It covers deterministic scenarios (no ``[dynamics]``) with the flat
+observation of :class:`mpcbench.env.ModularProductionEnv` and any of its options but ``action_features`` and
+``machine_up`` (:func:`covers`). :class:`CellBatch` holds ``n`` cells and steps every one of them in one call,
+with the vector env's periodic truncation and same-step resets; :class:`mpcbench.vector.ModularProductionVectorEnv`
+uses it wherever it covers the cells.
+
+Every step is the env's, bit for bit: the observation, the mask handed out (narrowed as the options say), the
+reward, the elapsed seconds, the products dropped, validity and deadlock (tests/test_cell_kernel.py plays random
+cells and the bundled ones against :class:`~mpcbench.env.ModularProductionEnv` step for step). The semantics are
+those of docs/spec.md sections 1-3 as :mod:`mpcbench.sim` reads them; the code below follows that module function
+for function (``_depart``, ``_next_request``, ``_agv_event``, ``_start``, ``_finish``, ``_serve``, ``_picked``,
+``mask_for``), on arrays instead of objects:
+
+* a cell is one ``int64`` row: a header (time, products finished, deadlock, requesting AGV, the request round,
+  the source's free and claimed WPCs, the release index, the event counter), then per machine its slot, finish
+  time, blocked flag, IB and OB (ring buffers of product slots), IB claims and OB claimants (a ring of AGVs) and
+  product count, per AGV its place, load, state, claimed type and whether it waits for a decision, the products
+  (type, operations started) with a stack of free slots (a cell holds at most ``n_wpc`` products), the cell's
+  mask, and the pending events (at most one per machine and one per AGV);
+* the events are ``(time, priority, key, sequence, kind)`` as in :mod:`mpcbench.events`; the next one is the
+  least of them in that order, which is what the heap pops (the sequence numbers are unique);
+* a product's uid and ready time, an AGV's last origin and departure time and the source's return times are
+  not kept: they change nothing the env shows (views, replays and observers use :class:`~mpcbench.sim.Cell`).
+"""
+
+from __future__ import annotations
+
+import pickle
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from .env_options import EnvOptions
+from .scenario import Scenario
+
+__all__ = ["CellBatch", "covers"]
+
+# AGV states and event priorities / kinds, as in mpcbench.sim
+_IDLE, _MOVING, _PARKED, _HANDLING = 0, 1, 2, 3
+_MACHINE, _AGV = 0, 1
+_FINISH, _ARRIVE, _READY = 0, 3, 4
+
+# header of a row
+_TIME, _FINISHED, _DEADLOCK, _REQ, _ROUND, _SRC_FREE, _SRC_CLAIMS, _REL_IDX, _SEQ, _NEV, _NFREE = range(11)
+_HEADER = 11
+# a machine's fields (then its IB ring, OB ring and claimant ring)
+_M_SLOT, _M_FINISH, _M_BLOCKED, _M_IBH, _M_IBN, _M_OBH, _M_OBN, _M_IBC, _M_CLH, _M_CLN, _M_COUNT = range(11)
+_M_FIELDS = 11
+# an AGV's fields
+_A_LOC, _A_LOAD, _A_STATE, _A_CTYPE, _A_WANT = range(5)
+_A_FIELDS = 5
+# the cell's constants (array K): sizes and offsets into a row
+(
+    _K_M,
+    _K_G,
+    _K_L,
+    _K_SINK,
+    _K_LOAD,
+    _K_UNLOAD,
+    _K_WPC,
+    _K_START,
+    _K_B,
+    _K_NREL,
+    _K_MACH,
+    _K_MSZ,
+    _K_AGV,
+    _K_PROD,
+    _K_FREE,
+    _K_MASK,
+    _K_EV,
+    _K_SIZE,
+    _K_NOBS,
+    _K_EXTRA,
+    _K_ROUTE,
+    _K_READY_FIRST,
+    _K_LEAST_LOADED,
+) = range(23)
+
+
+def covers(scenario: Scenario, options: EnvOptions) -> bool:
+    """Can :class:`CellBatch` step this cell with these env options (deterministic, flat observation)?"""
+    dyn = scenario.dynamics
+    return (dyn is None or not dyn.stochastic) and not options.action_features and not options.machine_up
+
+
+@dataclass(frozen=True)
+class _Tables:
+    """The scenario as arrays (the kernel's read-only inputs)."""
+
+    K: np.ndarray  # constants, indexed by the _K_ names
+    travel: np.ndarray  # (L, L) seconds
+    op_time: np.ndarray  # (types, ops) seconds
+    targets: np.ndarray  # (types, ops + 1, alternatives) machine indices of the next operation
+    n_targets: np.ndarray  # (types, ops + 1) how many; -1: the sink (all operations done)
+    release: np.ndarray  # the release sequence (product type indices)
+    n_buf: np.ndarray  # (M,) buffer size of IB and of OB
+    n_dl: np.ndarray  # (M,) products allowed at the machine
+
+    @classmethod
+    def of(cls, sc: Scenario, options: EnvOptions, n_obs: int) -> _Tables:
+        M, G, L = sc.n_machines, sc.n_agv, sc.n_locations
+        B = max(1, max(m.n_buf for m in sc.machines))
+        P = sc.n_wpc
+        max_ops = max(len(p.ops) for p in sc.products)
+        max_alt = max(len(op.machines) for p in sc.products for op in p.ops)
+        op_time = np.zeros((len(sc.products), max_ops), dtype=np.int64)
+        targets = np.zeros((len(sc.products), max_ops + 1, max_alt), dtype=np.int64)
+        n_targets = np.full((len(sc.products), max_ops + 1), -2, dtype=np.int64)
+        for t, prod in enumerate(sc.products):
+            for j, op in enumerate(prod.ops):
+                op_time[t, j] = op.time
+                targets[t, j, : len(op.machines)] = op.machines
+                n_targets[t, j] = len(op.machines)
+            n_targets[t, len(prod.ops)] = -1
+        msz = _M_FIELDS + 2 * B + G
+        mach = _HEADER
+        agv = mach + M * msz
+        prod = agv + G * _A_FIELDS
+        free = prod + 2 * P
+        mask = free + P
+        ev = mask + L
+        size = ev + 5 * (M + G)
+        K = np.zeros(23, dtype=np.int64)
+        K[[_K_M, _K_G, _K_L, _K_SINK, _K_LOAD, _K_UNLOAD, _K_WPC, _K_START, _K_B, _K_NREL]] = (
+            M,
+            G,
+            L,
+            sc.sink,
+            sc.load_time,
+            sc.unload_time,
+            P,
+            sc.agv_start,
+            B,
+            len(sc.release_sequence),
+        )
+        K[[_K_MACH, _K_MSZ, _K_AGV, _K_PROD, _K_FREE, _K_MASK, _K_EV, _K_SIZE, _K_NOBS]] = (
+            mach,
+            msz,
+            agv,
+            prod,
+            free,
+            mask,
+            ev,
+            size,
+            n_obs,
+        )
+        K[[_K_EXTRA, _K_ROUTE, _K_READY_FIRST, _K_LEAST_LOADED]] = (
+            options.extra_features,
+            options.route_features,
+            options.ready_first,
+            options.least_loaded_drops,
+        )
+        return cls(
+            K,
+            np.array(sc.travel, dtype=np.int64),
+            op_time,
+            targets,
+            n_targets,
+            np.array(sc.release_sequence, dtype=np.int64),
+            np.array([m.n_buf for m in sc.machines], dtype=np.int64),
+            np.array([m.n_dl for m in sc.machines], dtype=np.int64),
+        )
+
+
+# -- the simulator on one row (mpcbench.sim.Cell, function for function) -------------------------------------------
+@njit(cache=True, nogil=True)
+def _push(s, K, t, pr, key, kind):
+    s[_SEQ] += 1
+    e = K[_K_EV] + 5 * s[_NEV]
+    s[e], s[e + 1], s[e + 2], s[e + 3], s[e + 4] = t, pr, key, s[_SEQ], kind
+    s[_NEV] += 1
+
+
+@njit(cache=True, nogil=True)
+def _pop(s, K):
+    """Remove the least pending event in (time, priority, key, sequence) order; its priority, key and kind."""
+    ev, n = K[_K_EV], s[_NEV]
+    best = ev
+    for j in range(1, n):
+        e = ev + 5 * j
+        for f in range(4):  # lexicographic: the first field that differs decides
+            if s[e + f] != s[best + f]:
+                if s[e + f] < s[best + f]:
+                    best = e
+                break
+    pr, key, kind = s[best + 1], s[best + 2], s[best + 4]
+    last = ev + 5 * (n - 1)
+    for f in range(5):
+        s[best + f] = s[last + f]
+    s[_NEV] = n - 1
+    return pr, key, kind
+
+
+@njit(cache=True, nogil=True)
+def _earliest(s, K):
+    ev, n = K[_K_EV], s[_NEV]
+    t = s[ev]
+    for j in range(1, n):
+        if s[ev + 5 * j] < t:
+            t = s[ev + 5 * j]
+    return t
+
+
+@njit(cache=True, nogil=True)
+def _mach(K, k):
+    return K[_K_MACH] + k * K[_K_MSZ]
+
+
+@njit(cache=True, nogil=True)
+def _agv(K, a):
+    return K[_K_AGV] + a * _A_FIELDS
+
+
+@njit(cache=True, nogil=True)
+def _drop_ok(s, K, tb, ptype, nxt):
+    _, _, targets, n_targets, _, n_buf, n_dl = tb
+    n = n_targets[ptype, nxt]
+    if n < 0:
+        return True
+    for j in range(n):
+        k = targets[ptype, nxt, j]
+        m = _mach(K, k)
+        c = s[m + _M_IBC]
+        if s[m + _M_IBN] + c < n_buf[k] and s[m + _M_COUNT] + c < n_dl[k]:
+            return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def _mask_for(s, K, tb, a):
+    """Write AGV ``a``'s valid actions into the row's mask; is any valid?"""
+    _, _, targets, n_targets, release, n_buf, n_dl = tb
+    mk, B = K[_K_MASK], K[_K_B]
+    for loc in range(K[_K_L]):
+        s[mk + loc] = 0
+    any_valid = False
+    p = s[_agv(K, a) + _A_LOAD]
+    P = K[_K_PROD]
+    if p < 0:
+        if s[_SRC_FREE] - s[_SRC_CLAIMS] >= 1 and _drop_ok(s, K, tb, release[s[_REL_IDX] % K[_K_NREL]], 0):
+            s[mk] = 1
+            any_valid = True
+        for k in range(K[_K_M]):
+            m = _mach(K, k)
+            c, n_ob = s[m + _M_CLN], s[m + _M_OBN]
+            if c < n_ob:
+                q = s[m + _M_FIELDS + B + (s[m + _M_OBH] + c) % B]
+            elif c == n_ob and s[m + _M_SLOT] >= 0:
+                q = s[m + _M_SLOT]
+            else:
+                continue
+            if _drop_ok(s, K, tb, s[P + 2 * q], s[P + 2 * q + 1]):
+                s[mk + 2 + 2 * k] = 1
+                any_valid = True
+    else:
+        ptype, nxt = s[P + 2 * p], s[P + 2 * p + 1]
+        n = n_targets[ptype, nxt]
+        if n < 0:
+            s[mk + K[_K_SINK]] = 1
+            any_valid = True
+        else:
+            for j in range(n):
+                k = targets[ptype, nxt, j]
+                m = _mach(K, k)
+                c = s[m + _M_IBC]
+                if s[m + _M_IBN] + c < n_buf[k] and s[m + _M_COUNT] + c < n_dl[k]:
+                    s[mk + 1 + 2 * k] = 1
+                    any_valid = True
+    return any_valid
+
+
+@njit(cache=True, nogil=True)
+def _start(s, K, tb, k):
+    """Start the head of machine ``k``'s IB if its slot is free (zero time)."""
+    op_time = tb[1]
+    m, B = _mach(K, k), K[_K_B]
+    if s[m + _M_SLOT] < 0 and s[m + _M_IBN] > 0:
+        h = s[m + _M_IBH]
+        p = s[m + _M_FIELDS + h]
+        s[m + _M_IBH] = (h + 1) % B
+        s[m + _M_IBN] -= 1
+        s[m + _M_SLOT] = p
+        P = K[_K_PROD]
+        dur = op_time[s[P + 2 * p], s[P + 2 * p + 1]]
+        s[P + 2 * p + 1] += 1
+        s[m + _M_FINISH] = s[_TIME] + dur
+        _push(s, K, s[m + _M_FINISH], _MACHINE, k, _FINISH)
+
+
+@njit(cache=True, nogil=True)
+def _ob_append(s, K, m, p):
+    B = K[_K_B]
+    s[m + _M_FIELDS + B + (s[m + _M_OBH] + s[m + _M_OBN]) % B] = p
+    s[m + _M_OBN] += 1
+
+
+@njit(cache=True, nogil=True)
+def _picked(s, K, a):
+    g = _agv(K, a)
+    if K[_K_LOAD]:
+        s[g + _A_STATE] = _HANDLING
+        _push(s, K, s[_TIME] + K[_K_LOAD], _AGV, a, _READY)
+    else:
+        s[g + _A_STATE] = _IDLE
+        s[g + _A_WANT] = 1
+
+
+@njit(cache=True, nogil=True)
+def _serve(s, K, tb, k):
+    """Hand OB products to the AGVs parked there for them, in claim order."""
+    m, B, G = _mach(K, k), K[_K_B], K[_K_G]
+    cl = m + _M_FIELDS + 2 * B
+    while s[m + _M_OBN] > 0 and s[m + _M_CLN] > 0 and s[_agv(K, s[cl + s[m + _M_CLH]]) + _A_STATE] == _PARKED:
+        a = s[cl + s[m + _M_CLH]]
+        s[m + _M_CLH] = (s[m + _M_CLH] + 1) % G
+        s[m + _M_CLN] -= 1
+        h = s[m + _M_OBH]
+        s[_agv(K, a) + _A_LOAD] = s[m + _M_FIELDS + B + h]
+        s[m + _M_OBH] = (h + 1) % B
+        s[m + _M_OBN] -= 1
+        s[m + _M_COUNT] -= 1
+        if s[m + _M_BLOCKED]:
+            _ob_append(s, K, m, s[m + _M_SLOT])
+            s[m + _M_SLOT] = -1
+            s[m + _M_BLOCKED] = 0
+            _start(s, K, tb, k)
+        _picked(s, K, a)
+
+
+@njit(cache=True, nogil=True)
+def _finish(s, K, tb, k):
+    m = _mach(K, k)
+    if s[m + _M_FINISH] != s[_TIME]:
+        return
+    s[m + _M_FINISH] = -1
+    if s[m + _M_OBN] < tb[5][k]:
+        _ob_append(s, K, m, s[m + _M_SLOT])
+        s[m + _M_SLOT] = -1
+        _start(s, K, tb, k)
+        _serve(s, K, tb, k)
+    else:
+        s[m + _M_BLOCKED] = 1
+
+
+@njit(cache=True, nogil=True)
+def _agv_event(s, K, tb, a, kind):
+    g = _agv(K, a)
+    if kind == _READY:
+        s[g + _A_STATE] = _IDLE
+        s[g + _A_WANT] = 1
+        return
+    dest = s[g + _A_LOC]
+    B = K[_K_B]
+    if dest == 0:
+        s[_SRC_FREE] -= 1
+        s[_SRC_CLAIMS] -= 1
+        s[_NFREE] -= 1
+        p = s[K[_K_FREE] + s[_NFREE]]
+        s[K[_K_PROD] + 2 * p] = s[g + _A_CTYPE]
+        s[K[_K_PROD] + 2 * p + 1] = 0
+        s[g + _A_LOAD] = p
+        _picked(s, K, a)
+    elif dest == K[_K_SINK]:
+        s[K[_K_FREE] + s[_NFREE]] = s[g + _A_LOAD]
+        s[_NFREE] += 1
+        s[g + _A_LOAD] = -1
+        s[_FINISHED] += 1
+        s[_SRC_FREE] += 1
+        s[g + _A_STATE] = _IDLE
+        s[g + _A_WANT] = 1
+    elif dest % 2 == 1:  # an IB
+        k = (dest - 1) // 2
+        m = _mach(K, k)
+        s[m + _M_IBC] -= 1
+        s[m + _M_FIELDS + (s[m + _M_IBH] + s[m + _M_IBN]) % B] = s[g + _A_LOAD]
+        s[m + _M_IBN] += 1
+        s[m + _M_COUNT] += 1
+        s[g + _A_LOAD] = -1
+        _start(s, K, tb, k)
+        s[g + _A_STATE] = _IDLE
+        s[g + _A_WANT] = 1
+    else:
+        k = (dest - 2) // 2
+        s[g + _A_STATE] = _PARKED
+        _serve(s, K, tb, k)
+
+
+@njit(cache=True, nogil=True)
+def _depart(s, K, tb, a, dest):
+    travel, release = tb[0], tb[4]
+    g = _agv(K, a)
+    t, loc = s[_TIME], s[g + _A_LOC]
+    if dest == 0:
+        s[_SRC_CLAIMS] += 1
+        s[g + _A_CTYPE] = release[s[_REL_IDX] % K[_K_NREL]]
+        s[_REL_IDX] += 1
+        arrive = t + travel[loc, 0]
+    elif dest == K[_K_SINK]:
+        arrive = t + travel[loc, dest] + K[_K_UNLOAD]
+    elif dest % 2 == 1:
+        s[_mach(K, (dest - 1) // 2) + _M_IBC] += 1
+        arrive = t + travel[loc, dest] + K[_K_UNLOAD]
+    else:
+        m = _mach(K, (dest - 2) // 2)
+        G = K[_K_G]
+        s[m + _M_FIELDS + 2 * K[_K_B] + (s[m + _M_CLH] + s[m + _M_CLN]) % G] = a
+        s[m + _M_CLN] += 1
+        arrive = t + travel[loc, dest]
+    s[g + _A_WANT] = 0
+    s[g + _A_LOC] = dest
+    s[g + _A_STATE] = _MOVING
+    _push(s, K, arrive, _AGV, a, _ARRIVE)
+
+
+@njit(cache=True, nogil=True)
+def _next_request(s, K, tb):
+    G = K[_K_G]
+    while True:
+        r = s[_ROUND]
+        while r < G:
+            a = r
+            r += 1
+            if s[_agv(K, a) + _A_WANT] and _mask_for(s, K, tb, a):
+                s[_ROUND] = r
+                s[_REQ] = a
+                return
+        if s[_NEV] == 0:
+            s[_ROUND] = r
+            s[_DEADLOCK] = 1
+            s[_REQ] = -1
+            for loc in range(K[_K_L]):
+                s[K[_K_MASK] + loc] = 0
+            return
+        t = _earliest(s, K)
+        s[_TIME] = t
+        while s[_NEV] > 0 and _earliest(s, K) == t:
+            pr, key, kind = _pop(s, K)
+            if pr == _AGV:
+                _agv_event(s, K, tb, key, kind)
+            else:
+                _finish(s, K, tb, key)
+        s[_ROUND] = 0
+
+
+@njit(cache=True, nogil=True)
+def _reset(s, K, tb):
+    """The empty cell at t = 0, run to its first request."""
+    s[:] = 0
+    s[_SRC_FREE] = K[_K_WPC]
+    s[_REQ] = -1
+    for k in range(K[_K_M]):
+        m = _mach(K, k)
+        s[m + _M_SLOT] = -1
+        s[m + _M_FINISH] = -1
+    for a in range(K[_K_G]):
+        g = _agv(K, a)
+        s[g + _A_LOC] = K[_K_START]
+        s[g + _A_LOAD] = -1
+        s[g + _A_CTYPE] = -1
+        s[g + _A_WANT] = 1
+    for p in range(K[_K_WPC]):  # the free slots, popped from the top: slot 0 first
+        s[K[_K_FREE] + p] = K[_K_WPC] - 1 - p
+    s[_NFREE] = K[_K_WPC]
+    _next_request(s, K, tb)
+
+
+# -- the env's observation and mask (mpcbench.env.ModularProductionEnv) ----------------------------------------------
+@njit(cache=True, nogil=True)
+def _observe(s, K, tb, obs, mask):
+    """The flat observation into ``obs`` and the mask handed out (narrowed by the options) into ``mask``."""
+    M, G, L, B = K[_K_M], K[_K_G], K[_K_L], K[_K_B]
+    P, mk = K[_K_PROD], K[_K_MASK]
+    i = 0
+    obs[i] = s[_SRC_FREE]
+    i += 1
+    for k in range(M):
+        m = _mach(K, k)
+        obs[i] = s[m + _M_IBN]
+        obs[i + 1] = 1.0 if s[m + _M_SLOT] >= 0 else 0.0
+        obs[i + 2] = s[m + _M_OBN]
+        i += 3
+    for a in range(G):
+        g = _agv(K, a)
+        obs[i] = 1.0 if s[g + _A_LOAD] >= 0 else 0.0
+        for loc in range(L):
+            obs[i + 1 + loc] = 0.0
+        obs[i + 1 + s[g + _A_LOC]] = 1.0
+        i += 1 + L
+    for loc in range(L):
+        obs[i + loc] = s[mk + loc]
+        mask[loc] = s[mk + loc]
+    i += L
+    if G > 1:
+        for a in range(G):
+            obs[i + a] = 1.0 if s[_REQ] == a else 0.0
+        i += G
+    if K[_K_EXTRA]:
+        for k in range(M):
+            f = s[_mach(K, k) + _M_FINISH]
+            obs[i + k] = f - s[_TIME] if f >= 0 else 0.0
+        i += M
+        for a in range(G):
+            p = s[_agv(K, a) + _A_LOAD]
+            obs[i + a] = 0.0 if p < 0 else s[P + 2 * p + 1] + 1
+        i += G
+    if K[_K_ROUTE]:
+        for k in range(M):
+            m = _mach(K, k)
+            head = s[m + _M_FIELDS + B + s[m + _M_OBH]]
+            obs[i] = s[P + 2 * head + 1] + 1 if s[m + _M_OBN] > 0 else 0.0
+            slot = s[m + _M_SLOT]
+            obs[i + 1] = 0.0 if slot < 0 else s[P + 2 * slot + 1] + 1
+            i += 2
+    a = s[_REQ]
+    if a < 0 or not (K[_K_READY_FIRST] or K[_K_LEAST_LOADED]):
+        return
+    kept = 0
+    if s[_agv(K, a) + _A_LOAD] < 0:
+        if K[_K_READY_FIRST]:
+            for loc in range(L):
+                mask[loc] = 0
+            if s[mk]:
+                mask[0] = 1
+                kept += 1
+            for k in range(M):
+                m = _mach(K, k)
+                if s[mk + 2 + 2 * k] and s[m + _M_OBN] > s[m + _M_CLN]:
+                    mask[2 + 2 * k] = 1
+                    kept += 1
+    elif K[_K_LEAST_LOADED]:
+        n, fewest = 0, 0
+        for k in range(M):
+            if s[mk + 1 + 2 * k]:
+                m = _mach(K, k)
+                load = s[m + _M_COUNT] + s[m + _M_IBC]
+                if n == 0 or load < fewest:
+                    fewest = load
+                n += 1
+        if n > 1:
+            for loc in range(L):
+                mask[loc] = 0
+            for k in range(M):
+                m = _mach(K, k)
+                if s[mk + 1 + 2 * k] and s[m + _M_COUNT] + s[m + _M_IBC] == fewest:
+                    mask[1 + 2 * k] = 1
+                    kept += 1
+    if kept == 0:  # nothing to narrow to: the cell's mask
+        for loc in range(L):
+            mask[loc] = s[mk + loc]
+
+
+# -- the batch ---------------------------------------------------------------------------------------------------------
+@njit(cache=True, nogil=True)
+def _reset_rows(S, K, tb, rows, obs, masks):
+    for i in rows:
+        _reset(S[i], K, tb)
+        _observe(S[i], K, tb, obs[i], masks[i])
+
+
+@njit(cache=True, nogil=True)
+def _step_all(S, since, K, tb, actions, r_bonus, r_punish, reset_every, obs, masks, out_f, out_i, final):
+    """One step of every row; ``out_f`` (n, 2): reward, elapsed; ``out_i`` (n, 4): valid, dropped, terminated,
+    ended (terminated or truncated: reset within the step, its last observation in ``final``)."""
+    for i in range(S.shape[0]):
+        s = S[i]
+        a = actions[i]
+        if 0 <= a < K[_K_L] and s[K[_K_MASK] + a]:
+            t0, f0 = s[_TIME], s[_FINISHED]
+            _depart(s, K, tb, s[_REQ], a)
+            _next_request(s, K, tb)
+            elapsed, dropped = s[_TIME] - t0, s[_FINISHED] - f0
+            out_f[i, 0] = r_bonus * dropped - elapsed
+            out_f[i, 1] = elapsed
+            out_i[i, 0], out_i[i, 1] = 1, dropped
+        else:
+            out_f[i, 0], out_f[i, 1] = r_punish, 0.0
+            out_i[i, 0], out_i[i, 1] = 0, 0
+        _observe(s, K, tb, obs[i], masks[i])
+        out_i[i, 2] = s[_DEADLOCK]
+        since[i] += 1
+        if s[_DEADLOCK] or (reset_every > 0 and since[i] >= reset_every):
+            final[i] = obs[i]
+            _reset(s, K, tb)
+            _observe(s, K, tb, obs[i], masks[i])
+            since[i] = 0
+            out_i[i, 3] = 1
+        else:
+            out_i[i, 3] = 0
+
+
+class CellBatch:
+    """``n`` deterministic cells of one scenario, stepped together (module docstring): the observation and mask
+    batches (``obs``, ``masks``) are updated in place by :meth:`reset` and :meth:`step`.
+
+    ``reset_every`` and the staggered first restarts (``since``) are the vector env's
+    (:class:`mpcbench.vector.ModularProductionVectorEnv`), which owns the batch."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        n: int,
+        options: EnvOptions,
+        n_obs: int,
+        r_bonus: float,
+        r_punish: float,
+        reset_every: int,
+        since: list[int],
+    ) -> None:
+        if not covers(scenario, options):
+            raise ValueError(f"{scenario.name}: the compiled cells cover deterministic cells with a flat observation")
+        self.tables = _Tables.of(scenario, options, n_obs)
+        self.r_bonus, self.r_punish, self.reset_every = float(r_bonus), float(r_punish), int(reset_every)
+        self.state = np.zeros((n, int(self.tables.K[_K_SIZE])), dtype=np.int64)
+        self.since = np.array(since, dtype=np.int64)
+        self.obs = np.zeros((n, n_obs), dtype=np.float32)
+        self.masks = np.zeros((n, scenario.n_locations), dtype=np.int8)
+        self._final = np.zeros_like(self.obs)
+        self._out_f = np.zeros((n, 2), dtype=np.float64)
+        self._out_i = np.zeros((n, 4), dtype=np.int64)
+
+    @property
+    def _tb(self) -> tuple[np.ndarray, ...]:
+        t = self.tables
+        return (t.travel, t.op_time, t.targets, t.n_targets, t.release, t.n_buf, t.n_dl)
+
+    def reset(self) -> None:
+        """Every cell from the empty state, run to its first request."""
+        _reset_rows(self.state, self.tables.K, self._tb, np.arange(len(self.state)), self.obs, self.masks)
+
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """One step of every cell: ``(rewards, elapsed, valid, dropped, terminated, ended, final)``, ``ended``
+        the cells reset within the step (terminated or truncated) and ``final`` their last observations (rows of
+        the others are stale)."""
+        acts = np.ascontiguousarray(actions, dtype=np.int64)
+        _step_all(
+            self.state,
+            self.since,
+            self.tables.K,
+            self._tb,
+            acts,
+            self.r_bonus,
+            self.r_punish,
+            self.reset_every,
+            self.obs,
+            self.masks,
+            self._out_f,
+            self._out_i,
+            self._final,
+        )
+        f, i = self._out_f, self._out_i
+        return f[:, 0].copy(), f[:, 1].copy(), i[:, 0] > 0, i[:, 1].copy(), i[:, 2] > 0, i[:, 3] > 0, self._final
+
+    def keep(self, idx: list[int]) -> None:
+        """Keep only the cells ``idx``, in that order."""
+        for name in ("state", "since", "obs", "masks", "_final", "_out_f", "_out_i"):
+            setattr(self, name, getattr(self, name)[idx].copy())
+
+    def rows_state(self, rows: slice) -> bytes:
+        """The cells ``rows`` in their present state (plain arrays, pickled)."""
+        return pickle.dumps(
+            (
+                "compiled",
+                self.state[rows].copy(),
+                self.since[rows].copy(),
+                self.obs[rows].copy(),
+                self.masks[rows].copy(),
+            )
+        )
+
+    def set_rows_state(self, rows: slice, blob: bytes) -> None:
+        """Continue the cells ``rows`` from :meth:`rows_state`."""
+        saved = pickle.loads(blob)
+        if len(saved) != 5 or saved[0] != "compiled" or saved[1].shape != self.state[rows].shape:
+            raise ValueError(
+                "a saved group of env objects, or of another cell's compiled cells, does not fit this batch"
+            )
+        _, state, since, obs, masks = saved
+        self.state[rows], self.since[rows], self.obs[rows], self.masks[rows] = state, since, obs, masks
