@@ -38,6 +38,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from .cell_kernel import CellBatch, covers
 from .env import ModularProductionEnv
 from .env_options import EnvOptions
 from .scenario import Scenario, resolve_scenario
@@ -174,6 +175,34 @@ def confidence_interval(values: list[float] | np.ndarray, level: float = 0.95, s
     return (float(lo), float(hi))
 
 
+def _repeat_end(
+    times: list[int], fin: list[int], drops: list[int], s: int, i: int, lo: int, hi: int
+) -> tuple[int, int, int, int] | None:
+    """A run's end from its repeating decisions ``s .. i-1`` (decision ``i`` is decision ``s`` again), given every
+    decision's time and products finished and the drop times so far: ``(actions, time, products, drops in [lo,
+    hi))``, or None when a repetition takes no time. Decision ``s + q L + r`` is at time ``times[s + r] + q P`` with
+    ``fin[s + r] + q F`` products finished (L decisions, P seconds and F products a repetition); the run ends at the
+    first decision at or after ``hi``, and the k-th drop after decision ``s`` repeats every F drops, P seconds
+    later."""
+    L, P, F = i - s, times[i] - times[s], fin[i] - fin[s]
+    if P <= 0:
+        return None
+    ends = []  # per step of the repetition: (decision index, time, finished) of its first at the horizon
+    for r in range(L):
+        q = -(-(hi - times[s + r]) // P)
+        ends.append((s + q * L + r, times[s + r] + q * P, fin[s + r] + q * F))
+    j, t_end, total = min(ends)
+    base = fin[s]  # drops 1..base happened before decision s; drop base + 1 + k repeats with k % F
+    n = sum(1 for d in drops[:base] if lo <= d < hi)
+    if F:
+        cycle = drops[base : base + F]
+        for k in range(total - base):
+            q, r = divmod(k, F)
+            if lo <= cycle[r] + q * P < hi:
+                n += 1
+    return (j, t_end, total, n)
+
+
 class _Run:
     """One run of the protocol from the empty cell, advanced one decision at a time: :func:`run_once` and
     :func:`run_lockstep` both play through it, so the window, the invalid-action stop and the result are
@@ -235,27 +264,11 @@ class _Run:
         decision ``s + q L + r`` is at time ``times[s + r] + q P`` with ``finished[s + r] + q F`` products
         finished (L decisions, P seconds and F products a repetition); the run ends at the first decision at or
         after the horizon, and the k-th drop after decision ``s`` repeats every F drops, P seconds later."""
-        times, fin = self.times, self.finished
-        L, P, F = i - s, times[i] - times[s], fin[i] - fin[s]
-        if P <= 0:  # decisions that take no time: nothing to extrapolate, the run plays on
+        self.end = _repeat_end(self.times, self.finished, self.drops.times, s, i, self.warmup_s, self.horizon_s)
+        if self.end is None:  # decisions that take no time: nothing to extrapolate, the run plays on
             self.seen = None
-            return
-        ends = []  # per step of the repetition: (decision index, time, finished) of its first at the horizon
-        for r in range(L):
-            q = -(-(self.horizon_s - times[s + r]) // P)
-            ends.append((s + q * L + r, times[s + r] + q * P, fin[s + r] + q * F))
-        j, t_end, total = min(ends)
-        drops, lo, hi = self.drops.times, self.warmup_s, self.horizon_s
-        base = fin[s]  # drops 1..base happened before decision s; drop base + 1 + k repeats with k % F
-        n = sum(1 for d in drops[:base] if lo <= d < hi)
-        if F:
-            cycle = drops[base : base + F]
-            for k in range(total - base):
-                q, r = divmod(k, F)
-                if lo <= cycle[r] + q * P < hi:
-                    n += 1
-        self.end = (j, t_end, total, n)
-        self.ended = True
+        else:
+            self.ended = True
 
     def step(self, a: int) -> None:
         if self.trace:
@@ -361,20 +374,128 @@ def run_lockstep(
     return [r.result() for r in runs]
 
 
+def run_compiled(
+    decide: Callable[[np.ndarray, np.ndarray], Sequence[int]],
+    scenario: Scenario,
+    options: EnvOptions,
+    seeds: Sequence[int | None],
+    warmup_s: int = WARMUP_S,
+    horizon_s: int = HORIZON_S,
+    max_invalid: int = 1000,
+    repeats: bool = False,
+) -> list[RunResult]:
+    """:func:`run_lockstep` on the compiled cells (:class:`mpcbench.cell_kernel.CellBatch`, where it
+    :func:`~mpcbench.cell_kernel.covers` the cell), one run per seed of ``seeds``: ``decide(observations, masks)``
+    gets the batches (every run's row; a finished run's action is ignored). Each run, and its result, is the one
+    :func:`run_lockstep` plays with an env of these options (tests/test_cell_kernel.py)."""
+    n = len(seeds)
+    probe = ModularProductionEnv(scenario, **options.env_kwargs())
+    batch = CellBatch(
+        scenario, n, options, probe.observation_space.shape[0], reset_every=-1, window=(warmup_s, horizon_s)
+    )
+    batch.reset(list(seeds))
+    actions, invalid, in_a_row = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
+    ended, stopped = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+    ends: list[tuple[int, int, int, int] | None] = [None] * n
+    # repeats (a deterministic cell): every decision's time and products, every drop, and the states right after a
+    # drop, as _Run keeps them
+    watch = repeats and scenario.deterministic
+    seen: list[dict[bytes, int] | None] = [{} if watch else None for _ in range(n)]
+    times: list[list[int]] = [[] for _ in range(n)]
+    fins: list[list[int]] = [[] for _ in range(n)]
+    drops: list[list[int]] = [[] for _ in range(n)]
+
+    def done() -> np.ndarray:
+        return ended | (batch.time() >= horizon_s) | batch.deadlocked()
+
+    def look(rows: np.ndarray) -> None:
+        t, f = batch.time(), batch.finished()
+        for r in rows:
+            table = seen[r]
+            if table is None or invalid[r]:
+                continue
+            i = len(times[r])
+            times[r].append(int(t[r]))
+            fins[r].append(int(f[r]))
+            if i and fins[r][i] == fins[r][i - 1]:
+                continue
+            key = batch.state_key(r)
+            first = table.get(key)
+            if first is None:
+                table[key] = i
+                continue
+            ends[r] = _repeat_end(times[r], fins[r], drops[r], first, i, warmup_s, horizon_s)
+            if ends[r] is None:
+                seen[r] = None
+            else:
+                ended[r] = True
+
+    rows = np.flatnonzero(~done())
+    look(rows)
+    rows = np.flatnonzero(~done())
+    while rows.size:
+        acts = np.asarray(decide(batch.obs, batch.masks), dtype=np.int64)
+        _, _, valid, dropped, terminated, _, _ = batch.step(acts, rows)
+        actions[rows] += 1
+        ok = valid[rows]
+        in_a_row[rows] = np.where(ok, 0, in_a_row[rows] + 1)
+        invalid[rows] += ~ok
+        stop = rows[in_a_row[rows] >= max_invalid]
+        stopped[stop] = ended[stop] = True
+        ended[rows[terminated[rows]]] = True
+        if watch:
+            for r in rows[dropped[rows] > 0]:
+                drops[r].extend(batch.drops(r).tolist())
+            look(rows[~done()[rows]])
+        rows = np.flatnonzero(~done())
+    t, fin, dead, win = batch.time(), batch.finished(), batch.deadlocked(), batch.in_window()
+    out = []
+    for r in range(n):
+        end = ends[r]
+        a, sim_time, total, in_window = end if end is not None else (actions[r], t[r], fin[r], win[r])
+        out.append(
+            RunResult(
+                seed=seeds[r],
+                pph=round(int(in_window) / ((horizon_s - warmup_s) / 3600), 6),
+                products=int(in_window),
+                total_products=int(total),
+                sim_time=int(sim_time),
+                actions=int(a),
+                invalid_actions=int(invalid[r]),
+                deadlock=bool(dead[r]),
+                deadlock_time=int(t[r]) if dead[r] else None,
+                stopped_invalid=bool(stopped[r]),
+                trace=None,
+                handover_time=None,
+            )
+        )
+    return out
+
+
 def greedy_means(
-    decide: Callable[[Sequence[Any], Sequence[dict[str, Any]]], Sequence[int]],
+    decide: Callable[[Any, np.ndarray], Sequence[int]],
     scenario: Scenario,
     n: int,
     options: EnvOptions,
 ) -> list[float]:
     """The PPH of ``n`` memoryless greedy policies on ``scenario``, as :func:`evaluate` scores each alone (the
-    mean over its evaluation seeds, :func:`default_seeds`), all their runs in one :func:`run_lockstep` with
-    ``repeats``. Run ``i * E + e`` is policy ``i`` with evaluation seed ``e`` (E seeds a policy):
-    ``decide`` answers for the runs in that order."""
-    seeds = default_seeds(not scenario.deterministic)
-    E = len(seeds)
-    envs = [ModularProductionEnv(scenario, **options.env_kwargs()) for _ in range(n * E)]
-    pphs = [r.pph for r in run_lockstep(decide, envs, list(seeds) * n, repeats=True)]
+    mean over its evaluation seeds, :func:`default_seeds`), all their runs in lockstep with ``repeats``: on the
+    compiled cells (:func:`run_compiled`) where they cover the cell, else in one :func:`run_lockstep`. Run
+    ``i * E + e`` is policy ``i`` with evaluation seed ``e`` (E seeds a policy): ``decide(observations, masks)``
+    answers for the runs in that order (observations a batch, or a list of dicts with ``action_features``)."""
+    seeds = list(default_seeds(not scenario.deterministic)) * n
+    E = len(seeds) // n
+    if covers(scenario, options):
+        runs = run_compiled(decide, scenario, options, seeds, repeats=True)
+    else:
+        envs = [ModularProductionEnv(scenario, **options.env_kwargs()) for _ in range(len(seeds))]
+
+        def by_env(obs: Sequence[Any], infos: Sequence[dict[str, Any]]) -> Sequence[int]:
+            masks = np.stack([info["action_mask"] for info in infos])
+            return decide(obs if isinstance(obs[0], dict) else np.stack(obs), masks)
+
+        runs = run_lockstep(by_env, envs, seeds, repeats=True)
+    pphs = [r.pph for r in runs]
     return [float(np.mean(pphs[i * E : (i + 1) * E])) for i in range(n)]
 
 

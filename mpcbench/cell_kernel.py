@@ -42,14 +42,33 @@ __all__ = ["CellBatch", "covers"]
 # AGV states and event priorities / kinds, as in mpcbench.sim
 _IDLE, _MOVING, _PARKED, _HANDLING = 0, 1, 2, 3
 _MACHINE, _AGV = 0, 1
-_FINISH, _ARRIVE, _READY = 0, 3, 4
+_FINISH, _FAIL, _REPAIR, _ARRIVE, _READY = 0, 1, 2, 3, 4
 
 # header of a row
-_TIME, _FINISHED, _DEADLOCK, _REQ, _ROUND, _SRC_FREE, _SRC_CLAIMS, _REL_IDX, _SEQ, _NEV, _NFREE = range(11)
-_HEADER = 11
+(
+    _TIME,
+    _FINISHED,
+    _DEADLOCK,
+    _REQ,
+    _ROUND,
+    _SRC_FREE,
+    _SRC_CLAIMS,
+    _REL_IDX,
+    _SEQ,
+    _NEV,
+    _NFREE,
+    _OVERFLOW,
+    _WIN_LO,
+    _WIN_HI,
+    _IN_WIN,
+    _NDROP,
+) = range(16)
+_HEADER = 16  # then the drop times of the last step (at most one per AGV)
 # a machine's fields (then its IB ring, OB ring and claimant ring)
-_M_SLOT, _M_FINISH, _M_BLOCKED, _M_IBH, _M_IBN, _M_OBH, _M_OBN, _M_IBC, _M_CLH, _M_CLN, _M_COUNT = range(11)
-_M_FIELDS = 11
+(_M_SLOT, _M_FINISH, _M_BLOCKED, _M_IBH, _M_IBN, _M_OBH, _M_OBN, _M_IBC, _M_CLH, _M_CLN, _M_COUNT, _M_UP, _M_SUSP) = (
+    range(13)
+)
+_M_FIELDS = 13
 # an AGV's fields
 _A_LOC, _A_LOAD, _A_STATE, _A_CTYPE, _A_WANT = range(5)
 _A_FIELDS = 5
@@ -78,13 +97,19 @@ _A_FIELDS = 5
     _K_ROUTE,
     _K_READY_FIRST,
     _K_LEAST_LOADED,
-) = range(23)
+    _K_MACHINE_UP,
+    _K_NOISE,
+    _K_BD,
+    _K_BD_FIXED,
+    _K_NEV_MAX,
+    _K_NBD,
+    _K_DROPS,
+) = range(30)
 
 
 def covers(scenario: Scenario, options: EnvOptions) -> bool:
-    """Can :class:`CellBatch` step this cell with these env options (deterministic, flat observation)?"""
-    dyn = scenario.dynamics
-    return (dyn is None or not dyn.stochastic) and not options.action_features and not options.machine_up
+    """Can :class:`CellBatch` step this cell with these env options (any cell, the flat observation)?"""
+    return not options.action_features
 
 
 @dataclass(frozen=True)
@@ -99,6 +124,9 @@ class _Tables:
     release: np.ndarray  # the release sequence (product type indices)
     n_buf: np.ndarray  # (M,) buffer size of IB and of OB
     n_dl: np.ndarray  # (M,) products allowed at the machine
+    F: np.ndarray  # the stochastic dynamics' parameters: lognormal mu and sigma, mtbf, mttr
+    bd_machines: np.ndarray  # the machines that break down, in the scenario's order
+    key_len: int  # the longest state key
 
     @classmethod
     def of(cls, sc: Scenario, options: EnvOptions, n_obs: int) -> _Tables:
@@ -116,15 +144,25 @@ class _Tables:
                 targets[t, j, : len(op.machines)] = op.machines
                 n_targets[t, j] = len(op.machines)
             n_targets[t, len(prod.ops)] = -1
+        dyn = sc.dynamics
+        bd = dyn.breakdowns if dyn is not None else None
+        cv = dyn.processing_cv if dyn is not None else 0.0
+        sigma2 = np.log1p(cv * cv)  # as mpcbench.sim.Cell._noisy computes them
+        F = np.array([-0.5 * sigma2, np.sqrt(sigma2), bd.mtbf if bd else 0.0, bd.mttr if bd else 0.0], dtype=np.float64)
+        bd_machines = np.array(list(bd.machines or range(M)) if bd else [], dtype=np.int64)
+        # pending events: one per AGV, one per machine (a finish; with breakdowns a failure or a repair too), and
+        # the stale finishes of operations that breakdowns suspended (checked: CellBatch raises past the room)
+        n_ev = G + M + (M + 8 * M if bd else 0)
         msz = _M_FIELDS + 2 * B + G
-        mach = _HEADER
+        mach = _HEADER + G
         agv = mach + M * msz
         prod = agv + G * _A_FIELDS
         free = prod + 2 * P
         mask = free + P
         ev = mask + L
-        size = ev + 5 * (M + G)
-        K = np.zeros(23, dtype=np.int64)
+        size = ev + 5 * n_ev
+        K = np.zeros(30, dtype=np.int64)
+        K[_K_DROPS] = _HEADER
         K[[_K_M, _K_G, _K_L, _K_SINK, _K_LOAD, _K_UNLOAD, _K_WPC, _K_START, _K_B, _K_NREL]] = (
             M,
             G,
@@ -148,11 +186,19 @@ class _Tables:
             size,
             n_obs,
         )
-        K[[_K_EXTRA, _K_ROUTE, _K_READY_FIRST, _K_LEAST_LOADED]] = (
+        K[[_K_EXTRA, _K_ROUTE, _K_READY_FIRST, _K_LEAST_LOADED, _K_MACHINE_UP]] = (
             options.extra_features,
             options.route_features,
             options.ready_first,
             options.least_loaded_drops,
+            options.machine_up,
+        )
+        K[[_K_NOISE, _K_BD, _K_BD_FIXED, _K_NEV_MAX, _K_NBD]] = (
+            cv > 0,
+            bd is not None,
+            bd is not None and bd.distribution == "fixed",
+            n_ev,
+            len(bd_machines),
         )
         return cls(
             K,
@@ -163,12 +209,18 @@ class _Tables:
             np.array(sc.release_sequence, dtype=np.int64),
             np.array([m.n_buf for m in sc.machines], dtype=np.int64),
             np.array([m.n_dl for m in sc.machines], dtype=np.int64),
+            F,
+            bd_machines,
+            M * (10 + 4 * B + G) + 6 * G + 6 + 5 * n_ev,
         )
 
 
 # -- the simulator on one row (mpcbench.sim.Cell, function for function) -------------------------------------------
 @njit(cache=True, nogil=True)
 def _push(s, K, t, pr, key, kind):
+    if s[_NEV] == K[_K_NEV_MAX]:  # no room: the row is marked and CellBatch raises
+        s[_OVERFLOW] = 1
+        return
     s[_SEQ] += 1
     e = K[_K_EV] + 5 * s[_NEV]
     s[e], s[e + 1], s[e + 2], s[e + 3], s[e + 4] = t, pr, key, s[_SEQ], kind
@@ -217,7 +269,7 @@ def _agv(K, a):
 
 @njit(cache=True, nogil=True)
 def _drop_ok(s, K, tb, ptype, nxt):
-    _, _, targets, n_targets, _, n_buf, n_dl = tb
+    targets, n_targets, n_buf, n_dl = tb[2], tb[3], tb[5], tb[6]
     n = n_targets[ptype, nxt]
     if n < 0:
         return True
@@ -233,7 +285,7 @@ def _drop_ok(s, K, tb, ptype, nxt):
 @njit(cache=True, nogil=True)
 def _mask_for(s, K, tb, a):
     """Write AGV ``a``'s valid actions into the row's mask; is any valid?"""
-    _, _, targets, n_targets, release, n_buf, n_dl = tb
+    targets, n_targets, release, n_buf, n_dl = tb[2], tb[3], tb[4], tb[5], tb[6]
     mk, B = K[_K_MASK], K[_K_B]
     for loc in range(K[_K_L]):
         s[mk + loc] = 0
@@ -274,11 +326,19 @@ def _mask_for(s, K, tb, a):
 
 
 @njit(cache=True, nogil=True)
-def _start(s, K, tb, k):
-    """Start the head of machine ``k``'s IB if its slot is free (zero time)."""
+def _draw(K, tb, rng, mean):
+    """A breakdown's time to failure or to repair (mpcbench.sim.Cell._draw)."""
+    if K[_K_BD_FIXED]:
+        return max(1, np.int64(np.rint(mean)))
+    return max(1, np.int64(np.rint(rng.exponential(mean))))
+
+
+@njit(cache=True, nogil=True)
+def _start(s, K, tb, rng, k):
+    """Start the head of machine ``k``'s IB if its slot is free and the machine up (zero time)."""
     op_time = tb[1]
     m, B = _mach(K, k), K[_K_B]
-    if s[m + _M_SLOT] < 0 and s[m + _M_IBN] > 0:
+    if s[m + _M_SLOT] < 0 and s[m + _M_IBN] > 0 and s[m + _M_UP]:
         h = s[m + _M_IBH]
         p = s[m + _M_FIELDS + h]
         s[m + _M_IBH] = (h + 1) % B
@@ -286,6 +346,9 @@ def _start(s, K, tb, k):
         s[m + _M_SLOT] = p
         P = K[_K_PROD]
         dur = op_time[s[P + 2 * p], s[P + 2 * p + 1]]
+        if K[_K_NOISE]:
+            F = tb[7]
+            dur = max(0, np.int64(np.rint(dur * rng.lognormal(F[0], F[1]))))
         s[P + 2 * p + 1] += 1
         s[m + _M_FINISH] = s[_TIME] + dur
         _push(s, K, s[m + _M_FINISH], _MACHINE, k, _FINISH)
@@ -310,7 +373,7 @@ def _picked(s, K, a):
 
 
 @njit(cache=True, nogil=True)
-def _serve(s, K, tb, k):
+def _serve(s, K, tb, rng, k):
     """Hand OB products to the AGVs parked there for them, in claim order."""
     m, B, G = _mach(K, k), K[_K_B], K[_K_G]
     cl = m + _M_FIELDS + 2 * B
@@ -327,12 +390,12 @@ def _serve(s, K, tb, k):
             _ob_append(s, K, m, s[m + _M_SLOT])
             s[m + _M_SLOT] = -1
             s[m + _M_BLOCKED] = 0
-            _start(s, K, tb, k)
+            _start(s, K, tb, rng, k)
         _picked(s, K, a)
 
 
 @njit(cache=True, nogil=True)
-def _finish(s, K, tb, k):
+def _finish(s, K, tb, rng, k):
     m = _mach(K, k)
     if s[m + _M_FINISH] != s[_TIME]:
         return
@@ -340,14 +403,56 @@ def _finish(s, K, tb, k):
     if s[m + _M_OBN] < tb[5][k]:
         _ob_append(s, K, m, s[m + _M_SLOT])
         s[m + _M_SLOT] = -1
-        _start(s, K, tb, k)
-        _serve(s, K, tb, k)
+        _start(s, K, tb, rng, k)
+        _serve(s, K, tb, rng, k)
     else:
         s[m + _M_BLOCKED] = 1
 
 
 @njit(cache=True, nogil=True)
-def _agv_event(s, K, tb, a, kind):
+def _fail(s, K, tb, rng, k):
+    """A breakdown: the running operation is suspended until the repair."""
+    m = _mach(K, k)
+    if s[m + _M_FINISH] == s[_TIME]:
+        _finish(s, K, tb, rng, k)  # an operation ending this very second completes before the failure
+    s[m + _M_UP] = 0
+    if s[m + _M_FINISH] >= 0:
+        s[m + _M_SUSP] = s[m + _M_FINISH] - s[_TIME]
+        s[m + _M_FINISH] = -1  # the pending finish event is now stale
+    _push(s, K, s[_TIME] + _draw(K, tb, rng, tb[7][3]), _MACHINE, k, _REPAIR)
+
+
+@njit(cache=True, nogil=True)
+def _repair(s, K, tb, rng, k):
+    m = _mach(K, k)
+    s[m + _M_UP] = 1
+    if s[m + _M_SUSP] >= 0:
+        s[m + _M_FINISH] = s[_TIME] + s[m + _M_SUSP]
+        s[m + _M_SUSP] = -1
+        _push(s, K, s[m + _M_FINISH], _MACHINE, k, _FINISH)
+    else:
+        _start(s, K, tb, rng, k)
+    _push(s, K, s[_TIME] + _draw(K, tb, rng, tb[7][2]), _MACHINE, k, _FAIL)
+
+
+@njit(cache=True, nogil=True)
+def _progress_pending(s, K):
+    """Can a pending event still change what an AGV may do? (mpcbench.sim.Cell._progress_pending)"""
+    ev = K[_K_EV]
+    for j in range(s[_NEV]):
+        e = ev + 5 * j
+        pr, k, kind = s[e + 1], s[e + 2], s[e + 4]
+        if pr == _AGV or kind == _FINISH:
+            return True
+        if kind == _REPAIR:
+            m = _mach(K, k)
+            if s[m + _M_SUSP] >= 0 or (s[m + _M_SLOT] < 0 and s[m + _M_IBN] > 0):
+                return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def _agv_event(s, K, tb, rng, a, kind):
     g = _agv(K, a)
     if kind == _READY:
         s[g + _A_STATE] = _IDLE
@@ -370,6 +475,11 @@ def _agv_event(s, K, tb, a, kind):
         s[g + _A_LOAD] = -1
         s[_FINISHED] += 1
         s[_SRC_FREE] += 1
+        t = s[_TIME]
+        if s[_WIN_LO] <= t < s[_WIN_HI]:
+            s[_IN_WIN] += 1
+        s[K[_K_DROPS] + s[_NDROP]] = t
+        s[_NDROP] += 1
         s[g + _A_STATE] = _IDLE
         s[g + _A_WANT] = 1
     elif dest % 2 == 1:  # an IB
@@ -380,13 +490,13 @@ def _agv_event(s, K, tb, a, kind):
         s[m + _M_IBN] += 1
         s[m + _M_COUNT] += 1
         s[g + _A_LOAD] = -1
-        _start(s, K, tb, k)
+        _start(s, K, tb, rng, k)
         s[g + _A_STATE] = _IDLE
         s[g + _A_WANT] = 1
     else:
         k = (dest - 2) // 2
         s[g + _A_STATE] = _PARKED
-        _serve(s, K, tb, k)
+        _serve(s, K, tb, rng, k)
 
 
 @njit(cache=True, nogil=True)
@@ -417,7 +527,7 @@ def _depart(s, K, tb, a, dest):
 
 
 @njit(cache=True, nogil=True)
-def _next_request(s, K, tb):
+def _next_request(s, K, tb, rng):
     G = K[_K_G]
     while True:
         r = s[_ROUND]
@@ -428,7 +538,7 @@ def _next_request(s, K, tb):
                 s[_ROUND] = r
                 s[_REQ] = a
                 return
-        if s[_NEV] == 0:
+        if s[_NEV] == 0 or (K[_K_BD] and not _progress_pending(s, K)):
             s[_ROUND] = r
             s[_DEADLOCK] = 1
             s[_REQ] = -1
@@ -440,22 +550,30 @@ def _next_request(s, K, tb):
         while s[_NEV] > 0 and _earliest(s, K) == t:
             pr, key, kind = _pop(s, K)
             if pr == _AGV:
-                _agv_event(s, K, tb, key, kind)
+                _agv_event(s, K, tb, rng, key, kind)
+            elif kind == _FINISH:
+                _finish(s, K, tb, rng, key)
+            elif kind == _FAIL:
+                _fail(s, K, tb, rng, key)
             else:
-                _finish(s, K, tb, key)
+                _repair(s, K, tb, rng, key)
         s[_ROUND] = 0
 
 
 @njit(cache=True, nogil=True)
-def _reset(s, K, tb):
-    """The empty cell at t = 0, run to its first request."""
+def _reset(s, K, tb, rng):
+    """The empty cell at t = 0, run to its first request (the counting window kept)."""
+    lo, hi = s[_WIN_LO], s[_WIN_HI]
     s[:] = 0
+    s[_WIN_LO], s[_WIN_HI] = lo, hi
     s[_SRC_FREE] = K[_K_WPC]
     s[_REQ] = -1
     for k in range(K[_K_M]):
         m = _mach(K, k)
         s[m + _M_SLOT] = -1
         s[m + _M_FINISH] = -1
+        s[m + _M_UP] = 1
+        s[m + _M_SUSP] = -1
     for a in range(K[_K_G]):
         g = _agv(K, a)
         s[g + _A_LOC] = K[_K_START]
@@ -465,7 +583,10 @@ def _reset(s, K, tb):
     for p in range(K[_K_WPC]):  # the free slots, popped from the top: slot 0 first
         s[K[_K_FREE] + p] = K[_K_WPC] - 1 - p
     s[_NFREE] = K[_K_WPC]
-    _next_request(s, K, tb)
+    if K[_K_BD]:
+        for j in range(K[_K_NBD]):
+            _push(s, K, s[_TIME] + _draw(K, tb, rng, tb[7][2]), _MACHINE, tb[8][j], _FAIL)
+    _next_request(s, K, tb, rng)
 
 
 # -- the env's observation and mask (mpcbench.env.ModularProductionEnv) ----------------------------------------------
@@ -500,8 +621,9 @@ def _observe(s, K, tb, obs, mask):
         i += G
     if K[_K_EXTRA]:
         for k in range(M):
-            f = s[_mach(K, k) + _M_FINISH]
-            obs[i + k] = f - s[_TIME] if f >= 0 else 0.0
+            m = _mach(K, k)
+            f, susp = s[m + _M_FINISH], s[m + _M_SUSP]
+            obs[i + k] = f - s[_TIME] if f >= 0 else (susp if susp >= 0 else 0.0)
         i += M
         for a in range(G):
             p = s[_agv(K, a) + _A_LOAD]
@@ -515,6 +637,10 @@ def _observe(s, K, tb, obs, mask):
             slot = s[m + _M_SLOT]
             obs[i + 1] = 0.0 if slot < 0 else s[P + 2 * slot + 1] + 1
             i += 2
+    if K[_K_MACHINE_UP]:
+        for k in range(M):
+            obs[i + k] = s[_mach(K, k) + _M_UP]
+        i += M
     a = s[_REQ]
     if a < 0 or not (K[_K_READY_FIRST] or K[_K_LEAST_LOADED]):
         return
@@ -553,51 +679,150 @@ def _observe(s, K, tb, obs, mask):
             mask[loc] = s[mk + loc]
 
 
+# -- a decision's state as a key (mpcbench.sim.Cell.state_key) -----------------------------------------------------
+@njit(cache=True, nogil=True)
+def _product_key(s, K, p, out, n):
+    if p < 0:
+        out[n], out[n + 1] = -1, -1
+    else:
+        out[n], out[n + 1] = s[K[_K_PROD] + 2 * p], s[K[_K_PROD] + 2 * p + 1]
+    return n + 2
+
+
+@njit(cache=True, nogil=True)
+def _key(s, K, out):
+    """Write the decision state into ``out`` as :meth:`mpcbench.sim.Cell.state_key` describes it (products by type
+    and operations started, times relative to now, events in pop order without the machines' finishes, the
+    release index modulo the sequence), each list after its length; returns the key's length."""
+    M, G, B = K[_K_M], K[_K_G], K[_K_B]
+    t = s[_TIME]
+    n = 0
+    for k in range(M):
+        m = _mach(K, k)
+        out[n] = s[m + _M_IBN]
+        n += 1
+        for j in range(s[m + _M_IBN]):
+            n = _product_key(s, K, s[m + _M_FIELDS + (s[m + _M_IBH] + j) % B], out, n)
+        n = _product_key(s, K, s[m + _M_SLOT], out, n)
+        out[n] = s[m + _M_FINISH] - t if s[m + _M_FINISH] >= 0 else -1
+        out[n + 1] = s[m + _M_BLOCKED]
+        out[n + 2] = s[m + _M_OBN]
+        n += 3
+        for j in range(s[m + _M_OBN]):
+            n = _product_key(s, K, s[m + _M_FIELDS + B + (s[m + _M_OBH] + j) % B], out, n)
+        out[n] = s[m + _M_IBC]
+        out[n + 1] = s[m + _M_CLN]
+        n += 2
+        for j in range(s[m + _M_CLN]):
+            out[n] = s[m + _M_FIELDS + 2 * B + (s[m + _M_CLH] + j) % G]
+            n += 1
+        out[n] = s[m + _M_UP]
+        n += 1
+    for a in range(G):
+        g = _agv(K, a)
+        out[n], out[n + 1] = s[g + _A_LOC], s[g + _A_STATE]
+        n = _product_key(s, K, s[g + _A_LOAD], out, n + 2)
+        out[n] = s[g + _A_CTYPE]
+        n += 1
+    # the pending events but the machines' finishes, in pop order (time, priority, key, sequence)
+    ev = K[_K_EV]
+    start = n + 1
+    count = 0
+    for j in range(s[_NEV]):
+        e = ev + 5 * j
+        if s[e + 1] == _MACHINE and s[e + 4] == _FINISH:
+            continue
+        rec = (s[e] - t, s[e + 1], s[e + 2], s[e + 3], s[e + 4])
+        q = start + 5 * count
+        while q > start:  # insertion sort by (time, priority, key, sequence)
+            p = q - 5
+            later = False
+            for f in range(4):
+                if out[p + f] != rec[f]:
+                    later = out[p + f] > rec[f]
+                    break
+            if not later:
+                break
+            for f in range(5):
+                out[q + f] = out[p + f]
+            q = p
+        for f in range(5):
+            out[q + f] = rec[f]
+        count += 1
+    out[n] = count
+    for c in range(count):  # the sequence numbers only ordered them
+        out[start + 5 * c + 3] = 0
+    n = start + 5 * count
+    for a in range(G):
+        out[n + a] = s[_agv(K, a) + _A_WANT]
+    n += G
+    out[n], out[n + 1], out[n + 2] = s[_ROUND], s[_REQ], s[_SRC_FREE]
+    out[n + 3], out[n + 4] = s[_SRC_CLAIMS], s[_REL_IDX] % K[_K_NREL]
+    return n + 5
+
+
 # -- the batch ---------------------------------------------------------------------------------------------------------
 @njit(cache=True, nogil=True)
-def _reset_rows(S, K, tb, rows, obs, masks):
-    for i in rows:
-        _reset(S[i], K, tb)
-        _observe(S[i], K, tb, obs[i], masks[i])
+def _reset_row(S, i, K, tb, rng, obs, masks):
+    _reset(S[i], K, tb, rng)
+    _observe(S[i], K, tb, obs[i], masks[i])
 
 
 @njit(cache=True, nogil=True)
-def _step_all(S, since, K, tb, actions, r_bonus, r_punish, reset_every, obs, masks, out_f, out_i, final):
-    """One step of every row; ``out_f`` (n, 2): reward, elapsed; ``out_i`` (n, 4): valid, dropped, terminated,
-    ended (terminated or truncated: reset within the step, its last observation in ``final``)."""
+def _reset_rows(S, K, tb, rng, obs, masks):
     for i in range(S.shape[0]):
-        s = S[i]
-        a = actions[i]
-        if 0 <= a < K[_K_L] and s[K[_K_MASK] + a]:
-            t0, f0 = s[_TIME], s[_FINISHED]
-            _depart(s, K, tb, s[_REQ], a)
-            _next_request(s, K, tb)
-            elapsed, dropped = s[_TIME] - t0, s[_FINISHED] - f0
-            out_f[i, 0] = r_bonus * dropped - elapsed
-            out_f[i, 1] = elapsed
-            out_i[i, 0], out_i[i, 1] = 1, dropped
-        else:
-            out_f[i, 0], out_f[i, 1] = r_punish, 0.0
-            out_i[i, 0], out_i[i, 1] = 0, 0
+        _reset_row(S, i, K, tb, rng, obs, masks)
+
+
+@njit(cache=True, nogil=True)
+def _step_row(S, i, since, K, tb, rng, a, r_bonus, r_punish, reset_every, obs, masks, out_f, out_i, final):
+    """One step of row ``i``: ``out_f[i]`` reward, elapsed; ``out_i[i]`` valid, dropped, terminated, ended
+    (terminated or truncated after ``reset_every`` steps: reset within the step, its last observation in
+    ``final[i]``; ``reset_every < 0``: a run of the protocol, which ends at a deadlock and is not reset)."""
+    s = S[i]
+    s[_NDROP] = 0
+    if 0 <= a < K[_K_L] and s[K[_K_MASK] + a]:
+        t0, f0 = s[_TIME], s[_FINISHED]
+        _depart(s, K, tb, s[_REQ], a)
+        _next_request(s, K, tb, rng)
+        elapsed, dropped = s[_TIME] - t0, s[_FINISHED] - f0
+        out_f[i, 0] = r_bonus * dropped - elapsed
+        out_f[i, 1] = elapsed
+        out_i[i, 0], out_i[i, 1] = 1, dropped
+    else:
+        out_f[i, 0], out_f[i, 1] = r_punish, 0.0
+        out_i[i, 0], out_i[i, 1] = 0, 0
+    _observe(s, K, tb, obs[i], masks[i])
+    out_i[i, 2] = s[_DEADLOCK]
+    out_i[i, 3] = 0
+    if reset_every < 0:
+        return
+    since[i] += 1
+    if s[_DEADLOCK] or (reset_every > 0 and since[i] >= reset_every):
+        final[i] = obs[i]
+        _reset(s, K, tb, rng)
         _observe(s, K, tb, obs[i], masks[i])
-        out_i[i, 2] = s[_DEADLOCK]
-        since[i] += 1
-        if s[_DEADLOCK] or (reset_every > 0 and since[i] >= reset_every):
-            final[i] = obs[i]
-            _reset(s, K, tb)
-            _observe(s, K, tb, obs[i], masks[i])
-            since[i] = 0
-            out_i[i, 3] = 1
-        else:
-            out_i[i, 3] = 0
+        since[i] = 0
+        out_i[i, 3] = 1
+
+
+@njit(cache=True, nogil=True)
+def _step_rows(S, rows, since, K, tb, rng, actions, r_bonus, r_punish, reset_every, obs, masks, out_f, out_i, final):
+    """:func:`_step_row` of every row in ``rows`` (a deterministic cell: ``rng`` is never drawn from)."""
+    for i in rows:
+        _step_row(S, i, since, K, tb, rng, actions[i], r_bonus, r_punish, reset_every, obs, masks, out_f, out_i, final)
 
 
 class CellBatch:
-    """``n`` deterministic cells of one scenario, stepped together (module docstring): the observation and mask
-    batches (``obs``, ``masks``) are updated in place by :meth:`reset` and :meth:`step`.
+    """``n`` cells of one scenario stepped together (module docstring): the observation and mask batches (``obs``,
+    ``masks``) are updated in place by :meth:`reset` and :meth:`step`.
 
     ``reset_every`` and the staggered first restarts (``since``) are the vector env's
-    (:class:`mpcbench.vector.ModularProductionVectorEnv`), which owns the batch."""
+    (:class:`mpcbench.vector.ModularProductionVectorEnv`); ``reset_every=-1`` plays runs of the protocol instead
+    (a deadlocked cell stays so), counting the products dropped at the sink within ``window`` (``[lo, hi)``
+    seconds). On a stochastic cell every cell draws from its own generator, seeded as
+    :meth:`mpcbench.env.ModularProductionEnv.reset` seeds the env's (``np_random``), and the cells are stepped one
+    compiled call each."""
 
     def __init__(
         self,
@@ -605,64 +830,110 @@ class CellBatch:
         n: int,
         options: EnvOptions,
         n_obs: int,
-        r_bonus: float,
-        r_punish: float,
-        reset_every: int,
-        since: list[int],
+        r_bonus: float = 30.0,
+        r_punish: float = -100.0,
+        reset_every: int = 0,
+        since: list[int] | None = None,
+        window: tuple[int, int] = (0, 0),
     ) -> None:
         if not covers(scenario, options):
-            raise ValueError(f"{scenario.name}: the compiled cells cover deterministic cells with a flat observation")
+            raise ValueError(f"{scenario.name}: the compiled cells cover the flat observation (no action_features)")
         self.tables = _Tables.of(scenario, options, n_obs)
+        self.deterministic = scenario.deterministic
         self.r_bonus, self.r_punish, self.reset_every = float(r_bonus), float(r_punish), int(reset_every)
         self.state = np.zeros((n, int(self.tables.K[_K_SIZE])), dtype=np.int64)
-        self.since = np.array(since, dtype=np.int64)
+        self.state[:, _WIN_LO], self.state[:, _WIN_HI] = window
+        self.since = np.array(since if since is not None else [0] * n, dtype=np.int64)
+        self.rngs: list[np.random.Generator | None] = [None] * n
         self.obs = np.zeros((n, n_obs), dtype=np.float32)
         self.masks = np.zeros((n, scenario.n_locations), dtype=np.int8)
         self._final = np.zeros_like(self.obs)
         self._out_f = np.zeros((n, 2), dtype=np.float64)
         self._out_i = np.zeros((n, 4), dtype=np.int64)
+        self._unused = np.random.default_rng(0)  # a deterministic cell's generator: never drawn from
+        self._key = np.zeros(int(self.tables.key_len), dtype=np.int64)
 
     @property
     def _tb(self) -> tuple[np.ndarray, ...]:
         t = self.tables
-        return (t.travel, t.op_time, t.targets, t.n_targets, t.release, t.n_buf, t.n_dl)
+        return (t.travel, t.op_time, t.targets, t.n_targets, t.release, t.n_buf, t.n_dl, t.F, t.bd_machines)
 
-    def reset(self) -> None:
-        """Every cell from the empty state, run to its first request."""
-        _reset_rows(self.state, self.tables.K, self._tb, np.arange(len(self.state)), self.obs, self.masks)
+    def reset(self, seeds: list[int | None] | None = None) -> None:
+        """Every cell from the empty state, run to its first request; ``seeds``: each cell's generator seed (None:
+        keep its generator, as an env reset without a seed does)."""
+        K, tb = self.tables.K, self._tb
+        if self.deterministic:
+            _reset_rows(self.state, K, tb, self._unused, self.obs, self.masks)
+            return
+        from gymnasium.utils import seeding
+
+        for i in range(len(self.state)):
+            seed = None if seeds is None else seeds[i]
+            if seed is not None or self.rngs[i] is None:
+                self.rngs[i] = seeding.np_random(seed)[0]
+            _reset_row(self.state, i, K, tb, self.rngs[i], self.obs, self.masks)
+        self._check(np.arange(len(self.state)))
 
     def step(
-        self, actions: np.ndarray
+        self, actions: np.ndarray, rows: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """One step of every cell: ``(rewards, elapsed, valid, dropped, terminated, ended, final)``, ``ended``
-        the cells reset within the step (terminated or truncated) and ``final`` their last observations (rows of
-        the others are stale)."""
+        """One step of every cell (or of the cells ``rows``; the others keep their state and outputs):
+        ``(rewards, elapsed, valid, dropped, terminated, ended, final)``, ``ended`` the cells reset within the step
+        (terminated or truncated) and ``final`` their last observations (rows of the others are stale)."""
         acts = np.ascontiguousarray(actions, dtype=np.int64)
-        _step_all(
-            self.state,
-            self.since,
-            self.tables.K,
-            self._tb,
-            acts,
-            self.r_bonus,
-            self.r_punish,
-            self.reset_every,
-            self.obs,
-            self.masks,
-            self._out_f,
-            self._out_i,
-            self._final,
-        )
-        f, i = self._out_f, self._out_i
+        idx = np.arange(len(self.state)) if rows is None else rows
+        K, tb, f, i = self.tables.K, self._tb, self._out_f, self._out_i
+        common = (self.r_bonus, self.r_punish, self.reset_every, self.obs, self.masks, f, i, self._final)
+        if self.deterministic:
+            _step_rows(self.state, idx, self.since, K, tb, self._unused, acts, *common)
+        else:
+            for r in idx:
+                _step_row(self.state, r, self.since, K, tb, self.rngs[r], acts[r], *common)
+            self._check(idx)
         return f[:, 0].copy(), f[:, 1].copy(), i[:, 0] > 0, i[:, 1].copy(), i[:, 2] > 0, i[:, 3] > 0, self._final
 
+    def _check(self, rows: np.ndarray) -> None:
+        if self.state[rows, _OVERFLOW].any():
+            raise RuntimeError(
+                f"compiled cells: more pending events than the {int(self.tables.K[_K_NEV_MAX])} room was made for "
+                "(breakdowns far more frequent than operations); step this cell with compiled=False"
+            )
+
+    # -- what the protocol's runs read ---------------------------------------------------------------------------------
+    def time(self) -> np.ndarray:
+        return self.state[:, _TIME]
+
+    def finished(self) -> np.ndarray:
+        return self.state[:, _FINISHED]
+
+    def deadlocked(self) -> np.ndarray:
+        return self.state[:, _DEADLOCK] > 0
+
+    def in_window(self) -> np.ndarray:
+        """Products dropped at the sink within the window, so far."""
+        return self.state[:, _IN_WIN]
+
+    def drops(self, i: int) -> np.ndarray:
+        """The times of cell ``i``'s drops at the sink during its last step."""
+        d = int(self.tables.K[_K_DROPS])
+        return self.state[i, d : d + self.state[i, _NDROP]]
+
+    def state_key(self, i: int) -> bytes:
+        """Cell ``i``'s decision state as :meth:`mpcbench.sim.Cell.state_key` describes it (equal keys: the same
+        behaviour from now on, on a deterministic cell)."""
+        n = _key(self.state[i], self.tables.K, self._key)
+        return self._key[:n].tobytes()
+
+    # -- groups ----------------------------------------------------------------------------------------------------------
     def keep(self, idx: list[int]) -> None:
         """Keep only the cells ``idx``, in that order."""
         for name in ("state", "since", "obs", "masks", "_final", "_out_f", "_out_i"):
             setattr(self, name, getattr(self, name)[idx].copy())
+        self.rngs = [self.rngs[i] for i in idx]
 
     def rows_state(self, rows: slice) -> bytes:
-        """The cells ``rows`` in their present state (plain arrays, pickled)."""
+        """The cells ``rows`` in their present state (plain arrays and generator states, pickled)."""
+        rngs = [None if g is None else g.bit_generator.state for g in self.rngs[rows]]
         return pickle.dumps(
             (
                 "compiled",
@@ -670,15 +941,21 @@ class CellBatch:
                 self.since[rows].copy(),
                 self.obs[rows].copy(),
                 self.masks[rows].copy(),
+                rngs,
             )
         )
 
     def set_rows_state(self, rows: slice, blob: bytes) -> None:
         """Continue the cells ``rows`` from :meth:`rows_state`."""
         saved = pickle.loads(blob)
-        if len(saved) != 5 or saved[0] != "compiled" or saved[1].shape != self.state[rows].shape:
+        if len(saved) != 6 or saved[0] != "compiled" or saved[1].shape != self.state[rows].shape:
             raise ValueError(
                 "a saved group of env objects, or of another cell's compiled cells, does not fit this batch"
             )
-        _, state, since, obs, masks = saved
+        _, state, since, obs, masks, rngs = saved
         self.state[rows], self.since[rows], self.obs[rows], self.masks[rows] = state, since, obs, masks
+        for i, st in zip(range(*rows.indices(len(self.state))), rngs, strict=True):
+            if st is not None:
+                g = np.random.Generator(np.random.PCG64())
+                g.bit_generator.state = st
+                self.rngs[i] = g

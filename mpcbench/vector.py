@@ -33,11 +33,12 @@ one of these.
   others. On one cell with ``action_features`` the batch is the env's dict (``observation`` included) plus
   ``present`` (all 1).
 
-* **Compiled cells.** On a deterministic cell with the flat observation (no ``action_features``, no
-  ``machine_up``) the sub-envs are :class:`mpcbench.cell_kernel.CellBatch` rows, all stepped in one compiled
-  call, step for step the same as the envs (``compiled=None``, the default, chooses it wherever it applies;
-  ``compiled=False`` steps :class:`~mpcbench.env.ModularProductionEnv` objects, ``compiled=True`` refuses a cell it
-  does not cover). The batches, infos and truncations are the same either way.
+* **Compiled cells.** On one cell with the flat observation (no ``action_features``) the sub-envs are
+  :class:`mpcbench.cell_kernel.CellBatch` rows, stepped by compiled code (a deterministic cell's all in one call,
+  a stochastic cell's one call each, each with the generator its env would have), step for step the same as the
+  envs (``compiled=None``, the default, chooses it wherever it applies; ``compiled=False`` steps
+  :class:`~mpcbench.env.ModularProductionEnv` objects, ``compiled=True`` refuses a pool or ``action_features``).
+  The batches, infos and truncations are the same either way.
 
 Rewards and observation options are the env's arguments (``r_bonus``, ``r_punish``, ``extra_features``, ...),
 given one by one or as one :class:`~mpcbench.env_options.EnvOptions` (``options=``).
@@ -106,8 +107,7 @@ class ModularProductionVectorEnv(gym.vector.VectorEnv):
         can_compile = not self.pool and covers(cells[0], opts)
         if compiled and not can_compile:
             raise ValueError(
-                "compiled=True: the compiled cells cover one deterministic cell with the flat observation "
-                "(no action_features, no machine_up)"
+                "compiled=True: the compiled cells cover one cell with the flat observation (no action_features)"
             )
         # sub-env i: its envs by cell (kept across restarts), its current cell, its steps since the last restart
         self._cache: list[dict[int, ModularProductionEnv]] = [{} for _ in range(num_envs)]
@@ -212,8 +212,8 @@ class ModularProductionVectorEnv(gym.vector.VectorEnv):
         if self.pool and self._pool_rngs is None:
             g = self.group_size
             self._pool_rngs = [np.random.default_rng(seeds[k * g]) for k in range(self.groups)]
-        if self.kernel is not None:  # a deterministic cell: its seed changes nothing
-            self.kernel.reset()
+        if self.kernel is not None:
+            self.kernel.reset(seeds)
         for i, env in enumerate(self.envs):
             obs, _ = env.reset(seed=seeds[i], options=options)
             self._put(i, obs, env.mask)

@@ -18,36 +18,58 @@ import numpy as np
 import pytest
 from reference_sim import random_scenario_dict
 
+from mpcbench import bench
+from mpcbench.bench import run_compiled, run_lockstep
 from mpcbench.cell_kernel import CellBatch, covers
 from mpcbench.env import ModularProductionEnv
 from mpcbench.env_options import EnvOptions
 from mpcbench.scenario import parse_scenario, resolve_scenario
 from mpcbench.vector import ModularProductionVectorEnv
 
-OPTIONS = [
-    EnvOptions(
-        **dict(zip(("extra_features", "route_features", "ready_first", "least_loaded_drops"), flags, strict=True))
-    )
-    for flags in itertools.product((False, True), repeat=4)
+NAMES = ("extra_features", "route_features", "ready_first", "least_loaded_drops", "machine_up")
+OPTIONS = [EnvOptions(**dict(zip(NAMES, flags, strict=True))) for flags in itertools.product((False, True), repeat=5)]
+BUNDLED = [
+    "paper-set-1",
+    "paper-set-3",
+    "flex-alt",
+    "mix-2types",
+    "line-4m-2agv",
+    "reentrant-3m",
+    "line-12-seed0",
+    "paper-set-1-noise",
+    "paper-set-1-breakdowns",
 ]
-BUNDLED = ["paper-set-1", "paper-set-3", "flex-alt", "mix-2types", "line-4m-2agv", "reentrant-3m", "line-12-seed0"]
 
 
-def _random_cell(seed: int):
+def _random_cell(seed: int, dynamics: bool = False):
+    """A random cell; with ``dynamics`` lognormal processing noise, breakdowns (exponential or fixed, of every
+    machine or of some), or both."""
     rng = random.Random(seed)
     doc = random_scenario_dict(rng, zero_times=seed % 3 == 0)
     if seed % 4 == 1:
         doc["transport"]["load_time"] = rng.randint(0, 3)
         doc["transport"]["unload_time"] = rng.randint(0, 3)
+    if dynamics:
+        dyn: dict = {}
+        if seed % 3 != 2:
+            dyn["processing_cv"] = rng.choice([0.1, 0.3, 0.8])
+        if seed % 3 != 0:
+            names = [m["name"] for m in doc["cell"]["machines"]]
+            dyn["breakdowns"] = {"mtbf": rng.choice([20, 60, 200]), "mttr": rng.choice([3, 10, 30])}
+            if seed % 2:
+                dyn["breakdowns"]["distribution"] = "fixed"
+            if seed % 5 == 0:
+                dyn["breakdowns"]["machines"] = names[:1]
+        doc["dynamics"] = dyn
     return parse_scenario(doc)
 
 
 def _play(sc, options: EnvOptions, steps: int, seed: int) -> int:
     """Random play of the env and a one-cell batch side by side; the number of deadlocks met."""
     env = ModularProductionEnv(sc, **options.env_kwargs())
-    obs, _ = env.reset(seed=0)
+    obs, _ = env.reset(seed=seed)
     batch = CellBatch(sc, 1, options, env.observation_space.shape[0], 30.0, -100.0, 0, [0])
-    batch.reset()
+    batch.reset([seed])
     rng = np.random.default_rng(seed)
     deadlocks = 0
     for t in range(steps):
@@ -69,14 +91,23 @@ def _play(sc, options: EnvOptions, steps: int, seed: int) -> int:
 @pytest.mark.parametrize("cell_seed", range(40))
 def test_random_cells_step_for_step(cell_seed: int) -> None:
     sc = _random_cell(cell_seed)
-    for options in OPTIONS[cell_seed % 4 :: 4]:
+    for options in OPTIONS[cell_seed % 8 :: 8]:
+        _play(sc, options, 400, cell_seed)
+
+
+@pytest.mark.parametrize("cell_seed", range(30))
+def test_random_stochastic_cells_step_for_step(cell_seed: int) -> None:
+    """Noise and breakdowns: each draw from the cell's generator as the env's simulator draws it."""
+    sc = _random_cell(cell_seed, dynamics=True)
+    assert not sc.deterministic
+    for options in OPTIONS[cell_seed % 8 :: 8]:
         _play(sc, options, 400, cell_seed)
 
 
 @pytest.mark.parametrize("name", BUNDLED)
 def test_bundled_cells_step_for_step(name: str) -> None:
     sc = resolve_scenario(name)
-    for k, options in enumerate(OPTIONS[::5]):
+    for k, options in enumerate(OPTIONS[::9]):
         _play(sc, options, 1500, k)
 
 
@@ -85,13 +116,12 @@ def test_deadlocks_are_met_and_reset() -> None:
     assert _play(resolve_scenario("paper-set-3"), EnvOptions(), 3000, 0) > 0
 
 
-def test_covers_deterministic_flat_observations_only() -> None:
+def test_covers_flat_observations_only() -> None:
     assert covers(resolve_scenario("paper-set-2"), EnvOptions(extra_features=True, ready_first=True))
-    assert not covers(resolve_scenario("paper-set-1-noise"), EnvOptions())
+    assert covers(resolve_scenario("paper-set-1-breakdowns"), EnvOptions(machine_up=True))
     assert not covers(resolve_scenario("paper-set-2"), EnvOptions(action_features=True))
-    assert not covers(resolve_scenario("paper-set-2"), EnvOptions(machine_up=True))
     with pytest.raises(ValueError, match="compiled=True"):
-        ModularProductionVectorEnv("paper-set-1-noise", 2, compiled=True)
+        ModularProductionVectorEnv("paper-set-2", 2, compiled=True, action_features=True)
 
 
 def _vector_pair(name: str, n: int, **kw):
@@ -115,12 +145,13 @@ def _same_step(a, b, actions) -> None:
             assert np.array_equal(ia[key], ib[key]) and ia[key].dtype == ib[key].dtype, key
 
 
-def test_vector_env_compiled_or_not_gives_the_same_batches() -> None:
+@pytest.mark.parametrize("name", ["paper-set-3", "paper-set-1-breakdowns"])
+def test_vector_env_compiled_or_not_gives_the_same_batches(name: str) -> None:
     """Groups, staggered truncations every 7 steps, deadlocks, a group dropped, a group saved and restored."""
     opts = {"extra_features": True, "route_features": True, "ready_first": True}
-    a, b = _vector_pair("paper-set-3", 6, reset_every=7, groups=3, **opts)
-    oa, ia = a.reset(seed=0)
-    ob, ib = b.reset(seed=0)
+    a, b = _vector_pair(name, 6, reset_every=7, groups=3, **opts)
+    oa, ia = a.reset(seed=[3, 1, 4, 1, 5, 9])
+    ob, ib = b.reset(seed=[3, 1, 4, 1, 5, 9])
     assert np.array_equal(oa, ob) and np.array_equal(ia["action_mask"], ib["action_mask"])
     assert a.single_observation_space == b.single_observation_space
     rng = np.random.default_rng(0)
@@ -133,7 +164,7 @@ def test_vector_env_compiled_or_not_gives_the_same_batches() -> None:
             b.keep_groups([2, 0])
     # group 1 saved and continued in a fresh batch: the same steps as in the batch it was saved from
     saved = a.group_state(1)
-    fresh = ModularProductionVectorEnv("paper-set-3", 4, compiled=True, reset_every=7, groups=2, **opts)
+    fresh = ModularProductionVectorEnv(name, 4, compiled=True, reset_every=7, groups=2, **opts)
     fresh.reset(seed=1)
     fresh.set_group_state(1, saved)
     for _ in range(30):
@@ -152,3 +183,62 @@ def test_a_saved_group_of_the_other_kind_is_refused() -> None:
     with pytest.raises(ValueError, match="does not fit"):
         b.set_group_state(0, a.group_state(0))
     assert pickle.loads(a.group_state(0))[0] == "compiled"
+
+
+def _linear_greedy(sc, options: EnvOptions, seed: int):
+    """A random linear greedy policy of the observation, masked: for the compiled runs and for the env's."""
+    probe = ModularProductionEnv(sc, **options.env_kwargs())
+    weights = np.random.default_rng(seed).normal(size=(probe.observation_space.shape[0], sc.n_locations))
+
+    def on_batches(obs: np.ndarray, masks: np.ndarray) -> np.ndarray:
+        return np.argmax(np.where(masks > 0, obs.astype(np.float64) @ weights, -np.inf), axis=-1)
+
+    def on_envs(obs, infos) -> np.ndarray:
+        return on_batches(np.stack(obs), np.stack([i["action_mask"] for i in infos]))
+
+    return on_batches, on_envs
+
+
+@pytest.mark.parametrize("cell_seed", range(24))
+def test_compiled_runs_score_as_the_envs_runs(cell_seed: int) -> None:
+    """run_compiled against run_lockstep, field by field, with and without repeats, on random deterministic and
+    stochastic cells, several evaluation seeds, windows cut anywhere."""
+    sc = _random_cell(cell_seed, dynamics=cell_seed % 2 == 1)
+    options = OPTIONS[(7 * cell_seed) % len(OPTIONS)]
+    on_batches, on_envs = _linear_greedy(sc, options, cell_seed)
+    seeds = [0, 1, 2] if cell_seed % 2 else [0]
+    warmup, horizon = [(0, 600), (300, 2000), (1234, 1235), (3600, 39600)][cell_seed % 4]
+    for repeats in (False, True):
+        envs = [ModularProductionEnv(sc, **options.env_kwargs()) for _ in seeds]
+        want = run_lockstep(on_envs, envs, seeds, warmup, horizon, repeats=repeats)
+        got = run_compiled(on_batches, sc, options, seeds, warmup, horizon, repeats=repeats)
+        assert got == want, (cell_seed, repeats)
+
+
+def test_compiled_runs_stop_invalid_and_deadlock_as_the_envs() -> None:
+    """paper-set-3 deadlocks under the lowest valid location; always location 0 (invalid once the source is
+    claimed) stops on max_invalid."""
+    sc = resolve_scenario("paper-set-3")
+    lowest = (
+        lambda obs, masks: np.argmax(masks > 0, axis=-1),
+        lambda obs, infos: [int(np.argmax(i["action_mask"])) for i in infos],
+    )
+    zero = (lambda obs, masks: np.zeros(len(masks), dtype=np.int64), lambda obs, infos: [0] * len(infos))
+    for on_batches, on_envs in (lowest, zero):
+        want = run_lockstep(on_envs, [ModularProductionEnv(sc)], 0, max_invalid=50)
+        got = run_compiled(on_batches, sc, EnvOptions(), [0], max_invalid=50)
+        assert got == want
+    assert got[0].stopped_invalid
+
+
+def test_greedy_means_on_compiled_cells_and_on_envs_agree(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The trainers' evaluation: the compiled path and the env path give each policy the same mean."""
+    for name in ("paper-set-2", "paper-set-1-noise"):
+        sc = resolve_scenario(name)
+        options = EnvOptions(extra_features=True)
+        on_batches, _ = _linear_greedy(sc, options, 5)
+        compiled = bench.greedy_means(on_batches, sc, 2, options)
+        with monkeypatch.context() as m:
+            m.setattr(bench, "covers", lambda *a: False)
+            by_env = bench.greedy_means(on_batches, sc, 2, options)
+        assert compiled == by_env

@@ -125,7 +125,7 @@ def greedy_pph(policy: NumpyPolicy, scenario: Scenario, options: EnvOptions | No
 def greedy_pphs(policy: NumpyPolicy, scenario: Scenario, options: EnvOptions) -> list[float]:
     """:func:`greedy_pph` of every seed of a stacked policy, all at once: every run of every seed (one on a
     deterministic cell, one per evaluation seed on a stochastic one, :func:`mpcbench.bench.default_seeds`)
-    played in lockstep with one batched forward per decision (:func:`mpcbench.bench.run_lockstep`; the greedy
+    played in lockstep with one batched forward per decision (:func:`mpcbench.bench.greedy_means`; the greedy
     policy has no memory, so a run on a deterministic cell stops where its state repeats and its end is
     computed); each run, and each seed's PPH (the mean over its runs), are those :func:`greedy_pph` gives it
     alone."""
@@ -134,9 +134,9 @@ def greedy_pphs(policy: NumpyPolicy, scenario: Scenario, options: EnvOptions) ->
     S = policy.W[0].shape[0]
     per_run = _repeat_seeds(policy, len(default_seeds(not scenario.deterministic)))  # run j * E + e: seed j
 
-    def decide(obs: Sequence[np.ndarray], infos: Sequence[dict[str, Any]]) -> np.ndarray:
-        logits = per_run.logits(np.stack(obs)[:, None, :])[:, 0]
-        masks = np.stack([info["action_mask"] for info in infos]) > 0
+    def decide(obs: np.ndarray, mask_batch: np.ndarray) -> np.ndarray:
+        logits = per_run.logits(obs[:, None, :])[:, 0]
+        masks = mask_batch > 0
         return np.argmax(np.where(masks | ~masks.any(1, keepdims=True), logits, MASKED), axis=-1)
 
     return greedy_means(decide, scenario, S, options)

@@ -341,7 +341,7 @@ def greedy_pph(policy: NumpyDispatch, scenario: Scenario, options: EnvOptions) -
 def greedy_pphs(net: nn.Module, js: list[int], scenario: Scenario, options: EnvOptions) -> list[float]:
     """:func:`greedy_pph` of the seeds ``js`` of a stacked network, all at once: every run of every seed (one on
     a deterministic cell, one per evaluation seed on a stochastic one, :func:`mpcbench.bench.default_seeds`) in
-    lockstep, one batched forward per decision (:func:`mpcbench.bench.run_lockstep`, a run on a deterministic
+    lockstep, one batched forward per decision (:func:`mpcbench.bench.greedy_means`, a run on a deterministic
     cell stopped where its state repeats and its end computed); each run, and each seed's PPH (the mean over its
     runs), are those :func:`greedy_pph` gives it alone."""
     from ..bench import default_seeds, greedy_means
@@ -349,12 +349,12 @@ def greedy_pphs(net: nn.Module, js: list[int], scenario: Scenario, options: EnvO
     E = len(default_seeds(not scenario.deterministic))
     policy = NumpyDispatch.from_net(net, [j for j in js for _ in range(E)])  # run i * E + e: seed js[i]
 
-    def decide(obs: Sequence[dict[str, np.ndarray]], infos: Sequence[dict[str, Any]]) -> np.ndarray:
+    def decide(obs: Sequence[dict[str, np.ndarray]], mask_batch: np.ndarray) -> np.ndarray:
         feats = np.stack([o["action_features"] for o in obs])[:, None]
         ctx = np.stack([o["context"] for o in obs])[:, None]
         logits, _ = policy.forward(feats, ctx, np.ones(feats.shape[:3], bool))
         logits = logits[:, 0]
-        masks = np.stack([info["action_mask"] for info in infos]) > 0
+        masks = mask_batch > 0
         return np.argmax(np.where(masks | ~masks.any(1, keepdims=True), logits, MASKED), axis=-1)
 
     return greedy_means(decide, scenario, len(js), options)
