@@ -4,7 +4,7 @@ Run: ``python -m pytest benchmarks/bench_vector_env.py --benchmark-only``. One r
 actions on paper-set-2 (no deadlocks there) is replayed on: the plain hand-written env (the yardstick), the env
 with the paper's observation and with ``ppo``'s (timing and route blocks), its ``step_raw`` (no info dict), and the
 vector env of 80 sub-envs (ten seeds' eight environments, as a batch of ``ppo`` trains them) with ``ppo``'s
-observation, every sub-env playing the trajectory. ``extra_info["decisions_per_s"]`` is the figure; the
+observation, every sub-env playing the trajectory, on env objects and on the compiled cells. ``extra_info["decisions_per_s"]`` is the figure; the
 experiment ``experiments/batched_seeds.py`` measures the same per CPU second beside the training times.
 """
 
@@ -51,10 +51,15 @@ def test_single_env(benchmark, actions: list[int], kind: str) -> None:
     print(f"\n{kind}: {rate:,.0f} decisions/s")
 
 
-def test_vector_env_of_80(benchmark, actions: list[int]) -> None:
+@pytest.mark.parametrize("compiled", [False, True], ids=["env-objects", "compiled-cells"])
+def test_vector_env_of_80(benchmark, actions: list[int], compiled: bool) -> None:
+    """The vector env stepping env objects, and stepping the compiled cells (what the trainers step; compiled, or
+    loaded from numba's cache, by a first step before the clock)."""
     n = 80
-    envs = ModularProductionVectorEnv(SCENARIO, n, copy=False, **PPO_OBS)
+    envs = ModularProductionVectorEnv(SCENARIO, n, copy=False, compiled=compiled, **PPO_OBS)
     batch = np.repeat(np.asarray(actions[:2000])[:, None], n, axis=1)
+    envs.reset(seed=[0] * n)
+    envs.step(batch[0])
 
     def play() -> None:
         envs.reset(seed=[0] * n)
@@ -64,4 +69,4 @@ def test_vector_env_of_80(benchmark, actions: list[int]) -> None:
     benchmark.pedantic(play, rounds=3, iterations=1)
     rate = len(batch) * n / benchmark.stats.stats.median
     benchmark.extra_info["decisions_per_s"] = rate
-    print(f"\nvector env of {n}: {rate:,.0f} decisions/s")
+    print(f"\nvector env of {n} ({'compiled cells' if compiled else 'env objects'}): {rate:,.0f} decisions/s")

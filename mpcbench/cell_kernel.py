@@ -30,9 +30,11 @@ from __future__ import annotations
 
 import pickle
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit
+from numba.typed import List
 
 from .env_options import EnvOptions
 from .scenario import Scenario
@@ -763,15 +765,11 @@ def _key(s, K, out):
 
 # -- the batch ---------------------------------------------------------------------------------------------------------
 @njit(cache=True, nogil=True)
-def _reset_row(S, i, K, tb, rng, obs, masks):
-    _reset(S[i], K, tb, rng)
-    _observe(S[i], K, tb, obs[i], masks[i])
-
-
-@njit(cache=True, nogil=True)
-def _reset_rows(S, K, tb, rng, obs, masks):
-    for i in range(S.shape[0]):
-        _reset_row(S, i, K, tb, rng, obs, masks)
+def _reset_rows(S, rows, K, tb, rngs, obs, masks):
+    """Reset the rows ``rows``, row ``i`` drawing from ``rngs[i]`` (one generator for all: a deterministic cell)."""
+    for i in rows:
+        _reset(S[i], K, tb, rngs[i % len(rngs)])
+        _observe(S[i], K, tb, obs[i], masks[i])
 
 
 @njit(cache=True, nogil=True)
@@ -807,9 +805,11 @@ def _step_row(S, i, since, K, tb, rng, a, r_bonus, r_punish, reset_every, obs, m
 
 
 @njit(cache=True, nogil=True)
-def _step_rows(S, rows, since, K, tb, rng, actions, r_bonus, r_punish, reset_every, obs, masks, out_f, out_i, final):
-    """:func:`_step_row` of every row in ``rows`` (a deterministic cell: ``rng`` is never drawn from)."""
+def _step_rows(S, rows, since, K, tb, rngs, actions, r_bonus, r_punish, reset_every, obs, masks, out_f, out_i, final):
+    """:func:`_step_row` of every row in ``rows``, row ``i`` drawing from ``rngs[i]`` (one generator for all, never
+    drawn from: a deterministic cell)."""
     for i in rows:
+        rng = rngs[i % len(rngs)]
         _step_row(S, i, since, K, tb, rng, actions[i], r_bonus, r_punish, reset_every, obs, masks, out_f, out_i, final)
 
 
@@ -821,8 +821,8 @@ class CellBatch:
     (:class:`mpcbench.vector.ModularProductionVectorEnv`); ``reset_every=-1`` plays runs of the protocol instead
     (a deadlocked cell stays so), counting the products dropped at the sink within ``window`` (``[lo, hi)``
     seconds). On a stochastic cell every cell draws from its own generator, seeded as
-    :meth:`mpcbench.env.ModularProductionEnv.reset` seeds the env's (``np_random``), and the cells are stepped one
-    compiled call each."""
+    :meth:`mpcbench.env.ModularProductionEnv.reset` seeds the env's (``np_random``); the compiled code reads them
+    from a numba typed list (passing a generator to compiled code costs more than a step of the cell)."""
 
     def __init__(
         self,
@@ -850,7 +850,7 @@ class CellBatch:
         self._final = np.zeros_like(self.obs)
         self._out_f = np.zeros((n, 2), dtype=np.float64)
         self._out_i = np.zeros((n, 4), dtype=np.int64)
-        self._unused = np.random.default_rng(0)  # a deterministic cell's generator: never drawn from
+        self._typed = _typed_list([np.random.default_rng(0)])  # a deterministic cell's: never drawn from
         self._key = np.zeros(int(self.tables.key_len), dtype=np.int64)
 
     @property
@@ -861,18 +861,17 @@ class CellBatch:
     def reset(self, seeds: list[int | None] | None = None) -> None:
         """Every cell from the empty state, run to its first request; ``seeds``: each cell's generator seed (None:
         keep its generator, as an env reset without a seed does)."""
-        K, tb = self.tables.K, self._tb
-        if self.deterministic:
-            _reset_rows(self.state, K, tb, self._unused, self.obs, self.masks)
-            return
-        from gymnasium.utils import seeding
+        rows = np.arange(len(self.state))
+        if not self.deterministic:
+            from gymnasium.utils import seeding
 
-        for i in range(len(self.state)):
-            seed = None if seeds is None else seeds[i]
-            if seed is not None or self.rngs[i] is None:
-                self.rngs[i] = seeding.np_random(seed)[0]
-            _reset_row(self.state, i, K, tb, self.rngs[i], self.obs, self.masks)
-        self._check(np.arange(len(self.state)))
+            for i in rows:
+                seed = None if seeds is None else seeds[i]
+                if seed is not None or self.rngs[i] is None:
+                    self.rngs[i] = seeding.np_random(seed)[0]
+            self._typed = _typed_list(self.rngs)
+        _reset_rows(self.state, rows, self.tables.K, self._tb, self._typed, self.obs, self.masks)
+        self._check(rows)
 
     def step(
         self, actions: np.ndarray, rows: np.ndarray | None = None
@@ -884,11 +883,8 @@ class CellBatch:
         idx = np.arange(len(self.state)) if rows is None else rows
         K, tb, f, i = self.tables.K, self._tb, self._out_f, self._out_i
         common = (self.r_bonus, self.r_punish, self.reset_every, self.obs, self.masks, f, i, self._final)
-        if self.deterministic:
-            _step_rows(self.state, idx, self.since, K, tb, self._unused, acts, *common)
-        else:
-            for r in idx:
-                _step_row(self.state, r, self.since, K, tb, self.rngs[r], acts[r], *common)
+        _step_rows(self.state, idx, self.since, K, tb, self._typed, acts, *common)
+        if not self.deterministic:
             self._check(idx)
         return f[:, 0].copy(), f[:, 1].copy(), i[:, 0] > 0, i[:, 1].copy(), i[:, 2] > 0, i[:, 3] > 0, self._final
 
@@ -930,6 +926,8 @@ class CellBatch:
         for name in ("state", "since", "obs", "masks", "_final", "_out_f", "_out_i"):
             setattr(self, name, getattr(self, name)[idx].copy())
         self.rngs = [self.rngs[i] for i in idx]
+        if not self.deterministic:
+            self._typed = _typed_list(self.rngs)
 
     def rows_state(self, rows: slice) -> bytes:
         """The cells ``rows`` in their present state (plain arrays and generator states, pickled)."""
@@ -959,3 +957,13 @@ class CellBatch:
                 g = np.random.Generator(np.random.PCG64())
                 g.bit_generator.state = st
                 self.rngs[i] = g
+        if not self.deterministic:
+            self._typed = _typed_list(self.rngs)
+
+
+def _typed_list(rngs: list[np.random.Generator | None]) -> Any:
+    """The generators as a numba typed list (each passed to compiled code once, here)."""
+    out = List()
+    for g in rngs:
+        out.append(g if g is not None else np.random.default_rng(0))
+    return out
