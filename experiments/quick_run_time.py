@@ -8,7 +8,11 @@ Writes ``summary.md`` and ``timing.json`` to ``--out``; the scratch store is rem
 target here: the figures are what the run took, on whatever else the machine was doing (say so when you commit
 them).
 
-    python experiments/quick_run_time.py --out experiments/results/quick-run-time
+    python experiments/quick_run_time.py --out experiments/results/quick-run-time [--cold]
+
+The compiled cells (:mod:`mpcbench.cell_kernel`) are compiled by a process's first use and kept in numba's cache
+beside the module; ``--cold`` deletes that cache first, so that the run compiles them as the first run of a fresh
+installation does (each worker compiles them at once, in parallel). The summary says which it was.
 """
 
 from __future__ import annotations
@@ -30,7 +34,13 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True, help="result folder (named by the question)")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes, as `mpcbench run --jobs`")
+    ap.add_argument("--cold", action="store_true", help="delete numba's cache of the compiled cells first")
     args = ap.parse_args(argv)
+    if args.cold:
+        import mpcbench.cell_kernel as kernel
+
+        for f in (Path(kernel.__file__).parent / "__pycache__").glob("cell_kernel.*.nb[ic]"):
+            f.unlink()
     with tempfile.TemporaryDirectory(prefix="quick-") as tmp:
         store = Path(tmp) / "quick"
         cmd = [sys.executable, "-m", "mpcbench.cli", "run", "--all", "--quick", "--jobs", str(args.jobs)]
@@ -50,6 +60,9 @@ def main(argv: list[str] | None = None) -> int:
                 per[(rec["kind"], rec["controller"])].append(float(rec.get("cpu_s") or 0.0))
     timing = {
         "command": "mpcbench run --all --quick --jobs " + str(args.jobs),
+        "compiled_cells": "compiled in this run (numba's cache deleted first)"
+        if args.cold
+        else "numba's cache as found",
         "wall_s": round(wall, 1),
         "sweep_wall_s": sweep_s,
         "report_wall_s": None if sweep_s is None else round(wall - sweep_s, 1),
@@ -60,8 +73,10 @@ def main(argv: list[str] | None = None) -> int:
     md = [
         "# How long does `mpcbench run --all --quick` take?",
         "",
-        f"Command: `python experiments/quick_run_time.py --out {args.out.as_posix()} --jobs {args.jobs}`",
+        f"Command: `python experiments/quick_run_time.py --out {args.out.as_posix()} --jobs {args.jobs}"
+        f"{' --cold' if args.cold else ''}`",
         "",
+        f"- the compiled cells: {timing['compiled_cells']}",
         f"- whole command: **{timing['wall_s']} s** wall",
         f"- the jobs' CPU: {round(sum(v['cpu_s'] for v in timing['jobs'].values()), 1)} s in all (below)",
         f"- sweep: {sweep_s} s wall; report (tables and figures) after it: {timing['report_wall_s']} s wall",

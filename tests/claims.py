@@ -603,7 +603,7 @@ def full_sweep_time(f: Facts) -> str:
     (commit,) = made
     runs = [r for r in _json("full-run-time", "runs.json")["runs"] if commit.startswith(r["commit"][:7])]
     assert len(runs) == 1, (commit, runs)
-    return f"it took {runs[0]['process']['wall_s'] / 60:.0f} minutes on this project's 2-core machine"
+    return f"it took {runs[0]['process']['wall_s'] / 60:.1f} minutes on this project's 2-core machine"
 
 
 @claim("README.md")
