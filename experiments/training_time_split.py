@@ -201,8 +201,8 @@ def readme(data: dict[str, Any]) -> str:
         f"-its-time` at commit {data['versions'].get('git')} (the script's docstring says what each clock holds). "
         "Machine: "
         f"{m['cpu']}, torch's CPU capability {m['torch_cpu_capability']}, load average {m['load_average']} at "
-        "the end: other work ran beside it, so every CPU figure here is inflated by the shared cores (the "
-        "reference run's quiet figures are lower) and the shares are what to read.",
+        "the end (the script itself keeps one of the two cores busy: more than 1 means other work shared the "
+        "machine, which inflates the CPU figures; the shares are what to read).",
         "",
         f"Each batch trained {data['runs'][0]['episodes']} updates ({data['runs'][0]['actions_per_seed']:,} actions "
         f"per seed) with its {data['runs'][0]['evaluations_per_seed']} greedy evaluations per seed, as many as a "
@@ -234,9 +234,8 @@ def readme(data: dict[str, Any]) -> str:
         f"learner's CPU above they alone hold about {floor_ppo:.0f} CPU s. With the reference run's other records "
         f"as recorded ({ref['cpu_s']['other']:.0f} CPU s: ppo-paper, the rules' evaluations, the optimum rows), the "
         f"full run on two workers could not take less than about {floor:.1f} min if the environments and the "
-        f"greedy evaluations cost nothing (its sweep took {ref['sweep_wall_s'] / 60:.1f} min). That is the size of "
-        "the 20-minute target itself, measured on a loaded machine: the target needs a faster learner (the PPO "
-        "update and the rollout's forward passes), not only a faster environment.",
+        f"greedy evaluations cost nothing (its sweep took {ref['sweep_wall_s'] / 60:.1f} min): the learner (the PPO "
+        f"update and the rollout's forward passes) is about {floor / (ref['sweep_wall_s'] / 60):.0%} of that sweep.",
         "",
     ]
     return "\n".join(lines)

@@ -1,11 +1,12 @@
-"""The deterministic cell, compiled: many cells' states as rows of one integer array, all stepped in one call.
+"""The cell, compiled: many cells' states as rows of one integer array, stepped by compiled code.
 
 :class:`mpcbench.sim.Cell` is the simulator; this module is the same simulator for the cells a trainer steps
-millions of times, compiled with numba. It covers deterministic scenarios (no ``[dynamics]``) with the flat
-observation of :class:`mpcbench.env.ModularProductionEnv` and any of its options but ``action_features`` and
-``machine_up`` (:func:`covers`). :class:`CellBatch` holds ``n`` cells and steps every one of them in one call,
-with the vector env's periodic truncation and same-step resets; :class:`mpcbench.vector.ModularProductionVectorEnv`
-uses it wherever it covers the cells.
+millions of times, compiled with numba. It covers every scenario (deterministic or with ``[dynamics]``) with the
+flat observation of :class:`mpcbench.env.ModularProductionEnv` and any of its options but ``action_features``
+(:func:`covers`). :class:`CellBatch` holds ``n`` cells and steps them in one call, with the vector env's periodic
+truncation and same-step resets, or plays runs of the scoring protocol;
+:class:`mpcbench.vector.ModularProductionVectorEnv` and :func:`mpcbench.bench.run_compiled` use it wherever it
+covers the cell.
 
 Every step is the env's, bit for bit: the observation, the mask handed out (narrowed as the options say), the
 reward, the elapsed seconds, the products dropped, validity and deadlock (tests/test_cell_kernel.py plays random
@@ -19,9 +20,16 @@ for function (``_depart``, ``_next_request``, ``_agv_event``, ``_start``, ``_fin
   time, blocked flag, IB and OB (ring buffers of product slots), IB claims and OB claimants (a ring of AGVs) and
   product count, per AGV its place, load, state, claimed type and whether it waits for a decision, the products
   (type, operations started) with a stack of free slots (a cell holds at most ``n_wpc`` products), the cell's
-  mask, and the pending events (at most one per machine and one per AGV);
+  mask, and the pending events;
 * the events are ``(time, priority, key, sequence, kind)`` as in :mod:`mpcbench.events`; the next one is the
   least of them in that order, which is what the heap pops (the sequence numbers are unique);
+* a breakdown leaves its machine's pending finish stale (:meth:`mpcbench.sim.Cell._fail`). A stale finish changes
+  nothing when it comes (the repair schedules the suspended operation's finish anew), and while one is pending so
+  is its machine's repair or resumed finish, which keep the cell from being judged deadlocked
+  (``_progress_pending``) on their own; so the kernel drops a machine's older stale finish when a newer one is made,
+  which changes no step (tests/test_cell_kernel.py plays cells with many failures per operation). A machine then
+  never has more than its finish, one stale finish (and, in the instant it is handled, the finish its failure
+  completed) and its next failure or repair pending: the event room is one per AGV and four per machine;
 * a product's uid and ready time, an AGV's last origin and departure time and the source's return times are
   not kept: they change nothing the env shows (views, replays and observers use :class:`~mpcbench.sim.Cell`).
 """
@@ -152,9 +160,9 @@ class _Tables:
         sigma2 = np.log1p(cv * cv)  # as mpcbench.sim.Cell._noisy computes them
         F = np.array([-0.5 * sigma2, np.sqrt(sigma2), bd.mtbf if bd else 0.0, bd.mttr if bd else 0.0], dtype=np.float64)
         bd_machines = np.array(list(bd.machines or range(M)) if bd else [], dtype=np.int64)
-        # pending events: one per AGV, one per machine (a finish; with breakdowns a failure or a repair too), and
-        # the stale finishes of operations that breakdowns suspended (checked: CellBatch raises past the room)
-        n_ev = G + M + (M + 8 * M if bd else 0)
+        # pending events: one per AGV, one per machine (its finish; with breakdowns also its latest stale finish,
+        # the finish its failure completed in the instant it is handled, and its failure or repair)
+        n_ev = G + (4 * M if bd else M)
         msz = _M_FIELDS + 2 * B + G
         mach = _HEADER + G
         agv = mach + M * msz
@@ -412,6 +420,23 @@ def _finish(s, K, tb, rng, k):
 
 
 @njit(cache=True, nogil=True)
+def _drop_stale(s, K, k, newer):
+    """Drop machine ``k``'s pending finishes that come before its finish at ``newer``, which is about to go stale
+    (module docstring: they only ever do what it does, earlier)."""
+    ev = K[_K_EV]
+    j = 0
+    while j < s[_NEV]:
+        e = ev + 5 * j
+        if s[e + 1] == _MACHINE and s[e + 2] == k and s[e + 4] == _FINISH and s[e] < newer:
+            last = ev + 5 * (s[_NEV] - 1)
+            for f in range(5):
+                s[e + f] = s[last + f]
+            s[_NEV] -= 1
+        else:
+            j += 1
+
+
+@njit(cache=True, nogil=True)
 def _fail(s, K, tb, rng, k):
     """A breakdown: the running operation is suspended until the repair."""
     m = _mach(K, k)
@@ -420,6 +445,7 @@ def _fail(s, K, tb, rng, k):
     s[m + _M_UP] = 0
     if s[m + _M_FINISH] >= 0:
         s[m + _M_SUSP] = s[m + _M_FINISH] - s[_TIME]
+        _drop_stale(s, K, k, s[m + _M_FINISH])
         s[m + _M_FINISH] = -1  # the pending finish event is now stale
     _push(s, K, s[_TIME] + _draw(K, tb, rng, tb[7][3]), _MACHINE, k, _REPAIR)
 
@@ -564,10 +590,11 @@ def _next_request(s, K, tb, rng):
 
 @njit(cache=True, nogil=True)
 def _reset(s, K, tb, rng):
-    """The empty cell at t = 0, run to its first request (the counting window kept)."""
-    lo, hi = s[_WIN_LO], s[_WIN_HI]
+    """The empty cell at t = 0, run to its first request (the counting window kept, and an event-room overflow
+    for :meth:`CellBatch.step` to report)."""
+    lo, hi, overflow = s[_WIN_LO], s[_WIN_HI], s[_OVERFLOW]
     s[:] = 0
-    s[_WIN_LO], s[_WIN_HI] = lo, hi
+    s[_WIN_LO], s[_WIN_HI], s[_OVERFLOW] = lo, hi, overflow
     s[_SRC_FREE] = K[_K_WPC]
     s[_REQ] = -1
     for k in range(K[_K_M]):
@@ -839,6 +866,7 @@ class CellBatch:
         if not covers(scenario, options):
             raise ValueError(f"{scenario.name}: the compiled cells cover the flat observation (no action_features)")
         self.tables = _Tables.of(scenario, options, n_obs)
+        self.fingerprint = (scenario.content_hash, options.to_dict())  # what a saved group must have been saved from
         self.deterministic = scenario.deterministic
         self.r_bonus, self.r_punish, self.reset_every = float(r_bonus), float(r_punish), int(reset_every)
         self.state = np.zeros((n, int(self.tables.K[_K_SIZE])), dtype=np.int64)
@@ -880,6 +908,8 @@ class CellBatch:
         ``(rewards, elapsed, valid, dropped, terminated, ended, final)``, ``ended`` the cells reset within the step
         (terminated or truncated) and ``final`` their last observations (rows of the others are stale)."""
         acts = np.ascontiguousarray(actions, dtype=np.int64)
+        if acts.shape != (len(self.state),):
+            raise ValueError(f"actions: expected one per cell, shape ({len(self.state)},), got {acts.shape}")
         idx = np.arange(len(self.state)) if rows is None else rows
         K, tb, f, i = self.tables.K, self._tb, self._out_f, self._out_i
         common = (self.r_bonus, self.r_punish, self.reset_every, self.obs, self.masks, f, i, self._final)
@@ -922,7 +952,9 @@ class CellBatch:
 
     # -- groups ----------------------------------------------------------------------------------------------------------
     def keep(self, idx: list[int]) -> None:
-        """Keep only the cells ``idx``, in that order."""
+        """Keep only the cells ``idx``, in that order (each at most once: a cell has one generator)."""
+        if len(set(idx)) != len(idx):
+            raise ValueError(f"keep: each cell at most once, got {list(idx)}")
         for name in ("state", "since", "obs", "masks", "_final", "_out_f", "_out_i"):
             setattr(self, name, getattr(self, name)[idx].copy())
         self.rngs = [self.rngs[i] for i in idx]
@@ -935,6 +967,7 @@ class CellBatch:
         return pickle.dumps(
             (
                 "compiled",
+                self.fingerprint,
                 self.state[rows].copy(),
                 self.since[rows].copy(),
                 self.obs[rows].copy(),
@@ -946,11 +979,14 @@ class CellBatch:
     def set_rows_state(self, rows: slice, blob: bytes) -> None:
         """Continue the cells ``rows`` from :meth:`rows_state`."""
         saved = pickle.loads(blob)
-        if len(saved) != 6 or saved[0] != "compiled" or saved[1].shape != self.state[rows].shape:
+        if not (isinstance(saved, tuple) and len(saved) == 7 and saved[0] == "compiled"):
             raise ValueError(
-                "a saved group of env objects, or of another cell's compiled cells, does not fit this batch"
+                "a saved group of env objects (a training-resume file written before the compiled cells) does not "
+                "fit this batch: resume it with the code that wrote it, or train again"
             )
-        _, state, since, obs, masks, rngs = saved
+        _, fingerprint, state, since, obs, masks, rngs = saved
+        if fingerprint != self.fingerprint or state.shape != self.state[rows].shape:
+            raise ValueError("a saved group of another cell, other env options or another group size does not fit")
         self.state[rows], self.since[rows], self.obs[rows], self.masks[rows] = state, since, obs, masks
         for i, st in zip(range(*rows.indices(len(self.state))), rngs, strict=True):
             if st is not None:

@@ -34,9 +34,8 @@ one of these.
   ``present`` (all 1).
 
 * **Compiled cells.** On one cell with the flat observation (no ``action_features``) the sub-envs are
-  :class:`mpcbench.cell_kernel.CellBatch` rows, stepped by compiled code (a deterministic cell's all in one call,
-  a stochastic cell's one call each, each with the generator its env would have), step for step the same as the
-  envs (``compiled=None``, the default, chooses it wherever it applies; ``compiled=False`` steps
+  :class:`mpcbench.cell_kernel.CellBatch` rows, all stepped in one compiled call (a stochastic cell's each with
+  the generator its env would have), step for step the same as the envs (``compiled=None``, the default, chooses it wherever it applies; ``compiled=False`` steps
   :class:`~mpcbench.env.ModularProductionEnv` objects, ``compiled=True`` refuses a pool or ``action_features``).
   The batches, infos and truncations are the same either way.
 
@@ -304,6 +303,8 @@ class ModularProductionVectorEnv(gym.vector.VectorEnv):
     def keep_groups(self, keep: Sequence[int]) -> None:
         """Keep only the groups ``keep`` (in that order), dropping the others' sub-envs (a stopped seed)."""
         g = self.group_size
+        if len(set(keep)) != len(keep):
+            raise ValueError(f"keep_groups: each group at most once, got {list(keep)}")
         idx = [k * g + j for k in keep for j in range(g)]
         if self.kernel is not None:
             self.kernel.keep(idx)
@@ -344,8 +345,8 @@ class ModularProductionVectorEnv(gym.vector.VectorEnv):
             self.kernel.set_rows_state(slice(k * g, (k + 1) * g), blob)
             return
         saved = pickle.loads(blob)
-        if len(saved) != 6:
-            raise ValueError("a saved group of compiled cells does not fit a batch of env objects")
+        if not (isinstance(saved, tuple) and len(saved) == 6):
+            raise ValueError("a saved group of compiled cells does not fit a batch of env objects (compiled=False)")
         cache, cells, since, obs, masks, rng = saved
         if len(cache) != g:
             raise ValueError(f"a saved group of {len(cache)} sub-envs does not fit groups of {g}")

@@ -228,6 +228,7 @@ def test_compiled_runs_stop_invalid_and_deadlock_as_the_envs() -> None:
         want = run_lockstep(on_envs, [ModularProductionEnv(sc)], 0, max_invalid=50)
         got = run_compiled(on_batches, sc, EnvOptions(), [0], max_invalid=50)
         assert got == want
+        assert got[0].deadlock or got[0].stopped_invalid
     assert got[0].stopped_invalid
 
 
@@ -242,3 +243,124 @@ def test_greedy_means_on_compiled_cells_and_on_envs_agree(monkeypatch: pytest.Mo
             m.setattr(bench, "covers", lambda *a: False)
             by_env = bench.greedy_means(on_batches, sc, 2, options)
         assert compiled == by_env
+
+
+def _breakdown_heavy_cell(seed: int):
+    """Long operations and frequent breakdowns, so that stale finishes pile up (several failures during one
+    operation), with zero-second operations now and then."""
+    rng = random.Random(seed)
+    doc = random_scenario_dict(rng, zero_times=seed % 2 == 0)
+    for prod in doc["products"]:
+        for op in prod["ops"]:
+            op["time"] = 0 if op["time"] == 0 else rng.choice([100, 200, 1000])
+    names = [m["name"] for m in doc["cell"]["machines"]]
+    doc["dynamics"] = {"breakdowns": {"mtbf": rng.choice([10, 20, 40]), "mttr": rng.choice([1, 3, 5])}}
+    if seed % 3 == 0:
+        doc["dynamics"]["breakdowns"]["distribution"] = "fixed"
+    if seed % 4 == 0:
+        doc["dynamics"]["breakdowns"]["machines"] = names[:1]
+    if seed % 5 == 0:
+        doc["dynamics"]["processing_cv"] = 0.5
+    return parse_scenario(doc)
+
+
+@pytest.mark.parametrize("cell_seed", range(16))
+def test_breakdown_heavy_cells_step_for_step(cell_seed: int) -> None:
+    """Many failures during one operation (stale finishes): the same steps, deadlock times included, and runs of
+    the protocol scored as the env's."""
+    sc = _breakdown_heavy_cell(cell_seed)
+    _play(sc, OPTIONS[cell_seed % len(OPTIONS)], 600, cell_seed)
+    on_batches, on_envs = _linear_greedy(sc, EnvOptions(), cell_seed)
+    envs = [ModularProductionEnv(sc) for _ in range(3)]
+    want = run_lockstep(on_envs, envs, [0, 1, 2], 600, 6000)
+    assert run_compiled(on_batches, sc, EnvOptions(), [0, 1, 2], 600, 6000) == want
+
+
+def test_state_keys_split_states_as_the_simulators_do() -> None:
+    """Along random plays of random deterministic cells, two states have equal compiled keys exactly when their
+    Cell.state_key are equal."""
+    repeats = 0
+    for cell_seed in range(12):
+        sc = _random_cell(cell_seed)
+        env = ModularProductionEnv(sc)
+        env.reset(seed=0)
+        batch = CellBatch(sc, 1, EnvOptions(), env.observation_space.shape[0], reset_every=-1)
+        batch.reset([0])
+        rng = np.random.default_rng(cell_seed)
+        by_cell: dict[tuple, bytes] = {}
+        by_kernel: dict[bytes, tuple] = {}
+        for _ in range(800):
+            key, kkey = env.cell.state_key(), batch.state_key(0)
+            repeats += key in by_cell
+            assert by_cell.setdefault(key, kkey) == kkey
+            assert by_kernel.setdefault(kkey, key) == key
+            valid = np.flatnonzero(env.mask)
+            if not valid.size:
+                break
+            a = int(valid[rng.integers(valid.size)]) if rng.random() < 0.5 else int(valid[0])
+            env.step_raw(a)
+            batch.step(np.array([a]))
+    assert repeats > 100  # the plays revisit states: equal keys are compared, not only distinct ones
+
+
+def test_compiled_runs_with_repeats_stop_early(monkeypatch: pytest.MonkeyPatch) -> None:
+    """paper-set-2, the lowest valid location every time: with repeats the compiled run stops within a few hundred
+    decisions and scores as the run played to the horizon."""
+    steps = {True: 0, False: 0}
+    inner = CellBatch.step
+    sc = resolve_scenario("paper-set-2")
+    results = {}
+    for repeats in (False, True):
+
+        def counted(self, actions, rows=None, _r=repeats):
+            steps[_r] += 1
+            return inner(self, actions, rows)
+
+        monkeypatch.setattr(CellBatch, "step", counted)
+        results[repeats] = run_compiled(lambda o, m: np.argmax(m > 0, axis=-1), sc, EnvOptions(), [0], repeats=repeats)
+    assert results[True] == results[False] and results[True][0].pph > 0
+    assert steps[True] < steps[False] // 4
+
+
+def test_a_saved_stochastic_group_continues_with_its_generators() -> None:
+    """A breakdown-heavy cell: a group saved after 50 steps and restored into a batch seeded otherwise plays the
+    next 40 steps (rewards, terminations, truncations, final observations) as the batch it was saved from; without
+    the restore it does not."""
+    sc = _breakdown_heavy_cell(1)
+    a = ModularProductionVectorEnv(sc, 4, compiled=True, reset_every=9, groups=2)
+    a.reset(seed=[11, 12, 13, 14])
+    pick = np.random.default_rng(0)
+
+    def acts(masks: np.ndarray) -> np.ndarray:
+        return np.array([int(pick.choice(np.flatnonzero(m))) for m in masks])
+
+    for _ in range(50):
+        a.step(acts(a.masks))
+    saved = a.group_state(1)
+    plan = []
+    outputs = []
+    for _ in range(40):
+        x = acts(a.masks)
+        plan.append(x)
+        obs, r, term, trunc, info = a.step(x)
+        outputs.append((obs[2:].copy(), r[2:], term[2:], trunc[2:], [f for f in info.get("final_obs", [None] * 4)[2:]]))
+
+    def replay(restore: bool) -> bool:
+        b = ModularProductionVectorEnv(sc, 4, compiled=True, reset_every=9, groups=2)
+        b.reset(seed=[21, 22, 23, 24])
+        if restore:
+            b.set_group_state(1, saved)
+        same = True
+        for x, (obs, r, term, trunc, final) in zip(plan, outputs, strict=True):
+            o2, r2, t2, tr2, info2 = b.step(x)
+            f2 = info2.get("final_obs", [None] * 4)[2:]
+            same &= np.array_equal(obs, o2[2:]) and np.array_equal(r, r2[2:])
+            same &= np.array_equal(term, t2[2:]) and np.array_equal(trunc, tr2[2:])
+            same &= all(
+                (u is None) == (v is None) and (u is None or np.array_equal(u, v))
+                for u, v in zip(final, f2, strict=True)
+            )
+        return same
+
+    assert replay(True)
+    assert not replay(False)
