@@ -38,7 +38,6 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from .cell_kernel import CellBatch, covers
 from .env import ModularProductionEnv
 from .env_options import EnvOptions
 from .scenario import Scenario, resolve_scenario
@@ -388,6 +387,8 @@ def run_compiled(
     :func:`~mpcbench.cell_kernel.covers` the cell), one run per seed of ``seeds``: ``decide(observations, masks)``
     gets the batches (every run's row; a finished run's action is ignored). Each run, and its result, is the one
     :func:`run_lockstep` plays with an env of these options (tests/test_cell_kernel.py)."""
+    from .cell_kernel import CellBatch  # numba: imported by the processes that step compiled cells
+
     n = len(seeds)
     probe = ModularProductionEnv(scenario, **options.env_kwargs())
     batch = CellBatch(
@@ -483,6 +484,8 @@ def greedy_means(
     compiled cells (:func:`run_compiled`) where they cover the cell, else in one :func:`run_lockstep`. Run
     ``i * E + e`` is policy ``i`` with evaluation seed ``e`` (E seeds a policy): ``decide(observations, masks)``
     answers for the runs in that order (observations a batch, or a list of dicts with ``action_features``)."""
+    from .cell_kernel import covers
+
     seeds = list(default_seeds(not scenario.deterministic)) * n
     E = len(seeds) // n
     if covers(scenario, options):

@@ -55,7 +55,6 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from .cell_kernel import CellBatch, covers
 from .env import ModularProductionEnv
 from .env_options import EnvOptions
 from .scenario import Scenario, resolve_scenario
@@ -103,6 +102,8 @@ class ModularProductionVectorEnv(gym.vector.VectorEnv):
         self.group_size = g = num_envs // groups
         self.pool = len(cells) > 1
         self._pool_rngs: list[np.random.Generator] | None = None if pool_rngs is None else list(pool_rngs)
+        from .cell_kernel import CellBatch, covers  # numba: imported by the processes that step compiled cells
+
         can_compile = not self.pool and covers(cells[0], opts)
         if compiled and not can_compile:
             raise ValueError(
@@ -112,7 +113,7 @@ class ModularProductionVectorEnv(gym.vector.VectorEnv):
         self._cache: list[dict[int, ModularProductionEnv]] = [{} for _ in range(num_envs)]
         self._cell = [(i % g) % len(cells) for i in range(num_envs)]
         since = [-((i % g) * self.reset_every) // g for i in range(num_envs)]  # each sub-env's steps
-        self.kernel: CellBatch | None = None
+        self.kernel: Any = None  # a CellBatch
         if can_compile and compiled is not False:
             probe = self._env(0, 0)
             self._cache = []

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from reference_sim import random_scenario_dict
 
-from mpcbench import bench
+from mpcbench import bench, cell_kernel
 from mpcbench.bench import run_compiled, run_lockstep
 from mpcbench.cell_kernel import CellBatch, covers
 from mpcbench.env import ModularProductionEnv
@@ -240,7 +240,7 @@ def test_greedy_means_on_compiled_cells_and_on_envs_agree(monkeypatch: pytest.Mo
         on_batches, _ = _linear_greedy(sc, options, 5)
         compiled = bench.greedy_means(on_batches, sc, 2, options)
         with monkeypatch.context() as m:
-            m.setattr(bench, "covers", lambda *a: False)
+            m.setattr(cell_kernel, "covers", lambda *a: False)
             by_env = bench.greedy_means(on_batches, sc, 2, options)
         assert compiled == by_env
 
