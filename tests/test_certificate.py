@@ -102,7 +102,9 @@ def _plays(sc, steps: int, seed: int):
         yield name, cell.time, cell.finished
 
 
-@settings(max_examples=15, deadline=None, database=None)
+# derandomized: the same cells every run, so that CI's time is the same every run (a random draw once met a cell,
+# seed 1105148 with k = 1, whose master LP ran for minutes)
+@settings(max_examples=15, deadline=None, database=None, derandomize=True)
 @given(st.integers(min_value=0, max_value=2**32 - 1), st.integers(min_value=1, max_value=3))
 def test_never_below_the_exact_optimum_nor_any_play_on_random_cells(cell_seed, k):
     sc = parse_scenario(random_scenario_dict(random.Random(cell_seed)))
