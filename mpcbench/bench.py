@@ -288,25 +288,49 @@ class _Run:
     def result(self) -> RunResult:
         cell = self.cell
         cell.remove_observer(self.drops)
-        if self.end is not None:
-            actions, sim_time, total, in_window = self.end
-        else:
+        end = self.end
+        if end is None:
             in_window = sum(1 for t in self.drops.times if self.warmup_s <= t < self.horizon_s)
-            actions, sim_time, total = self.actions, cell.time, cell.finished
-        return RunResult(
-            seed=self.seed,
-            pph=round(in_window / ((self.horizon_s - self.warmup_s) / 3600), 6),
-            products=in_window,
-            total_products=total,
-            sim_time=sim_time,
-            actions=actions,
-            invalid_actions=self.invalid,
-            deadlock=cell.deadlock,
-            deadlock_time=cell.time if cell.deadlock else None,
-            stopped_invalid=self.stopped,
+            end = (self.actions, cell.time, cell.finished, in_window)
+        return _run_result(
+            self.seed,
+            end,
+            self.invalid,
+            cell.time if cell.deadlock else None,
+            self.stopped,
+            self.horizon_s - self.warmup_s,
             trace=tuple(self.steps) if self.trace else None,
-            handover_time=self.handover,
+            handover=self.handover,
         )
+
+
+def _run_result(
+    seed: int | None,
+    end: tuple[int, int, int, int],
+    invalid: int,
+    deadlock_time: int | None,
+    stopped: bool,
+    window_s: int,
+    trace: tuple[tuple[int, int, int], ...] | None = None,
+    handover: int | None = None,
+) -> RunResult:
+    """A run's result from its end ``(actions, time, products finished, drops in the window)``: the PPH is the drops
+    in the window per hour of it."""
+    actions, sim_time, total, in_window = (int(x) for x in end)
+    return RunResult(
+        seed=seed,
+        pph=round(in_window / (window_s / 3600), 6),
+        products=in_window,
+        total_products=total,
+        sim_time=sim_time,
+        actions=actions,
+        invalid_actions=int(invalid),
+        deadlock=deadlock_time is not None,
+        deadlock_time=deadlock_time,
+        stopped_invalid=bool(stopped),
+        trace=trace,
+        handover_time=handover,
+    )
 
 
 def run_once(
@@ -450,27 +474,17 @@ def run_compiled(
             look(rows[~done()[rows]])
         rows = np.flatnonzero(~done())
     t, fin, dead, win = batch.time(), batch.finished(), batch.deadlocked(), batch.in_window()
-    out = []
-    for r in range(n):
-        end = ends[r]
-        a, sim_time, total, in_window = end if end is not None else (actions[r], t[r], fin[r], win[r])
-        out.append(
-            RunResult(
-                seed=seeds[r],
-                pph=round(int(in_window) / ((horizon_s - warmup_s) / 3600), 6),
-                products=int(in_window),
-                total_products=int(total),
-                sim_time=int(sim_time),
-                actions=int(a),
-                invalid_actions=int(invalid[r]),
-                deadlock=bool(dead[r]),
-                deadlock_time=int(t[r]) if dead[r] else None,
-                stopped_invalid=bool(stopped[r]),
-                trace=None,
-                handover_time=None,
-            )
+    return [
+        _run_result(
+            seeds[r],
+            ends[r] or (actions[r], t[r], fin[r], win[r]),
+            invalid[r],
+            int(t[r]) if dead[r] else None,
+            stopped[r],
+            horizon_s - warmup_s,
         )
-    return out
+        for r in range(n)
+    ]
 
 
 def greedy_means(

@@ -102,7 +102,6 @@ _A_FIELDS = 5
     _K_MASK,
     _K_EV,
     _K_SIZE,
-    _K_NOBS,
     _K_EXTRA,
     _K_ROUTE,
     _K_READY_FIRST,
@@ -114,7 +113,7 @@ _A_FIELDS = 5
     _K_NEV_MAX,
     _K_NBD,
     _K_DROPS,
-) = range(30)
+) = range(29)
 
 
 def covers(scenario: Scenario, options: EnvOptions) -> bool:
@@ -139,7 +138,7 @@ class _Tables:
     key_len: int  # the longest state key
 
     @classmethod
-    def of(cls, sc: Scenario, options: EnvOptions, n_obs: int) -> _Tables:
+    def of(cls, sc: Scenario, options: EnvOptions) -> _Tables:
         M, G, L = sc.n_machines, sc.n_agv, sc.n_locations
         B = max(1, max(m.n_buf for m in sc.machines))
         P = sc.n_wpc
@@ -171,7 +170,7 @@ class _Tables:
         mask = free + P
         ev = mask + L
         size = ev + 5 * n_ev
-        K = np.zeros(30, dtype=np.int64)
+        K = np.zeros(29, dtype=np.int64)
         K[_K_DROPS] = _HEADER
         K[[_K_M, _K_G, _K_L, _K_SINK, _K_LOAD, _K_UNLOAD, _K_WPC, _K_START, _K_B, _K_NREL]] = (
             M,
@@ -185,7 +184,7 @@ class _Tables:
             B,
             len(sc.release_sequence),
         )
-        K[[_K_MACH, _K_MSZ, _K_AGV, _K_PROD, _K_FREE, _K_MASK, _K_EV, _K_SIZE, _K_NOBS]] = (
+        K[[_K_MACH, _K_MSZ, _K_AGV, _K_PROD, _K_FREE, _K_MASK, _K_EV, _K_SIZE]] = (
             mach,
             msz,
             agv,
@@ -194,7 +193,6 @@ class _Tables:
             mask,
             ev,
             size,
-            n_obs,
         )
         K[[_K_EXTRA, _K_ROUTE, _K_READY_FIRST, _K_LEAST_LOADED, _K_MACHINE_UP]] = (
             options.extra_features,
@@ -278,16 +276,21 @@ def _agv(K, a):
 
 
 @njit(cache=True, nogil=True)
+def _ib_has_room(s, K, tb, k):
+    """Can one more product be promised to machine ``k``'s IB (its buffer and its product cap, claims counted)?"""
+    m = _mach(K, k)
+    c = s[m + _M_IBC]
+    return s[m + _M_IBN] + c < tb[5][k] and s[m + _M_COUNT] + c < tb[6][k]
+
+
+@njit(cache=True, nogil=True)
 def _drop_ok(s, K, tb, ptype, nxt):
-    targets, n_targets, n_buf, n_dl = tb[2], tb[3], tb[5], tb[6]
+    targets, n_targets = tb[2], tb[3]
     n = n_targets[ptype, nxt]
     if n < 0:
         return True
-    for j in range(n):
-        k = targets[ptype, nxt, j]
-        m = _mach(K, k)
-        c = s[m + _M_IBC]
-        if s[m + _M_IBN] + c < n_buf[k] and s[m + _M_COUNT] + c < n_dl[k]:
+    for j in range(n):  # noqa: SIM110 (numba compiles the loop, not a generator)
+        if _ib_has_room(s, K, tb, targets[ptype, nxt, j]):
             return True
     return False
 
@@ -295,7 +298,7 @@ def _drop_ok(s, K, tb, ptype, nxt):
 @njit(cache=True, nogil=True)
 def _mask_for(s, K, tb, a):
     """Write AGV ``a``'s valid actions into the row's mask; is any valid?"""
-    targets, n_targets, release, n_buf, n_dl = tb[2], tb[3], tb[4], tb[5], tb[6]
+    targets, n_targets, release = tb[2], tb[3], tb[4]
     mk, B = K[_K_MASK], K[_K_B]
     for loc in range(K[_K_L]):
         s[mk + loc] = 0
@@ -327,9 +330,7 @@ def _mask_for(s, K, tb, a):
         else:
             for j in range(n):
                 k = targets[ptype, nxt, j]
-                m = _mach(K, k)
-                c = s[m + _M_IBC]
-                if s[m + _M_IBN] + c < n_buf[k] and s[m + _M_COUNT] + c < n_dl[k]:
+                if _ib_has_room(s, K, tb, k):
                     s[mk + 1 + 2 * k] = 1
                     any_valid = True
     return any_valid
@@ -865,7 +866,8 @@ class CellBatch:
     ) -> None:
         if not covers(scenario, options):
             raise ValueError(f"{scenario.name}: the compiled cells cover the flat observation (no action_features)")
-        self.tables = _Tables.of(scenario, options, n_obs)
+        self.tables = t = _Tables.of(scenario, options)
+        self._tb = (t.travel, t.op_time, t.targets, t.n_targets, t.release, t.n_buf, t.n_dl, t.F, t.bd_machines)
         self.fingerprint = (scenario.content_hash, options.to_dict())  # what a saved group must have been saved from
         self.deterministic = scenario.deterministic
         self.r_bonus, self.r_punish, self.reset_every = float(r_bonus), float(r_punish), int(reset_every)
@@ -880,11 +882,6 @@ class CellBatch:
         self._out_i = np.zeros((n, 4), dtype=np.int64)
         self._typed = _typed_list([np.random.default_rng(0)])  # a deterministic cell's: never drawn from
         self._key = np.zeros(int(self.tables.key_len), dtype=np.int64)
-
-    @property
-    def _tb(self) -> tuple[np.ndarray, ...]:
-        t = self.tables
-        return (t.travel, t.op_time, t.targets, t.n_targets, t.release, t.n_buf, t.n_dl, t.F, t.bd_machines)
 
     def reset(self, seeds: list[int | None] | None = None) -> None:
         """Every cell from the empty state, run to its first request; ``seeds``: each cell's generator seed (None:

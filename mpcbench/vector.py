@@ -115,7 +115,7 @@ class ModularProductionVectorEnv(gym.vector.VectorEnv):
         since = [-((i % g) * self.reset_every) // g for i in range(num_envs)]  # each sub-env's steps
         self.kernel: Any = None  # a CellBatch
         if can_compile and compiled is not False:
-            probe = self._env(0, 0)
+            probe = ModularProductionEnv(cells[0], r_bonus=r_bonus, r_punish=r_punish, **opts.env_kwargs())
             self._cache = []
             self.envs: list[ModularProductionEnv] = []
             self.since: list[int] = []
