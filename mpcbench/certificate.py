@@ -63,6 +63,7 @@ __all__ = [
     "certificate_of_graph",
     "full_graph",
     "neighbourhood_graph",
+    "one_step_certificate",
     "sampled_certificate",
 ]
 
@@ -609,29 +610,90 @@ def certificate_of_graph(
         if rate_th < best[0]:
             best = (rate_th, m_th, th)
     rate, m_used, theta_used = best
-    phi = F @ theta_used
+    return _result(
+        g, F @ theta_used, rate, m_used, k, lam_out, last_v, t_min, n_round, lp.generated, d,
+        int(np.sum(np.abs(theta_used) >= box * (1 - 1e-6))), time.perf_counter() - t0, history,
+    )  # fmt: skip
+
+
+def one_step_certificate(g: CertificateGraph, *, box: float = 50.0, started: float | None = None) -> Certificate:
+    """The certificate with blocks of one decision (``k = 1``), its LP solved whole: one row (C) per edge of
+    ``g``, every one at once (HiGHS), no constraint generation. With one-decision blocks that is the least rate
+    any ``theta`` in the box certifies; a block of ``k`` decisions is a sum of ``k`` one-decision rows, so this
+    ``(lam, theta)`` satisfies (C) for every ``k`` too, and :func:`certificate_of_graph` at any ``k`` can only do
+    better where its rounds converge. The rate returned is checked as every round's is: the programme's largest
+    violation at the LP's point, plus its rounding, is added (``_valid_rate``)."""
+    from scipy.optimize import linprog
+    from scipy.sparse import hstack
+
+    t0 = time.perf_counter() if started is None else started
+    roots = np.flatnonzero(g.roots)
+    scale = np.asarray(abs(g.features).max(axis=0).todense()).ravel()
+    used = np.flatnonzero(scale > 0)
+    F = (g.features[:, used] @ csr_matrix(np.diag(1.0 / scale[used]))).tocsr()
+    expanded_edges = g.expanded[g.src]  # a leaf's edges are not rows (there are none: leaves are not expanded)
+    src, dst = g.src[expanded_edges], g.dst[expanded_edges]
+    t_edge, p_edge = g.seconds.astype(np.float64), g.products.astype(np.float64)
+    a_ub = hstack([csr_matrix(-t_edge[expanded_edges][:, None]), F[dst] - F[src]]).tocsr()
+    c = np.zeros(1 + len(used))
+    c[0] = 1.0
+    res = linprog(
+        c, A_ub=a_ub, b_ub=-p_edge[expanded_edges], bounds=[(0.0, None)] + [(-box, box)] * len(used), method="highs"
+    )
+    if res.status != 0:
+        raise RuntimeError(f"one-step certificate LP failed: {res.message}")
+    lam, theta = float(res.x[0]), np.asarray(res.x[1:])
+    phi = F @ theta
+    prog = _Programme(g, 1)
+    v, _ = prog.run(p_edge - lam * t_edge, phi)
+    vmax = float((v[roots] - phi[roots]).max())
+    blocks = _shortest_blocks(g, 1, roots, t_edge)
+    rate, m_used = _valid_rate(lam, max(vmax, 0.0) + _rounding(phi, 1, lam, g), blocks)
+    at_box = int(np.sum(np.abs(theta) >= box * (1 - 1e-6)))
+    return _result(
+        g, phi, rate, m_used, 1, lam, vmax, blocks[0][1], 1, len(src), len(used), at_box, time.perf_counter() - t0, []
+    )
+
+
+def _result(
+    g: CertificateGraph,
+    phi: np.ndarray,
+    rate: float,
+    m_used: int,
+    k: int,
+    lam_lp: float,
+    violation: float,
+    t_min: float,
+    rounds: int,
+    constraints: int,
+    features: int,
+    at_box: int,
+    solve_s: float,
+    history: list[tuple[float, float]],
+) -> Certificate:
+    """The certificate of a valid rate ``rate`` (per second) for the potential ``phi`` (module docstring: the
+    long-run rate, and the windowed form with the potential's range and the leftover edges)."""
+    roots = np.flatnonzero(g.roots)
     pot_range = float(phi[roots].max() - phi[roots].min())
-    pph = _inflate(3600 * rate)
     window_count = _inflate(rate * _WINDOW_S + pot_range + g.n_agv * (m_used * k + 1))
     window = math.floor(window_count) / (_WINDOW_S / 3600) if math.isfinite(window_count) else math.inf
     status = "valid" if g.covers_reachable else "sampled"
-    at_box = int(np.sum(np.abs(theta_used) >= box * (1 - 1e-6)))
     return Certificate(
         status=status,
-        pph=pph,
+        pph=_inflate(3600 * rate),
         window_pph=window,
-        lp_pph=3600 * lam_out,
-        violation=last_v,
+        lp_pph=3600 * lam_lp,
+        violation=violation,
         block_s=int(t_min),
-        rounds=n_round,
+        rounds=rounds,
         k=k,
         states=g.n_states,
         roots=len(roots),
-        constraints=lp.generated,
-        features=d,
+        constraints=constraints,
+        features=features,
         potential_range=pot_range,
         theta_at_box=at_box,
-        solve_s=time.perf_counter() - t0,
+        solve_s=solve_s,
         history=history,
         message=("" if status == "valid" else "sampled states only: not a bound"),
     )

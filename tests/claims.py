@@ -507,6 +507,12 @@ def _batch_time_readme(f: Facts) -> str:
     return _script("training_time_split").readme(_json(folder, "runs.json"))
 
 
+def _one_decision_readme(f: Facts) -> str:
+    return _script("one_decision_certificate").regenerate(
+        EXPERIMENTS / "one-decision-certificate-against-the-fluid-bound"
+    )
+
+
 def _interrupt_summary(f: Facts) -> str:
     return _script("interrupt_latency").summary_text(_json("interrupt-latency", "timing.json"))
 
@@ -524,6 +530,7 @@ EXPERIMENT_PAGES: dict[str, Callable[[Facts], str]] = {
     "full-run-time/README.md": _full_run_readme,
     "interrupt-latency/summary.md": _interrupt_summary,
     "where-a-training-batch-spends-its-time/README.md": _batch_time_readme,
+    "one-decision-certificate-against-the-fluid-bound/README.md": _one_decision_readme,
 }
 
 

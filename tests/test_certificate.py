@@ -21,6 +21,7 @@ from mpcbench.certificate import (
     certificate,
     certificate_of_graph,
     full_graph,
+    one_step_certificate,
     sampled_certificate,
 )
 from mpcbench.controllers import CLASSICAL, make_controller
@@ -118,6 +119,31 @@ def test_never_below_the_exact_optimum_nor_any_play_on_random_cells(cell_seed, k
     # the finite form: a play of t seconds from the empty cell drops at most rate t + range(Phi) + n_agv (k + 1)
     for name, seconds, products in _plays(sc, 2000, cell_seed):
         assert products <= c.pph / 3600 * seconds + c.potential_range + sc.n_agv * (k + 1) + 1e-6, name
+
+
+def test_one_decision_lp_solved_whole_is_no_weaker_than_its_rounds_and_no_lower_than_the_optimum():
+    sc = resolve_scenario("onebuf-3wpc")
+    cg, g = full_graph(sc, 5_000)
+    exact = 3600 * float(max_cycle_ratio(g.n_states, g.src, g.dst, g.elapsed, g.dropped).ratio)
+    whole = one_step_certificate(cg)
+    rounds = certificate_of_graph(cg, k=1)
+    assert whole.status == "valid" and whole.k == 1 and whole.constraints == len(cg.src)
+    assert exact <= whole.pph <= rounds.pph + 1e-3  # the same LP; its solver tolerance is added back
+    assert whole.lp_pph <= whole.pph and whole.window_pph >= exact
+
+
+@settings(max_examples=10, deadline=None, database=None, derandomize=True)
+@given(st.integers(min_value=0, max_value=2**32 - 1))
+def test_one_decision_certificate_never_below_the_optimum_nor_any_play_on_random_cells(cell_seed):
+    sc = parse_scenario(random_scenario_dict(random.Random(cell_seed)))
+    built = full_graph(sc, 1000)
+    assume(built is not None)
+    cg, g = built
+    exact = 3600 * float(max_cycle_ratio(g.n_states, g.src, g.dst, g.elapsed, g.dropped).ratio)
+    c = one_step_certificate(cg)
+    assert c.status == "valid" and c.pph >= exact - 1e-9
+    for name, seconds, products in _plays(sc, 2000, cell_seed):
+        assert products <= c.pph / 3600 * seconds + c.potential_range + sc.n_agv * 2 + 1e-6, name
 
 
 @pytest.mark.parametrize("name", ["tight-2wpc", "onebuf-3wpc", "reentrant-3m"])
