@@ -148,6 +148,11 @@ def readme(rows: dict[str, dict[str, Any]], truth: dict[str, dict[str, Any]], co
             f"{one - r['fluid_pph']:+.2f} |"
         )
     one_t, two_t = by_types[1], by_types[2]
+    k10_above = sum(
+        truth[n]["certificate"]["10"]["pph"] > truth[n]["fluid_pph"]
+        for n, r in originals
+        if truth[n]["types"] > 1 and r["one_step"]["pph"] - truth[n]["fluid_pph"] > 0.01
+    )
     tol = 0.01  # PPH: "reproduces" within the solver's tolerance and the certificate's rounding margin
     mixed_above = [x for x in two_t if x > tol]
     out += [
@@ -160,16 +165,22 @@ def readme(rows: dict[str, dict[str, Any]], truth: dict[str, dict[str, Any]], co
         f"{tol} PPH above it on {len(mixed_above)}.",
         f"- The single-type variants of those cells ({len(v_above)} graphs): {min(v_above):+.2f} to "
         f"{max(v_above):+.2f} PPH against their fluid bound.",
-        f"- Below the `k = 10` certificate of 60 rounds on {better} of the {len(originals)} cells: there the rounds "
-        "had not converged (a `k`-decision block is a sum of one-decision rows, so a converged `k = 10` "
-        "certificate is at most the one-decision one).",
+        (
+            f"- The `k = 10` certificate of 60 rounds is at or below it on all {len(originals)} cells, as a "
+            "converged one must be (a `k`-decision block is a sum of one-decision rows): longer blocks gain there."
+            if not better
+            else f"- Below the `k = 10` certificate of 60 rounds on {better} of the {len(originals)} cells: there "
+            "the rounds had not converged (a `k`-decision block is a sum of one-decision rows, so a converged "
+            "`k = 10` certificate is at most the one-decision one)."
+        ),
         "",
     ]
     if max(one_t + v_above) <= tol and mixed_above:
         out += [
             "So the features express the fluid bound's potential on every cell here that releases one type, and "
             f"not on {len(mixed_above)} of the {len(two_t)} that mix two: what the potential misses is in the mix. "
-            "On those cells the certificate above the fluid bound is not a failure of the rounds to converge.",
+            "On those cells only longer blocks can bring the certificate below the fluid bound; at `k = 10` with 60 "
+            f"rounds they stayed above it on {k10_above} of them.",
             "",
         ]
     return "\n".join(out)
