@@ -15,7 +15,8 @@ fluid LP's optimum, at most 3) whose decision-state graph has at most ``--max-st
 * stage ``solve``: ``solve(sc, cache=False)``'s best known (cyclic and windowed) and its time;
 * always: ``summary.md``, the table.
 
-Resumable: a cell already in ``cells.json`` for a stage is skipped. Exit status 1 when a bound (fluid or
+Resumable: a cell already in ``cells.json`` for a stage is skipped (a certificate made by another
+``CERTIFICATE_VERSION`` is made again, on a graph built again where the saved one's features are of other code). Exit status 1 when a bound (fluid or
 certificate) is below an exact optimum.
 
     E=experiments/results/exact-optimum-where-the-wpcs-bind
@@ -40,7 +41,13 @@ from scipy.sparse import csr_matrix
 
 from mpcbench.atomic import write_atomic, write_json_atomic
 from mpcbench.bounds import simple_bounds
-from mpcbench.certificate import CertificateGraph, certificate_of_graph, full_graph, sampled_certificate
+from mpcbench.certificate import (
+    CERTIFICATE_VERSION,
+    CertificateGraph,
+    certificate_of_graph,
+    full_graph,
+    sampled_certificate,
+)
 from mpcbench.families import EXACT_FAMILIES, generate
 from mpcbench.progress import Progress
 from mpcbench.relaxation import fluid_bound, window_bound_pph
@@ -97,13 +104,19 @@ def save_graph(path: Path, cg: CertificateGraph) -> None:
     arrays = {
         "src": cg.src, "dst": cg.dst, "seconds": cg.seconds, "products": cg.products, "indptr": cg.indptr,
         "f_data": f.data.astype(np.float32), "f_indices": f.indices, "f_indptr": f.indptr,
-        "f_shape": np.asarray(f.shape), "n_agv": np.asarray(cg.n_agv),
+        "f_shape": np.asarray(f.shape), "n_agv": np.asarray(cg.n_agv), "version": np.asarray(CERTIFICATE_VERSION),
     }  # fmt: skip
     write_atomic(path, lambda fh: np.savez(fh, **arrays))
 
 
-def load_graph(path: Path) -> CertificateGraph:
+def load_graph(path: Path) -> CertificateGraph | None:
+    """The graph saved at ``path``, or None when there is none or its features are of another
+    ``CERTIFICATE_VERSION`` (a graph saved by other feature code is never used)."""
+    if not path.is_file():
+        return None
     z = np.load(path)
+    if "version" not in z or int(z["version"]) != CERTIFICATE_VERSION:
+        return None
     n = len(z["indptr"]) - 1
     feats = csr_matrix((z["f_data"].astype(np.float64), z["f_indices"], z["f_indptr"]), shape=tuple(z["f_shape"]))
     every = np.ones(n, dtype=bool)
@@ -138,9 +151,26 @@ def exact_row(family: str, seed: int, max_states: int, graphs: Path) -> dict[str
     return row
 
 
-def certificate_row(family: str, seed: int, graphs: Path, ks: list[int], sampled_k: int, rounds: int):
+def graph_for(sc: Scenario, graphs: Path, max_states: int) -> CertificateGraph | None:
+    """The cell's graph with today's features: the one saved in ``graphs`` if it is current, else built (and
+    saved); None past ``max_states``."""
+    path = graphs / f"{sc.name}.npz"
+    cg = load_graph(path)
+    if cg is None:
+        built = full_graph(sc, max_states)
+        if built is None:
+            return None
+        cg = built[0]
+        save_graph(path, cg)
+    return cg
+
+
+def certificate_row(
+    family: str, seed: int, graphs: Path, ks: list[int], sampled_k: int, rounds: int, max_states: int
+) -> dict[str, Any]:
     sc = scenario(family, seed)
-    cg = load_graph(graphs / f"{sc.name}.npz")
+    cg = graph_for(sc, graphs, max_states)
+    assert cg is not None, f"{sc.name}: the exact stage found at most {max_states} states"
     certs = {}
     for k in ks:
         t1 = time.process_time()
@@ -148,7 +178,7 @@ def certificate_row(family: str, seed: int, graphs: Path, ks: list[int], sampled
         certs[str(k)] = {
             "status": c.status, "pph": c.pph, "lp_pph": c.lp_pph, "window_pph": c.window_pph, "rounds": c.rounds,
             "constraints": c.constraints, "block_s": c.block_s, "features": c.features,
-            "cpu_s": round(time.process_time() - t1, 1),
+            "cpu_s": round(time.process_time() - t1, 1), "version": CERTIFICATE_VERSION,
         }  # fmt: skip
     del cg
     if sampled_k == 0:
@@ -240,6 +270,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--k", default="1,4,10", help="decisions per block of the certificate (comma-separated)")
     ap.add_argument("--sampled-k", type=int, default=6, help="decisions per block of the sampled estimate (0: none)")
     ap.add_argument("--rounds", type=int, default=60, help="LP rounds of the certificate (its budget)")
+    ap.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        help="cells at once, one child process each (the solve stage's times are for one at a time)",
+    )
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
     out = args.out / "cells.json"
@@ -254,24 +290,34 @@ def main(argv: list[str] | None = None) -> int:
                 return r is None
             if r is None or r.get("exact_pph") is None or r["states"] > args.max_states:
                 return False
-            return "certificate" not in r if args.stage == "certificate" else "solve_s" not in r
+            if args.stage == "certificate":  # a certificate of other code is made again
+                return any(r.get("certificate", {}).get(str(k), {}).get("version") != CERTIFICATE_VERSION for k in ks)
+            return "solve_s" not in r
 
         todo = [(f, s) for f, s in cells if pending(cell_name(f, s))]
         if args.stage != "exact":  # the smallest graphs first: an interrupted stage has done the most cells
             todo.sort(key=lambda fs: rows[cell_name(*fs)]["states"])
         bar = Progress(len(todo), f"{args.stage} stage", unit="cells")
-        for f, s in todo:
-            name = cell_name(f, s)
-            with ProcessPoolExecutor(max_workers=1, max_tasks_per_child=1) as pool:
+        # one child process per cell (a graph's memory is given back), --jobs cells at once
+        with ProcessPoolExecutor(max_workers=args.jobs, max_tasks_per_child=1) as pool:
+            jobs = []
+            for f, s in todo:
                 if args.stage == "exact":
-                    rows[name] = pool.submit(exact_row, f, s, args.max_states, args.graphs).result()
+                    job = pool.submit(exact_row, f, s, args.max_states, args.graphs)
                 elif args.stage == "certificate":
-                    job = pool.submit(certificate_row, f, s, args.graphs, ks, args.sampled_k, args.rounds)
-                    rows[name].update(job.result())
+                    job = pool.submit(
+                        certificate_row, f, s, args.graphs, ks, args.sampled_k, args.rounds, args.max_states
+                    )
                 else:
-                    rows[name].update(pool.submit(solve_row, f, s).result())
-            write_json_atomic(out, rows, indent=1)
-            bar.update()
+                    job = pool.submit(solve_row, f, s)
+                jobs.append((cell_name(f, s), job))
+            for name, job in jobs:
+                if args.stage == "exact":
+                    rows[name] = job.result()
+                else:
+                    rows[name].update(job.result())
+                write_json_atomic(out, rows, indent=1)
+                bar.update()
         bar.close()
     return summary(args, rows, argv)
 

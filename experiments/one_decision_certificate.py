@@ -14,8 +14,8 @@ edge of the whole reachable graph (:func:`mpcbench.certificate.one_step_certific
   certificate. If the single-type variants reproduce the fluid bound and the mixed cells do not, what the
   potential misses is in the mix.
 
-The graphs are built by :func:`mpcbench.certificate.full_graph`, or read from ``--graphs`` where that experiment's
-``--stage exact`` saved them (the same features). One child process per cell (a graph's memory is given back).
+The graphs are built by :func:`mpcbench.certificate.full_graph`, or read from ``--graphs`` where that experiment
+saved them with today's features (``CERTIFICATE_VERSION``; else built and saved there). One child process per cell (a graph's memory is given back).
 Resumable: a row already in ``OUT/cells.json`` is kept. Writes ``OUT/cells.json``, ``OUT/run.json`` (the commit
 of the code that made the rows) and ``OUT/README.md`` (from the data, :func:`readme`).
 
@@ -35,7 +35,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from exact_where_the_wpcs_bind import MAX_WPCS, load_graph, scenario  # noqa: E402
+from exact_where_the_wpcs_bind import MAX_WPCS, graph_for, scenario  # noqa: E402
 
 from mpcbench.atomic import write_atomic, write_json_atomic  # noqa: E402
 from mpcbench.families import generate  # noqa: E402
@@ -68,14 +68,13 @@ def original_row(family: str, seed: int, graphs: Path | None) -> dict[str, Any]:
     from mpcbench.certificate import full_graph, one_step_certificate
 
     sc = scenario(family, seed)
-    saved = graphs / f"{sc.name}.npz" if graphs is not None else None
-    if saved is not None and saved.is_file():
-        g = load_graph(saved)
+    if graphs is not None:
+        g = graph_for(sc, graphs, MAX_STATES)
     else:
         built = full_graph(sc, MAX_STATES)
-        if built is None:
-            raise RuntimeError(f"{sc.name}: more than {MAX_STATES} states")
-        g = built[0]
+        g = None if built is None else built[0]
+    if g is None:
+        raise RuntimeError(f"{sc.name}: more than {MAX_STATES} states")
     return {"cell": sc.name, "states": g.n_states, "one_step": _cert(one_step_certificate(g))}
 
 

@@ -68,7 +68,7 @@ __all__ = [
 ]
 
 #: Bumped whenever the value of the certificate can change (a cache key for a solver that stores it).
-CERTIFICATE_VERSION = 1
+CERTIFICATE_VERSION = 2
 
 _MARGIN = 1e-7  # relative margin on the final rate, as in mpcbench.relaxation
 _WINDOW_S = 36_000  # the scoring window (docs/spec.md section 4)
@@ -86,7 +86,11 @@ class StateFeatures:
     Per machine ``k``: products in IB, in the slot (running / finished and blocked) and in OB, by product
     type and operation; the slot's work left; IB and OB claims. Per AGV (summed over the AGVs): empty or
     loaded (by type and next operation) by destination, moving or parked or waiting, and the seconds to its
-    next event. At the source: unclaimed and claimed WPCs, the type released next. Pairwise (``pairwise``):
+    next event. At the source: unclaimed and claimed WPCs; with several types, the position in the release
+    sequence (one-hot: the type released next alone would give two positions of the same type one potential)
+    and the open claims by the type each took (:meth:`Cell.claimed_type`: a claim takes the next release's type
+    when it is made, and AGVs need not reach the source in the order they claimed; without it the potential
+    cannot hold the product mix to the release sequence). Pairwise (``pairwise``):
     the products of every two of a machine's counts and times with the AGVs bound for it (the phases of the
     products and AGVs that share a machine), and of the source's with the AGVs bound for it. Times are in
     units of 100 s so that all features are of order one.
@@ -119,9 +123,12 @@ class StateFeatures:
             self._add("empty_wait", loc)
         self._add("source_free")
         self._add("source_claims")
-        if len(types) > 1:
+        self._positions = len(sc.release_sequence) if len(types) > 1 else 0
+        for i in range(self._positions):
+            self._add("release_position", i)
+        if self._positions:
             for p in types:
-                self._add("next_release", p)
+                self._add("claimed", p)
         self._groups = sc.n_machines + 1  # one group per machine, one for the source
         self._group_size = 10
         if pairwise == "all":  # every two entries of all groups: the phases across machines too
@@ -218,8 +225,12 @@ class StateFeatures:
         add(("source_claims",), view.source_claims)
         src[2] += free
         src[3] += view.source_claims
-        if len(sc.products) > 1:
-            add(("next_release", cell.next_release()), 1.0)
+        if self._positions:
+            add(("release_position", cell.release_position()), 1.0)
+            for a in range(len(view.agvs)):
+                claimed = cell.claimed_type(a)
+                if claimed is not None:
+                    add(("claimed", claimed), 1.0)
         if self.pairwise == "all":
             nz = [(gi, i, x) for gi, g in enumerate(groups) for i, x in enumerate(g) if x]
             for a in range(len(nz)):
@@ -536,21 +547,21 @@ def certificate_of_graph(
     alpha: float = 0.5,
     gap_tol: float = 5e-4,
     max_rows: int | None = None,
+    warm: bool = True,
     started: float | None = None,
     progress: Callable[[int, float, float], None] | None = None,
 ) -> Certificate:
     """Constraint generation on ``g`` (module docstring): at most ``rounds`` LPs, ``per_round`` new rows each
     (the most violated roots' plays), ``theta`` in ``[-box, box]`` per (scaled) feature; stops when the best
     valid rate is within ``gap_tol`` (relative) of the LP's. ``alpha``: the weight of the LP's point in the
-    point separated (in-out separation; 1 separates at the LP's point, Kelley's cutting planes)."""
+    point separated (in-out separation; 1 separates at the LP's point, Kelley's cutting planes). ``warm``: the
+    best valid point starts as the one-decision LP's (:func:`one_step_certificate`), so that the result is never
+    above the one-decision certificate (up to its solver tolerance)."""
     t0 = time.perf_counter() if started is None else started
     prog = _Programme(g, k)
     roots = np.flatnonzero(g.roots)
-    # features scaled to [-1, 1] per column (any theta is valid; the scale only conditions the LP)
-    scale = np.asarray(abs(g.features).max(axis=0).todense()).ravel()
-    used = np.flatnonzero(scale > 0)
-    F = (g.features[:, used] @ csr_matrix(np.diag(1.0 / scale[used]))).tocsr()
-    d = len(used)
+    F = _scaled_features(g)
+    d = F.shape[1]
     t_edge = g.seconds.astype(np.float64)
     p_edge = g.products.astype(np.float64)
     blocks = _shortest_blocks(g, k, roots, t_edge)
@@ -559,6 +570,13 @@ def certificate_of_graph(
     seen: set[tuple[int, int, int, int]] = set()
     lam_out, theta_out = 0.0, np.zeros(d)  # the LP's optimum: a lower estimate
     lam_in, m_in, theta_in = math.inf, 1, theta_out  # the best valid point so far: a bound
+    if warm:  # the one-decision LP's point satisfies (C) for every k: the rounds start at its valid rate
+        lam1, theta1 = _one_step_lp(g, F, box)
+        phi1 = F @ theta1
+        v1, _ = prog.run(p_edge - lam1 * t_edge, phi1)
+        v1max = max(float((v1[roots] - phi1[roots]).max()), 0.0)
+        lam_in, m_in = _valid_rate(lam1, v1max + _rounding(phi1, k, lam1, g), blocks)
+        theta_in = theta1
     history: list[tuple[float, float]] = []
     last_v = math.inf
     n_round = 0
@@ -623,26 +641,11 @@ def one_step_certificate(g: CertificateGraph, *, box: float = 50.0, started: flo
     ``(lam, theta)`` satisfies (C) for every ``k`` too, and :func:`certificate_of_graph` at any ``k`` can only do
     better where its rounds converge. The rate returned is checked as every round's is: the programme's largest
     violation at the LP's point, plus its rounding, is added (``_valid_rate``)."""
-    from scipy.optimize import linprog
-    from scipy.sparse import hstack
-
     t0 = time.perf_counter() if started is None else started
     roots = np.flatnonzero(g.roots)
-    scale = np.asarray(abs(g.features).max(axis=0).todense()).ravel()
-    used = np.flatnonzero(scale > 0)
-    F = (g.features[:, used] @ csr_matrix(np.diag(1.0 / scale[used]))).tocsr()
-    expanded_edges = g.expanded[g.src]  # a leaf's edges are not rows (there are none: leaves are not expanded)
-    src, dst = g.src[expanded_edges], g.dst[expanded_edges]
+    F = _scaled_features(g)
     t_edge, p_edge = g.seconds.astype(np.float64), g.products.astype(np.float64)
-    a_ub = hstack([csr_matrix(-t_edge[expanded_edges][:, None]), F[dst] - F[src]]).tocsr()
-    c = np.zeros(1 + len(used))
-    c[0] = 1.0
-    res = linprog(
-        c, A_ub=a_ub, b_ub=-p_edge[expanded_edges], bounds=[(0.0, None)] + [(-box, box)] * len(used), method="highs"
-    )
-    if res.status != 0:
-        raise RuntimeError(f"one-step certificate LP failed: {res.message}")
-    lam, theta = float(res.x[0]), np.asarray(res.x[1:])
+    lam, theta = _one_step_lp(g, F, box)
     phi = F @ theta
     prog = _Programme(g, 1)
     v, _ = prog.run(p_edge - lam * t_edge, phi)
@@ -650,9 +653,35 @@ def one_step_certificate(g: CertificateGraph, *, box: float = 50.0, started: flo
     blocks = _shortest_blocks(g, 1, roots, t_edge)
     rate, m_used = _valid_rate(lam, max(vmax, 0.0) + _rounding(phi, 1, lam, g), blocks)
     at_box = int(np.sum(np.abs(theta) >= box * (1 - 1e-6)))
+    rows = int(g.expanded[g.src].sum())
     return _result(
-        g, phi, rate, m_used, 1, lam, vmax, blocks[0][1], 1, len(src), len(used), at_box, time.perf_counter() - t0, []
+        g, phi, rate, m_used, 1, lam, vmax, blocks[0][1], 1, rows, F.shape[1], at_box, time.perf_counter() - t0, []
     )
+
+
+def _scaled_features(g: CertificateGraph) -> csr_matrix:
+    """The features of ``g`` scaled to ``[-1, 1]`` per column, the columns never non-zero dropped (any ``theta``
+    is valid; the scale only conditions the LP)."""
+    scale = np.asarray(abs(g.features).max(axis=0).todense()).ravel()
+    used = np.flatnonzero(scale > 0)
+    return (g.features[:, used] @ csr_matrix(np.diag(1.0 / scale[used]))).tocsr()
+
+
+def _one_step_lp(g: CertificateGraph, F: csr_matrix, box: float) -> tuple[float, np.ndarray]:
+    """The optimum ``(lam, theta)`` of the LP with one row (C) per edge of an expanded state (HiGHS)."""
+    from scipy.optimize import linprog
+    from scipy.sparse import hstack
+
+    rows = g.expanded[g.src]  # a leaf's edges are no rows: its plays are not constrained
+    src, dst = g.src[rows], g.dst[rows]
+    a_ub = hstack([csr_matrix(-g.seconds[rows].astype(np.float64)[:, None]), F[dst] - F[src]]).tocsr()
+    c = np.zeros(1 + F.shape[1])
+    c[0] = 1.0
+    bounds = [(0.0, None)] + [(-box, box)] * F.shape[1]
+    res = linprog(c, A_ub=a_ub, b_ub=-g.products[rows].astype(np.float64), bounds=bounds, method="highs")
+    if res.status != 0:
+        raise RuntimeError(f"one-decision certificate LP failed: {res.message}")
+    return float(res.x[0]), np.asarray(res.x[1:])
 
 
 def _result(

@@ -359,6 +359,14 @@ class CellView:
         """:meth:`Cell.next_release`."""
         return self._c.next_release()
 
+    def release_position(self) -> int:
+        """:meth:`Cell.release_position`."""
+        return self._c.release_position()
+
+    def claimed_type(self, a: int) -> int | None:
+        """:meth:`Cell.claimed_type`."""
+        return self._c.claimed_type(a)
+
     def agv_remaining(self, a: int) -> int | None:
         """:meth:`Cell.agv_remaining`."""
         return self._c.agv_remaining(a)
@@ -510,6 +518,18 @@ class Cell:
         release sequence in order, no skipping)."""
         seq = self.release_seq
         return seq[self.release_idx % len(seq)]
+
+    def release_position(self) -> int:
+        """Where in the release sequence the next pickup at the source is (``0 .. len - 1``): the types of all
+        later releases, which :meth:`next_release` alone does not tell when a type repeats in the sequence."""
+        return self.release_idx % len(self.release_seq)
+
+    def claimed_type(self, a: int) -> int | None:
+        """Index of the product type AGV ``a`` claimed at the source, while that claim is open (the AGV empty,
+        bound for or at the source): a claim takes the next release's type when it is made, and AGVs need not
+        reach the source in the order they claimed. None otherwise."""
+        agv = self.agvs[a]
+        return agv.claim_type if agv.load is None and agv.loc == 0 and agv.claim_type >= 0 else None
 
     def agv_remaining(self, a: int) -> int | None:
         """Seconds until AGV ``a``'s pending event: its arrival (for a drop, once unloaded) or the end of its

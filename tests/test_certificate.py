@@ -132,6 +132,30 @@ def test_one_decision_lp_solved_whole_is_no_weaker_than_its_rounds_and_no_lower_
     assert whole.lp_pph <= whole.pph and whole.window_pph >= exact
 
 
+def _two_types(family: str, seed: int, sequence: list[str]):
+    """A generated cell with its release sequence replaced and two WPCs (a graph of a few thousand states)."""
+    data = tomllib.loads(generate(family, seed, wpcs="binding", max_wpcs=3))
+    data["release_sequence"] = sequence
+    data["cell"]["n_wpc"] = 2
+    return parse_scenario(data, f"{family} seed {seed}, {sequence}")
+
+
+@pytest.mark.parametrize(
+    "family,seed,sequence",
+    [("line-5", 3, ["P2", "P1"]), ("line-5", 3, ["P1", "P2", "P2"]), ("jobshop-5", 6, ["P1", "P2", "P2"])],
+)
+def test_one_decision_certificate_holds_two_types_to_their_mix(family, seed, sequence):
+    # without the open claims by type the potential let the cell pick more of the cheaper type than the release
+    # sequence gives (measured 40.76, 40.23 and 37.64 against fluid bounds of 36.46, 32.73 and 35.12)
+    sc = _two_types(family, seed, sequence)
+    cg, g = full_graph(sc, 20_000)
+    exact = 3600 * float(max_cycle_ratio(g.n_states, g.src, g.dst, g.elapsed, g.dropped).ratio)
+    one = one_step_certificate(cg)
+    assert exact - 1e-9 <= one.pph <= fluid_bound_pph(sc) + 1e-3
+    warm = certificate_of_graph(cg, k=4, rounds=3)
+    assert exact - 1e-9 <= warm.pph <= one.pph + 1e-3  # the rounds start at the one-decision point
+
+
 @settings(max_examples=10, deadline=None, database=None, derandomize=True)
 @given(st.integers(min_value=0, max_value=2**32 - 1))
 def test_one_decision_certificate_never_below_the_optimum_nor_any_play_on_random_cells(cell_seed):
