@@ -15,7 +15,8 @@ violates) is no bound and no limit; it is reported beside.
 Per cell, into ``--out/cells.json`` and ``summary.md``: the fluid bound, the best known (from
 ``--reference``, a ``cells.json`` of ``gap_by_binding_resource.py``), and per ``--k`` the estimate, the
 states and roots, and the share of the gap it closes, ``(fluid - estimate) / (fluid - best known)``.
-Resumable per (cell, k).
+Resumable per (cell, k); an estimate made by another ``CERTIFICATE_VERSION`` is made again (a cell's fluid bound
+and best known are kept from when its row was made).
 
     python experiments/certificate_on_family_cells.py --cells line-6-seed0 jobshop-6-seed0 --k 4,6,8 --out experiments/results/certificate-estimate-on-family-cells
 """
@@ -33,7 +34,7 @@ from typing import Any
 from exact_where_the_wpcs_bind import play_pool
 
 from mpcbench.atomic import write_atomic, write_json_atomic
-from mpcbench.certificate import sampled_certificate
+from mpcbench.certificate import CERTIFICATE_VERSION, sampled_certificate
 from mpcbench.progress import Progress
 from mpcbench.relaxation import fluid_bound
 from mpcbench.scenario import Scenario, parse_scenario, resolve_scenario
@@ -86,7 +87,7 @@ def row(name: str, k: int, decisions: int, every: int, random_plays: int, stretc
         "status": c.status, "k": k, "lp_pph": c.lp_pph, "pph": c.pph, "roots": c.roots, "states": c.states,
         "rounds": c.rounds, "constraints": c.constraints, "features": c.features, "message": c.message,
         "best_play_roots": len(best), "pph_over_pool": c.pph,
-        "cpu_s": round(time.process_time() - t0, 1),
+        "cpu_s": round(time.process_time() - t0, 1), "version": CERTIFICATE_VERSION,
     }  # fmt: skip
 
 
@@ -103,16 +104,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--reference",
         type=Path,
-        default=Path("experiments/results/gap-by-binding-resource/cells.json"),
-        help="best known values (cells.json of gap_by_binding_resource.py)",
+        default=None,
+        help="best known values for cells not yet in OUT (cells.json of gap_by_binding_resource.py)",
     )
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
     out = args.out / "cells.json"
     rows: dict[str, Any] = json.loads(out.read_text()) if out.exists() else {}
-    refs = {r["cell"]: r for r in json.loads(args.reference.read_text())}
+    refs = {r["cell"]: r for r in json.loads(args.reference.read_text())} if args.reference else {}
     ks = [int(k) for k in args.k.split(",")]
-    todo = [(c, k) for c in args.cells for k in ks if str(k) not in rows.get(c, {}).get("sampled", {})]
+
+    def pending(c: str, k: int) -> bool:  # not made yet, or made by the code of another certificate version
+        return rows.get(c, {}).get("sampled", {}).get(str(k), {}).get("version") != CERTIFICATE_VERSION
+
+    todo = [(c, k) for c in args.cells for k in ks if pending(c, k)]
     bar = Progress(len(todo), "sampled certificate", unit="runs")
     for name, k in todo:
         if name not in rows:
