@@ -216,11 +216,22 @@ def main(argv: list[str] | None = None) -> int:
             write_json_atomic(out, rows, indent=1)
             bar.update()
     bar.close()
-    git = ["git", "describe", "--always", "--dirty", "--abbrev=7"]
-    commit = subprocess.run(git, capture_output=True, text=True, cwd=ROOT).stdout.strip()
+    commit = code_commit()
     write_json_atomic(args.out / "run.json", {"commit": commit})
     write_atomic(args.out / "README.md", regenerate(args.out))
     return 0
+
+
+def code_commit() -> str:
+    """The commit of the code that runs: ``HEAD``, ``-dirty`` when a tracked file outside ``experiments/results``
+    differs from it (the outputs an experiment rewrites in place say nothing of its code)."""
+
+    def git(*args: str) -> str:
+        return subprocess.run(["git", *args], capture_output=True, text=True, cwd=ROOT, check=True).stdout.strip()
+
+    head = git("rev-parse", "--short=7", "HEAD")
+    changed = git("status", "--porcelain", "--untracked-files=no", "--", ".", ":!experiments/results")
+    return head + ("-dirty" if changed else "")
 
 
 def regenerate(folder: Path) -> str:
