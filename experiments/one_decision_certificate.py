@@ -1,11 +1,11 @@
 """Does the certificate's potential reproduce the fluid bound with blocks of one decision, and where not, why?
 
 The certificate (:mod:`mpcbench.certificate`) with ``k = 1`` and a potential in the span of its features should,
-where those features can express the fluid LP's dual, certify the fluid bound or better. With ``k = 10`` and 60
-rounds of constraint generation it came out above the fluid bound on 6 of the 28 exactly solved cells of
-``exact-optimum-where-the-wpcs-bind`` (its ``summary.md``). This script separates the two possible causes, rounds
-that have not converged or a potential that cannot express the bound: it solves the ``k = 1`` LP whole, one row per
-edge of the whole reachable graph (:func:`mpcbench.certificate.one_step_certificate`, a valid bound), on
+where those features can express the fluid LP's dual, certify the fluid bound or better. With the features of
+certificate version 1, ``k = 10`` and 60 rounds of constraint generation it came out above the fluid bound on 6 of
+the 28 exactly solved cells of ``exact-optimum-where-the-wpcs-bind``. This script separates the two possible
+causes, rounds that have not converged or a potential that cannot express the bound: it solves the ``k = 1`` LP
+whole, one row per edge of the whole reachable graph (:func:`mpcbench.certificate.one_step_certificate`, a valid bound), on
 
 * every cell of that experiment with an exact optimum (its ``cells.json`` gives the cells, the exact optimum, the
   fluid bound and the ``k = 10`` certificate), and
@@ -174,7 +174,14 @@ def readme(rows: dict[str, dict[str, Any]], truth: dict[str, dict[str, Any]], co
         ),
         "",
     ]
-    if max(one_t + v_above) <= tol and mixed_above:
+    if max(one_t + two_t + v_above) <= tol:
+        out += [
+            "So on every cell here the features express the fluid bound's potential: with one-decision blocks the "
+            f"certificate reproduces the fluid bound (within {tol} PPH) or improves on it, with one product type "
+            "or two. Longer blocks are what can take it further below.",
+            "",
+        ]
+    elif max(one_t + v_above) <= tol and mixed_above:
         out += [
             "So the features express the fluid bound's potential on every cell here that releases one type, and "
             f"not on {len(mixed_above)} of the {len(two_t)} that mix two: what the potential misses is in the mix. "
