@@ -73,8 +73,10 @@ def sigint_ignored_by_children() -> Iterator[None]:
     """Processes started in the block ignore SIGINT. Ctrl-C is for the command's main process, which stops its
     children; a child of its own would print a traceback (``Process ...:``), even from its start-up. An ignored
     signal stays ignored across ``exec`` (and Python leaves it so), so this holds for ``spawn`` children from their
-    first instruction on; a Ctrl-C of these instants waits, blocked, for the main process. Only the main thread may
-    set a handler: elsewhere nothing changes."""
+    first instruction on. A Ctrl-C of these instants that the kernel gives the main thread waits, blocked, until
+    the block ends; one it gives another thread of the process (a library's) is ignored, and lost: the instants
+    are kept short (starting the processes, nothing else). Only the main thread may set a handler: elsewhere
+    nothing changes."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return

@@ -498,13 +498,17 @@ def test_ctrl_c_on_report_stops_its_figure_workers_quietly(tmp_path: Path) -> No
     shutil.copytree(repo / "results" / "records", store / "records")
     shutil.copy(repo / "results" / "manifest.json", store / "manifest.json")
     proc = _started(["report", "--out", str(store), "--jobs", "2"], "drawing the figures: 0/")
-    # the pool's two workers (and its resource tracker) started: the report has left the instant in which it
-    # ignores Ctrl-C so that they start ignoring it (mpcbench.processes.sigint_ignored_by_children), which on a
-    # loaded machine can last seconds
-    children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
+    # the pool's two workers (and its resource tracker) started, and its three threads, which its constructor
+    # starts last: the report has left the instant in which it ignores Ctrl-C so that they start ignoring it
+    # (mpcbench.processes.sigint_ignored_by_children), which on a loaded machine can last seconds; a Ctrl-C of
+    # that instant reaching one of the report's other threads is lost
+    tasks, children = Path(f"/proc/{proc.pid}/task"), Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
+    threads = len(list(tasks.iterdir()))  # before the pool: progress(0, n) is called before it is made
     deadline = time.monotonic() + 60
-    while len(children.read_text().split()) < 3 and time.monotonic() < deadline:
-        time.sleep(0.05)
+    while time.monotonic() < deadline and (
+        len(children.read_text().split()) < 3 or len(list(tasks.iterdir())) < threads + 3
+    ):
+        time.sleep(0.02)
     time.sleep(0.5)
     status, err = _interrupt(proc)
     assert status == 130, err
