@@ -37,6 +37,8 @@ for function (``_depart``, ``_next_request``, ``_agv_event``, ``_start``, ``_fin
 from __future__ import annotations
 
 import pickle
+import signal
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -895,7 +897,7 @@ class CellBatch:
                 if seed is not None or self.rngs[i] is None:
                     self.rngs[i] = seeding.np_random(seed)[0]
             self._typed = _typed_list(self.rngs)
-        _reset_rows(self.state, rows, self.tables.K, self._tb, self._typed, self.obs, self.masks)
+        _with_generators(_reset_rows, self.state, rows, self.tables.K, self._tb, self._typed, self.obs, self.masks)
         self._check(rows)
 
     def step(
@@ -910,7 +912,7 @@ class CellBatch:
         idx = np.arange(len(self.state)) if rows is None else rows
         K, tb, f, i = self.tables.K, self._tb, self._out_f, self._out_i
         common = (self.r_bonus, self.r_punish, self.reset_every, self.obs, self.masks, f, i, self._final)
-        _step_rows(self.state, idx, self.since, K, tb, self._typed, acts, *common)
+        _with_generators(_step_rows, self.state, idx, self.since, K, tb, self._typed, acts, *common)
         if not self.deterministic:
             self._check(idx)
         return f[:, 0].copy(), f[:, 1].copy(), i[:, 0] > 0, i[:, 1].copy(), i[:, 2] > 0, i[:, 3] > 0, self._final
@@ -992,6 +994,22 @@ class CellBatch:
                 self.rngs[i] = g
         if not self.deterministic:
             self._typed = _typed_list(self.rngs)
+
+
+def _with_generators(entry: Callable[..., Any], *args: Any) -> Any:
+    """``entry(*args)``, a compiled entry given the typed list of generators. Numba runs Python code to unbox that
+    list; a Ctrl-C whose ``KeyboardInterrupt`` is raised there comes out of numba as ``TypeError: can't unbox a
+    <class 'numba.typed.typedlist.List'> as a <NULL>``, the interrupt lost (seen in about 1 of 200 interrupts of
+    a stepping loop), and the entry has not run. So the signal goes to this process's SIGINT handler again (the
+    default one raises ``KeyboardInterrupt``); a handler that does not raise (one that holds Ctrl-C, or ignores
+    it) lets the call be made after all."""
+    try:
+        return entry(*args)
+    except TypeError as e:
+        if "can't unbox" not in str(e) or "typedlist.List" not in str(e) or "<NULL>" not in str(e):
+            raise
+    signal.raise_signal(signal.SIGINT)
+    return entry(*args)
 
 
 def _typed_list(rngs: list[np.random.Generator | None]) -> Any:

@@ -14,6 +14,7 @@ import signal
 import threading
 import time
 from collections.abc import Iterator
+from multiprocessing import resource_tracker
 from typing import Any
 
 __all__ = ["SEND_GRACE_S", "alive", "limit_threads", "sigint_ignored_by_children", "watch_parent"]
@@ -74,12 +75,15 @@ def sigint_ignored_by_children() -> Iterator[None]:
     children; a child of its own would print a traceback (``Process ...:``), even from its start-up. An ignored
     signal stays ignored across ``exec`` (and Python leaves it so), so this holds for ``spawn`` children from their
     first instruction on. A Ctrl-C of these instants that the kernel gives the main thread waits, blocked, until
-    the block ends; one it gives another thread of the process (a library's) is ignored, and lost: the instants
-    are kept short (starting the processes, nothing else). Only the main thread may set a handler: elsewhere
-    nothing changes."""
+    the block ends (the resource tracker is started before it, since its start unblocks SIGINT); one it gives
+    another thread of the process (a library's) is ignored, and lost: the instants are kept short (starting the
+    processes, nothing else). Only the main thread may set a handler: elsewhere nothing changes."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
+    # multiprocessing's resource tracker, started on a pool's first lock, blocks SIGINT around its own start and
+    # then *unblocks* it: inside the block that would leave SIGINT ignored and unblocked, and a Ctrl-C lost
+    resource_tracker.ensure_running()
     mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:

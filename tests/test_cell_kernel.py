@@ -364,3 +364,37 @@ def test_a_saved_stochastic_group_continues_with_its_generators() -> None:
 
     assert replay(True)
     assert not replay(False)
+
+
+def test_a_ctrl_c_that_numba_turns_into_an_unboxing_error_reaches_the_sigint_handler_again():
+    # measured with a timer raising KeyboardInterrupt every 20-120 us while stepping a stochastic cell: about 1 in 200
+    # interrupts came out of the compiled step as this TypeError, the KeyboardInterrupt lost
+    import signal
+
+    from mpcbench.cell_kernel import _with_generators
+
+    calls = []
+
+    def entry(x):
+        calls.append(x)
+        if len(calls) == 1:
+            raise TypeError("can't unbox a <class 'numba.typed.typedlist.List'> as a <NULL>")
+        return x + 1
+
+    with pytest.raises(KeyboardInterrupt):  # the default handler: Ctrl-C stops the caller, the entry not run
+        _with_generators(entry, 1)
+    assert calls == [1]
+    held: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, _frame: held.append(signum))
+    try:
+        calls.clear()
+        assert _with_generators(entry, 1) == 2  # a handler that holds Ctrl-C: it has it, and the call is made
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert held == [signal.SIGINT] and calls == [1, 1]
+
+    def wrong(x):
+        raise TypeError("can't unbox array(float64, 1d, C) as array(int64, 1d, C)")
+
+    with pytest.raises(TypeError):  # any other type error is what it is
+        _with_generators(wrong, 1)

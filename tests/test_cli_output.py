@@ -376,6 +376,14 @@ def test_ctrl_c_stops_the_jobs_in_flight_and_counts_the_records_on_disk(tmp_path
         raise AssertionError("processes of the interrupted run are still there")
 
 
+def _blocks_sigint(pid: int) -> bool:
+    """Whether process ``pid`` would not act on a SIGINT now: its main thread blocks it, or it ignores it
+    (``SigBlk``, ``SigIgn`` of ``/proc/PID/status``)."""
+    bit = 1 << (signal.SIGINT - 1)
+    fields = dict(line.split(":", 1) for line in Path(f"/proc/{pid}/status").read_text().splitlines() if ":" in line)
+    return bool((int(fields["SigBlk"], 16) | int(fields["SigIgn"], 16)) & bit)
+
+
 def _interrupt(proc: subprocess.Popen) -> tuple[int, str]:
     """SIGINT to the command's whole process group (a terminal's Ctrl-C); its exit status and stderr."""
     os.killpg(proc.pid, signal.SIGINT)
@@ -498,18 +506,14 @@ def test_ctrl_c_on_report_stops_its_figure_workers_quietly(tmp_path: Path) -> No
     shutil.copytree(repo / "results" / "records", store / "records")
     shutil.copy(repo / "results" / "manifest.json", store / "manifest.json")
     proc = _started(["report", "--out", str(store), "--jobs", "2"], "drawing the figures: 0/")
-    # the pool's two workers (and its resource tracker) started, and its three threads, which its constructor
-    # starts last: the report has left the instant in which it ignores Ctrl-C so that they start ignoring it
-    # (mpcbench.processes.sigint_ignored_by_children), which on a loaded machine can last seconds; a Ctrl-C of
-    # that instant reaching one of the report's other threads is lost
-    tasks, children = Path(f"/proc/{proc.pid}/task"), Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
-    threads = len(list(tasks.iterdir()))  # before the pool: progress(0, n) is called before it is made
+    # the pool's two workers (and its resource tracker) started, and the report neither blocks nor ignores SIGINT
+    # any more: it has left the instant in which it ignores Ctrl-C so that they start ignoring it
+    # (mpcbench.processes.sigint_ignored_by_children), which on a loaded machine can last seconds, and in which a
+    # Ctrl-C that the kernel gives another of its threads is lost
+    children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and (
-        len(children.read_text().split()) < 3 or len(list(tasks.iterdir())) < threads + 3
-    ):
-        time.sleep(0.02)
-    time.sleep(0.5)
+    while time.monotonic() < deadline and (len(children.read_text().split()) < 3 or _blocks_sigint(proc.pid)):
+        time.sleep(0.01)
     status, err = _interrupt(proc)
     assert status == 130, err
     assert "Traceback" not in err and "Process" not in err and "KeyboardInterrupt" not in err
