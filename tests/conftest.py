@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import tempfile
 from pathlib import Path
 
@@ -49,6 +50,18 @@ LONGEST_FIRST = (
     "test_the_budget_is_deterministic",
     "test_no_rule_or_random_play_above_the_window_bound",
 )
+
+
+@pytest.fixture(autouse=True)
+def _sigint_as_at_a_terminal() -> None:
+    """Every test starts with SIGINT handled by Python's default handler and unblocked in the main thread, as a
+    command started from a shell has it: a blocked or ignored SIGINT is inherited by the processes a test starts
+    (its Ctrl-C tests), and one test of a pytest worker could otherwise leave either behind for the next."""
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
 def _start_rank(item: pytest.Item) -> int:

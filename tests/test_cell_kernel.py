@@ -381,7 +381,7 @@ def test_a_ctrl_c_that_numba_turns_into_an_unboxing_error_reaches_the_sigint_han
             raise TypeError("can't unbox a <class 'numba.typed.typedlist.List'> as a <NULL>")
         return x + 1
 
-    with pytest.raises(KeyboardInterrupt):  # the default handler: Ctrl-C stops the caller, the entry not run
+    with pytest.raises(KeyboardInterrupt):  # the default handler (conftest): Ctrl-C stops the caller, the entry not run
         _with_generators(entry, 1)
     assert calls == [1]
     held: list[int] = []
