@@ -571,12 +571,8 @@ def certificate_of_graph(
     lam_out, theta_out = 0.0, np.zeros(d)  # the LP's optimum: a lower estimate
     lam_in, m_in, theta_in = math.inf, 1, theta_out  # the best valid point so far: a bound
     if warm:  # the one-decision LP's point satisfies (C) for every k: the rounds start at its valid rate
-        lam1, theta1 = _one_step_lp(g, F, box)
-        phi1 = F @ theta1
-        v1, _ = prog.run(p_edge - lam1 * t_edge, phi1)
-        v1max = max(float((v1[roots] - phi1[roots]).max()), 0.0)
-        lam_in, m_in = _valid_rate(lam1, v1max + _rounding(phi1, k, lam1, g), blocks)
-        theta_in = theta1
+        lam1, theta_in = _one_step_lp(g, F, box)
+        lam_in, m_in, _ = _checked_rate(prog, F @ theta_in, lam1, blocks)
     history: list[tuple[float, float]] = []
     last_v = math.inf
     n_round = 0
@@ -629,8 +625,8 @@ def certificate_of_graph(
             best = (rate_th, m_th, th)
     rate, m_used, theta_used = best
     return _result(
-        g, F @ theta_used, rate, m_used, k, lam_out, last_v, t_min, n_round, lp.generated, d,
-        int(np.sum(np.abs(theta_used) >= box * (1 - 1e-6))), time.perf_counter() - t0, history,
+        g, F @ theta_used, rate, m_used, k, lam_out, last_v, t_min, n_round, lp.generated, theta_used, box,
+        time.perf_counter() - t0, history,
     )  # fmt: skip
 
 
@@ -642,21 +638,27 @@ def one_step_certificate(g: CertificateGraph, *, box: float = 50.0, started: flo
     better where its rounds converge. The rate returned is checked as every round's is: the programme's largest
     violation at the LP's point, plus its rounding, is added (``_valid_rate``)."""
     t0 = time.perf_counter() if started is None else started
-    roots = np.flatnonzero(g.roots)
     F = _scaled_features(g)
-    t_edge, p_edge = g.seconds.astype(np.float64), g.products.astype(np.float64)
     lam, theta = _one_step_lp(g, F, box)
     phi = F @ theta
-    prog = _Programme(g, 1)
-    v, _ = prog.run(p_edge - lam * t_edge, phi)
-    vmax = float((v[roots] - phi[roots]).max())
-    blocks = _shortest_blocks(g, 1, roots, t_edge)
-    rate, m_used = _valid_rate(lam, max(vmax, 0.0) + _rounding(phi, 1, lam, g), blocks)
-    at_box = int(np.sum(np.abs(theta) >= box * (1 - 1e-6)))
+    blocks = _shortest_blocks(g, 1, np.flatnonzero(g.roots), g.seconds.astype(np.float64))
+    rate, m_used, vmax = _checked_rate(_Programme(g, 1), phi, lam, blocks)
     rows = int(g.expanded[g.src].sum())
-    return _result(
-        g, phi, rate, m_used, 1, lam, vmax, blocks[0][1], 1, rows, F.shape[1], at_box, time.perf_counter() - t0, []
-    )
+    return _result(g, phi, rate, m_used, 1, lam, vmax, blocks[0][1], 1, rows, theta, box, time.perf_counter() - t0, [])
+
+
+def _checked_rate(
+    prog: _Programme, phi: np.ndarray, lam: float, blocks: list[tuple[int, float]]
+) -> tuple[float, int, float]:
+    """The valid rate of the point ``(lam, phi)``: ``lam`` plus what its largest violation over the programme's
+    ``k``-decision plays (and the rounding of that programme) adds (``_valid_rate``); with ``m`` and the
+    violation found."""
+    g = prog.g
+    roots = np.flatnonzero(g.roots)
+    v, _ = prog.run(g.products.astype(np.float64) - lam * g.seconds.astype(np.float64), phi)
+    vmax = float((v[roots] - phi[roots]).max())
+    rate, m = _valid_rate(lam, max(vmax, 0.0) + _rounding(phi, prog.k, lam, g), blocks)
+    return rate, m, vmax
 
 
 def _scaled_features(g: CertificateGraph) -> csr_matrix:
@@ -695,8 +697,8 @@ def _result(
     t_min: float,
     rounds: int,
     constraints: int,
-    features: int,
-    at_box: int,
+    theta: np.ndarray,
+    box: float,
     solve_s: float,
     history: list[tuple[float, float]],
 ) -> Certificate:
@@ -719,9 +721,9 @@ def _result(
         states=g.n_states,
         roots=len(roots),
         constraints=constraints,
-        features=features,
+        features=len(theta),
         potential_range=pot_range,
-        theta_at_box=at_box,
+        theta_at_box=int(np.sum(np.abs(theta) >= box * (1 - 1e-6))),
         solve_s=solve_s,
         history=history,
         message=("" if status == "valid" else "sampled states only: not a bound"),
