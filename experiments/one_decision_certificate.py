@@ -95,10 +95,6 @@ def variant_row(family: str, seed: int, product: str) -> dict[str, Any]:
     }  # fmt: skip
 
 
-def _pct(x: float) -> str:
-    return f"{x:.0%}"
-
-
 def readme(rows: dict[str, dict[str, Any]], truth: dict[str, dict[str, Any]], commit: str) -> str:
     """The folder's README, from its rows and the ground-truth rows they refer to."""
     out = [
